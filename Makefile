@@ -1,0 +1,23 @@
+# The two commands of the README:
+#   make run    install into .venv if needed, then run the project's main job
+#   make test   install into .venv if needed, then run the test suite
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+OUT ?= results
+
+.PHONY: run test install
+install: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $@
+
+run: $(VENV)/.installed
+	$(PY) scripts/demo.py --out $(OUT)/demo
+
+test: $(VENV)/.installed
+	$(PY) -m pytest -q
