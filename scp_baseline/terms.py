@@ -1,0 +1,156 @@
+"""Constraint terms on arm points: each offers its true value and a local model of itself.
+
+A term owns a fixed number of rows; row r constrains knot ``knots[r]`` by ``g_r(theta) <= 0``
+(plus a penalised slack in the subproblem). ``values`` gives g under the true kinematics;
+``model`` gives, at the current iterate, g's value, gradient and Hessian with respect to the
+knot's joint angles. The optimiser (``optimizer.py``) turns those into the convex model; it knows
+nothing of arms, only of rows. Robot specifics live here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fastkin import arm_point_derivatives, arm_point_positions
+from .problem import PlanningProblem
+
+__all__ = ["PointBoundRows", "ObstacleRows", "ArmTerms", "RowModel", "build_terms"]
+
+
+@dataclass(frozen=True, eq=False)
+class RowModel:
+    """Rows g_r(theta_{knot_r}) <= 0 at an iterate: value (R,), gradient (R, 4), Hessian (R, 4, 4)."""
+
+    value: np.ndarray
+    grad: np.ndarray
+    hess: np.ndarray
+
+
+class PointBoundRows:
+    """One-sided bounds sign * (K_coord(theta_t) - bound) <= 0 on one arm point, a fixed set of rows.
+
+    sign = +1 is an upper bound K <= bound, sign = -1 a lower bound K >= bound.
+    """
+
+    def __init__(self, point: str, knots, coords, signs, bounds, label: str) -> None:
+        self.point = point
+        self.knots = np.asarray(knots, dtype=int)
+        self.coords = np.asarray(coords, dtype=int)
+        self.signs = np.asarray(signs, dtype=float)
+        self.bounds = np.asarray(bounds, dtype=float)
+        self.label = label
+        self.n_rows = len(self.knots)
+
+    def values(self, pos: np.ndarray) -> np.ndarray:
+        """True g (R,) from the point's positions (T, 3)."""
+        return self.signs * (pos[self.knots, self.coords] - self.bounds)
+
+    def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray) -> RowModel:
+        s = self.signs
+        return RowModel(
+            s * (pos[self.knots, self.coords] - self.bounds),
+            s[:, None] * jac[self.knots, self.coords],
+            s[:, None, None] * hess[self.knots, self.coords],
+        )
+
+
+class ObstacleRows:
+    """Keep an arm point outside an axis-aligned box inflated by ``margin_m``, one row per knot.
+
+    The true constraint is a disjunction (outside through at least one face); its value is the
+    depth of penetration through the shallowest face, g = -max_f sep_f. The model picks, at the
+    current iterate and knot, the face with the largest separation (the one that separates the
+    point from the box, or the nearest exit when inside) and bounds that coordinate; a bound on
+    one face implies the disjunction, so the model is conservative.
+    """
+
+    def __init__(self, point: str, lower_m: np.ndarray, upper_m: np.ndarray, margin_m: float,
+                 n_knots: int, label: str) -> None:
+        self.point = point
+        self.lower = np.asarray(lower_m, dtype=float) - margin_m
+        self.upper = np.asarray(upper_m, dtype=float) + margin_m
+        self.knots = np.arange(n_knots)
+        self.n_rows = n_knots
+        self.label = label
+        # Faces: 0..2 are the lower faces (K_c <= lower_c), 3..5 the upper ones (K_c >= upper_c).
+        self._face_coord = np.array([0, 1, 2, 0, 1, 2])
+        self._face_sign = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
+        self._face_bound = np.concatenate([self.lower, self.upper])
+
+    def separations(self, pos: np.ndarray) -> np.ndarray:
+        """Signed distance (T, 6) of the point outside each face; infinite faces give -inf."""
+        with np.errstate(invalid="ignore"):
+            sep = np.concatenate([self.lower - pos, pos - self.upper], axis=-1)
+        return np.where(np.isfinite(self._face_bound), sep, -np.inf)
+
+    def values(self, pos: np.ndarray) -> np.ndarray:
+        return -self.separations(pos).max(axis=-1)
+
+    def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray) -> RowModel:
+        face = self.separations(pos).argmax(axis=-1)
+        coord = self._face_coord[face]
+        sign = self._face_sign[face]
+        t = self.knots
+        return RowModel(
+            sign * (pos[t, coord] - self._face_bound[face]),
+            sign[:, None] * jac[t, coord],
+            sign[:, None, None] * hess[t, coord],
+        )
+
+
+class ArmTerms:
+    """The kinematic rows of a problem; evaluates each needed arm point once per iterate."""
+
+    def __init__(self, terms: list) -> None:
+        self.terms = terms
+        self.points = tuple(sorted({t.point for t in terms}))
+        self._index = {p: i for i, p in enumerate(self.points)}
+        self.knots = (np.concatenate([t.knots for t in terms]) if terms else np.zeros(0, dtype=int))
+        self.n_rows = int(self.knots.size)
+
+    def values(self, theta: np.ndarray) -> np.ndarray:
+        """True g (R,) at a trajectory theta (T, 4)."""
+        if not self.terms:
+            return np.zeros(0)
+        pos = arm_point_positions(theta, self.points)
+        return np.concatenate([t.values(pos[self._index[t.point]]) for t in self.terms])
+
+    def model(self, theta: np.ndarray) -> RowModel:
+        """Value, gradient and Hessian of every row at theta (T, 4)."""
+        if not self.terms:
+            return RowModel(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4, 4)))
+        pos, jac, hess = arm_point_derivatives(theta, self.points)
+        parts = [t.model(pos[i], jac[i], hess[i]) for t in self.terms for i in (self._index[t.point],)]
+        return RowModel(
+            np.concatenate([p.value for p in parts]),
+            np.concatenate([p.grad for p in parts]),
+            np.concatenate([p.hess for p in parts]),
+        )
+
+    def labels(self) -> list[str]:
+        return [t.label for t in self.terms for _ in range(t.n_rows)]
+
+
+def build_terms(problem: PlanningProblem) -> ArmTerms:
+    """The rows of a problem: corridor bounds, the terminal hand target, obstacle clearances."""
+    T = problem.n_knots
+    terms: list = []
+    for i, box in enumerate(problem.corridors):
+        for sign, arr in ((1.0, box.upper_m), (-1.0, box.lower_m)):
+            t, c = np.nonzero(np.isfinite(arr))
+            if t.size:
+                side = "upper" if sign > 0 else "lower"
+                terms.append(PointBoundRows(box.point, t, c, np.full(t.size, sign), arr[t, c],
+                                            f"corridor[{i}].{box.point}.{side}"))
+    if problem.target_m is not None:
+        tol = problem.target_tolerance_m
+        tgt = problem.target_m
+        terms.append(PointBoundRows("hand", [T - 1] * 6, [0, 1, 2, 0, 1, 2], [1, 1, 1, -1, -1, -1],
+                                    np.concatenate([tgt + tol, tgt - tol]), "target.hand"))
+    for j, obs in enumerate(problem.obstacles):
+        for c in problem.clearances:
+            terms.append(ObstacleRows(c.point, obs.lower_m, obs.upper_m, c.margin_m, T,
+                                      f"obstacle[{j}].{c.point}"))
+    return ArmTerms(terms)
