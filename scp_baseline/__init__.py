@@ -1,0 +1,34 @@
+"""Sequential convex programming (SCP) trajectory planner for the Nao right arm.
+
+    from scp_baseline import PlanningProblem, PlannerSettings, Planner
+    result = Planner(PlannerSettings()).plan(problem)
+
+See :mod:`scp_baseline.problem` for the problem and settings, :mod:`scp_baseline.optimizer`
+for the loop and its result, :mod:`scp_baseline.paper` for the paper's experiment.
+"""
+
+from .optimizer import IterationRecord, Planner, PlanResult, PlanStatus, plan
+from .problem import (
+    Clearance,
+    KnotBoxes,
+    ObjectiveWeights,
+    ObstacleBox,
+    PlannerSettings,
+    PlanningProblem,
+    straight_line,
+)
+
+__all__ = [
+    "Clearance",
+    "IterationRecord",
+    "KnotBoxes",
+    "ObjectiveWeights",
+    "ObstacleBox",
+    "Planner",
+    "PlanResult",
+    "PlanStatus",
+    "PlannerSettings",
+    "PlanningProblem",
+    "plan",
+    "straight_line",
+]

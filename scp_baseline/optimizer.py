@@ -296,10 +296,10 @@ class Planner:
             status = PlanStatus.ITERATION_LIMIT
             message = f"stopped after max_iterations={s.max_iterations}"
         feasible = bool(pos_viol <= s.feasibility_tol_m and lim_viol <= s.limit_tol_rad)
-        if lim_viol > s.limit_tol_rad:
+        if lim_viol > s.limit_tol_rad and status in (PlanStatus.CONVERGED, PlanStatus.ITERATION_LIMIT):
             status = PlanStatus.NUMERICAL_FAILURE
             message += f"; the trajectory breaks a joint, step or terminal limit by {lim_viol:.3g} rad in all"
-        elif status == PlanStatus.CONVERGED and not feasible:
+        if status == PlanStatus.CONVERGED and not feasible:
             status = PlanStatus.CONVERGED_INFEASIBLE
             message += f"; residual position violation {pos_viol:.3g} m"
         return PlanResult(

@@ -498,8 +498,9 @@ class CvxpySolver:
         if sh.velocity_weight > 0:
             cost = cost + sh.velocity_weight * cp.sum_squares(diff)
         # Row r: sum_j G[r, j] theta[t_r, j] + k_r (+ |L_r theta_{t_r} - m_r|^2) <= s_r.
-        row_theta = theta[knots, :]
-        lin = cp.sum(cp.multiply(P("G", (R, n)), row_theta), axis=1) + P("k", (R,))
+        if R:
+            row_theta = theta[knots, :]
+            lin = cp.sum(cp.multiply(P("G", (R, n)), row_theta), axis=1) + P("k", (R,))
         if sh.second_order and R:
             rep = theta[np.repeat(knots, n), :]
             Y = cp.sum(cp.multiply(P("L", (R * n, n)), rep), axis=1) - P("m", (R * n,))
@@ -519,8 +520,10 @@ class CvxpySolver:
         v = {
             "lower": data.lower[:free], "upper": data.upper[:free],
             "theta_init": data.theta_init.reshape(1, n), "slack_weight": float(data.slack_weight),
-            "G": data.row_grad, "k": data.row_value - np.einsum("rj,rj->r", data.row_grad, tb),
         }
+        if sh.n_rows:
+            v["G"] = data.row_grad
+            v["k"] = data.row_value - np.einsum("rj,rj->r", data.row_grad, tb)
         if sh.fixed_final:
             v["theta_final"] = data.theta_final
         if sh.has_step_limit:
@@ -528,7 +531,7 @@ class CvxpySolver:
         if sh.use_l1:
             v["l1_weight"] = float(data.l1_weight)
             v["reference"] = data.reference
-        if sh.second_order:
+        if sh.second_order and sh.n_rows:
             L = data.row_sqrt_hess
             v["L"] = L.reshape(-1, n)
             v["m"] = np.einsum("rij,rj->ri", L, tb).ravel()

@@ -1,0 +1,341 @@
+"""Reproduce the paper's experiment: numbers to a JSON-ready dict, figures and a Markdown summary.
+
+``reproduce_paper(out_dir)`` does the work for ``scripts/reproduce_paper.py``; every figure and
+table it writes comes from the dict it also writes as ``paper_reproduction.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from nao_reach_env.kinematics import ELBOW, HAND, WRIST, joint_frames, point_position
+
+from .optimizer import Planner, PlanResult
+from .paper import (
+    DELTA_PER_M,
+    GAMMA_PER_RAD,
+    PAPER_ITERATIONS,
+    PAPER_OBSTACLE,
+    approximation_error,
+    paper_obstacle_problem,
+    paper_problem,
+    paper_settings,
+    stall_sweep,
+)
+from .subproblem import problem_size
+from .optimizer import subproblem_shape
+from .terms import build_terms
+
+__all__ = ["PAPER_REPORTED", "reproduction_data", "reproduce_paper", "write_figures", "summary_markdown"]
+
+PAPER_REPORTED = {
+    "approximation_error": {
+        "0.05": {"mean_convex_m": 0.038, "mean_concave_m": 0.0388, "max_m": 0.11},
+        "0.2": {"mean_convex_m": 0.15, "mean_concave_m": 0.15, "max_m": 0.45},
+    },
+    "first_feasible_iteration": 8,
+    "stall_ratio": 1.8,
+    "problem_size": {"variables": 165, "linear_inequalities": 285, "soc_constraints": 120},
+    "solve_s_per_iteration": 0.4,
+    "convexify_s_per_iteration": 1.66,
+    "total_s": 25.0,
+    "iterations": 12,
+}
+
+
+def _history_rows(res: PlanResult) -> list[dict]:
+    return [
+        {
+            "iteration": h.iteration,
+            "true_infeasibility": h.true_infeasibility,
+            "true_objective": h.true_objective,
+            "true_cost": h.true_cost,
+            "model_objective": h.model_objective,
+            "trust_radius_rad": h.trust_radius_rad,
+            "solver_status": h.solver_status,
+            "solve_s": h.solve_s,
+            "convexify_s": h.convexify_s,
+        }
+        for h in res.history
+    ]
+
+
+def reproduction_data(n_points: int = 200, n_samples: int = 200, sweep_iterations: int = 30,
+                      sweep_ratios: Optional[np.ndarray] = None, timing_repeats: int = 5) -> dict:
+    """Run the paper's problem and studies; a JSON-ready dict (numpy arrays kept for figures)."""
+    data: dict = {
+        "units": {
+            "lengths": "metres (the prototype used decimetres)",
+            "delta_per_m": DELTA_PER_M,
+            "gamma_per_rad": GAMMA_PER_RAD,
+            "scaling": "delta = 1.5 per decimetre in the paper = 15 per metre here; gamma = 1.1 per rad unchanged; "
+                       "gamma/delta ratios are quoted in the paper's units, ratio_paper = gamma / (delta_SI / 10)",
+        },
+        "paper": PAPER_REPORTED,
+    }
+    # Fig. 1: approximation error.
+    approx = {}
+    for r in (0.05, 0.2):
+        approx[str(r)] = approximation_error(r, n_points=n_points, n_samples=n_samples)
+    data["approximation_error"] = approx
+    # Fig. 3: the paper's 12 iterations (direct Clarabel), and the same on ECOS through CVXPY.
+    problem = paper_problem()
+    settings = paper_settings()
+    planner = Planner(settings)
+    walls = []
+    res = None
+    for _ in range(timing_repeats):
+        t0 = time.perf_counter()
+        res = planner.plan(problem)
+        walls.append(time.perf_counter() - t0)
+    data["status"] = res.status.value
+    data["feasible"] = res.feasible
+    data["iterations"] = _history_rows(res)
+    data["first_feasible_iteration"] = res.first_feasible_iteration()
+    data["initial_infeasibility"] = res.initial_infeasibility
+    data["initial_objective"] = res.initial_objective
+    data["trajectory_rad"] = res.full_trajectory().tolist()
+    data["timing"] = {
+        "backend": "direct Clarabel SOCP",
+        "median_total_s": float(np.median(walls)),
+        "median_solve_s_per_iteration": float(np.median([h.solve_s for h in res.history])),
+        "median_convexify_s_per_iteration": float(np.median([h.convexify_s for h in res.history])),
+    }
+    ecos = Planner(paper_settings(interface="cvxpy", solver="ecos"))
+    t0 = time.perf_counter()
+    res_ecos = ecos.plan(problem)
+    data["ecos_cvxpy"] = {
+        "first_build_and_solve_s": time.perf_counter() - t0,
+        "first_feasible_iteration": res_ecos.first_feasible_iteration(),
+        "max_trajectory_difference_rad": float(np.abs(res_ecos.trajectory_rad - res.trajectory_rad).max()),
+        "median_solve_s_per_iteration": float(np.median([h.solve_s for h in res_ecos.history])),
+        "final_true_objective": res_ecos.true_objective,
+    }
+    terms = build_terms(problem)
+    size = problem_size(subproblem_shape(problem, settings, terms))
+    size["rows_with_slack"] = terms.n_rows
+    data["problem_size"] = size
+    # Converged run (convergence test on) for the status.
+    conv = Planner(paper_settings(stop_on_convergence=True, max_iterations=50)).plan(problem)
+    data["converged_run"] = {"status": conv.status.value, "iterations": conv.n_iterations,
+                             "true_objective": conv.true_objective, "feasible": conv.feasible}
+    # The obstacle as a box with faces picked per iteration (no hand-made corridor).
+    obst = Planner(paper_settings(stop_on_convergence=True, max_iterations=50)).plan(paper_obstacle_problem())
+    data["obstacle_box_variant"] = {"status": obst.status.value, "iterations": obst.n_iterations,
+                                    "position_violation_m": obst.position_violation_m,
+                                    "feasible": obst.feasible}
+    # The gamma/delta sweep.
+    if sweep_ratios is None:
+        sweep_ratios = np.round(np.arange(0.2, 3.01, 0.1), 3)
+    sweep = stall_sweep(sweep_ratios, iterations=sweep_iterations)
+    if sweep["stall_ratio"] is not None:
+        # Refine between the last ratio that avoided and the first that stalled.
+        ok = [r["ratio_paper_units"] for r in sweep["rows"] if r["avoided"] and r["ratio_paper_units"] < sweep["stall_ratio"]]
+        lo = max(ok) if ok else sweep["stall_ratio"]
+        fine = stall_sweep(np.round(np.arange(lo + 0.01, sweep["stall_ratio"], 0.01), 3), iterations=sweep_iterations)
+        sweep["rows"] = sorted(sweep["rows"] + fine["rows"], key=lambda r: r["ratio_paper_units"])
+        first_fail = [r["ratio_paper_units"] for r in sweep["rows"] if not r["avoided"]]
+        sweep["stall_ratio"] = min(first_fail)
+    data["stall_sweep"] = sweep
+    data["stall_ratio"] = sweep["stall_ratio"]
+    data["stall_ratio_si"] = None if sweep["stall_ratio"] is None else sweep["stall_ratio"] / 10.0
+    return data
+
+
+def _arm_points(theta: np.ndarray) -> np.ndarray:
+    """Shoulder, elbow, wrist, hand (K, 4, 3) for configurations (K, 4)."""
+    _, origin = joint_frames(theta)
+    return np.stack([origin[:, 0], point_position(theta, ELBOW), point_position(theta, WRIST),
+                     point_position(theta, HAND)], axis=1)
+
+
+def write_figures(data: dict, out: Path) -> dict:
+    """Figures 1, 3, 4 and the sweep as PNG files in ``out``; returns their file names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = {}
+    # Fig. 1
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, key in zip(axes, ("0.05", "0.2")):
+        a = data["approximation_error"][key]
+        bins = np.linspace(0, max(a["errors_convex_m"].max(), a["errors_concave_m"].max()) * 1000, 60)
+        ax.hist(a["errors_convex_m"] * 1000, bins=bins, alpha=0.6, label=f"convex, mean {a['mean_convex_m']*1000:.2f} mm")
+        ax.hist(a["errors_concave_m"] * 1000, bins=bins, alpha=0.6, label=f"concave, mean {a['mean_concave_m']*1000:.2f} mm")
+        p = data["paper"]["approximation_error"][key]
+        ax.set_title(f"r = {key} rad (paper: means {p['mean_convex_m']*100:.1f} / {p['mean_concave_m']*100:.1f} cm, max {p['max_m']*100:.0f} cm)")
+        ax.set_xlabel("|model - true| averaged over x, y, z (mm)")
+        ax.set_ylabel("count")
+        ax.legend()
+    fig.tight_layout()
+    files["fig1"] = "fig1_approximation_error.png"
+    fig.savefig(out / files["fig1"], dpi=120)
+    plt.close(fig)
+    # Fig. 3
+    it = data["iterations"]
+    k = [r["iteration"] for r in it]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    axes[0].plot([0] + k, [data["initial_infeasibility"]] + [r["true_infeasibility"] for r in it], "o-")
+    axes[0].set_title("true infeasibility (sum of violations, m)")
+    axes[1].plot([0] + k, [data["initial_objective"]] + [r["true_objective"] for r in it], "o-")
+    axes[1].set_title("true objective (delta * violation + gamma * l1)")
+    for ax in axes:
+        ax.set_xlabel("iteration")
+        ax.axvline(data["paper"]["first_feasible_iteration"], color="grey", ls=":", label="paper: feasible from 8")
+        ax.legend()
+    fig.tight_layout()
+    files["fig3"] = "fig3_iterations.png"
+    fig.savefig(out / files["fig3"], dpi=120)
+    plt.close(fig)
+    # Fig. 4: time lapse in 3D and the hand path in the y-z plane.
+    theta = np.asarray(data["trajectory_rad"])
+    pts = _arm_points(theta)
+    fig = plt.figure(figsize=(11, 4.5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    cmap = plt.get_cmap("viridis")
+    for i, p in enumerate(pts):
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], "-o", color=cmap(i / (len(pts) - 1)), ms=2, lw=1.2)
+    c = np.array(PAPER_OBSTACLE.center_m)
+    r = PAPER_OBSTACLE.inflated_radius_m
+    ang = np.linspace(0, 2 * np.pi, 40)
+    for x in np.linspace(0.0, 0.25, 6):
+        ax.plot(np.full_like(ang, x), c[1] + r * np.cos(ang), c[2] + r * np.sin(ang), color="red", lw=0.6, alpha=0.6)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_title("arm at each knot (shoulder-elbow-wrist-hand), obstacle in red")
+    ax2 = fig.add_subplot(1, 2, 2)
+    ax2.plot(pts[:, 3, 1], pts[:, 3, 2], "o-", label="hand, planned")
+    lin = _arm_points(np.vstack([theta[0], np.asarray(paper_problem().reference_rad)]))
+    ax2.plot(lin[:, 3, 1], lin[:, 3, 2], "x--", color="grey", label="hand, straight line in joint space")
+    ax2.add_patch(plt.Circle((c[1], c[2]), r, color="red", alpha=0.25, label="inflated obstacle"))
+    ax2.set_aspect("equal")
+    ax2.set_xlabel("y (m)")
+    ax2.set_ylabel("z (m)")
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    files["fig4"] = "fig4_timelapse.png"
+    fig.savefig(out / files["fig4"], dpi=120)
+    plt.close(fig)
+    # Sweep
+    rows = data["stall_sweep"]["rows"]
+    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    ax.semilogy([q["ratio_paper_units"] for q in rows], [max(q["final_infeasibility_m"], 1e-9) for q in rows], "o-", ms=3)
+    ax.axvline(1.8, color="grey", ls=":", label="paper: 1.8")
+    ax.set_xlabel("gamma / delta (paper units, delta per dm)")
+    ax.set_ylabel(f"violation after {data['stall_sweep']['iterations']} iterations (m)")
+    ax.legend()
+    fig.tight_layout()
+    files["sweep"] = "stall_sweep.png"
+    fig.savefig(out / files["sweep"], dpi=120)
+    plt.close(fig)
+    return files
+
+
+def summary_markdown(data: dict, files: dict) -> str:
+    """A Markdown table of our figures beside the paper's."""
+    p = data["paper"]
+    a05, a2 = data["approximation_error"]["0.05"], data["approximation_error"]["0.2"]
+    size = data["problem_size"]
+    t = data["timing"]
+    mm = lambda v: f"{v * 1000:.2f} mm"  # noqa: E731
+    lines = [
+        "# Paper reproduction: SCP for the Nao right arm",
+        "",
+        f"Units: SI. {data['units']['scaling']}.",
+        "",
+        "| quantity | paper | here |",
+        "|---|---|---|",
+        f"| mean error, convex model, r = 0.05 rad | 3.8 cm | {mm(a05['mean_convex_m'])} |",
+        f"| mean error, concave model, r = 0.05 rad | 3.88 cm | {mm(a05['mean_concave_m'])} |",
+        f"| max error, r = 0.05 rad | 11 cm | {mm(a05['max_m'])} |",
+        f"| mean error, convex / concave, r = 0.2 rad | about 15 cm | {mm(a2['mean_convex_m'])} / {mm(a2['mean_concave_m'])} |",
+        f"| max error, r = 0.2 rad | about 45 cm | {mm(a2['max_m'])} |",
+        f"| first feasible iteration (of 12) | 8 | {data['first_feasible_iteration']} |",
+        f"| stall ratio gamma/delta (paper units) | 1.8 | {data['stall_ratio']} (SI: {data['stall_ratio_si']}) |",
+        f"| variables per subproblem | 165 | {size['variables']} |",
+        f"| linear inequalities | 285 | {size['linear_inequalities']} (+ {size['equalities']} equalities) |",
+        f"| second-order cones | 120 | {size['soc_constraints']} (dimension {size['soc_dimension']}) |",
+        f"| solve per iteration | 0.4 s | {t['median_solve_s_per_iteration'] * 1000:.2f} ms |",
+        f"| re-approximation per iteration | 1.66 s | {t['median_convexify_s_per_iteration'] * 1000:.3f} ms |",
+        f"| whole problem (12 iterations) | 25 s | {t['median_total_s'] * 1000:.1f} ms |",
+        "",
+        "## Why the approximation errors differ",
+        "",
+        "The prototype compared the expansion at each sample with the true position at the expansion point, "
+        "not at the sample, and used the concave part for every coordinate; its figure measures how far the "
+        "hand moves within the trust region, not the model's error. Measured that way here: mean "
+        f"{mm(a05['prototype_measure_mean_m'])}, max {mm(a05['prototype_measure_max_m'])} at r = 0.05 rad. "
+        f"The real mean error of the convex and concave models is {mm(a05['mean_convex_m'])} and {mm(a05['mean_concave_m'])} at r = 0.05 rad. The convex model "
+        f"lies above the true coordinate in {a05['convex_over_fraction'] * 100:.1f} % of samples and the concave one "
+        f"below it in {a05['concave_under_fraction'] * 100:.1f} % (r = 0.05 rad); the rest are within the third-order "
+        "Taylor remainder.",
+        "",
+        "## Iterations (Fig. 3)",
+        "",
+        "| iteration | true infeasibility (m) | true objective | solve (ms) | convexify (ms) |",
+        "|---|---|---|---|---|",
+    ]
+    for r in data["iterations"]:
+        lines.append(f"| {r['iteration']} | {r['true_infeasibility']:.5f} | {r['true_objective']:.4f} | "
+                     f"{r['solve_s'] * 1000:.2f} | {r['convexify_s'] * 1000:.3f} |")
+    e = data["ecos_cvxpy"]
+    ob = data["obstacle_box_variant"]
+    cr = data["converged_run"]
+    lines += [
+        "",
+        f"Status after the paper's fixed 12 iterations: `{data['status']}` (feasible: {data['feasible']}). "
+        f"With the convergence test on: `{cr['status']}` after {cr['iterations']} iterations. "
+        f"On ECOS through CVXPY (the paper's solver): first feasible iteration {e['first_feasible_iteration']}, "
+        f"largest difference from the direct Clarabel trajectory {e['max_trajectory_difference_rad']:.2e} rad, "
+        f"{e['median_solve_s_per_iteration'] * 1000:.2f} ms per solve.",
+        "",
+        "The obstacle as a box (infinite along x), with the face picked per knot and iteration instead of the "
+        f"hand-made corridor: `{ob['status']}`, residual violation {ob['position_violation_m']:.4f} m. Face "
+        "selection is local: knots choose the nearest exit, which here is towards +y where the right arm cannot "
+        "follow (RShoulderRoll's upper limit); the hand-made corridor routes the hand round -y.",
+        "",
+        "Problem size counts our direct Clarabel form: variables are theta (nT), one slack per bounded row and "
+        "the l1 epigraph (nT); linear inequalities are the trust-region/limit box, the slacks' signs and the "
+        "epigraph; each bounded row is one 6-dimensional second-order cone. The paper counted a slack per "
+        "coordinate and knot (3T) and two cones per bound.",
+        "",
+        f"![Fig. 1]({files['fig1']})",
+        f"![Fig. 3]({files['fig3']})",
+        f"![Fig. 4]({files['fig4']})",
+        f"![sweep]({files['sweep']})",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items() if not (isinstance(v, np.ndarray) and v.size > 64)}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    return obj
+
+
+def reproduce_paper(out_dir, **kwargs) -> dict:
+    """Run everything, write ``paper_reproduction.json``, the figures and ``paper_reproduction.md``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    data = reproduction_data(**kwargs)
+    files = write_figures(data, out)
+    data["figures"] = files
+    clean = _jsonable(data)
+    (out / "paper_reproduction.json").write_text(json.dumps(clean, indent=2))
+    (out / "paper_reproduction.md").write_text(summary_markdown(data, files))
+    return clean
