@@ -117,6 +117,7 @@ def subproblem_shape(problem: PlanningProblem, settings: PlannerSettings, terms:
         use_l1=w.l1_reference > 0,
         velocity_weight=float(w.velocity),
         second_order=settings.model == "second_order",
+        proximal_weight=float(settings.proximal_weight),
     )
 
 

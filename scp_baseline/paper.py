@@ -193,7 +193,9 @@ def stall_sweep(ratios_paper_units: np.ndarray, iterations: int = 30,
         res = planner.plan(paper_problem(gamma_per_rad=gamma))
         avoided = res.position_violation_m <= feasibility_tol_m
         rows.append({"ratio_paper_units": float(ratio), "ratio_si": gamma / DELTA_PER_M, "gamma_per_rad": gamma,
+                     "initial_infeasibility_m": res.initial_infeasibility,
                      "final_infeasibility_m": res.position_violation_m, "avoided": bool(avoided),
+                     "slacks_never_move": bool(res.position_violation_m >= 0.99 * res.initial_infeasibility),
                      "status": res.status.value})
         if not avoided and stall is None:
             stall = float(ratio)

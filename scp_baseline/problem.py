@@ -286,6 +286,9 @@ class PlannerSettings:
     step accepted) or ``"adaptive"`` (TrajOpt: accept by the ratio of true to predicted merit
     improvement, grow or shrink). With ``stop_on_convergence`` the loop ends when the predicted
     improvement or the step is below tolerance, else it runs ``max_iterations``.
+    ``proximal_weight`` (per rad^2) adds w * |theta - theta_bar|^2 to each subproblem (not to the
+    merit): a soft trust region that makes the linearised subproblem a strictly convex QP, on
+    which OSQP converges far faster than on the bare LP.
     """
 
     model: str = "second_order"
@@ -307,6 +310,7 @@ class PlannerSettings:
     step_tol_rad: float = 1e-6
     feasibility_tol_m: float = 1e-5
     limit_tol_rad: float = 1e-6
+    proximal_weight: float = 0.0
     solver_tol: float = 1e-7
     solver_max_iter: int = 4000
     verbose: bool = False
@@ -341,7 +345,7 @@ class PlannerSettings:
         if not self.trust_expand >= 1:
             raise ValueError(f"trust_expand={self.trust_expand} is below 1")
         for name in ("improvement_abs_tol", "improvement_rel_tol", "step_tol_rad", "feasibility_tol_m",
-                     "limit_tol_rad", "accept_ratio", "expand_ratio"):
+                     "limit_tol_rad", "accept_ratio", "expand_ratio", "proximal_weight"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name}={v} is negative or not finite")

@@ -138,9 +138,12 @@ def reproduction_data(n_points: int = 200, n_samples: int = 200, sweep_iteration
         ok = [r["ratio_paper_units"] for r in sweep["rows"] if r["avoided"] and r["ratio_paper_units"] < sweep["stall_ratio"]]
         lo = max(ok) if ok else sweep["stall_ratio"]
         fine = stall_sweep(np.round(np.arange(lo + 0.01, sweep["stall_ratio"], 0.01), 3), iterations=sweep_iterations)
-        sweep["rows"] = sorted(sweep["rows"] + fine["rows"], key=lambda r: r["ratio_paper_units"])
+        merged = {r["ratio_paper_units"]: r for r in sweep["rows"] + fine["rows"]}
+        sweep["rows"] = [merged[k] for k in sorted(merged)]
         first_fail = [r["ratio_paper_units"] for r in sweep["rows"] if not r["avoided"]]
         sweep["stall_ratio"] = min(first_fail)
+    never = [r["ratio_paper_units"] for r in sweep["rows"] if r["slacks_never_move"]]
+    sweep["full_stall_ratio"] = min(never) if never else None
     data["stall_sweep"] = sweep
     data["stall_ratio"] = sweep["stall_ratio"]
     data["stall_ratio_si"] = None if sweep["stall_ratio"] is None else sweep["stall_ratio"] / 10.0
@@ -259,7 +262,8 @@ def summary_markdown(data: dict, files: dict) -> str:
         f"| mean error, convex / concave, r = 0.2 rad | about 15 cm | {mm(a2['mean_convex_m'])} / {mm(a2['mean_concave_m'])} |",
         f"| max error, r = 0.2 rad | about 45 cm | {mm(a2['max_m'])} |",
         f"| first feasible iteration (of 12) | 8 | {data['first_feasible_iteration']} |",
-        f"| stall ratio gamma/delta (paper units) | 1.8 | {data['stall_ratio']} (SI: {data['stall_ratio_si']}) |",
+        f"| stall ratio gamma/delta (paper units): smallest with residual violation | 1.8 | {data['stall_ratio']} (SI: {data['stall_ratio_si']}) |",
+        f"| ... smallest at which the slacks never move | | {data['stall_sweep']['full_stall_ratio']} |",
         f"| variables per subproblem | 165 | {size['variables']} |",
         f"| linear inequalities | 285 | {size['linear_inequalities']} (+ {size['equalities']} equalities) |",
         f"| second-order cones | 120 | {size['soc_constraints']} (dimension {size['soc_dimension']}) |",
@@ -276,7 +280,9 @@ def summary_markdown(data: dict, files: dict) -> str:
         f"The real mean error of the convex and concave models is {mm(a05['mean_convex_m'])} and {mm(a05['mean_concave_m'])} at r = 0.05 rad. The convex model "
         f"lies above the true coordinate in {a05['convex_over_fraction'] * 100:.1f} % of samples and the concave one "
         f"below it in {a05['concave_under_fraction'] * 100:.1f} % (r = 0.05 rad); the rest are within the third-order "
-        "Taylor remainder.",
+        "Taylor remainder. The prototype's measure, in metres, has means "
+        f"{a05['prototype_measure_mean_m'] * 100:.2f} cm (r = 0.05) and {a2['prototype_measure_mean_m'] * 100:.2f} cm "
+        "(r = 0.2): a tenth of the paper's 3.8 cm and 15 cm, as if the prototype's decimetre values were read as metres.",
         "",
         "## Iterations (Fig. 3)",
         "",

@@ -50,6 +50,7 @@ class SubproblemShape:
     use_l1: bool
     velocity_weight: float
     second_order: bool
+    proximal_weight: float = 0.0
 
     @property
     def n_rows(self) -> int:
@@ -87,12 +88,16 @@ class SubproblemSolution:
     solver_iterations: int = -1
 
 
-def _velocity_hessian(T: int, n: int, weight: float) -> sp.csc_matrix:
-    """Upper triangle of P with 0.5 theta^T P theta = weight * sum_t |theta_t - theta_{t-1}|^2 (theta_0 apart)."""
+def _objective_hessian(shape: SubproblemShape, n_var: int) -> sp.csc_matrix:
+    """Upper triangle of P: 0.5 theta^T P theta = w_vel sum_t |theta_t - theta_{t-1}|^2 + w_prox |theta|^2 (+ linear)."""
+    T, n = shape.n_knots, shape.n_joints
     diag = np.full(T, 2.0)
     diag[-1] = 1.0
     D = sp.diags([diag, -np.ones(T - 1)], [0, 1], shape=(T, T))
-    return sp.triu(2.0 * weight * sp.kron(D, sp.identity(n))).tocsc()
+    P = 2.0 * shape.velocity_weight * sp.kron(D, sp.identity(n)) + 2.0 * shape.proximal_weight * sp.identity(T * n)
+    P = sp.triu(sp.csc_matrix(P)).tocoo()
+    keep = P.data != 0
+    return sp.csc_matrix((P.data[keep], (P.row[keep], P.col[keep])), shape=(n_var, n_var))
 
 
 class _Layout:
@@ -111,6 +116,8 @@ def _linear_q(shape: SubproblemShape, lay: _Layout, data: SubproblemData) -> np.
     q = np.zeros(lay.n_var)
     if shape.velocity_weight > 0:
         q[lay.theta[0]] = -2.0 * shape.velocity_weight * data.theta_init
+    if shape.proximal_weight > 0:
+        q[lay.theta.ravel()] -= 2.0 * shape.proximal_weight * data.theta_bar.ravel()
     q[lay.slack] = data.slack_weight
     if shape.use_l1:
         q[lay.epi.ravel()] = data.l1_weight
@@ -249,12 +256,7 @@ class ClarabelSolver:
         self._coo_vals = np.concatenate(coo.vals)
         self.b = np.zeros(coo.n)
         self.cones = cones
-        self.P = _velocity_hessian(T, n, shape.velocity_weight) if shape.velocity_weight > 0 else None
-        if self.P is not None:
-            self.P.resize((lay.n_var, lay.n_var))
-        else:
-            self.P = sp.csc_matrix((lay.n_var, lay.n_var))
-        self.P = self.P.tocsc()
+        self.P = _objective_hessian(shape, lay.n_var)
         self.settings = clarabel.DefaultSettings()
         self.settings.verbose = False
         self.settings.presolve_enable = False
@@ -365,9 +367,7 @@ class OsqpSolver:
         self._coo_vals = np.concatenate(coo.vals)
         self.l = np.full(coo.n, -np.inf)
         self.u = np.full(coo.n, np.inf)
-        P = _velocity_hessian(T, n, shape.velocity_weight) if shape.velocity_weight > 0 else sp.csc_matrix((T * n, T * n))
-        P.resize((lay.n_var, lay.n_var))
-        self.P = sp.triu(P).tocsc()
+        self.P = _objective_hessian(shape, lay.n_var)
         self.tol = tol
         self.max_iter = max_iter
         self._solver = None
@@ -414,7 +414,7 @@ class OsqpSolver:
                                max_iter=self.max_iter, warm_starting=True, adaptive_rho=True)
         else:
             self._solver.update(q=q, l=self.l, u=self.u, Ax=a_data)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         dt = time.perf_counter() - t0
         raw = res.info.status
         val = int(res.info.status_val)
@@ -497,6 +497,8 @@ class CvxpySolver:
             cost = cost + P("l1_weight", (), nonneg=True) * cp.sum(e)
         if sh.velocity_weight > 0:
             cost = cost + sh.velocity_weight * cp.sum_squares(diff)
+        if sh.proximal_weight > 0:
+            cost = cost + sh.proximal_weight * cp.sum_squares(theta - P("theta_bar", (T, n)))
         # Row r: sum_j G[r, j] theta[t_r, j] + k_r (+ |L_r theta_{t_r} - m_r|^2) <= s_r.
         if R:
             row_theta = theta[knots, :]
@@ -526,6 +528,8 @@ class CvxpySolver:
             v["k"] = data.row_value - np.einsum("rj,rj->r", data.row_grad, tb)
         if sh.fixed_final:
             v["theta_final"] = data.theta_final
+        if sh.proximal_weight > 0:
+            v["theta_bar"] = data.theta_bar
         if sh.has_step_limit:
             v["max_step"] = np.tile(data.max_step, (T, 1))
         if sh.use_l1:

@@ -1,0 +1,94 @@
+"""The planner's kinematics and convex models against the true kinematics."""
+
+import numpy as np
+import pytest
+
+from nao_reach_env.kinematics import ARM_POINTS, point_derivatives, point_position
+from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
+from scp_baseline.fastkin import arm_point_derivatives, arm_point_positions, split_hessian
+from scp_baseline.paper import approximation_error, paper_problem
+from scp_baseline.terms import build_terms
+
+RNG = np.random.default_rng(1)
+POINTS = ("elbow", "hand", "wrist")
+# Third derivatives of a point's coordinate are bounded by its distance from the joint axes
+# (under 0.25 m), so the Taylor remainder at |phi|_inf <= r is at most 0.25 (4 r)^3 / 6.
+
+
+def remainder_bound(r: float) -> float:
+    return 0.25 * (4 * r) ** 3 / 6
+
+
+def test_fast_kinematics_match_reference():
+    theta = RNG.uniform(LOWER_RAD, UPPER_RAD, size=(15, 4))
+    pos, jac, hess = arm_point_derivatives(theta, POINTS)
+    only = arm_point_positions(theta, POINTS)
+    for i, name in enumerate(POINTS):
+        p, j, h = point_derivatives(theta, ARM_POINTS[name])
+        np.testing.assert_allclose(pos[i], p, atol=1e-14)
+        np.testing.assert_allclose(only[i], p, atol=1e-14)
+        np.testing.assert_allclose(jac[i], j, atol=1e-14)
+        np.testing.assert_allclose(hess[i], h, atol=1e-14)
+
+
+def test_split_hessian_reassembles_and_is_semidefinite():
+    _, _, hess = point_derivatives(RNG.uniform(LOWER_RAD, UPPER_RAD, size=(30, 4)))
+    lp, ln = split_hessian(hess)
+    both = 2 * np.swapaxes(lp, -1, -2) @ lp - 2 * np.swapaxes(ln, -1, -2) @ ln
+    np.testing.assert_allclose(both, hess, atol=1e-12)
+    # The two parts live on orthogonal eigenvectors: Lp Ln^T = 0.
+    np.testing.assert_allclose(lp @ np.swapaxes(ln, -1, -2), 0, atol=1e-12)
+
+
+@pytest.mark.parametrize("r", [0.05, 0.075, 0.2])
+def test_convex_model_over_and_concave_model_under_estimates(r):
+    theta0 = RNG.uniform(LOWER_RAD + r, UPPER_RAD - r, size=(100, 4))
+    phi = RNG.uniform(-r, r, size=(100, 50, 4))
+    pos, jac, hess = point_derivatives(theta0)
+    lp, ln = split_hessian(hess)
+    lin = pos[:, None] + np.einsum("pcj,psj->psc", jac, phi)
+    k_cvx = lin + (np.einsum("pcij,psj->psci", lp, phi) ** 2).sum(-1)
+    k_ccv = lin - (np.einsum("pcij,psj->psci", ln, phi) ** 2).sum(-1)
+    true = point_position(theta0[:, None] + phi)
+    bound = remainder_bound(r)
+    assert (k_cvx - true).min() >= -bound
+    assert (k_ccv - true).max() <= bound
+    assert (k_cvx >= k_ccv - 1e-15).all()
+    # Most samples are strictly on the right side.
+    assert (k_cvx >= true).mean() > 0.6 and (k_ccv <= true).mean() > 0.6
+
+
+def test_taylor_error_is_third_order():
+    theta0 = RNG.uniform(LOWER_RAD + 0.1, UPPER_RAD - 0.1, size=(50, 4))
+    direction = RNG.uniform(-1, 1, size=(50, 4))
+    pos, jac, hess = point_derivatives(theta0)
+    errs = []
+    for r in (0.04, 0.02):
+        phi = r * direction
+        taylor = pos + np.einsum("pcj,pj->pc", jac, phi) + 0.5 * np.einsum("pi,pcij,pj->pc", phi, hess, phi)
+        errs.append(np.abs(taylor - point_position(theta0 + phi)).max())
+    assert 6.0 < errs[0] / errs[1] < 10.0
+
+
+def test_row_models_bound_the_true_rows_within_the_trust_region():
+    problem = paper_problem()
+    terms = build_terms(problem)
+    r = 0.075
+    theta = problem.initial_guess()
+    model = terms.model(theta)
+    lp, _ = split_hessian(model.hess)
+    for _ in range(20):
+        new = theta + RNG.uniform(-r, r, size=theta.shape)
+        d = new[terms.knots] - theta[terms.knots]
+        g_model = model.value + np.einsum("rj,rj->r", model.grad, d) + (np.einsum("rij,rj->ri", lp, d) ** 2).sum(1)
+        assert (g_model - terms.values(new)).min() >= -remainder_bound(r)
+
+
+def test_approximation_study_measures_the_real_error():
+    a = approximation_error(0.05, n_points=40, n_samples=40)
+    assert a["mean_convex_m"] < 1e-3 and a["mean_concave_m"] < 1e-3
+    assert a["max_m"] < remainder_bound(0.05) * 10
+    # The prototype's measure (expansion against K at the expansion point) is far larger.
+    assert a["prototype_measure_mean_m"] > 10 * a["mean_convex_m"]
+    big = approximation_error(0.2, n_points=40, n_samples=40)
+    assert big["mean_convex_m"] > a["mean_convex_m"] * 5

@@ -1,0 +1,181 @@
+"""The SCP planner: the paper's problem, statuses, histories, limits, reuse."""
+
+import numpy as np
+import pytest
+
+from nao_reach_env.kinematics import hand_position
+from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
+from scp_baseline import (
+    Clearance,
+    ObjectiveWeights,
+    ObstacleBox,
+    Planner,
+    PlannerSettings,
+    PlanningProblem,
+    PlanStatus,
+    plan,
+)
+from scp_baseline.paper import (
+    PAPER_THETA_FINAL_RAD,
+    PAPER_THETA_INIT_RAD,
+    paper_obstacle_problem,
+    paper_problem,
+    paper_settings,
+)
+
+
+@pytest.fixture(scope="module")
+def paper_run():
+    return Planner(paper_settings()).plan(paper_problem())
+
+
+def test_paper_problem_is_feasible_from_iteration_8(paper_run):
+    res = paper_run
+    assert res.status == PlanStatus.ITERATION_LIMIT
+    assert res.n_iterations == 12
+    assert res.feasible and res.success
+    assert res.first_feasible_iteration() == 8
+    infeas = [h.true_infeasibility for h in res.history]
+    assert infeas[6] > 1e-3 and max(infeas[7:]) <= 1e-5
+    # The paper: the true infeasibility falls monotonically; after iteration 8 the objective falls.
+    assert all(b <= a + 1e-9 for a, b in zip(infeas, infeas[1:]))
+    obj = [h.true_objective for h in res.history]
+    assert all(b <= a + 1e-9 for a, b in zip(obj[7:], obj[8:]))
+    for h in res.history:
+        assert h.solver_status == "Solved" and h.trust_radius_rad == 0.075
+        assert h.solve_s > 0 and h.convexify_s > 0
+        assert h.model_objective <= res.history[0].true_objective + 1.0
+
+
+def test_paper_trajectory_respects_limits_and_boundary(paper_run):
+    traj = paper_run.full_trajectory()
+    np.testing.assert_array_equal(traj[0], PAPER_THETA_INIT_RAD)
+    np.testing.assert_allclose(traj[-1], PAPER_THETA_FINAL_RAD, atol=1e-12)
+    assert (traj >= LOWER_RAD).all() and (traj <= UPPER_RAD).all()
+    assert paper_run.limit_violation_rad == 0.0
+
+
+def test_paper_problem_converges_with_the_convergence_test():
+    res = plan(paper_problem(), paper_settings(stop_on_convergence=True, max_iterations=40))
+    assert res.status == PlanStatus.CONVERGED and res.success
+    assert 12 <= res.n_iterations < 40
+
+
+def test_adaptive_trust_region_reaches_the_same_optimum(paper_run):
+    fixed = plan(paper_problem(), paper_settings(stop_on_convergence=True, max_iterations=40))
+    res = plan(paper_problem(), PlannerSettings(trust_region="adaptive", max_iterations=40))
+    assert res.status == PlanStatus.CONVERGED and res.feasible
+    assert res.true_objective == pytest.approx(fixed.true_objective, rel=1e-3)
+    radii = [h.trust_radius_rad for h in res.history]
+    assert max(radii) > 0.075  # it grew on good steps
+    assert res.n_iterations < fixed.n_iterations
+
+
+def test_adaptive_trust_region_rejects_and_shrinks():
+    # A huge first radius makes the linearised model poor far from the iterate: some step is rejected.
+    target = hand_position(np.array([-1.0, -1.0, 1.5, 1.4]))
+    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, target_m=target, n_knots=10,
+                              weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
+    settings = PlannerSettings(trust_region="adaptive", model="first_order", trust_radius_rad=2.0,
+                               max_trust_radius_rad=3.0, max_iterations=40)
+    res = plan(problem, settings)
+    idx = [i for i, h in enumerate(res.history) if not h.accepted]
+    assert idx
+    i = idx[0]
+    assert res.history[i].actual_improvement < settings.accept_ratio * res.history[i].predicted_improvement
+    assert res.history[i + 1].trust_radius_rad == pytest.approx(0.5 * res.history[i].trust_radius_rad)
+    # A rejected step leaves the iterate (and its merit) unchanged.
+    assert res.history[i].true_objective == res.history[i - 1].true_objective
+
+
+def test_iteration_cap_status():
+    res = plan(paper_problem(), paper_settings(max_iterations=3))
+    assert res.status == PlanStatus.ITERATION_LIMIT
+    assert not res.feasible and not res.success
+    assert res.position_violation_m > 0.1
+
+
+def test_residual_infeasibility_is_told_apart():
+    # The paper's obstacle as a box with faces picked per knot: a local optimum inside it.
+    res = plan(paper_obstacle_problem(), PlannerSettings(max_iterations=40))
+    assert res.status == PlanStatus.CONVERGED_INFEASIBLE
+    assert not res.success and res.position_violation_m > 1e-3
+
+
+def test_obstacle_box_is_cleared_by_face_selection():
+    init = PAPER_THETA_INIT_RAD
+    final = np.array([0.4, -0.2, -0.5, 0.9])
+    mid = hand_position(0.5 * (init + final))
+    box = ObstacleBox(mid, np.array([0.02, 0.02, 0.02]))
+    problem = PlanningProblem(theta_init_rad=init, theta_final_rad=final, n_knots=15, obstacles=(box,),
+                              clearances=(Clearance("hand", 0.01), Clearance("wrist", 0.0)),
+                              weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
+    straight = plan(problem, PlannerSettings(max_iterations=1))
+    assert straight.initial_infeasibility > 0.01
+    res = plan(problem, PlannerSettings(max_iterations=40))
+    assert res.status == PlanStatus.CONVERGED and res.success
+    pts = hand_position(res.trajectory_rad)
+    outside = ((pts < box.lower_m - 0.01 + 1e-6) | (pts > box.upper_m + 0.01 - 1e-6)).any(axis=1)
+    assert outside.all()
+
+
+def test_terminal_workspace_target_with_step_limit():
+    target = hand_position(np.array([0.2, -0.4, 0.3, 1.0]))
+    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, target_m=target, target_tolerance_m=0.002,
+                              n_knots=20, max_step_rad=0.08,
+                              weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
+    for settings in (PlannerSettings(max_iterations=60),
+                     PlannerSettings(model="first_order", solver="clarabel", max_iterations=60),
+                     PlannerSettings(model="first_order", solver="osqp", max_iterations=60, solver_tol=1e-5)):
+        res = plan(problem, settings)
+        assert res.status == PlanStatus.CONVERGED and res.success, res.message
+        assert np.abs(hand_position(res.trajectory_rad[-1]) - target).max() <= 0.002 + 1e-5
+        steps = np.abs(np.diff(res.full_trajectory(), axis=0))
+        assert steps.max() <= 0.08 + 1e-6
+
+
+def test_infeasible_subproblem_is_a_status_with_certificate():
+    # 2 rad of shoulder pitch in 5 steps of at most 0.1 rad cannot be done.
+    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, theta_final_rad=PAPER_THETA_FINAL_RAD,
+                              n_knots=5, max_step_rad=0.1)
+    for settings in (PlannerSettings(), PlannerSettings(model="first_order", solver="osqp"),
+                     PlannerSettings(interface="cvxpy", solver="ecos")):
+        res = plan(problem, settings)
+        assert res.status == PlanStatus.SUBPROBLEM_INFEASIBLE, settings
+        assert res.certificate is not None and np.isfinite(res.certificate).all()
+        assert not res.success and not res.feasible
+
+
+def test_solver_failure_is_a_status():
+    res = plan(paper_problem(), paper_settings(solver_max_iter=1))
+    assert res.status == PlanStatus.NUMERICAL_FAILURE
+    assert not res.success
+
+
+def test_planner_reuses_solver_and_is_repeatable():
+    planner = Planner(paper_settings())
+    a = planner.plan(paper_problem())
+    b = planner.plan(paper_problem(gamma_per_rad=0.9))
+    c = planner.plan(paper_problem())
+    assert len(planner._solvers) == 1
+    np.testing.assert_allclose(a.trajectory_rad, c.trajectory_rad, atol=1e-6)
+    assert not np.allclose(a.trajectory_rad, b.trajectory_rad, atol=1e-4)
+
+
+def test_warm_start_from_a_previous_plan():
+    planner = Planner(PlannerSettings(max_iterations=40))
+    first = planner.plan(paper_problem())
+    again = planner.plan(paper_problem(), initial_guess=first.trajectory_rad)
+    assert again.status == PlanStatus.CONVERGED and again.n_iterations <= 2
+    assert again.true_objective == pytest.approx(first.true_objective, abs=1e-4)
+
+
+def test_velocity_objective_is_smoother_than_l1():
+    l1 = plan(paper_problem(), paper_settings(stop_on_convergence=True, max_iterations=40))
+    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, theta_final_rad=PAPER_THETA_FINAL_RAD,
+                              n_knots=15, corridors=paper_problem().corridors,
+                              weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=15.0))
+    smooth = plan(problem, PlannerSettings(max_iterations=60))
+    assert smooth.success
+    energy = lambda r: (np.diff(r.full_trajectory(), axis=0) ** 2).sum()  # noqa: E731
+    assert energy(smooth) < energy(l1)
