@@ -260,6 +260,9 @@ class ClarabelSolver:
         self.settings = clarabel.DefaultSettings()
         self.settings.verbose = False
         self.settings.presolve_enable = False
+        # Equilibration costs more than it saves on these small, well-scaled subproblems (13 -> 10
+        # interior-point iterations on the paper problem).
+        self.settings.equilibrate_enable = False
         self.settings.tol_gap_abs = tol
         self.settings.tol_gap_rel = tol
         self.settings.tol_feas = tol

@@ -1,0 +1,139 @@
+"""Wall-time benchmark of the planner on the paper's problem: medians of real runs.
+
+``planner_benchmark()`` returns the dict that ``scripts/benchmark.py`` stores under ``planner``.
+Times are measured with the process pinned to one CPU core (restored afterwards) and after one
+warm-up run per backend, so that solver structures are built once, as in use; the build time of
+each backend is reported apart.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from contextlib import contextmanager
+from typing import Callable
+
+import numpy as np
+
+from .fastkin import split_hessian
+from .optimizer import Planner
+from .paper import paper_problem, paper_settings
+from .terms import build_terms
+
+__all__ = ["planner_benchmark", "BACKENDS"]
+
+# name -> settings overrides on the paper's loop (12 iterations, fixed trust box).
+BACKENDS: dict[str, dict] = {
+    "clarabel_direct_socp": dict(),
+    "cvxpy_clarabel_socp": dict(interface="cvxpy", solver="clarabel"),
+    "cvxpy_ecos_socp": dict(interface="cvxpy", solver="ecos"),
+    "cvxpy_scs_socp": dict(interface="cvxpy", solver="scs"),
+    "clarabel_direct_qp": dict(model="first_order", solver="clarabel"),
+    "osqp_direct_qp": dict(model="first_order", solver="osqp", solver_tol=1e-3, proximal_weight=0.1),
+}
+DEFAULT_BACKEND = "clarabel_direct_socp"
+
+
+@contextmanager
+def _one_core():
+    """Pin this process to one CPU core for the duration, if the platform allows it."""
+    get = getattr(os, "sched_getaffinity", None)
+    if get is None:
+        yield None
+        return
+    before = get(0)
+    core = min(before)
+    try:
+        os.sched_setaffinity(0, {core})
+        yield core
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+def _median_ms(fn: Callable[[], object], repeats: int) -> tuple[float, list]:
+    times, outs = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        outs.append(fn())
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e3), outs
+
+
+def _run_backend(overrides: dict, n_knots: int, repeats: int) -> dict:
+    problem = paper_problem(n_knots=n_knots)
+    planner = Planner(paper_settings(**overrides))
+    t0 = time.perf_counter()
+    first = planner.plan(problem)
+    build_ms = (time.perf_counter() - t0) * 1e3
+    median, results = _median_ms(lambda: planner.plan(problem), repeats)
+    hist = [h for r in results for h in r.history]
+    last = results[-1]
+    return {
+        "median_ms": median,
+        "first_call_ms": build_ms,
+        "convexify_ms_per_iteration": float(np.median([h.convexify_s for h in hist]) * 1e3),
+        "solve_ms_per_iteration": float(np.median([h.solve_s for h in hist]) * 1e3),
+        "iterations": last.n_iterations,
+        "status": last.status.value,
+        "feasible": bool(last.feasible),
+        "first_feasible_iteration": last.first_feasible_iteration(),
+        "true_objective": float(last.true_objective),
+        "agrees_with_first_call": bool(np.allclose(first.trajectory_rad, last.trajectory_rad, atol=1e-6)),
+    }
+
+
+def _convexify_ms(n_knots: int, repeats: int) -> float:
+    """Median time to convexify every row of the paper problem at all knots (model + eigen-split)."""
+    problem = paper_problem(n_knots=n_knots)
+    terms = build_terms(problem)
+    theta = problem.initial_guess()
+
+    def once():
+        m = terms.model(theta)
+        return split_hessian(m.hess)
+
+    once()
+    return _median_ms(once, max(repeats, 200))[0]
+
+
+def planner_benchmark(repeats: int = 20) -> dict:
+    """Median wall times (ms) of the paper problem per backend, at T = 50, and a naive CVXPY loop.
+
+    Keys: ``paper`` {median_ms, convexify_ms_per_iteration, solve_ms_per_iteration, backends
+    {name: median_ms}, details}, ``T50`` {median_ms, backends}, ``naive_rebuild`` {median_ms},
+    ``convexify_15_knots_ms``, ``goals_ms`` and the conditions of the measurement.
+    """
+    if repeats < 1:
+        raise ValueError(f"repeats={repeats} is below 1")
+    with _one_core() as core:
+        paper = {name: _run_backend(kw, 15, repeats) for name, kw in BACKENDS.items()}
+        t50 = {name: _run_backend(BACKENDS[name], 50, repeats)
+               for name in ("clarabel_direct_socp", "clarabel_direct_qp", "osqp_direct_qp")}
+        naive = _run_backend(dict(interface="cvxpy_rebuild", solver="clarabel"), 15, max(1, min(repeats, 5)))
+        conv15 = _convexify_ms(15, repeats)
+    d = paper[DEFAULT_BACKEND]
+    return {
+        "paper": {
+            "backend": DEFAULT_BACKEND,
+            "median_ms": d["median_ms"],
+            "convexify_ms_per_iteration": d["convexify_ms_per_iteration"],
+            "solve_ms_per_iteration": d["solve_ms_per_iteration"],
+            "iterations": d["iterations"],
+            "first_feasible_iteration": d["first_feasible_iteration"],
+            "backends": {k: v["median_ms"] for k, v in paper.items()},
+            "details": paper,
+        },
+        "T50": {
+            "backend": DEFAULT_BACKEND,
+            "median_ms": t50[DEFAULT_BACKEND]["median_ms"],
+            "backends": {k: v["median_ms"] for k, v in t50.items()},
+            "details": t50,
+        },
+        "naive_rebuild": {"backend": "cvxpy_rebuild_clarabel_socp", "median_ms": naive["median_ms"],
+                          "details": naive},
+        "convexify_15_knots_ms": conv15,
+        "goals_ms": {"paper": 33.0, "T50": 33.0, "convexify_15_knots": 0.2},
+        "repeats": repeats,
+        "pinned_core": core,
+        "statistic": "median over repeats after one warm-up call",
+    }
