@@ -1,5 +1,28 @@
-"""NaoReach: the Nao humanoid's right arm reaching past box obstacles, as a Gymnasium environment."""
+"""NaoReach: the Nao humanoid's right arm reaching past box obstacles, as a Gymnasium environment.
+
+``import nao_reach_env`` registers ``NaoReachBox-v0``.
+"""
+
+from gymnasium.envs.registration import register, registry
 
 from . import kinematics, robot_spec
+from .env import NaoReachEnv
 
-__all__ = ["kinematics", "robot_spec"]
+__all__ = ["NaoReachEnv", "kinematics", "robot_spec"]
+
+if "NaoReachBox-v0" not in registry:
+    register(
+        id="NaoReachBox-v0",
+        entry_point="nao_reach_env.env:NaoReachEnv",
+        max_episode_steps=100,
+        kwargs={
+            "n_obstacles": 1,
+            "obstacle_half_extent_range_m": (0.02, 0.04),
+            "control_dt_s": 0.02,
+            "substeps": 2,
+            "speed_fraction": 1.0,
+            "success_threshold_m": 0.02,
+            "reward_type": "dense",
+            "terminate_on_collision": True,
+        },
+    )

@@ -1,0 +1,82 @@
+"""From a normalised action to the joint velocity command sent to PyBullet's motors.
+
+The arm's joints are velocity-controlled servos with the published torque limits. A command that
+asks a torque-limited joint to change speed instantly saturates its motor, and the reaction of
+one saturated joint on the others can then drive them past their speed limits. The command is
+therefore shaped before it reaches the motors:
+
+1. the action in [-1, 1] scales each joint's speed limit (times a safety fraction, and a 1 %
+   guard band for the constraint solver's tracking error);
+2. its change per control period is bounded by an acceleration limit;
+3. near a position limit it is bounded so the joint can brake (at ``brake_rad_s2``) and stop
+   ``limit_margin_rad`` inside the limit, and so it cannot reach that point within one period.
+
+This runs every control step, on four numbers, so it is written in plain Python floats: numpy's
+per-call overhead would dominate.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
+
+__all__ = ["ServoLimits", "shape_velocity_command", "SOLVER_GUARD_BAND"]
+
+SOLVER_GUARD_BAND = 0.99
+_LOWER = [float(v) for v in LOWER_RAD]
+_UPPER = [float(v) for v in UPPER_RAD]
+
+
+@dataclass(frozen=True)
+class ServoLimits:
+    """Limits of the joint velocity command."""
+
+    speed_fraction: float = 1.0
+    max_acceleration_rad_s2: float = 50.0
+    brake_rad_s2: float = 25.0
+    limit_margin_rad: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.speed_fraction <= 1.0:
+            raise ValueError(f"speed_fraction={self.speed_fraction} must be in (0, 1]")
+        for name in ("max_acceleration_rad_s2", "brake_rad_s2"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name}={value} must be positive and finite")
+        if not 0.0 <= self.limit_margin_rad < 0.1:
+            raise ValueError(f"limit_margin_rad={self.limit_margin_rad} must be in [0, 0.1)")
+
+    @property
+    def speed_limit_rad_s(self) -> tuple[float, ...]:
+        """The largest speed ever commanded, per joint (rad/s)."""
+        return tuple(float(self.speed_fraction * SOLVER_GUARD_BAND * v) for v in MAX_SPEED_RAD_S)
+
+
+@functools.lru_cache(maxsize=32)
+def _speed_limits(limits: ServoLimits) -> tuple[float, ...]:
+    return limits.speed_limit_rad_s
+
+
+def shape_velocity_command(action: Sequence[float], previous_rad_s: Sequence[float], q_rad: Sequence[float],
+                           dt_s: float, limits: ServoLimits) -> list[float]:
+    """The velocity command (rad/s, one per joint) for ``action`` in [-1, 1]^4, given the previous command and q."""
+    speed = _speed_limits(limits)
+    step = limits.max_acceleration_rad_s2 * dt_s
+    brake = 2.0 * limits.brake_rad_s2
+    margin = limits.limit_margin_rad
+    out = []
+    for a, v_prev, q, lo, hi, v_max in zip(action, previous_rad_s, q_rad, _LOWER, _UPPER, speed):
+        v = min(max(float(a), -1.0), 1.0) * float(v_max)
+        v = min(max(v, v_prev - step), v_prev + step)
+        room_up = max(hi - margin - q, 0.0)
+        room_down = max(q - lo - margin, 0.0)
+        v = min(v, math.sqrt(brake * room_up), room_up / dt_s)
+        v = max(v, -math.sqrt(brake * room_down), -room_down / dt_s)
+        out.append(v)
+    return out

@@ -1,0 +1,231 @@
+"""NaoReachBox: the Nao right arm brings its hand to a target past box obstacles (Gymnasium).
+
+Goal-conditioned observations in the convention of gymnasium-robotics and panda-gym, so SB3's
+HerReplayBuffer works unchanged. See the README for the spaces, the reward and the options.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .controller import ServoLimits, shape_velocity_command
+from .robot_spec import N_JOINTS
+from .scenarios import SamplerConfig, Scenario, sample_scenario, scenario_from_options
+from .simulation import ArmSimulation
+
+__all__ = ["NaoReachEnv"]
+
+_OBS_ARM = 2 * N_JOINTS + 3  # q, qd, hand position
+_OBS_PER_BOX = 6  # centre, half extents
+
+
+class NaoReachEnv(gym.Env):
+    """The Nao right arm reaching a target past axis-aligned boxes, in PyBullet.
+
+    Args:
+        render_mode: None, "rgb_array" (headless) or "human" (PyBullet GUI).
+        n_obstacles: boxes per scenario (the observation has a slot for each).
+        obstacle_half_extent_range_m: range of the sampled boxes' half extents.
+        clearance_m: the sampled start and goal keep the whole arm this far from every box.
+        control_dt_s: control period; ``substeps`` physics steps run inside it.
+        speed_fraction: joints never move faster than this fraction of their speed limit.
+        max_acceleration_rad_s2: largest change of the velocity command per second.
+        success_threshold_m: the episode succeeds when the hand is this close to the target.
+        reward_type: "dense" (minus the distance, minus costs) or "sparse" (0 at success, else -1).
+        collision_penalty: subtracted from the reward at a step with a collision.
+        action_cost: weight of the mean squared action in the dense reward.
+        terminate_on_collision: end the episode at a collision.
+        collision_margin_m: contacts closer than this count as collisions.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        n_obstacles: int = 1,
+        obstacle_half_extent_range_m: tuple[float, float] = (0.02, 0.04),
+        clearance_m: float = 0.02,
+        control_dt_s: float = 0.02,
+        substeps: int = 2,
+        speed_fraction: float = 1.0,
+        max_acceleration_rad_s2: float = 50.0,
+        success_threshold_m: float = 0.02,
+        reward_type: str = "dense",
+        collision_penalty: float = 20.0,
+        action_cost: float = 0.01,
+        terminate_on_collision: bool = True,
+        collision_margin_m: float = 0.005,
+        render_width: int = 480,
+        render_height: int = 360,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}")
+        if reward_type not in ("dense", "sparse"):
+            raise ValueError(f"reward_type={reward_type!r} is not 'dense' or 'sparse'")
+        for name, value in (("success_threshold_m", success_threshold_m), ("collision_margin_m", collision_margin_m)):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name}={value} must be positive and finite")
+        for name, value in (("collision_penalty", collision_penalty), ("action_cost", action_cost)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}={value} must be non-negative and finite")
+        self.render_mode = render_mode
+        self.sampler = SamplerConfig(n_obstacles=n_obstacles, half_extent_range_m=tuple(obstacle_half_extent_range_m),
+                                     clearance_m=clearance_m)
+        self.servo = ServoLimits(speed_fraction=speed_fraction, max_acceleration_rad_s2=max_acceleration_rad_s2)
+        self.n_obstacles = int(n_obstacles)
+        self.control_dt_s = float(control_dt_s)
+        self.success_threshold_m = float(success_threshold_m)
+        self.reward_type = reward_type
+        self.collision_penalty = float(collision_penalty)
+        self.action_cost = float(action_cost)
+        self.terminate_on_collision = bool(terminate_on_collision)
+        self.collision_margin_m = float(collision_margin_m)
+        self.render_size = (int(render_width), int(render_height))
+        self.sim = ArmSimulation(control_dt_s=control_dt_s, substeps=substeps, gui=render_mode == "human")
+
+        n_obs = _OBS_ARM + _OBS_PER_BOX * self.n_obstacles
+        self._obs_size = n_obs
+        goal_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self.observation_space = spaces.Dict({
+            # Angles (rad), speeds (rad/s) and positions (m) all lie well inside +-20.
+            "observation": spaces.Box(-20.0, 20.0, shape=(n_obs,), dtype=np.float32),
+            "achieved_goal": goal_space,
+            "desired_goal": goal_space,
+        })
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(N_JOINTS,), dtype=np.float32)
+        self.scenario: Scenario | None = None
+        self._command = [0.0] * N_JOINTS
+        self._q = [0.0] * N_JOINTS
+        self._goal = np.zeros(3)
+        self._goal32 = np.zeros(3, dtype=np.float32)
+        self._box_block = np.zeros(_OBS_PER_BOX * self.n_obstacles)
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode on a sampled scenario, or the one ``options`` describes (see README)."""
+        super().reset(seed=seed)
+        if options:
+            scenario = scenario_from_options(options, self.np_random, self.sampler)
+        else:
+            scenario = sample_scenario(self.np_random, self.sampler)
+        if len(scenario.obstacles) > self.n_obstacles:
+            raise ValueError(f"options['obstacles'] has {len(scenario.obstacles)} boxes; this env observes at "
+                             f"most n_obstacles={self.n_obstacles}")
+        self._apply(scenario)
+        obs = self._observation()
+        contacts = self.sim.contacts(self.collision_margin_m)
+        info = self._info(obs, bool(contacts), contacts, 0.0)
+        return obs, info
+
+    def step(self, action: np.ndarray):
+        """Apply a normalised joint-velocity action for one control period."""
+        if self.scenario is None:
+            raise RuntimeError("call reset() before step()")
+        a = self._check_action(action)
+        self._command = shape_velocity_command(a, self._command, self._q, self.control_dt_s, self.servo)
+        contacts = self.sim.step(self._command, self.collision_margin_m)
+        obs = self._observation()
+        collision = bool(contacts)
+        info = self._info(obs, collision, contacts, self.action_cost * float(a @ a) / N_JOINTS)
+        reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        terminated = bool(info["is_success"] or (collision and self.terminate_on_collision))
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, False, info
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray | float:
+        """Reward for (batches of) achieved and desired goals; ``info`` a dict or an array of dicts."""
+        if isinstance(info, dict) and np.ndim(achieved_goal) == 1:  # one transition: plain floats
+            distance = math.dist(achieved_goal.tolist(), desired_goal.tolist())
+            penalty = self.collision_penalty * float(info.get("collision", 0.0))
+            if self.reward_type == "sparse":
+                return -float(distance >= self.success_threshold_m) - penalty
+            return -distance - float(info.get("action_cost", 0.0)) - penalty
+        distance = np.linalg.norm(np.asarray(achieved_goal, dtype=np.float64)
+                                  - np.asarray(desired_goal, dtype=np.float64), axis=-1)
+        collision = _from_info(info, "collision", distance.shape)
+        penalty = self.collision_penalty * collision
+        if self.reward_type == "sparse":
+            reward = -(distance >= self.success_threshold_m).astype(np.float64) - penalty
+        else:
+            reward = -distance - _from_info(info, "action_cost", distance.shape) - penalty
+        return reward if np.ndim(reward) else float(reward)
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame in "rgb_array" mode; the GUI shows the scene in "human" mode."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' to make()")
+            return None
+        if self.render_mode == "rgb_array":
+            return self.sim.render(*self.render_size, target_m=self._goal)
+        return None
+
+    def close(self) -> None:
+        """Release the PyBullet client."""
+        self.sim.close()
+
+    # ------------------------------------------------------------------ internals
+    def _check_action(self, action: Any) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action={action!r} is not numeric; expected shape ({N_JOINTS},)") from None
+        if a.shape != (N_JOINTS,):
+            raise ValueError(f"action has shape {a.shape}; expected ({N_JOINTS},)")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action={a.tolist()} contains NaN or infinity")
+        return a.clip(-1.0, 1.0)
+
+    def _apply(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self._goal = np.asarray(scenario.goal_m, dtype=np.float64)
+        self._goal32 = self._goal.astype(np.float32)
+        self.sim.set_obstacles(list(scenario.obstacles))
+        self.sim.reset_arm(np.asarray(scenario.start_rad))
+        self.sim.set_target(self._goal)
+        self._command = [0.0] * N_JOINTS
+        block = np.zeros((self.n_obstacles, _OBS_PER_BOX))
+        for i, box in enumerate(scenario.obstacles):
+            block[i, :3], block[i, 3:] = box.center_m, box.half_extents_m
+        self._box_block = block.ravel()
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        q, qd = self.sim.joint_state()
+        hand = self.sim.hand_position()
+        self._q = q
+        observation = np.empty(self._obs_size, dtype=np.float32)
+        observation[:_OBS_ARM] = q + qd + list(hand)
+        observation[_OBS_ARM:] = self._box_block
+        return {
+            "observation": observation,
+            "achieved_goal": np.array(hand, dtype=np.float32),
+            "desired_goal": self._goal32.copy(),
+        }
+
+    def _info(self, obs: dict, collision: bool, contacts: list, action_cost: float) -> dict[str, Any]:
+        distance = math.dist(obs["achieved_goal"].tolist(), obs["desired_goal"].tolist())
+        return {
+            "is_success": bool(distance < self.success_threshold_m and not collision),
+            "collision": collision,
+            "collision_pairs": sorted({f"{c.arm_link}-{c.other}" for c in contacts}) if contacts else [],
+            "distance_m": distance,
+            "action_cost": action_cost,
+        }
+
+
+def _from_info(info: Any, key: str, shape: tuple) -> np.ndarray:
+    """A field of an info dict, or of each dict in an array of them, as floats of ``shape``."""
+    if isinstance(info, dict):
+        return np.full(shape, float(info.get(key, 0.0)))
+    if info is None:
+        return np.zeros(shape)
+    values = np.array([float(i.get(key, 0.0)) for i in np.ravel(info)], dtype=np.float64)
+    return values.reshape(shape)
+
+

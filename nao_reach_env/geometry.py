@@ -1,0 +1,113 @@
+"""Signed distances between the arm's collision capsules and axis-aligned boxes, in numpy.
+
+The same shapes as the URDF's collision geometry (`robot_spec.LINK_CAPSULES`, the torso box),
+for the scenario sampler and for planners: vectorised over configurations and boxes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kinematics import joint_frames
+from .robot_spec import (
+    LINK_CAPSULES,
+    TORSO_CENTER_M,
+    TORSO_HALF_EXTENTS_M,
+    WRIST_ORIGIN_M,
+)
+
+__all__ = ["CAPSULE_RADII_M", "capsule_segments", "box_signed_distance", "segment_box_distance",
+           "arm_box_clearance", "arm_torso_clearance"]
+
+# Frame carrying each capsule link and the link origin's offset in that frame.
+_LINK_FRAMES = {"RBicep": (1, (0.0, 0.0, 0.0)), "RForeArm": (3, (0.0, 0.0, 0.0)), "RWrist": (3, WRIST_ORIGIN_M)}
+_FRAME_IDX = np.array([_LINK_FRAMES[c.link][0] for c in LINK_CAPSULES])
+_STARTS = np.array([np.add(_LINK_FRAMES[c.link][1], c.start_m) for c in LINK_CAPSULES])
+_ENDS = np.array([np.add(_LINK_FRAMES[c.link][1], c.end_m) for c in LINK_CAPSULES])
+CAPSULE_RADII_M: np.ndarray = np.array([c.radius_m for c in LINK_CAPSULES])
+
+
+def capsule_segments(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end points (..., n_capsules, 3) of the arm's capsule axes in the torso frame."""
+    rotation, origin = joint_frames(q)
+    r = rotation[..., _FRAME_IDX, :, :]
+    o = origin[..., _FRAME_IDX, :]
+    start = o + (r @ _STARTS[..., None])[..., 0]
+    end = o + (r @ _ENDS[..., None])[..., 0]
+    return start, end
+
+
+def box_signed_distance(points: np.ndarray, center: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
+    """Signed distance (m) from points (..., 3) to a box: positive outside, negative inside."""
+    d = np.abs(points - center) - half_extents
+    outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
+    inside = np.minimum(d.max(axis=-1), 0.0)
+    return outside + inside
+
+
+def _segment_candidates(start: np.ndarray, seg: np.ndarray, center: np.ndarray,
+                        half_extents: np.ndarray) -> np.ndarray:
+    """Parameters t in [0, 1] (..., 30) among which the signed distance along a segment is smallest.
+
+    Outside the box the squared distance is piecewise quadratic in t, with breaks where a
+    coordinate crosses a face plane: its minimum is a break or a piece's stationary point. Inside,
+    the distance is the largest of |x_i - c_i| - h_i, piecewise linear: its minimum is where two
+    of these are equal or where a coordinate crosses the centre.
+    """
+    rel = start - center  # (..., 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(seg != 0.0, 1.0 / seg, np.inf)
+        planes = np.concatenate([(-half_extents - rel) * inv, (half_extents - rel) * inv], axis=-1)  # (..., 6)
+        mid_cross = -rel * inv  # (..., 3)
+        # |x_i| - h_i = |x_j| - h_j for the three pairs and four sign combinations.
+        pairs = []
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            for si in (1.0, -1.0):
+                for sj in (1.0, -1.0):
+                    den = si * seg[..., i] - sj * seg[..., j]
+                    num = half_extents[i] - half_extents[j] - si * rel[..., i] + sj * rel[..., j]
+                    pairs.append(np.where(den != 0.0, num / np.where(den != 0.0, den, 1.0), 0.0))
+        equal = np.stack(pairs, axis=-1)  # (..., 12)
+    breaks = np.concatenate([np.zeros(rel.shape[:-1] + (1,)), np.ones(rel.shape[:-1] + (1,)),
+                             np.clip(np.nan_to_num(planes, posinf=1.0, neginf=0.0), 0.0, 1.0)], axis=-1)
+    breaks = np.sort(breaks, axis=-1)  # (..., 8)
+    # Stationary point of each piece between consecutive breaks.
+    mids = 0.5 * (breaks[..., 1:] + breaks[..., :-1])  # (..., 7)
+    x_mid = rel[..., None, :] + mids[..., None] * seg[..., None, :]  # (..., 7, 3)
+    bound = np.clip(x_mid, -half_extents, half_extents)
+    active = x_mid != bound
+    d = np.where(active, seg[..., None, :], 0.0)
+    target = np.where(active, bound - rel[..., None, :], 0.0)
+    dd = (d * d).sum(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_star = np.where(dd > 0.0, (d * target).sum(-1) / np.where(dd > 0.0, dd, 1.0), mids)
+    t_star = np.clip(t_star, breaks[..., :-1], breaks[..., 1:])
+    extra = np.clip(np.nan_to_num(np.concatenate([mid_cross, equal], axis=-1), posinf=0.0, neginf=0.0), 0.0, 1.0)
+    return np.concatenate([breaks, t_star, extra], axis=-1)
+
+
+def segment_box_distance(start: np.ndarray, end: np.ndarray, center: np.ndarray,
+                         half_extents: np.ndarray) -> np.ndarray:
+    """Smallest signed distance (m) from segments (start, end: (..., 3)) to a box, exact."""
+    center, half_extents = np.asarray(center, dtype=float), np.asarray(half_extents, dtype=float)
+    seg = end - start
+    t = _segment_candidates(start, seg, center, half_extents)
+    points = start[..., None, :] + t[..., None] * seg[..., None, :]
+    return box_signed_distance(points, center, half_extents).min(axis=-1)
+
+
+def arm_box_clearance(q: np.ndarray, centers: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
+    """Clearance (m) between the arm's capsules and each box: (..., n_boxes); negative = overlap."""
+    start, end = capsule_segments(q)
+    centers = np.atleast_2d(np.asarray(centers, dtype=float))
+    half_extents = np.atleast_2d(np.asarray(half_extents, dtype=float))
+    out = []
+    for c, h in zip(centers, half_extents):
+        dist = segment_box_distance(start, end, c, h) - CAPSULE_RADII_M
+        out.append(dist.min(axis=-1))
+    return np.stack(out, axis=-1) if out else np.zeros(np.shape(q)[:-1] + (0,))
+
+
+def arm_torso_clearance(q: np.ndarray) -> np.ndarray:
+    """Clearance (m) between the arm's capsules and the torso box: (...,); negative = overlap."""
+    return arm_box_clearance(q, np.array([TORSO_CENTER_M]), np.array([TORSO_HALF_EXTENTS_M]))[..., 0]

@@ -1,0 +1,215 @@
+"""Scenarios: start configuration, target and box obstacles; seeded sampling and validation.
+
+A sampled scenario needs avoidance: a box sits across the arm's straight joint-space path from
+the start to the goal configuration, while the whole arm is clear of every box, by a margin, at
+the start and at the goal, and the target is the hand position of that goal configuration (so
+it is reachable). The goal configuration is used to build the scenario only; it is never shown
+to a policy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import arm_box_clearance, arm_torso_clearance, box_signed_distance
+from .ik import solve_hand_ik
+from .kinematics import ARM_POINTS, hand_position, point_position
+from .robot_spec import JOINT_NAMES, LOWER_RAD, TORSO_CENTER_M, TORSO_HALF_EXTENTS_M, UPPER_RAD
+from .simulation import BoxSpec
+
+__all__ = ["Scenario", "SamplerConfig", "sample_scenario", "paper_scenario", "scenario_from_options",
+           "PAPER_THETA_INIT_RAD", "PAPER_THETA_FINAL_RAD"]
+
+PAPER_THETA_INIT_RAD = (1.0, 0.1, -0.4, 0.6)
+PAPER_THETA_FINAL_RAD = (-1.0, 0.3, -0.5, 0.7)
+# IK residual above which a target counts as unreachable.
+REACH_TOLERANCE_M = 1e-3
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A start configuration (rad), a target hand position (m) and axis-aligned boxes."""
+
+    start_rad: tuple[float, ...]
+    goal_m: tuple[float, float, float]
+    obstacles: tuple[BoxSpec, ...]
+    name: str = "sampled"
+    # The configuration the target was made from, when known (never observed by a policy).
+    goal_rad: tuple[float, ...] | None = field(default=None, compare=False)
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """Options of the scenario sampler."""
+
+    n_obstacles: int = 1
+    half_extent_range_m: tuple[float, float] = (0.02, 0.04)
+    clearance_m: float = 0.02
+    # The upper arm passes 8 mm from the torso at the shoulder whatever the angles, so the torso
+    # gets its own, smaller margin (above the env's default collision margin of 5 mm).
+    torso_clearance_m: float = 0.006
+    min_goal_distance_m: float = 0.08
+    max_tries: int = 4096
+
+    def __post_init__(self) -> None:
+        if int(self.n_obstacles) != self.n_obstacles or self.n_obstacles < 1:
+            raise ValueError(f"n_obstacles={self.n_obstacles} must be a positive integer")
+        lo, hi = self.half_extent_range_m
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
+            raise ValueError(f"half_extent_range_m={self.half_extent_range_m} must satisfy 0 < low <= high")
+        if not (np.isfinite(self.clearance_m) and self.clearance_m >= 0):
+            raise ValueError(f"clearance_m={self.clearance_m} must be non-negative")
+
+
+def _lerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return a + np.asarray(t)[..., None] * (b - a)
+
+
+def sample_scenario(rng: np.random.Generator, config: SamplerConfig = SamplerConfig()) -> Scenario:
+    """Draw a scenario from ``rng`` (rejection sampling; deterministic for a seeded generator)."""
+    torso_c, torso_h = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)
+    lo, hi = config.half_extent_range_m
+    path_t = np.linspace(0.0, 1.0, 21)
+    batch = 32
+    for _ in range(max(1, config.max_tries // batch)):
+        # Start/goal pairs, screened in a batch: torso clearance at both ends, goal distance.
+        ends = rng.uniform(LOWER_RAD, UPPER_RAD, size=(batch, 2, 4))
+        ok = arm_torso_clearance(ends).min(axis=-1) >= config.torso_clearance_m
+        hands = hand_position(ends)
+        ok &= np.linalg.norm(hands[:, 1] - hands[:, 0], axis=-1) >= config.min_goal_distance_m
+        for q0, q1 in ends[ok]:
+            path = _lerp(q0, q1, path_t)
+            if arm_torso_clearance(path).min() < 0.0:  # the straight path must not cross the torso
+                continue
+            scenario = _place_boxes(rng, q0, q1, path, config, torso_c, torso_h, lo, hi)
+            if scenario is not None:
+                return scenario
+    raise RuntimeError(f"no scenario found in {config.max_tries} tries; relax the sampler options {config}")
+
+
+def _place_boxes(rng, q0, q1, path, config, torso_c, torso_h, lo, hi, tries: int = 4) -> Scenario | None:
+    """Boxes across the straight path from q0 to q1, clear of the arm at both ends, or None."""
+    ends = np.stack([q0, q1])
+    for _ in range(tries):
+        boxes = []
+        for _k in range(config.n_obstacles):
+            t = rng.uniform(0.3, 0.7)
+            point_name = ("hand", "wrist")[int(rng.integers(2))]
+            anchor = point_position(_lerp(q0, q1, t), ARM_POINTS[point_name])
+            half = rng.uniform(lo, hi, size=3)
+            center = anchor + rng.uniform(-0.5, 0.5, size=3) * half
+            boxes.append((center, half))
+        centers = np.array([b[0] for b in boxes])
+        halves = np.array([b[1] for b in boxes])
+        if arm_box_clearance(ends, centers, halves).min() < config.clearance_m:
+            continue
+        # Boxes stay clear of the torso, and the straight path must hit a box.
+        if any(box_signed_distance(torso_c, c, h + torso_h) < config.clearance_m for c, h in boxes):
+            continue
+        if arm_box_clearance(path, centers, halves).min() >= 0.0:
+            continue
+        obstacles = tuple(BoxSpec(tuple(map(float, c)), tuple(map(float, h))) for c, h in boxes)
+        return Scenario(tuple(map(float, q0)), tuple(map(float, hand_position(q1))), obstacles, "sampled",
+                        tuple(map(float, q1)))
+    return None
+
+
+def paper_scenario() -> Scenario:
+    """The paper's case: its start, the hand position of its final configuration, its obstacle as a box.
+
+    The paper's obstacle is a sphere of radius 0.08 m inflated by 1.2 (0.096 m) at
+    (0.11, -0.06, 0.10) m, treated in the y-z plane only (unbounded along x). Here it is a box
+    with that y-z square, y in [-0.156, 0.036] and z in [0.004, 0.196], and x in [0.17, 0.30].
+    The upper arm and elbow lie inside the y-z square near x = 0.06 m at both ends, and at the
+    final configuration the forearm and hand pass just above z = 0.196 up to x = 0.16 m, so
+    x = 0.17 m is the smallest start (on a 1 cm grid) that leaves the whole arm at least 1 cm clear
+    at the start (7.6 cm) and the final configuration (1.5 cm); the hand's straight-line path is
+    then inside the box from 37 % to 80 % of the way, up to 1.6 cm deep. The box reaches
+    x = 0.30 m, past the arm's reach in front of the shoulder.
+    """
+    radius = 0.08 * 1.2
+    cy, cz = -0.06, 0.10
+    x_lo, x_hi = 0.17, 0.30
+    center = ((x_lo + x_hi) / 2.0, cy, cz)
+    half = ((x_hi - x_lo) / 2.0, radius, radius)
+    goal = tuple(map(float, hand_position(np.array(PAPER_THETA_FINAL_RAD))))
+    return Scenario(PAPER_THETA_INIT_RAD, goal, (BoxSpec(center, half),), "paper", PAPER_THETA_FINAL_RAD)
+
+
+def _vector(value, name: str, size: int) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r} is not a numeric vector of length {size}") from None
+    if arr.shape != (size,):
+        raise ValueError(f"{name} has shape {arr.shape}; expected ({size},)")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}={arr.tolist()} contains NaN or infinity")
+    return arr
+
+
+def scenario_from_options(options: dict, rng: np.random.Generator, config: SamplerConfig) -> Scenario:
+    """The scenario a `reset(options=...)` asks for, validated; raises ValueError naming the field.
+
+    Keys: ``"scenario"`` ("paper" or "random"), or any of ``"start"`` (rad), ``"goal"`` (m),
+    ``"obstacles"`` (a list of {"center": xyz, "half_extents": xyz}); missing parts are sampled.
+    """
+    known = {"scenario", "start", "goal", "obstacles"}
+    unknown = set(options) - known
+    if unknown:
+        raise ValueError(f"options has unknown keys {sorted(unknown)}; known keys are {sorted(known)}")
+    name = options.get("scenario")
+    if name is not None:
+        if name not in ("paper", "random"):
+            raise ValueError(f"options['scenario']={name!r} is not 'paper' or 'random'")
+        if len(options) > 1:
+            raise ValueError("options['scenario'] cannot be combined with start, goal or obstacles")
+        return paper_scenario() if name == "paper" else sample_scenario(rng, config)
+    base = sample_scenario(rng, config) if len(options) < 3 else None
+    if "start" in options:
+        start = _vector(options["start"], "options['start']", 4)
+        for i, (value, low, high) in enumerate(zip(start, LOWER_RAD, UPPER_RAD)):
+            if value < low:
+                raise ValueError(f"options['start'][{i}]={value} is below {JOINT_NAMES[i]}'s lower limit {low} rad")
+            if value > high:
+                raise ValueError(f"options['start'][{i}]={value} is above {JOINT_NAMES[i]}'s upper limit {high} rad")
+        if arm_torso_clearance(start) < 0.0:
+            raise ValueError(f"options['start']={start.tolist()} puts the arm inside the torso")
+    else:
+        start = np.asarray(base.start_rad)
+    goal_rad = None
+    if "goal" in options:
+        goal = _vector(options["goal"], "options['goal']", 3)
+        _, residual = solve_hand_ik(goal)
+        if residual > REACH_TOLERANCE_M:
+            raise ValueError(f"options['goal']={goal.tolist()} is unreachable: the hand gets no closer "
+                             f"than {residual:.4f} m")
+    else:
+        goal, goal_rad = np.asarray(base.goal_m), base.goal_rad
+    if "obstacles" in options:
+        boxes = options["obstacles"]
+        if not isinstance(boxes, (list, tuple)):
+            raise ValueError(f"options['obstacles']={boxes!r} must be a list of dicts with center and half_extents")
+        obstacles = []
+        for i, box in enumerate(boxes):
+            if not isinstance(box, dict) or set(box) != {"center", "half_extents"}:
+                raise ValueError(f"options['obstacles'][{i}]={box!r} must be a dict with keys center, half_extents")
+            c = _vector(box["center"], f"options['obstacles'][{i}]['center']", 3)
+            h = _vector(box["half_extents"], f"options['obstacles'][{i}]['half_extents']", 3)
+            if np.any(h <= 0):
+                raise ValueError(f"options['obstacles'][{i}]['half_extents']={h.tolist()} must all be positive")
+            obstacles.append(BoxSpec(tuple(map(float, c)), tuple(map(float, h))))
+        obstacles = tuple(obstacles)
+    else:
+        obstacles = base.obstacles
+    for i, box in enumerate(obstacles):
+        clearance = float(arm_box_clearance(start, np.asarray(box.center_m), np.asarray(box.half_extents_m))[0])
+        if clearance < 0.0:
+            raise ValueError(f"options['obstacles'][{i}] (center {list(box.center_m)}, half_extents "
+                             f"{list(box.half_extents_m)}) overlaps the arm at the start configuration "
+                             f"by {-clearance:.4f} m")
+        if box_signed_distance(goal, np.asarray(box.center_m), np.asarray(box.half_extents_m)) < 0.0:
+            raise ValueError(f"options['goal']={goal.tolist()} lies inside options['obstacles'][{i}]")
+    return Scenario(tuple(map(float, start)), tuple(map(float, goal)), obstacles, "custom", goal_rad)
