@@ -1,4 +1,4 @@
-"""Arm-point kinematics for the planner: several points from one pass over the joint frames.
+"""Arm-point kinematics for the planner: several points, with derivatives, in a few array operations.
 
 Same results as :mod:`nao_reach_env.kinematics` (a test holds them together), arranged for the
 planner: positions, Jacobians and Hessians of several arm points stacked on a leading axis.
@@ -6,58 +6,95 @@ planner: positions, Jacobians and Hessians of several arm points stacked on a le
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
-from nao_reach_env.kinematics import ARM_POINTS, joint_frames
+from nao_reach_env.kinematics import ARM_POINTS, point_position
 from nao_reach_env.robot_spec import JOINTS, N_JOINTS
 
 __all__ = ["arm_point_positions", "arm_point_derivatives", "split_hessian"]
 
-_AXES = np.array([j.axis for j in JOINTS])  # (4, 3), each joint's axis in its own child frame
-_UPPER = np.triu(np.ones((N_JOINTS, N_JOINTS), dtype=bool))
+# Every coordinate of an arm point is multilinear in (1, cos q_k, sin q_k) of each joint (a chain
+# of rotations), so it is exactly a combination of the 3^4 = 81 products
+# phi_b(q) = prod_k f_{b_k}(q_k), f = (1, cos, sin). Its partial derivatives follow by
+# differentiating the factors: f' = (0, -sin, cos), f'' = (0, -cos, -sin). The coefficients are
+# fitted once from the reference kinematics at 81 configurations (an exact interpolation).
+_GRID = np.array([0.0, 2.0 * np.pi / 3.0, 4.0 * np.pi / 3.0])
+_UNIT = np.eye(N_JOINTS, dtype=int)
+# Derivative multi-indices of total order <= 2: 0, e_k, e_j + e_k.
+_ORDERS = [tuple(np.zeros(N_JOINTS, dtype=int))] + [tuple(_UNIT[k]) for k in range(N_JOINTS)] + [
+    tuple(_UNIT[j] + _UNIT[k]) for j in range(N_JOINTS) for k in range(j, N_JOINTS)]
+_ORDER_INDEX = {o: i for i, o in enumerate(_ORDERS)}
+_ORDER_TABLE = np.array(_ORDERS)  # (15, 4)
+_JAC_IDX = np.array([_ORDER_INDEX[tuple(_UNIT[k])] for k in range(N_JOINTS)])
+_HESS_IDX = np.array([[_ORDER_INDEX[tuple(_UNIT[j] + _UNIT[k])] for k in range(N_JOINTS)] for j in range(N_JOINTS)])
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+# f^(o) = (0 or 1, cos(q + o pi/2), sin(q + o pi/2)), and sin(x) = cos(x - pi/2).
+_SHIFT = np.array([[0.0, -0.5 * np.pi], [0.5 * np.pi, 0.0], [np.pi, 0.5 * np.pi]])  # (3 orders, 2)
+_CONST = np.array([1.0, 0.0, 0.0])  # the constant factor and its derivatives
+
+
+def _factors(q: np.ndarray) -> np.ndarray:
+    """(4 joints, 3 basis, 3 orders, K) values of f, f', f'' at angles q (K, 4)."""
+    f = np.empty((N_JOINTS, 3, 3, q.shape[0]))
+    f[:, 0] = _CONST[:, None]
+    f[:, 1:] = np.cos(q.T[:, None, None, :] + _SHIFT.T[None, :, :, None])
+    return f
+
+
+@lru_cache(maxsize=64)
+def _coefficients(points: tuple[str, ...]) -> np.ndarray:
+    """(81, 3 P) coefficients of the points' coordinates in the product basis."""
+    grid = np.stack(np.meshgrid(*([_GRID] * N_JOINTS), indexing="ij"), -1).reshape(-1, N_JOINTS)
+    basis = _basis(grid, max_order=0).T  # (81 configurations, 81 basis functions)
+    values = np.concatenate([point_position(grid, ARM_POINTS[p]) for p in points], axis=-1)  # (81, 3P)
+    coef = np.linalg.solve(basis, values)
+    coef.setflags(write=False)
+    return coef
+
+
+def _basis(q: np.ndarray, max_order: int) -> np.ndarray:
+    """(81, n_orders * K) product-basis values and partial derivatives at q (K, 4).
+
+    The long axis is last so that every product runs over contiguous memory.
+    """
+    f = _factors(q)
+    n_o = 1 if max_order == 0 else len(_ORDERS)
+    g = [f[k][:, _ORDER_TABLE[:n_o, k], :].reshape(3, -1) for k in range(N_JOINTS)]  # (3, n_o K)
+    b = (g[0][:, None, :] * g[1][None, :, :]).reshape(9, -1)
+    b = (b[:, None, :] * g[2][None, :, :]).reshape(27, -1)
+    return (b[:, None, :] * g[3][None, :, :]).reshape(81, -1)
+
+
+def _evaluate(theta: np.ndarray, points: tuple[str, ...], max_order: int):
+    theta = np.asarray(theta, dtype=float)
+    lead = theta.shape[:-1]
+    flat = theta.reshape(-1, N_JOINTS)
+    K, P = flat.shape[0], len(points)
+    vals = (_coefficients(points).T @ _basis(flat, max_order)).reshape(P, 3, -1, K)  # (P, 3, n_orders, K)
+    pos = np.moveaxis(vals[:, :, 0], 1, -1).reshape((P,) + lead + (3,))
+    if max_order == 0:
+        return pos
+    jac = vals[:, :, _JAC_IDX].transpose(0, 3, 1, 2).reshape((P,) + lead + (3, N_JOINTS))
+    hess = vals[:, :, _HESS_IDX].transpose(0, 4, 1, 2, 3).reshape((P,) + lead + (3, N_JOINTS, N_JOINTS))
+    return pos, jac, hess
 
 
 def arm_point_positions(theta: np.ndarray, points: tuple[str, ...]) -> np.ndarray:
     """Positions (P, T, 3) of the named arm points at a trajectory theta (T, 4)."""
-    rotation, origin = joint_frames(theta)
-    out = np.empty((len(points),) + theta.shape[:-1] + (3,))
-    for i, name in enumerate(points):
-        pt = ARM_POINTS[name]
-        out[i] = origin[..., pt.frame, :] + rotation[..., pt.frame, :, :] @ np.asarray(pt.offset_m)
-    return out
+    return _evaluate(theta, tuple(points), 0)
 
 
 def arm_point_derivatives(theta: np.ndarray, points: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions (P, T, 3), Jacobians (P, T, 3, 4) and Hessians (P, T, 3, 4, 4) of arm points.
 
-    dp/dq_k = w_k x (p - o_k) for joints k up to the point's frame; d2p/dq_j dq_k = w_j x dp/dq_k
-    for j <= k (symmetric).
+    Exact, in a handful of array operations for all points and knots: each coordinate is a fixed
+    combination of products of (1, cos, sin) of the joint angles (see ``_coefficients``);
+    ``nao_reach_env.kinematics`` is the reference a test holds it to.
     """
-    rotation, origin = joint_frames(theta)
-    w = np.einsum("...kij,kj->...ki", rotation, _AXES)  # world axes (T, 4, 3)
-    P = len(points)
-    lead = theta.shape[:-1]
-    pos = np.empty((P,) + lead + (3,))
-    jac = np.zeros((P,) + lead + (3, N_JOINTS))
-    hess = np.zeros((P,) + lead + (3, N_JOINTS, N_JOINTS))
-    for i, name in enumerate(points):
-        pt = ARM_POINTS[name]
-        f = pt.frame
-        p = origin[..., f, :] + rotation[..., f, :, :] @ np.asarray(pt.offset_m)
-        pos[i] = p
-        cols = np.zeros(lead + (N_JOINTS, 3))
-        cols[..., : f + 1, :] = _cross(w[..., : f + 1, :], p[..., None, :] - origin[..., : f + 1, :])
-        pair = _cross(w[..., :, None, :], cols[..., None, :, :])  # [j, k] = w_j x J_k
-        h = np.where(_UPPER[..., None], pair, np.swapaxes(pair, -2, -3))
-        jac[i] = np.swapaxes(cols, -1, -2)
-        hess[i] = np.moveaxis(h, -1, -3)
-    return pos, jac, hess
+    return _evaluate(theta, tuple(points), 2)
 
 
 def split_hessian(hess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
