@@ -218,6 +218,9 @@ class Planner:
             model = terms.model(theta)
             L = split_hessian(model.hess)[0] if second else None
             convexify_s = time.perf_counter() - t0
+            # The model's merit at the iterate; it equals the true merit unless a term's model is
+            # not exact there (an obstacle row bounding a face other than the shallowest).
+            model_at_bar = cost + w.slack_per_m * float(np.maximum(model.value, 0).sum())
             rejections = 0
             while True:
                 data = SubproblemData(
@@ -252,7 +255,7 @@ class Planner:
                 if second:
                     g_model = g_model + np.einsum("rij,rj->ri", L, d).__pow__(2).sum(axis=1)
                 model_obj = ev.cost(new) + w.slack_per_m * float(np.maximum(g_model, 0).sum())
-                predicted = merit - model_obj
+                predicted = model_at_bar - model_obj
                 n_merit, n_cost, n_pos, n_lim = ev.evaluate(new)
                 actual = merit - n_merit
                 step = float(np.abs(new - theta).max())
@@ -261,6 +264,9 @@ class Planner:
                 else:
                     small = predicted <= s.improvement_abs_tol + s.improvement_rel_tol * abs(merit)
                     accepted = actual > 0 and (small or actual >= s.accept_ratio * predicted)
+                    if not accepted and model_at_bar > merit + 1e-12 and predicted > 0:
+                        # The model changed (a new face): judge the step by the true merit alone.
+                        accepted = actual > 0
                 rec_radius = radius
                 if accepted:
                     theta = new

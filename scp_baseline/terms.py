@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .fastkin import arm_point_derivatives, arm_point_positions
+from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
+
 from .problem import PlanningProblem
 
 __all__ = ["PointBoundRows", "ObstacleRows", "ArmTerms", "RowModel", "build_terms"]
@@ -47,7 +49,7 @@ class PointBoundRows:
         """True g (R,) from the point's positions (T, 3)."""
         return self.signs * (pos[self.knots, self.coords] - self.bounds)
 
-    def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray) -> RowModel:
+    def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray, theta: np.ndarray) -> RowModel:
         s = self.signs
         return RowModel(
             s * (pos[self.knots, self.coords] - self.bounds),
@@ -64,6 +66,10 @@ class ObstacleRows:
     current iterate and knot, the face with the largest separation (the one that separates the
     point from the box, or the nearest exit when inside) and bounds that coordinate; a bound on
     one face implies the disjunction, so the model is conservative.
+
+    For a point inside, the exit is the face nearest in joint space: the depth divided by the norm
+    of the face's separation gradient, with the components of joints at a limit that the exit
+    would push further dropped. A face that the arm cannot move towards is then not chosen.
     """
 
     def __init__(self, point: str, lower_m: np.ndarray, upper_m: np.ndarray, margin_m: float,
@@ -88,8 +94,27 @@ class ObstacleRows:
     def values(self, pos: np.ndarray) -> np.ndarray:
         return -self.separations(pos).max(axis=-1)
 
-    def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray) -> RowModel:
-        face = self.separations(pos).argmax(axis=-1)
+    def choose_faces(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """The face (T,) bounded at each knot: the separating one outside, the nearest exit inside."""
+        sep = self.separations(pos)  # (T, 6)
+        face = sep.argmax(axis=-1)
+        inside = sep[np.arange(len(sep)), face] <= 0
+        if inside.any():
+            # d sep_f / d theta = -sign_f * dK_c / d theta.
+            grad = -self._face_sign[None, :, None] * jac[:, self._face_coord, :]  # (T, 6, 4)
+            at_up = theta >= UPPER_RAD - 1e-9
+            at_lo = theta <= LOWER_RAD + 1e-9
+            blocked = (at_up[:, None, :] & (grad > 0)) | (at_lo[:, None, :] & (grad < 0))
+            norm = np.sqrt(np.where(blocked, 0.0, grad * grad).sum(-1))  # (T, 6)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cost = np.where(np.isfinite(sep) & (norm > 1e-9), -sep / norm, np.inf)
+            best = cost.argmin(axis=-1)
+            ok = np.isfinite(cost[np.arange(len(cost)), best])
+            face = np.where(inside & ok, best, face)
+        return face
+
+    def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray, theta: np.ndarray) -> RowModel:
+        face = self.choose_faces(pos, jac, theta)
         coord = self._face_coord[face]
         sign = self._face_sign[face]
         t = self.knots
@@ -122,7 +147,7 @@ class ArmTerms:
         if not self.terms:
             return RowModel(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4, 4)))
         pos, jac, hess = arm_point_derivatives(theta, self.points)
-        parts = [t.model(pos[i], jac[i], hess[i]) for t in self.terms for i in (self._index[t.point],)]
+        parts = [t.model(pos[i], jac[i], hess[i], theta) for t in self.terms for i in (self._index[t.point],)]
         return RowModel(
             np.concatenate([p.value for p in parts]),
             np.concatenate([p.grad for p in parts]),

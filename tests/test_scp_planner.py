@@ -96,9 +96,19 @@ def test_iteration_cap_status():
 
 
 def test_residual_infeasibility_is_told_apart():
-    # The paper's obstacle as a box with faces picked per knot: a local optimum inside it.
-    res = plan(paper_obstacle_problem(), PlannerSettings(max_iterations=40))
+    # The fixed final configuration puts the hand inside the obstacle: it cannot be cleared.
+    box = ObstacleBox(hand_position(PAPER_THETA_FINAL_RAD), np.array([0.03, 0.03, 0.03]))
+    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, theta_final_rad=PAPER_THETA_FINAL_RAD,
+                              n_knots=15, obstacles=(box,))
+    res = plan(problem, PlannerSettings(max_iterations=40))
     assert res.status == PlanStatus.CONVERGED_INFEASIBLE
+    assert not res.success and not res.feasible
+    assert res.position_violation_m == pytest.approx(0.03, abs=2e-3)  # the last knot's depth
+
+
+def test_paper_obstacle_as_a_box_is_not_cleared_by_local_face_choice():
+    res = plan(paper_obstacle_problem(), PlannerSettings(max_iterations=40, trust_region="adaptive"))
+    assert res.status in (PlanStatus.CONVERGED_INFEASIBLE, PlanStatus.ITERATION_LIMIT)
     assert not res.success and res.position_violation_m > 1e-3
 
 
