@@ -305,13 +305,15 @@ def summary_markdown(data: dict, files: dict) -> str:
         "",
         "The obstacle as a box (infinite along x), with the face picked per knot and iteration instead of the "
         f"hand-made corridor: `{ob['status']}`, residual violation {ob['position_violation_m']:.4f} m. Face "
-        "selection is local: knots choose the nearest exit, which here is towards +y where the right arm cannot "
-        "follow (RShoulderRoll's upper limit); the hand-made corridor routes the hand round -y.",
+        "selection is local: the middle knots take the nearest exit, towards +y, which the right arm cannot reach at "
+        "those heights (the hand's largest reachable y there is about 0.034 m, the inflated face is at 0.036 m); the "
+        "hand-made corridor routes the hand round -y.",
         "",
         "Problem size counts our direct Clarabel form: variables are theta (nT), one slack per bounded row and "
         "the l1 epigraph (nT); linear inequalities are the trust-region/limit box, the slacks' signs and the "
         "epigraph; each bounded row is one 6-dimensional second-order cone. The paper counted a slack per "
-        "coordinate and knot (3T) and two cones per bound.",
+        "coordinate and knot (3T: 165 = 3T + nT + nT); here only bounded rows carry a slack (20: the corridor bounds y "
+        "and z in the first third, y in the second and z in the last).",
         "",
         f"![Fig. 1]({files['fig1']})",
         f"![Fig. 3]({files['fig3']})",

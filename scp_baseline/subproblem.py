@@ -590,7 +590,8 @@ def make_solver(shape: SubproblemShape, interface: str, solver: str, tol: float 
         if solver == "clarabel":
             return ClarabelSolver(shape, tol=tol, max_iter=min(max_iter, 200))
         if solver == "osqp":
-            return OsqpSolver(shape, tol=tol, max_iter=max_iter)
+            # ADMM reaches 1e-7 only slowly on these LP-like subproblems; 1e-5 plus polishing suffices.
+            return OsqpSolver(shape, tol=max(tol, 1e-5), max_iter=max_iter)
     elif interface in ("cvxpy", "cvxpy_rebuild"):
         return CvxpySolver(shape, solver=solver, rebuild=interface == "cvxpy_rebuild", tol=tol)
     raise ValueError(f"no solver {solver!r} through interface {interface!r}")
