@@ -288,7 +288,8 @@ class PlannerSettings:
     improvement or the step is below tolerance, else it runs ``max_iterations``.
     ``proximal_weight`` (per rad^2) adds w * |theta - theta_bar|^2 to each subproblem (not to the
     merit): a soft trust region that makes the linearised subproblem a strictly convex QP, on
-    which OSQP converges far faster than on the bare LP.
+    which OSQP converges far faster than on the bare LP. ``solver_tol`` is the solver's
+    feasibility and gap tolerance (OSQP uses at least 1e-5, then polishes).
     """
 
     model: str = "second_order"
