@@ -28,7 +28,7 @@ from .robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
 
 __all__ = ["ServoLimits", "shape_velocity_command", "SOLVER_GUARD_BAND"]
 
-SOLVER_GUARD_BAND = 0.99
+SOLVER_GUARD_BAND = 0.97
 _LOWER = [float(v) for v in LOWER_RAD]
 _UPPER = [float(v) for v in UPPER_RAD]
 
@@ -40,7 +40,7 @@ class ServoLimits:
     speed_fraction: float = 1.0
     max_acceleration_rad_s2: float = 50.0
     brake_rad_s2: float = 25.0
-    limit_margin_rad: float = 0.02
+    limit_margin_rad: float = 0.03
 
     def __post_init__(self) -> None:
         if not 0.0 < self.speed_fraction <= 1.0:

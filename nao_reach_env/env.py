@@ -107,6 +107,11 @@ class NaoReachEnv(gym.Env):
         self._box_block = np.zeros(_OBS_PER_BOX * self.n_obstacles)
 
     # ------------------------------------------------------------------ API
+    @property
+    def command_rad_s(self) -> tuple[float, ...]:
+        """The joint velocity command the motors were last given (rad/s)."""
+        return tuple(self._command)
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode on a sampled scenario, or the one ``options`` describes (see README)."""
         super().reset(seed=seed)

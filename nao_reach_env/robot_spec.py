@@ -110,10 +110,12 @@ LINK_CAPSULES: tuple[CapsuleSpec, ...] = (
     CapsuleSpec("RWrist", (0.0, 0.0, 0.0), HAND_OFFSET_M, 0.03),
 )
 
-# Torso collision box, centred on the torso origin. 0.10 x 0.12 x 0.20 m: 2 cm narrower than the
+# Torso collision box, 0.10 x 0.12 x 0.20 m around the torso origin: 2 cm narrower than the
 # documented ~0.14 m so that the arm hanging straight down (0.098 m out from the midline, radius
-# 0.03 m) keeps 8 mm of clearance, as on the real robot.
-TORSO_CENTER_M: tuple[float, float, float] = (0.0, 0.0, 0.0)
+# 0.03 m) keeps 8 mm of clearance, as on the real robot; and centred 1.5 cm behind the origin so
+# that the paper's start configuration, whose hand is 7.4 cm in front of the origin at belly
+# height, is clear of it (by 6 mm) rather than 9 mm inside it.
+TORSO_CENTER_M: tuple[float, float, float] = (-0.015, 0.0, 0.0)
 TORSO_HALF_EXTENTS_M: tuple[float, float, float] = (0.05, 0.06, 0.10)
 
 N_JOINTS: int = len(JOINTS)

@@ -200,27 +200,31 @@ class ArmSimulation:
 
     # ----------------------------------------------------------------- rendering
     def render(self, width: int = 480, height: int = 360, target_m: np.ndarray | None = None) -> np.ndarray:
-        """An RGB image (height, width, 3) uint8 framing the arm, the target and the boxes (headless)."""
-        points = [np.array([0.0, -0.098, 0.1]) + d for d in
-                  (np.array([0.25, 0.0, 0.0]), np.array([0.0, 0.0, -0.25]), np.array([0.0, -0.2, 0.2]))]
-        points.append(np.array([0.0, 0.0, 0.0]))
+        """An RGB image (height, width, 3) uint8 framing the arm, the target and the boxes (headless).
+
+        The camera looks from the robot's front right, slightly above.
+        """
+        c = self._client
+        points = [np.array([0.0, -0.098, 0.1]), np.array([0.05, 0.0, 0.0])]
+        points += [np.array(p.getLinkState(self.robot, i, computeForwardKinematics=1, physicsClientId=c)[4])
+                   for i in range(len(self.link_names) - 1)]
         if target_m is not None:
             points.append(np.asarray(target_m))
         for box in self.obstacles:
-            points += [np.asarray(box.center_m) + s * np.asarray(box.half_extents_m)
-                       for s in (np.ones(3), -np.ones(3))]
+            corners = np.array(np.meshgrid(*[(-1.0, 1.0)] * 3)).reshape(3, -1).T
+            points += list(np.asarray(box.center_m) + corners * np.asarray(box.half_extents_m))
         pts = np.array(points)
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        center = (lo + hi) / 2.0
-        radius = float(np.linalg.norm(hi - lo)) / 2.0
-        fov_deg = 45.0
-        distance = 1.15 * radius / np.tan(np.radians(fov_deg / 2.0))
-        view = p.computeViewMatrixFromYawPitchRoll(center.tolist(), distance, yaw=60.0, pitch=-20.0, roll=0.0,
-                                                   upAxisIndex=2, physicsClientId=self._client)
-        proj = p.computeProjectionMatrixFOV(fov_deg, width / height, 0.01, 10.0, physicsClientId=self._client)
+        center = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
+        radius = max(float(np.linalg.norm(pts - center, axis=1).max()), 0.12)
+        fov_deg = 40.0
+        distance = 1.1 * radius / np.sin(np.radians(fov_deg / 2.0))
+        direction = np.array([1.0, -0.9, 0.55])
+        eye = center + distance * direction / np.linalg.norm(direction)
+        view = p.computeViewMatrix(eye.tolist(), center.tolist(), [0.0, 0.0, 1.0], physicsClientId=c)
+        proj = p.computeProjectionMatrixFOV(fov_deg, width / height, 0.01, 10.0, physicsClientId=c)
         renderer = p.ER_BULLET_HARDWARE_OPENGL if self.gui else p.ER_TINY_RENDERER
         _, _, rgba, _, _ = p.getCameraImage(width, height, view, proj, renderer=renderer, shadow=0,
-                                            physicsClientId=self._client)
+                                            lightDirection=[1.0, -0.5, 2.0], physicsClientId=c)
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
 
     def close(self) -> None:

@@ -30,7 +30,7 @@ URDF_PATH = Path(__file__).parent / "assets" / "nao_right_arm.urdf"
 
 # Negligible mass of the massless end-effector frame (PyBullet gives a link with no inertial 1 kg).
 _FRAME_MASS_KG = 1e-6
-_COLOURS = {"torso": "0.85 0.85 0.88 1", "arm": "0.95 0.95 0.97 1", "joint": "0.25 0.45 0.85 1"}
+_COLOURS = {"torso": "0.55 0.58 0.64 1", "arm": "0.72 0.75 0.80 1", "joint": "0.25 0.45 0.85 1"}
 
 
 def _fmt(values) -> str:

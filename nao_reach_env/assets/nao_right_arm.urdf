@@ -8,12 +8,12 @@
       <inertia ixx="0.00308361" ixy="1.43116e-05" ixz="-3.30211e-05" iyy="0.0028835" iyz="-2.70793e-05" izz="0.0015924"/>
     </inertial>
     <visual>
-      <origin xyz="0.0 0.0 0.0" rpy="0 0 0"/>
+      <origin xyz="-0.015 0.0 0.0" rpy="0 0 0"/>
       <geometry><box size="0.1 0.12 0.2"/></geometry>
-      <material name="torso"><color rgba="0.85 0.85 0.88 1"/></material>
+      <material name="torso"><color rgba="0.55 0.58 0.64 1"/></material>
     </visual>
     <collision>
-      <origin xyz="0.0 0.0 0.0" rpy="0 0 0"/>
+      <origin xyz="-0.015 0.0 0.0" rpy="0 0 0"/>
       <geometry><box size="0.1 0.12 0.2"/></geometry>
     </collision>
   </link>
@@ -52,7 +52,7 @@
     <visual>
       <origin xyz="0.0525 -0.0075 0.0" rpy="0.0 1.5707963267948966 -0.14189705460416394"/>
       <geometry><capsule radius="0.03" length="0.10606601717798211"/></geometry>
-      <material name="arm"><color rgba="0.95 0.95 0.97 1"/></material>
+      <material name="arm"><color rgba="0.72 0.75 0.80 1"/></material>
     </visual>
     <collision>
       <origin xyz="0.0525 -0.0075 0.0" rpy="0.0 1.5707963267948966 -0.14189705460416394"/>
@@ -94,7 +94,7 @@
     <visual>
       <origin xyz="0.027975 0.0 0.0" rpy="0.0 1.5707963267948966 0.0"/>
       <geometry><capsule radius="0.025" length="0.05595"/></geometry>
-      <material name="arm"><color rgba="0.95 0.95 0.97 1"/></material>
+      <material name="arm"><color rgba="0.72 0.75 0.80 1"/></material>
     </visual>
     <collision>
       <origin xyz="0.027975 0.0 0.0" rpy="0.0 1.5707963267948966 0.0"/>
@@ -115,7 +115,7 @@
     <visual>
       <origin xyz="0.028875 0.0 -0.006155" rpy="0.0 1.7808132850977052 0.0"/>
       <geometry><capsule radius="0.03" length="0.059047426700915596"/></geometry>
-      <material name="arm"><color rgba="0.95 0.95 0.97 1"/></material>
+      <material name="arm"><color rgba="0.72 0.75 0.80 1"/></material>
     </visual>
     <collision>
       <origin xyz="0.028875 0.0 -0.006155" rpy="0.0 1.7808132850977052 0.0"/>
