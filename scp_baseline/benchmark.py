@@ -78,7 +78,8 @@ def _run_backend(overrides: dict, n_knots: int, repeats: int) -> dict:
         "feasible": bool(last.feasible),
         "first_feasible_iteration": last.first_feasible_iteration(),
         "true_objective": float(last.true_objective),
-        "agrees_with_first_call": bool(np.allclose(first.trajectory_rad, last.trajectory_rad, atol=1e-6)),
+        # Interior-point backends repeat themselves; OSQP's warm start changes its path a little.
+        "max_difference_from_first_call_rad": float(np.abs(first.trajectory_rad - last.trajectory_rad).max()),
     }
 
 
@@ -101,7 +102,8 @@ def planner_benchmark(repeats: int = 20) -> dict:
 
     Keys: ``paper`` {median_ms, convexify_ms_per_iteration, solve_ms_per_iteration, backends
     {name: median_ms}, details}, ``T50`` {median_ms, backends}, ``naive_rebuild`` {median_ms},
-    ``convexify_15_knots_ms``, ``goals_ms`` and the conditions of the measurement.
+    ``adaptive_trust_region`` (the same problems solved to convergence with the adaptive trust
+    region), ``convexify_15_knots_ms``, ``goals_ms`` and the conditions of the measurement.
     """
     if repeats < 1:
         raise ValueError(f"repeats={repeats} is below 1")
@@ -109,6 +111,9 @@ def planner_benchmark(repeats: int = 20) -> dict:
         paper = {name: _run_backend(kw, 15, repeats) for name, kw in BACKENDS.items()}
         t50 = {name: _run_backend(BACKENDS[name], 50, repeats)
                for name in ("clarabel_direct_socp", "clarabel_direct_qp", "osqp_direct_qp")}
+        adaptive = dict(trust_region="adaptive", stop_on_convergence=True, max_iterations=30)
+        adapt = {f"{name}_T{T}": _run_backend({**BACKENDS[name], **adaptive}, T, repeats)
+                 for T in (15, 50) for name in ("clarabel_direct_socp", "clarabel_direct_qp")}
         naive = _run_backend(dict(interface="cvxpy_rebuild", solver="clarabel"), 15, max(1, min(repeats, 5)))
         conv15 = _convexify_ms(15, repeats)
     d = paper[DEFAULT_BACKEND]
@@ -131,6 +136,12 @@ def planner_benchmark(repeats: int = 20) -> dict:
         },
         "naive_rebuild": {"backend": "cvxpy_rebuild_clarabel_socp", "median_ms": naive["median_ms"],
                           "details": naive},
+        "adaptive_trust_region": {
+            "note": "the same problems with the adaptive trust region and the convergence test, not 12 fixed iterations",
+            "median_ms": {k: v["median_ms"] for k, v in adapt.items()},
+            "iterations": {k: v["iterations"] for k, v in adapt.items()},
+            "details": adapt,
+        },
         "convexify_15_knots_ms": conv15,
         "goals_ms": {"paper": 33.0, "T50": 33.0, "convexify_15_knots": 0.2},
         "repeats": repeats,
