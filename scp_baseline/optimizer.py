@@ -5,7 +5,7 @@ row and for a local model (value, gradient, Hessian); it builds the convex model
 eigen-split, its PSD part kept: the paper's convex upper model of an upper bound and concave
 lower model of a lower bound), solves the subproblem, compares the true merit improvement with
 the model's, and keeps or changes the trust region. The merit is the exact l1 penalty
-``cost(theta) + slack_weight * sum_r max(g_r(theta), 0)``, which is also the paper's "true
+``cost(theta) + slack_weight * sum_r weight_r max(g_r(theta), 0)``, which is also the paper's "true
 objective".
 """
 
@@ -128,6 +128,7 @@ class _Evaluator:
         self.p = problem
         self.terms = terms
         self.w = problem.weights
+        self.row_slack_weights = problem.weights.slack_per_m * terms.row_weights
 
     def cost(self, theta: np.ndarray) -> float:
         p, w = self.p, self.w
@@ -155,7 +156,8 @@ class _Evaluator:
         g = self.terms.values(theta)
         pos_viol = float(np.maximum(g, 0).sum())
         cost = self.cost(theta)
-        return cost + self.w.slack_per_m * pos_viol, cost, pos_viol, self.limit_violation(theta)
+        merit = cost + float(self.row_slack_weights @ np.maximum(g, 0))
+        return merit, cost, pos_viol, self.limit_violation(theta)
 
 
 class Planner:
@@ -203,6 +205,7 @@ class Planner:
         second = s.model == "second_order"
         w = problem.weights
         knots = terms.knots
+        row_w = ev.row_slack_weights
 
         merit, cost, pos_viol, lim_viol = ev.evaluate(theta)
         init_infeas, init_merit = pos_viol + lim_viol, merit
@@ -220,7 +223,7 @@ class Planner:
             convexify_s = time.perf_counter() - t0
             # The model's merit at the iterate; it equals the true merit unless a term's model is
             # not exact there (an obstacle row bounding a face other than the shallowest).
-            model_at_bar = cost + w.slack_per_m * float(np.maximum(model.value, 0).sum())
+            model_at_bar = cost + float(row_w @ np.maximum(model.value, 0))
             rejections = 0
             while True:
                 data = SubproblemData(
@@ -232,7 +235,7 @@ class Planner:
                     max_step=problem.max_step_rad,
                     reference=problem.reference_rad,
                     l1_weight=w.l1_reference,
-                    slack_weight=w.slack_per_m,
+                    slack_weight=row_w,
                     row_value=model.value,
                     row_grad=model.grad,
                     row_sqrt_hess=L,
@@ -254,7 +257,7 @@ class Planner:
                 g_model = model.value + np.einsum("rj,rj->r", model.grad, d)
                 if second:
                     g_model = g_model + np.einsum("rij,rj->ri", L, d).__pow__(2).sum(axis=1)
-                model_obj = ev.cost(new) + w.slack_per_m * float(np.maximum(g_model, 0).sum())
+                model_obj = ev.cost(new) + float(row_w @ np.maximum(g_model, 0))
                 predicted = model_at_bar - model_obj
                 n_merit, n_cost, n_pos, n_lim = ev.evaluate(new)
                 actual = merit - n_merit

@@ -71,6 +71,11 @@ def _check_point(name: str, point: str) -> None:
         raise ValueError(f"{name}={point!r} is not an arm point; expected one of {sorted(ARM_POINTS)}")
 
 
+def _check_weight(name: str, value: float) -> None:
+    if not np.isfinite(value) or value <= 0:
+        raise ValueError(f"{name}={value} is not positive")
+
+
 def straight_line(theta_init_rad: np.ndarray, theta_final_rad: np.ndarray, n_knots: int) -> np.ndarray:
     """Knots theta_1..theta_T (shape (T, 4)) evenly spaced from theta_init to theta_final."""
     frac = np.arange(1, n_knots + 1)[:, None] / n_knots
@@ -83,14 +88,18 @@ class KnotBoxes:
     """Arm point ``point`` inside the box [lower_m[t], upper_m[t]] at knot t (rows t = 1..T).
 
     Infinite entries leave a coordinate free. This is the paper's "sequence of rectangular prisms".
+    ``weight`` scales the slack weight of these rows (a small weight makes a soft attraction, e.g.
+    towards a target at every knot).
     """
 
     point: str
     lower_m: np.ndarray
     upper_m: np.ndarray
+    weight: float = 1.0
 
     def __post_init__(self) -> None:
         _check_point("KnotBoxes.point", self.point)
+        _check_weight("KnotBoxes.weight", self.weight)
         lo = np.array(self.lower_m, dtype=float)
         hi = np.array(self.upper_m, dtype=float)
         for name, arr in (("lower_m", lo), ("upper_m", hi)):
@@ -146,13 +155,18 @@ class ObstacleBox:
 
 @dataclass(frozen=True)
 class Clearance:
-    """Keep arm point ``point`` at least ``margin_m`` outside every obstacle box (per axis)."""
+    """Keep arm point ``point`` at least ``margin_m`` outside every obstacle box (per axis).
+
+    ``weight`` scales the slack weight of these rows.
+    """
 
     point: str = "hand"
     margin_m: float = 0.0
+    weight: float = 1.0
 
     def __post_init__(self) -> None:
         _check_point("Clearance.point", self.point)
+        _check_weight("Clearance.weight", self.weight)
         if not np.isfinite(self.margin_m) or self.margin_m < 0:
             raise ValueError(f"Clearance.margin_m={self.margin_m} is negative or not finite")
 
@@ -185,7 +199,7 @@ class PlanningProblem:
     """A trajectory problem over knots theta_1..theta_T; theta_0 = ``theta_init_rad`` is fixed.
 
     Give either ``theta_final_rad`` (theta_T is fixed) or ``target_m`` (the hand at knot T within
-    ``target_tolerance_m`` of it per axis, with a penalised slack). ``reference_rad`` (T, 4) is
+    ``target_tolerance_m`` of it per axis, with a penalised slack scaled by ``target_weight``). ``reference_rad`` (T, 4) is
     the path of the l1 term; by default the straight line to ``theta_final_rad``, or theta_init
     held if there is no final configuration. ``max_step_rad`` is the paper's alpha (scalar or per
     joint); ``None`` means no limit.
@@ -196,6 +210,7 @@ class PlanningProblem:
     theta_final_rad: Optional[np.ndarray] = None
     target_m: Optional[np.ndarray] = None
     target_tolerance_m: float = 0.005
+    target_weight: float = 1.0
     max_step_rad: Optional[np.ndarray] = None
     corridors: tuple[KnotBoxes, ...] = ()
     obstacles: tuple[ObstacleBox, ...] = ()
@@ -224,6 +239,7 @@ class PlanningProblem:
             object.__setattr__(self, "target_m", tgt)
         if (self.theta_final_rad is None) == (self.target_m is None):
             raise ValueError("give exactly one of theta_final_rad and target_m")
+        _check_weight("target_weight", self.target_weight)
         tol = self.target_tolerance_m
         if not np.isfinite(tol) or tol < 0:
             raise ValueError(f"target_tolerance_m={tol} is negative or not finite")

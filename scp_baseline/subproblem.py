@@ -69,7 +69,7 @@ class SubproblemData:
     max_step: Optional[np.ndarray]  # (n,) if the shape has has_step_limit
     reference: np.ndarray  # (T, n)
     l1_weight: float
-    slack_weight: float
+    slack_weight: np.ndarray  # (R,) slack weight of every row
     row_value: np.ndarray  # (R,) c_r
     row_grad: np.ndarray  # (R, n) g_r
     row_sqrt_hess: Optional[np.ndarray]  # (R, n, n) L_r, second-order model only
@@ -492,7 +492,7 @@ class CvxpySolver:
             step = P("max_step", (T, n), nonneg=True)
             cons += [diff <= step, diff >= -step]
         cons.append(s >= 0)
-        cost = P("slack_weight", (), nonneg=True) * cp.sum(s)
+        cost = P("slack_weight", (R,), nonneg=True) @ s if R else cp.Constant(0.0)
         if sh.use_l1:
             e = cp.Variable((T, n), name="epigraph")
             ref = P("reference", (T, n))
@@ -524,9 +524,10 @@ class CvxpySolver:
         tb = data.theta_bar[knots]
         v = {
             "lower": data.lower[:free], "upper": data.upper[:free],
-            "theta_init": data.theta_init.reshape(1, n), "slack_weight": float(data.slack_weight),
+            "theta_init": data.theta_init.reshape(1, n),
         }
         if sh.n_rows:
+            v["slack_weight"] = np.broadcast_to(np.asarray(data.slack_weight, dtype=float), (sh.n_rows,))
             v["G"] = data.row_grad
             v["k"] = data.row_value - np.einsum("rj,rj->r", data.row_grad, tb)
         if sh.fixed_final:

@@ -36,8 +36,9 @@ class PointBoundRows:
     sign = +1 is an upper bound K <= bound, sign = -1 a lower bound K >= bound.
     """
 
-    def __init__(self, point: str, knots, coords, signs, bounds, label: str) -> None:
+    def __init__(self, point: str, knots, coords, signs, bounds, label: str, weight: float = 1.0) -> None:
         self.point = point
+        self.weight = float(weight)
         self.knots = np.asarray(knots, dtype=int)
         self.coords = np.asarray(coords, dtype=int)
         self.signs = np.asarray(signs, dtype=float)
@@ -73,8 +74,9 @@ class ObstacleRows:
     """
 
     def __init__(self, point: str, lower_m: np.ndarray, upper_m: np.ndarray, margin_m: float,
-                 n_knots: int, label: str) -> None:
+                 n_knots: int, label: str, weight: float = 1.0) -> None:
         self.point = point
+        self.weight = float(weight)
         self.lower = np.asarray(lower_m, dtype=float) - margin_m
         self.upper = np.asarray(upper_m, dtype=float) + margin_m
         self.knots = np.arange(n_knots)
@@ -134,6 +136,8 @@ class ArmTerms:
         self._index = {p: i for i, p in enumerate(self.points)}
         self.knots = (np.concatenate([t.knots for t in terms]) if terms else np.zeros(0, dtype=int))
         self.n_rows = int(self.knots.size)
+        # Relative slack weight of every row.
+        self.row_weights = np.concatenate([np.full(t.n_rows, t.weight) for t in terms]) if terms else np.zeros(0)
 
     def values(self, theta: np.ndarray) -> np.ndarray:
         """True g (R,) at a trajectory theta (T, 4)."""
@@ -168,14 +172,15 @@ def build_terms(problem: PlanningProblem) -> ArmTerms:
             if t.size:
                 side = "upper" if sign > 0 else "lower"
                 terms.append(PointBoundRows(box.point, t, c, np.full(t.size, sign), arr[t, c],
-                                            f"corridor[{i}].{box.point}.{side}"))
+                                            f"corridor[{i}].{box.point}.{side}", box.weight))
     if problem.target_m is not None:
         tol = problem.target_tolerance_m
         tgt = problem.target_m
         terms.append(PointBoundRows("hand", [T - 1] * 6, [0, 1, 2, 0, 1, 2], [1, 1, 1, -1, -1, -1],
-                                    np.concatenate([tgt + tol, tgt - tol]), "target.hand"))
+                                    np.concatenate([tgt + tol, tgt - tol]), "target.hand",
+                                    problem.target_weight))
     for j, obs in enumerate(problem.obstacles):
         for c in problem.clearances:
             terms.append(ObstacleRows(c.point, obs.lower_m, obs.upper_m, c.margin_m, T,
-                                      f"obstacle[{j}].{c.point}"))
+                                      f"obstacle[{j}].{c.point}", c.weight))
     return ArmTerms(terms)

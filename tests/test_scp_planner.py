@@ -7,6 +7,7 @@ from nao_reach_env.kinematics import hand_position
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 from scp_baseline import (
     Clearance,
+    KnotBoxes,
     ObjectiveWeights,
     ObstacleBox,
     Planner,
@@ -189,3 +190,26 @@ def test_velocity_objective_is_smoother_than_l1():
     assert smooth.success
     energy = lambda r: (np.diff(r.full_trajectory(), axis=0) ** 2).sum()  # noqa: E731
     assert energy(smooth) < energy(l1)
+
+
+def test_row_weights_make_a_soft_attraction():
+    target = hand_position(np.array([0.2, -0.4, 0.3, 1.0]))
+    base = dict(theta_init_rad=PAPER_THETA_INIT_RAD, target_m=target, n_knots=15, max_step_rad=0.1,
+                weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
+    plain = plan(PlanningProblem(**base), PlannerSettings(max_iterations=60))
+    lo = np.tile(target - 0.005, (15, 1))
+    hi = np.tile(target + 0.005, (15, 1))
+    pulled = plan(PlanningProblem(**base, corridors=(KnotBoxes("hand", lo, hi, weight=0.05),)),
+                  PlannerSettings(max_iterations=60))
+    assert plain.success
+    assert pulled.status in (PlanStatus.CONVERGED, PlanStatus.CONVERGED_INFEASIBLE)
+    d_plain = np.abs(hand_position(plain.trajectory_rad) - target).max(axis=1)
+    d_pulled = np.abs(hand_position(pulled.trajectory_rad) - target).max(axis=1)
+    assert d_pulled[4] < d_plain[4] - 0.01  # closer to the target early on
+    assert d_pulled[-1] <= 0.005 + 1e-5
+    # The merit weighs each row's violation by its weight.
+    from scp_baseline.terms import build_terms
+    prob = PlanningProblem(**base, corridors=(KnotBoxes("hand", lo, hi, weight=0.05),))
+    g = build_terms(prob).values(pulled.trajectory_rad)
+    w = build_terms(prob).row_weights
+    assert pulled.true_objective == pytest.approx(pulled.true_cost + 100.0 * float(w @ np.maximum(g, 0)), rel=1e-9)
