@@ -71,8 +71,10 @@ def shape_velocity_command(action: Sequence[float], previous_rad_s: Sequence[flo
     brake = 2.0 * limits.brake_rad_s2
     margin = limits.limit_margin_rad
     out = []
+    if isinstance(action, np.ndarray):
+        action = action.tolist()
     for a, v_prev, q, lo, hi, v_max in zip(action, previous_rad_s, q_rad, _LOWER, _UPPER, speed):
-        v = min(max(float(a), -1.0), 1.0) * float(v_max)
+        v = min(max(a, -1.0), 1.0) * v_max
         v = min(max(v, v_prev - step), v_prev + step)
         room_up = max(hi - margin - q, 0.0)
         room_down = max(q - lo - margin, 0.0)

@@ -45,6 +45,11 @@ def box_signed_distance(points: np.ndarray, center: np.ndarray, half_extents: np
     return outside + inside
 
 
+# The 12 (pair, sign) combinations of coordinates i < j with signs si, sj.
+_PI, _PJ, _SI, _SJ = (np.array(v) for v in zip(*[(i, j, si, sj) for i, j in ((0, 1), (0, 2), (1, 2))
+                                                   for si in (1.0, -1.0) for sj in (1.0, -1.0)]))
+
+
 def _segment_candidates(start: np.ndarray, seg: np.ndarray, center: np.ndarray,
                         half_extents: np.ndarray) -> np.ndarray:
     """Parameters t in [0, 1] (..., 30) among which the signed distance along a segment is smallest.
@@ -54,27 +59,24 @@ def _segment_candidates(start: np.ndarray, seg: np.ndarray, center: np.ndarray,
     the distance is the largest of |x_i - c_i| - h_i, piecewise linear: its minimum is where two
     of these are equal or where a coordinate crosses the centre.
     """
-    rel = start - center  # (..., 3)
+    rel = start - center  # (..., 3); center and half_extents broadcast against start
+    rel, seg = np.broadcast_arrays(rel, seg)
+    half_extents = np.broadcast_to(half_extents, rel.shape)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = np.where(seg != 0.0, 1.0 / seg, np.inf)
         planes = np.concatenate([(-half_extents - rel) * inv, (half_extents - rel) * inv], axis=-1)  # (..., 6)
         mid_cross = -rel * inv  # (..., 3)
         # |x_i| - h_i = |x_j| - h_j for the three pairs and four sign combinations.
-        pairs = []
-        for i, j in ((0, 1), (0, 2), (1, 2)):
-            for si in (1.0, -1.0):
-                for sj in (1.0, -1.0):
-                    den = si * seg[..., i] - sj * seg[..., j]
-                    num = half_extents[i] - half_extents[j] - si * rel[..., i] + sj * rel[..., j]
-                    pairs.append(np.where(den != 0.0, num / np.where(den != 0.0, den, 1.0), 0.0))
-        equal = np.stack(pairs, axis=-1)  # (..., 12)
+        si_seg = _SI * seg[..., _PI] - _SJ * seg[..., _PJ]
+        num = half_extents[..., _PI] - half_extents[..., _PJ] - _SI * rel[..., _PI] + _SJ * rel[..., _PJ]
+        equal = np.where(si_seg != 0.0, num / np.where(si_seg != 0.0, si_seg, 1.0), 0.0)  # (..., 12)
     breaks = np.concatenate([np.zeros(rel.shape[:-1] + (1,)), np.ones(rel.shape[:-1] + (1,)),
                              np.clip(np.nan_to_num(planes, posinf=1.0, neginf=0.0), 0.0, 1.0)], axis=-1)
     breaks = np.sort(breaks, axis=-1)  # (..., 8)
     # Stationary point of each piece between consecutive breaks.
     mids = 0.5 * (breaks[..., 1:] + breaks[..., :-1])  # (..., 7)
     x_mid = rel[..., None, :] + mids[..., None] * seg[..., None, :]  # (..., 7, 3)
-    bound = np.clip(x_mid, -half_extents, half_extents)
+    bound = np.clip(x_mid, -half_extents[..., None, :], half_extents[..., None, :])
     active = x_mid != bound
     d = np.where(active, seg[..., None, :], 0.0)
     target = np.where(active, bound - rel[..., None, :], 0.0)
@@ -88,24 +90,24 @@ def _segment_candidates(start: np.ndarray, seg: np.ndarray, center: np.ndarray,
 
 def segment_box_distance(start: np.ndarray, end: np.ndarray, center: np.ndarray,
                          half_extents: np.ndarray) -> np.ndarray:
-    """Smallest signed distance (m) from segments (start, end: (..., 3)) to a box, exact."""
+    """Smallest signed distance (m) from segments (start, end: (..., 3)) to boxes, exact.
+
+    ``center`` and ``half_extents`` (..., 3) broadcast against the segments.
+    """
     center, half_extents = np.asarray(center, dtype=float), np.asarray(half_extents, dtype=float)
     seg = end - start
     t = _segment_candidates(start, seg, center, half_extents)
     points = start[..., None, :] + t[..., None] * seg[..., None, :]
-    return box_signed_distance(points, center, half_extents).min(axis=-1)
+    return box_signed_distance(points, center[..., None, :], half_extents[..., None, :]).min(axis=-1)
 
 
 def arm_box_clearance(q: np.ndarray, centers: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
     """Clearance (m) between the arm's capsules and each box: (..., n_boxes); negative = overlap."""
-    start, end = capsule_segments(q)
-    centers = np.atleast_2d(np.asarray(centers, dtype=float))
-    half_extents = np.atleast_2d(np.asarray(half_extents, dtype=float))
-    out = []
-    for c, h in zip(centers, half_extents):
-        dist = segment_box_distance(start, end, c, h) - CAPSULE_RADII_M
-        out.append(dist.min(axis=-1))
-    return np.stack(out, axis=-1) if out else np.zeros(np.shape(q)[:-1] + (0,))
+    start, end = capsule_segments(q)  # (..., n_capsules, 3)
+    centers = np.atleast_2d(np.asarray(centers, dtype=float))[:, None, :]  # (n_boxes, 1, 3)
+    half_extents = np.atleast_2d(np.asarray(half_extents, dtype=float))[:, None, :]
+    dist = segment_box_distance(start[..., None, :, :], end[..., None, :, :], centers, half_extents)
+    return (dist - CAPSULE_RADII_M).min(axis=-1)
 
 
 def arm_torso_clearance(q: np.ndarray) -> np.ndarray:

@@ -90,30 +90,29 @@ def sample_scenario(rng: np.random.Generator, config: SamplerConfig = SamplerCon
 
 
 def _place_boxes(rng, q0, q1, path, config, torso_c, torso_h, lo, hi, tries: int = 4) -> Scenario | None:
-    """Boxes across the straight path from q0 to q1, clear of the arm at both ends, or None."""
-    ends = np.stack([q0, q1])
-    for _ in range(tries):
-        boxes = []
-        for _k in range(config.n_obstacles):
-            t = rng.uniform(0.3, 0.7)
-            point_name = ("hand", "wrist")[int(rng.integers(2))]
-            anchor = point_position(_lerp(q0, q1, t), ARM_POINTS[point_name])
-            half = rng.uniform(lo, hi, size=3)
-            center = anchor + rng.uniform(-0.5, 0.5, size=3) * half
-            boxes.append((center, half))
-        centers = np.array([b[0] for b in boxes])
-        halves = np.array([b[1] for b in boxes])
-        if arm_box_clearance(ends, centers, halves).min() < config.clearance_m:
-            continue
-        # Boxes stay clear of the torso, and the straight path must hit a box.
-        if any(box_signed_distance(torso_c, c, h + torso_h) < config.clearance_m for c, h in boxes):
-            continue
-        if arm_box_clearance(path, centers, halves).min() >= 0.0:
-            continue
-        obstacles = tuple(BoxSpec(tuple(map(float, c)), tuple(map(float, h))) for c, h in boxes)
-        return Scenario(tuple(map(float, q0)), tuple(map(float, hand_position(q1))), obstacles, "sampled",
-                        tuple(map(float, q1)))
-    return None
+    """Boxes across the straight path from q0 to q1, clear of the arm at both ends, or None.
+
+    Draws ``tries`` sets of boxes at once and keeps the first set that passes every check.
+    """
+    n = config.n_obstacles
+    t = rng.uniform(0.3, 0.7, size=(tries, n))
+    use_hand = rng.integers(2, size=(tries, n)) == 0
+    q_mid = _lerp(q0, q1, t)
+    anchor = np.where(use_hand[..., None], point_position(q_mid, ARM_POINTS["hand"]),
+                      point_position(q_mid, ARM_POINTS["wrist"]))
+    halves = rng.uniform(lo, hi, size=(tries, n, 3))
+    centers = anchor + rng.uniform(-0.5, 0.5, size=(tries, n, 3)) * halves
+    flat_c, flat_h = centers.reshape(-1, 3), halves.reshape(-1, 3)
+    end_clear = arm_box_clearance(np.stack([q0, q1]), flat_c, flat_h).min(axis=0).reshape(tries, n)
+    torso_clear = box_signed_distance(torso_c, flat_c, flat_h + torso_h).reshape(tries, n)
+    path_hit = (arm_box_clearance(path, flat_c, flat_h).min(axis=0) < 0.0).reshape(tries, n)
+    ok = (end_clear >= config.clearance_m).all(-1) & (torso_clear >= config.clearance_m).all(-1) & path_hit.any(-1)
+    if not ok.any():
+        return None
+    k = int(np.argmax(ok))
+    obstacles = tuple(BoxSpec(tuple(map(float, c)), tuple(map(float, h))) for c, h in zip(centers[k], halves[k]))
+    return Scenario(tuple(map(float, q0)), tuple(map(float, hand_position(q1))), obstacles, "sampled",
+                    tuple(map(float, q1)))
 
 
 def paper_scenario() -> Scenario:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from .robot_spec import MAX_TORQUE_NM, N_JOINTS
+from .robot_spec import HAND_OFFSET_M, JOINTS, MAX_TORQUE_NM, N_JOINTS, WRIST_ORIGIN_M
 from .urdf import URDF_PATH
 
 __all__ = ["Contact", "ArmSimulation", "BoxSpec"]
@@ -202,12 +202,13 @@ class ArmSimulation:
     def render(self, width: int = 480, height: int = 360, target_m: np.ndarray | None = None) -> np.ndarray:
         """An RGB image (height, width, 3) uint8 framing the arm, the target and the boxes (headless).
 
-        The camera looks from the robot's front right, slightly above.
+        The camera looks from the robot's front right, slightly above, and frames the arm's reach
+        (so it stays still during an episode), the target and the boxes.
         """
         c = self._client
-        points = [np.array([0.0, -0.098, 0.1]), np.array([0.05, 0.0, 0.0])]
-        points += [np.array(p.getLinkState(self.robot, i, computeForwardKinematics=1, physicsClientId=c)[4])
-                   for i in range(len(self.link_names) - 1)]
+        shoulder = np.asarray(JOINTS[0].origin_m)
+        reach = float(np.linalg.norm(JOINTS[2].origin_m) + np.linalg.norm(np.add(WRIST_ORIGIN_M, HAND_OFFSET_M)))
+        points = [shoulder + reach * d for d in np.vstack([np.eye(3), -np.eye(3)])]
         if target_m is not None:
             points.append(np.asarray(target_m))
         for box in self.obstacles:
@@ -215,9 +216,9 @@ class ArmSimulation:
             points += list(np.asarray(box.center_m) + corners * np.asarray(box.half_extents_m))
         pts = np.array(points)
         center = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
-        radius = max(float(np.linalg.norm(pts - center, axis=1).max()), 0.12)
+        radius = float(np.linalg.norm(pts - center, axis=1).max())
         fov_deg = 40.0
-        distance = 1.1 * radius / np.sin(np.radians(fov_deg / 2.0))
+        distance = 1.0 * radius / np.sin(np.radians(fov_deg / 2.0))
         direction = np.array([1.0, -0.9, 0.55])
         eye = center + distance * direction / np.linalg.norm(direction)
         view = p.computeViewMatrix(eye.tolist(), center.tolist(), [0.0, 0.0, 1.0], physicsClientId=c)

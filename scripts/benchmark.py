@@ -1,0 +1,54 @@
+#!/usr/bin/env python
+"""Benchmarks: env throughput and planner timings, written to a JSON file.
+
+    python scripts/benchmark.py --json results/benchmark.json [--only env|planner] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+from pathlib import Path
+
+
+def _write_json(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        json.dump(data, handle, indent=2)
+    os.replace(tmp, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", type=Path, required=True, help="output JSON file")
+    parser.add_argument("--only", choices=("env", "planner"), help="run one part only")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run, not for reporting)")
+    args = parser.parse_args(argv)
+
+    result: dict = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
+                                "cpus": os.cpu_count()}}
+    if args.only in (None, "env"):
+        from nao_reach_env.benchmark import env_benchmark
+
+        result["env"] = env_benchmark(steps=1000 if args.quick else 5000, repeats=2 if args.quick else 5)
+        print(f"env: {result['env']['steps_per_s']:.0f} steps/s with resets, "
+              f"{result['env']['steps_per_s_without_resets']:.0f} without (median)")
+    if args.only in (None, "planner"):
+        from scp_baseline.benchmark import planner_benchmark
+
+        result["planner"] = planner_benchmark(repeats=3 if args.quick else 20)
+        print(f"planner: paper problem {result['planner']['paper']['median_ms']:.1f} ms, "
+              f"T=50 {result['planner']['T50']['median_ms']:.1f} ms, "
+              f"naive CVXPY rebuild {result['planner']['naive_rebuild']['median_ms']:.1f} ms (medians)")
+    _write_json(args.json, result)
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

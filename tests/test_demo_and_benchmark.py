@@ -1,0 +1,59 @@
+"""The demo run, the reference policies and the env benchmark, through their library functions."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import matplotlib.image as mpimg
+import numpy as np
+
+import nao_reach_env  # noqa: F401
+from nao_reach_env.benchmark import env_benchmark
+from nao_reach_env.demo import run_demo, run_episode
+from nao_reach_env.kinematics import hand_position
+from nao_reach_env.reference_policies import JointSpaceLinePolicy, RandomPolicy
+
+
+def test_line_policy_reaches_an_unobstructed_target():
+    env = gym.make("NaoReachBox-v0")
+    q0, q1 = np.array([0.3, -0.3, 0.2, 0.5]), np.array([-0.4, -0.8, 0.6, 1.0])
+    options = {"start": q0, "goal": hand_position(q1),
+               "obstacles": [{"center": [-0.1, -0.35, -0.25], "half_extents": [0.02, 0.02, 0.02]}]}
+    summary, _ = run_episode(env, JointSpaceLinePolicy(), options=options)
+    env.close()
+    assert summary.success and not summary.collision and summary.steps < 100
+
+
+def test_line_policy_hits_the_box_of_a_sampled_scenario():
+    """Sampled scenarios put a box across the straight joint-space path: avoidance is needed."""
+    env = gym.make("NaoReachBox-v0")
+    collisions = sum(run_episode(env, JointSpaceLinePolicy(), seed=s)[0].collision for s in range(5))
+    env.close()
+    assert collisions >= 3
+
+
+def test_policies_accept_batched_observations():
+    venv = gym.make_vec("NaoReachBox-v0", num_envs=2, vectorization_mode="sync")
+    obs, _ = venv.reset(seed=[0, 1])
+    for policy in (JointSpaceLinePolicy(), RandomPolicy(venv.single_action_space, seed=0)):
+        actions, _ = policy.predict(obs)
+        assert actions.shape == (2, 4) and np.all(np.abs(actions) <= 1.0)
+    venv.close()
+
+
+def test_run_demo_writes_picture_and_summary(tmp_path):
+    result = run_demo(tmp_path, seed=0)
+    image = mpimg.imread(tmp_path / "scene.png")
+    assert image.shape[0] == 360 and image.shape[1] == 3 * 480
+    saved = json.loads((tmp_path / "demo.json").read_text())
+    assert saved == json.loads(json.dumps(result))
+    assert saved["steps"] >= 1 and isinstance(saved["collision"], bool)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_env_benchmark_reports_rates():
+    result = env_benchmark(steps=200, repeats=1)
+    assert result["steps_per_s"] > 0 and result["steps_per_s_without_resets"] > 0
+    assert result["simulated_s_per_wall_s"] == result["steps_per_s"] * 0.02
+    assert len(result["runs_steps_per_s"]) == 1
