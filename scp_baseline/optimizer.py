@@ -78,6 +78,7 @@ class PlanResult:
     certificate: Optional[np.ndarray] = None
     wall_s: float = 0.0
     row_labels: tuple[str, ...] = field(default=())
+    face_hints: Optional[tuple] = None
 
     @property
     def success(self) -> bool:
@@ -180,8 +181,41 @@ class Planner:
                                              max_iter=s.solver_max_iter)
         return self._solvers[key]
 
-    def plan(self, problem: PlanningProblem, initial_guess: Optional[np.ndarray] = None) -> PlanResult:
-        """Plan a trajectory for ``problem``, starting from ``initial_guess`` (T, 4) or the paper's."""
+    def plan_multistart(self, problem: PlanningProblem, initial_guess: Optional[np.ndarray] = None,
+                        stop_at_first_success: bool = False) -> PlanResult:
+        """Plan with face selection free, then once per finite face of each obstacle as a hint.
+
+        Local face choice can leave the arm pressed against a face it cannot get round (a local
+        optimum of the penalty); hinting each face in turn tries each way round every obstacle.
+        Returns the successful plan of least merit, else the one of least violation.
+        """
+        from .terms import FACES
+
+        starts: list = [None]
+        for j, obs in enumerate(problem.obstacles):
+            for f, name in enumerate(FACES):
+                bound = (obs.lower_m if f < 3 else obs.upper_m)[f % 3]
+                if np.isfinite(bound):
+                    hints = [None] * len(problem.obstacles)
+                    hints[j] = name
+                    starts.append(tuple(hints))
+        best = None
+        for hints in starts:
+            res = self.plan(problem, initial_guess, face_hints=hints)
+            key = (not res.success, res.true_objective if res.success else res.true_infeasibility)
+            if best is None or key < best[0]:
+                best = (key, res)
+            if stop_at_first_success and res.success:
+                break
+        return best[1]
+
+    def plan(self, problem: PlanningProblem, initial_guess: Optional[np.ndarray] = None,
+             face_hints: Optional[tuple] = None) -> PlanResult:
+        """Plan a trajectory for ``problem``, starting from ``initial_guess`` (T, 4) or the paper's.
+
+        ``face_hints``: one entry per obstacle, None or a face name ("-x", ..., "+z") by which to
+        pass that obstacle (see ``terms.build_terms``).
+        """
         t_start = time.perf_counter()
         if not isinstance(problem, PlanningProblem):
             raise ValueError(f"problem is a {type(problem).__name__}, not a PlanningProblem")
@@ -198,7 +232,7 @@ class Planner:
         theta = np.clip(theta, LOWER_RAD, UPPER_RAD)
         if problem.fixed_final:
             theta[-1] = problem.theta_final_rad
-        terms = build_terms(problem)
+        terms = build_terms(problem, face_hints)
         shape = subproblem_shape(problem, s, terms)
         solver = self.solver_for(shape)
         ev = _Evaluator(problem, terms)
@@ -317,7 +351,7 @@ class Planner:
             feasible=feasible, true_infeasibility=pos_viol + lim_viol, true_objective=merit, true_cost=cost,
             position_violation_m=pos_viol, limit_violation_rad=lim_viol, history=tuple(history),
             initial_infeasibility=init_infeas, initial_objective=init_merit, certificate=certificate,
-            wall_s=time.perf_counter() - t_start, row_labels=tuple(terms.labels()),
+            wall_s=time.perf_counter() - t_start, row_labels=tuple(terms.labels()), face_hints=face_hints,
         )
 
 

@@ -125,10 +125,18 @@ def reproduction_data(n_points: int = 200, n_samples: int = 200, sweep_iteration
     data["converged_run"] = {"status": conv.status.value, "iterations": conv.n_iterations,
                              "true_objective": conv.true_objective, "feasible": conv.feasible}
     # The obstacle as a box with faces picked per iteration (no hand-made corridor).
-    obst = Planner(paper_settings(stop_on_convergence=True, max_iterations=50)).plan(paper_obstacle_problem())
+    obst_planner = Planner(paper_settings(stop_on_convergence=True, max_iterations=50))
+    obst = obst_planner.plan(paper_obstacle_problem())
+    t0 = time.perf_counter()
+    multi = obst_planner.plan_multistart(paper_obstacle_problem())
+    multi_s = time.perf_counter() - t0
     data["obstacle_box_variant"] = {"status": obst.status.value, "iterations": obst.n_iterations,
                                     "position_violation_m": obst.position_violation_m,
-                                    "feasible": obst.feasible}
+                                    "feasible": obst.feasible,
+                                    "multistart": {"status": multi.status.value, "face_hints": multi.face_hints,
+                                                   "feasible": multi.feasible, "true_objective": multi.true_objective,
+                                                   "wall_s": multi_s},
+                                    }
     # The gamma/delta sweep.
     if sweep_ratios is None:
         sweep_ratios = np.round(np.arange(0.2, 3.01, 0.1), 3)
@@ -307,7 +315,10 @@ def summary_markdown(data: dict, files: dict) -> str:
         f"hand-made corridor: `{ob['status']}`, residual violation {ob['position_violation_m']:.4f} m. Face "
         "selection is local: the middle knots take the nearest exit, towards +y, which the right arm cannot reach at "
         "those heights (the hand's largest reachable y there is about 0.034 m, the inflated face is at 0.036 m); the "
-        "hand-made corridor routes the hand round -y.",
+        "hand-made corridor routes the hand round -y. Trying each face as a hint (`Planner.plan_multistart`) "
+        f"clears it: `{ob['multistart']['status']}` passing by the `{ob['multistart']['face_hints'][0]}` face, true "
+        f"objective {ob['multistart']['true_objective']:.4f} against {cr['true_objective']:.4f} for the corridor run "
+        f"to convergence, in {ob['multistart']['wall_s'] * 1000:.0f} ms for all starts.",
         "",
         "Problem size counts our direct Clarabel form: variables are theta (nT), one slack per bounded row and "
         "the l1 epigraph (nT); linear inequalities are the trust-region/limit box, the slacks' signs and the "

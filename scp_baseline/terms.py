@@ -18,7 +18,10 @@ from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
 from .problem import PlanningProblem
 
-__all__ = ["PointBoundRows", "ObstacleRows", "ArmTerms", "RowModel", "build_terms"]
+__all__ = ["PointBoundRows", "ObstacleRows", "ArmTerms", "RowModel", "build_terms", "FACES"]
+
+# Obstacle faces by name: "-x" is the face at the box's lower x (pass with K_x <= lower), and so on.
+FACES = ("-x", "-y", "-z", "+x", "+y", "+z")
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +77,7 @@ class ObstacleRows:
     """
 
     def __init__(self, point: str, lower_m: np.ndarray, upper_m: np.ndarray, margin_m: float,
-                 n_knots: int, label: str, weight: float = 1.0) -> None:
+                 n_knots: int, label: str, weight: float = 1.0, hint: str | None = None) -> None:
         self.point = point
         self.weight = float(weight)
         self.lower = np.asarray(lower_m, dtype=float) - margin_m
@@ -86,6 +89,13 @@ class ObstacleRows:
         self._face_coord = np.array([0, 1, 2, 0, 1, 2])
         self._face_sign = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
         self._face_bound = np.concatenate([self.lower, self.upper])
+        self.hint = None
+        if hint is not None:
+            if hint not in FACES:
+                raise ValueError(f"face hint {hint!r} is not one of {FACES}")
+            self.hint = FACES.index(hint)
+            if not np.isfinite(self._face_bound[self.hint]):
+                raise ValueError(f"face hint {hint!r} names a face at infinity of {label}")
 
     def separations(self, pos: np.ndarray) -> np.ndarray:
         """Signed distance (T, 6) of the point outside each face; infinite faces give -inf."""
@@ -113,6 +123,10 @@ class ObstacleRows:
             best = cost.argmin(axis=-1)
             ok = np.isfinite(cost[np.arange(len(cost)), best])
             face = np.where(inside & ok, best, face)
+        if self.hint is not None:
+            # Pass by the hinted face wherever the point is inside or that face separates it.
+            use = inside | (sep[:, self.hint] > 0)
+            face = np.where(use, self.hint, face)
         return face
 
     def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray, theta: np.ndarray) -> RowModel:
@@ -162,8 +176,15 @@ class ArmTerms:
         return [t.label for t in self.terms for _ in range(t.n_rows)]
 
 
-def build_terms(problem: PlanningProblem) -> ArmTerms:
-    """The rows of a problem: corridor bounds, the terminal hand target, obstacle clearances."""
+def build_terms(problem: PlanningProblem, face_hints: tuple | None = None) -> ArmTerms:
+    """The rows of a problem: corridor bounds, the terminal hand target, obstacle clearances.
+
+    ``face_hints`` (one entry per obstacle, None or a name in FACES) makes the clearance rows of
+    an obstacle pass by that face wherever it separates the point or the point is inside.
+    """
+    if face_hints is not None and len(face_hints) != len(problem.obstacles):
+        raise ValueError(f"face_hints has {len(face_hints)} entries; expected one per obstacle "
+                         f"({len(problem.obstacles)})")
     T = problem.n_knots
     terms: list = []
     for i, box in enumerate(problem.corridors):
@@ -182,5 +203,6 @@ def build_terms(problem: PlanningProblem) -> ArmTerms:
     for j, obs in enumerate(problem.obstacles):
         for c in problem.clearances:
             terms.append(ObstacleRows(c.point, obs.lower_m, obs.upper_m, c.margin_m, T,
-                                      f"obstacle[{j}].{c.point}", c.weight))
+                                      f"obstacle[{j}].{c.point}", c.weight,
+                                      None if face_hints is None else face_hints[j]))
     return ArmTerms(terms)

@@ -113,6 +113,21 @@ def test_paper_obstacle_as_a_box_is_not_cleared_by_local_face_choice():
     assert not res.success and res.position_violation_m > 1e-3
 
 
+def test_face_hints_and_multistart_clear_the_paper_obstacle():
+    planner = Planner(PlannerSettings(max_iterations=60))
+    below = planner.plan(paper_obstacle_problem(), face_hints=("-y",))  # the paper's corridor side
+    assert below.success
+    pts = hand_position(below.trajectory_rad)
+    assert (pts[:, 1] <= -0.156 + 1e-4).any()  # it went round the -y side
+    best = planner.plan_multistart(paper_obstacle_problem())
+    assert best.success and best.face_hints is not None
+    assert best.true_objective <= below.true_objective + 1e-9
+    with pytest.raises(ValueError, match=r"face hint '\+x' names a face at infinity"):
+        planner.plan(paper_obstacle_problem(), face_hints=("+x",))
+    with pytest.raises(ValueError, match=r"face_hints has 2 entries; expected one per obstacle \(1\)"):
+        planner.plan(paper_obstacle_problem(), face_hints=("-y", "+z"))
+
+
 def test_obstacle_box_is_cleared_by_face_selection():
     init = PAPER_THETA_INIT_RAD
     final = np.array([0.4, -0.2, -0.5, 0.9])
