@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -12,6 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from .fileio import atomic_write, atomic_write_json
 from .reference_policies import JointSpaceLinePolicy
 
 __all__ = ["EpisodeSummary", "run_episode", "run_demo"]
@@ -55,17 +53,6 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
     return summary, frames
 
 
-def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
 def run_demo(out_dir: Path, seed: int = 0, scenario: str | None = None) -> dict:
     """One episode of the straight joint-space line policy (blind to obstacles); writes scene.png and demo.json."""
     import matplotlib
@@ -83,8 +70,8 @@ def run_demo(out_dir: Path, seed: int = 0, scenario: str | None = None) -> dict:
         env.close()
     picks = [frames[0], frames[len(frames) // 2], frames[-1]]
     strip = np.concatenate(picks, axis=1)
-    _atomic_write(out_dir / "scene.png", lambda tmp: plt.imsave(tmp, strip, format="png"))
+    atomic_write(out_dir / "scene.png", lambda tmp: plt.imsave(tmp, strip, format="png"))
     result = {"env": "NaoReachBox-v0", "seed": seed, "scenario": scenario or "sampled",
               "policy": "joint-space straight line to an IK goal (ignores obstacles)", **asdict(summary)}
-    _atomic_write(out_dir / "demo.json", lambda tmp: Path(tmp).write_text(json.dumps(result, indent=2)))
+    atomic_write_json(out_dir / "demo.json", result)
     return result

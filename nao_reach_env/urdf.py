@@ -7,12 +7,11 @@ The committed file ``assets/nao_right_arm.urdf`` is this module's output; regene
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .fileio import atomic_write_text
 from .robot_spec import (
     HAND_OFFSET_M,
     INERTIALS,
@@ -129,13 +128,7 @@ def build_urdf() -> str:
 
 def write_urdf(path: Path = URDF_PATH) -> Path:
     """Write the URDF atomically (temporary file, then rename) and return its path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
-        handle.write(build_urdf())
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, build_urdf())
 
 
 if __name__ == "__main__":

@@ -7,20 +7,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
-import tempfile
 from pathlib import Path
 
-
-def _write_json(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
-        json.dump(data, handle, indent=2)
-    os.replace(tmp, path)
+from nao_reach_env.fileio import atomic_write_json
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"planner: paper problem {result['planner']['paper']['median_ms']:.1f} ms, "
               f"T=50 {result['planner']['T50']['median_ms']:.1f} ms, "
               f"naive CVXPY rebuild {result['planner']['naive_rebuild']['median_ms']:.1f} ms (medians)")
-    _write_json(args.json, result)
+    atomic_write_json(args.json, result)
     print(f"wrote {args.json}")
     return 0
 
