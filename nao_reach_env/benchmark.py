@@ -7,7 +7,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["env_benchmark"]
+__all__ = ["env_benchmark", "limits_stress"]
 
 
 def env_benchmark(steps: int = 5000, repeats: int = 5, seed: int = 0) -> dict:
@@ -58,3 +58,37 @@ def env_benchmark(steps: int = 5000, repeats: int = 5, seed: int = 0) -> dict:
         "repeats": repeats,
         "runs_steps_per_s": [float(v) for v in rates],
     }
+
+
+def limits_stress(steps: int = 50000, seeds: tuple[int, ...] = (1, 2)) -> dict:
+    """Largest measured joint speed (as a fraction of the limit) and excursion past a position limit.
+
+    Alternates 20 steps of uniform random actions with 20 of bang-bang ones (every joint at +-1),
+    resetting every 100 steps, collisions not terminating; steps with a collision are counted
+    apart (an impact is not the motors' doing). Also the largest commanded speed fraction.
+    """
+    import nao_reach_env  # noqa: F401
+    from .robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
+
+    speed, excursion, speed_hit, excursion_hit, command = 0.0, -np.inf, 0.0, -np.inf, 0.0
+    for seed in seeds:
+        env = gym.make("NaoReachBox-v0", terminate_on_collision=False).unwrapped
+        rng = np.random.default_rng(seed)
+        env.reset(seed=seed)
+        for k in range(steps):
+            a = np.sign(rng.uniform(-1, 1, 4)) if (k // 20) % 2 else rng.uniform(-1, 1, 4)
+            obs, _, _, _, info = env.step(a)
+            q = obs["observation"][:4].astype(float)
+            ratio = float(np.max(np.abs(obs["observation"][4:8]) / MAX_SPEED_RAD_S))
+            past = float(np.max(np.maximum(q - UPPER_RAD, LOWER_RAD - q)))
+            command = max(command, float(np.max(np.abs(env.command_rad_s) / MAX_SPEED_RAD_S)))
+            if info["collision"]:
+                speed_hit, excursion_hit = max(speed_hit, ratio), max(excursion_hit, past)
+            else:
+                speed, excursion = max(speed, ratio), max(excursion, past)
+            if k % 100 == 99:
+                env.reset()
+        env.close()
+    return {"max_speed_ratio": speed, "max_excursion_rad": excursion, "max_command_ratio": command,
+            "with_collision": {"max_speed_ratio": speed_hit, "max_excursion_rad": excursion_hit},
+            "steps": steps * len(seeds)}

@@ -2,6 +2,9 @@
 """Benchmarks: env throughput and planner timings, written to a JSON file.
 
     python scripts/benchmark.py --json results/benchmark.json [--only env|planner] [--quick]
+
+The env part also runs a stress test of the joint limits (100,000 steps of random and bang-bang
+actions) and reports the largest measured speed and position excursion.
 """
 
 from __future__ import annotations
@@ -25,11 +28,14 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
                                 "cpus": os.cpu_count()}}
     if args.only in (None, "env"):
-        from nao_reach_env.benchmark import env_benchmark
+        from nao_reach_env.benchmark import env_benchmark, limits_stress
 
         result["env"] = env_benchmark(steps=1000 if args.quick else 5000, repeats=2 if args.quick else 5)
         print(f"env: {result['env']['steps_per_s']:.0f} steps/s with resets, "
               f"{result['env']['steps_per_s_without_resets']:.0f} without (median)")
+        result["env"]["limits"] = limits_stress(steps=2000 if args.quick else 50000)
+        print(f"limits: fastest joint {result['env']['limits']['max_speed_ratio']:.4f} x its limit, "
+              f"deepest excursion {result['env']['limits']['max_excursion_rad']:.4f} rad")
     if args.only in (None, "planner"):
         from scp_baseline.benchmark import planner_benchmark
 

@@ -9,7 +9,7 @@ import matplotlib.image as mpimg
 import numpy as np
 
 import nao_reach_env  # noqa: F401
-from nao_reach_env.benchmark import env_benchmark
+from nao_reach_env.benchmark import env_benchmark, limits_stress
 from nao_reach_env.demo import run_demo, run_episode
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.reference_policies import JointSpaceLinePolicy, RandomPolicy
@@ -57,3 +57,11 @@ def test_env_benchmark_reports_rates():
     assert result["steps_per_s"] > 0 and result["steps_per_s_without_resets"] > 0
     assert result["simulated_s_per_wall_s"] == result["steps_per_s"] * 0.02
     assert len(result["runs_steps_per_s"]) == 1
+
+
+def test_limits_stress_reports_measured_extremes():
+    result = limits_stress(steps=300, seeds=(0,))
+    assert result["steps"] == 300
+    assert 0.0 < result["max_speed_ratio"] < 1.05
+    assert result["max_command_ratio"] <= 0.97 + 1e-12
+    assert result["max_excursion_rad"] < 0.01
