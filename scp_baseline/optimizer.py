@@ -79,6 +79,7 @@ class PlanResult:
     wall_s: float = 0.0
     row_labels: tuple[str, ...] = field(default=())
     face_hints: Optional[tuple] = None
+    between_knots_violation_m: float = 0.0  # obstacle penetration between knots (diagnostic)
 
     @property
     def success(self) -> bool:
@@ -187,7 +188,9 @@ class Planner:
 
         Local face choice can leave the arm pressed against a face it cannot get round (a local
         optimum of the penalty); hinting each face in turn tries each way round every obstacle.
-        Returns the successful plan of least merit, else the one of least violation.
+        Returns the successful plan of least merit among those that also keep clear between the
+        knots (``between_knots_violation_m``), else the successful one that cuts least between
+        knots, else the one of least violation.
         """
         from .terms import FACES
 
@@ -202,7 +205,9 @@ class Planner:
         best = None
         for hints in starts:
             res = self.plan(problem, initial_guess, face_hints=hints)
-            key = (not res.success, res.true_objective if res.success else res.true_infeasibility)
+            tunnels = res.between_knots_violation_m > self.settings.feasibility_tol_m
+            key = (not res.success, tunnels, res.between_knots_violation_m if tunnels else 0.0,
+                   res.true_objective if res.success else res.true_infeasibility)
             if best is None or key < best[0]:
                 best = (key, res)
             if stop_at_first_success and res.success:
@@ -352,6 +357,7 @@ class Planner:
             position_violation_m=pos_viol, limit_violation_rad=lim_viol, history=tuple(history),
             initial_infeasibility=init_infeas, initial_objective=init_merit, certificate=certificate,
             wall_s=time.perf_counter() - t_start, row_labels=tuple(terms.labels()), face_hints=face_hints,
+            between_knots_violation_m=terms.obstacle_violation_between_knots(problem.theta_init_rad, theta),
         )
 
 

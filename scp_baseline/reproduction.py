@@ -135,6 +135,7 @@ def reproduction_data(n_points: int = 200, n_samples: int = 200, sweep_iteration
                                     "feasible": obst.feasible,
                                     "multistart": {"status": multi.status.value, "face_hints": multi.face_hints,
                                                    "feasible": multi.feasible, "true_objective": multi.true_objective,
+                                                   "between_knots_violation_m": multi.between_knots_violation_m,
                                                    "wall_s": multi_s},
                                     }
     # The gamma/delta sweep.
@@ -318,7 +319,11 @@ def summary_markdown(data: dict, files: dict) -> str:
         "hand-made corridor routes the hand round -y. Trying each face as a hint (`Planner.plan_multistart`) "
         f"clears it: `{ob['multistart']['status']}` passing by the `{ob['multistart']['face_hints'][0]}` face, true "
         f"objective {ob['multistart']['true_objective']:.4f} against {cr['true_objective']:.4f} for the corridor run "
-        f"to convergence, in {ob['multistart']['wall_s'] * 1000:.0f} ms for all starts.",
+        f"to convergence, in {ob['multistart']['wall_s'] * 1000:.0f} ms for all starts. Like the paper's, these "
+        "constraints hold at the knots only: between knots the hand cuts into the obstacle by "
+        f"{ob['multistart']['between_knots_violation_m']:.3f} m in all (sampled at 3 points per step); passing over "
+        "or under in one step (the +z and -z hints) cuts deeper, so the multistart prefers the -y route. A step "
+        "limit or more knots shortens the cut.",
         "",
         "Problem size counts our direct Clarabel form: variables are theta (nT), one slack per bounded row and "
         "the l1 epigraph (nT); linear inequalities are the trust-region/limit box, the slacks' signs and the "

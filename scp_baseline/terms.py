@@ -172,6 +172,27 @@ class ArmTerms:
             np.concatenate([p.hess for p in parts]),
         )
 
+    def obstacle_violation_between_knots(self, theta_init: np.ndarray, theta: np.ndarray,
+                                         samples: int = 3) -> float:
+        """Sum of obstacle penetrations at configurations interpolated between consecutive knots.
+
+        The rows constrain the knots only; a large step can carry a point through an obstacle
+        between two knots. This measures that at ``samples`` evenly spaced interior fractions.
+        """
+        obstacles = [t for t in self.terms if isinstance(t, ObstacleRows)]
+        if not obstacles:
+            return 0.0
+        full = np.vstack([theta_init, theta])
+        total = 0.0
+        points = tuple(sorted({t.point for t in obstacles}))
+        idx = {p: i for i, p in enumerate(points)}
+        for a in np.arange(1, samples + 1) / (samples + 1):
+            mid = (1 - a) * full[:-1] + a * full[1:]
+            pos = arm_point_positions(mid, points)
+            for t in obstacles:
+                total += float(np.maximum(t.values(pos[idx[t.point]]), 0).sum())
+        return total
+
     def labels(self) -> list[str]:
         return [t.label for t in self.terms for _ in range(t.n_rows)]
 

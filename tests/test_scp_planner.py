@@ -120,8 +120,10 @@ def test_face_hints_and_multistart_clear_the_paper_obstacle():
     pts = hand_position(below.trajectory_rad)
     assert (pts[:, 1] <= -0.156 + 1e-4).any()  # it went round the -y side
     best = planner.plan_multistart(paper_obstacle_problem())
-    assert best.success and best.face_hints is not None
-    assert best.true_objective <= below.true_objective + 1e-9
+    assert best.success and best.face_hints == ("-y",)
+    # Passing over in one step (+z) is feasible at the knots but cuts through between them.
+    over = planner.plan(paper_obstacle_problem(), face_hints=("+z",))
+    assert over.success and over.between_knots_violation_m > best.between_knots_violation_m
     with pytest.raises(ValueError, match=r"face hint '\+x' names a face at infinity"):
         planner.plan(paper_obstacle_problem(), face_hints=("+x",))
     with pytest.raises(ValueError, match=r"face_hints has 2 entries; expected one per obstacle \(1\)"):
