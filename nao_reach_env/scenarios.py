@@ -10,6 +10,7 @@ to a policy.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -166,43 +167,37 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
         if len(options) > 1:
             raise ValueError("options['scenario'] cannot be combined with start, goal or obstacles")
         return paper_scenario() if name == "paper" else sample_scenario(rng, config)
-    base = sample_scenario(rng, config) if len(options) < 3 else None
+    start_given = goal_given = obstacles_given = None
     if "start" in options:
-        start = _vector(options["start"], "options['start']", 4)
-        for i, (value, low, high) in enumerate(zip(start, LOWER_RAD, UPPER_RAD)):
+        start_given = _vector(options["start"], "options['start']", 4)
+        for i, (value, low, high) in enumerate(zip(start_given, LOWER_RAD, UPPER_RAD)):
             if value < low:
                 raise ValueError(f"options['start'][{i}]={value} is below {JOINT_NAMES[i]}'s lower limit {low} rad")
             if value > high:
                 raise ValueError(f"options['start'][{i}]={value} is above {JOINT_NAMES[i]}'s upper limit {high} rad")
-        if arm_torso_clearance(start) < 0.0:
-            raise ValueError(f"options['start']={start.tolist()} puts the arm inside the torso")
-    else:
-        start = np.asarray(base.start_rad)
-    goal_rad = None
+        if arm_torso_clearance(start_given) < 0.0:
+            raise ValueError(f"options['start']={start_given.tolist()} puts the arm inside the torso")
     if "goal" in options:
         goal = _vector(options["goal"], "options['goal']", 3)
-        _, residual = solve_hand_ik(goal)
+        goal_rad, residual = solve_hand_ik(goal)
         if residual > REACH_TOLERANCE_M:
             raise ValueError(f"options['goal']={goal.tolist()} is unreachable: the hand gets no closer "
                              f"than {residual:.4f} m")
-    else:
-        goal, goal_rad = np.asarray(base.goal_m), base.goal_rad
+        goal_given = (goal, goal_rad)
     if "obstacles" in options:
-        boxes = options["obstacles"]
-        if not isinstance(boxes, (list, tuple)):
-            raise ValueError(f"options['obstacles']={boxes!r} must be a list of dicts with center and half_extents")
-        obstacles = []
-        for i, box in enumerate(boxes):
-            if not isinstance(box, dict) or set(box) != {"center", "half_extents"}:
-                raise ValueError(f"options['obstacles'][{i}]={box!r} must be a dict with keys center, half_extents")
-            c = _vector(box["center"], f"options['obstacles'][{i}]['center']", 3)
-            h = _vector(box["half_extents"], f"options['obstacles'][{i}]['half_extents']", 3)
-            if np.any(h <= 0):
-                raise ValueError(f"options['obstacles'][{i}]['half_extents']={h.tolist()} must all be positive")
-            obstacles.append(BoxSpec(tuple(map(float, c)), tuple(map(float, h))))
-        obstacles = tuple(obstacles)
+        obstacles_given = _boxes_from_options(options["obstacles"])
+    # Parts left out are sampled: start and goal from a sampled scenario, boxes across the
+    # straight path between the start and the goal configuration, as the sampler places them.
+    for _ in range(32):
+        base = None if (start_given is not None and goal_given is not None) else sample_scenario(rng, config)
+        start = start_given if start_given is not None else np.asarray(base.start_rad)
+        goal, goal_rad = goal_given if goal_given is not None else (np.asarray(base.goal_m), base.goal_rad)
+        obstacles = obstacles_given if obstacles_given is not None else _boxes_across(rng, start, goal_rad, config)
+        if obstacles is not None:
+            break
     else:
-        obstacles = base.obstacles
+        raise ValueError("options['obstacles'] is missing and no box fits across the path between the start and "
+                         "the goal with the sampler's clearance; give options['obstacles']")
     for i, box in enumerate(obstacles):
         clearance = float(arm_box_clearance(start, np.asarray(box.center_m), np.asarray(box.half_extents_m))[0])
         if clearance < 0.0:
@@ -211,4 +206,33 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
                              f"by {-clearance:.4f} m")
         if box_signed_distance(goal, np.asarray(box.center_m), np.asarray(box.half_extents_m)) < 0.0:
             raise ValueError(f"options['goal']={goal.tolist()} lies inside options['obstacles'][{i}]")
-    return Scenario(tuple(map(float, start)), tuple(map(float, goal)), obstacles, "custom", goal_rad)
+    return Scenario(tuple(map(float, start)), tuple(map(float, goal)), obstacles, "custom",
+                    None if goal_rad is None else tuple(map(float, goal_rad)))
+
+
+def _boxes_from_options(boxes: Any) -> tuple[BoxSpec, ...]:
+    if not isinstance(boxes, (list, tuple)):
+        raise ValueError(f"options['obstacles']={boxes!r} must be a list of dicts with center and half_extents")
+    obstacles = []
+    for i, box in enumerate(boxes):
+        if not isinstance(box, dict) or set(box) != {"center", "half_extents"}:
+            raise ValueError(f"options['obstacles'][{i}]={box!r} must be a dict with keys center, half_extents")
+        c = _vector(box["center"], f"options['obstacles'][{i}]['center']", 3)
+        h = _vector(box["half_extents"], f"options['obstacles'][{i}]['half_extents']", 3)
+        if np.any(h <= 0):
+            raise ValueError(f"options['obstacles'][{i}]['half_extents']={h.tolist()} must all be positive")
+        obstacles.append(BoxSpec(tuple(map(float, c)), tuple(map(float, h))))
+    return tuple(obstacles)
+
+
+def _boxes_across(rng: np.random.Generator, q0: np.ndarray, q1, config: SamplerConfig,
+                  tries: int = 16) -> tuple[BoxSpec, ...] | None:
+    """Boxes across the straight path from q0 to q1 (clear of both ends), or None."""
+    q1 = np.asarray(q1)
+    torso_c, torso_h = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)
+    path = _lerp(q0, q1, np.linspace(0.0, 1.0, 21))
+    for _ in range(tries):
+        found = _place_boxes(rng, q0, q1, path, config, torso_c, torso_h, *config.half_extent_range_m)
+        if found is not None:
+            return found.obstacles
+    return None

@@ -133,6 +133,20 @@ def test_explicit_scenario_through_options(env):
     np.testing.assert_allclose(obs["observation"][11:17], [0.25, -0.3, -0.2, 0.02, 0.03, 0.04], atol=1e-6)
 
 
+def test_partial_options_place_boxes_across_the_given_path(env):
+    from nao_reach_env.geometry import arm_box_clearance
+
+    q0 = np.array([0.3, -0.3, 0.2, 0.5])
+    q1 = np.array([-0.4, -0.8, 0.6, 1.0])
+    obs, info = env.reset(seed=1, options={"start": q0, "goal": hand_position(q1)})
+    scenario = env.unwrapped.scenario
+    assert not info["collision"] and len(scenario.obstacles) == 1
+    box = scenario.obstacles[0]
+    assert arm_box_clearance(q0, box.center_m, box.half_extents_m)[0] >= 0.02
+    obs, _ = env.reset(seed=1, options={"goal": hand_position(q1)})
+    np.testing.assert_allclose(obs["desired_goal"], hand_position(q1), atol=1e-6)
+
+
 def test_paper_scenario_option(env):
     obs, info = env.reset(options={"scenario": "paper"})
     np.testing.assert_allclose(obs["observation"][:4], PAPER_THETA_INIT_RAD, atol=1e-6)
