@@ -109,11 +109,16 @@ def planner_benchmark(repeats: int = 20) -> dict:
         raise ValueError(f"repeats={repeats} is below 1")
     with _one_core() as core:
         paper = {name: _run_backend(kw, 15, repeats) for name, kw in BACKENDS.items()}
-        t50 = {name: _run_backend(BACKENDS[name], 50, repeats)
-               for name in ("clarabel_direct_socp", "clarabel_direct_qp", "osqp_direct_qp")}
+        t50 = {
+            name: _run_backend(BACKENDS[name], 50, repeats)
+            for name in ("clarabel_direct_socp", "clarabel_direct_qp", "osqp_direct_qp")
+        }
         adaptive = dict(trust_region="adaptive", stop_on_convergence=True, max_iterations=30)
-        adapt = {f"{name}_T{T}": _run_backend({**BACKENDS[name], **adaptive}, T, repeats)
-                 for T in (15, 50) for name in ("clarabel_direct_socp", "clarabel_direct_qp")}
+        adapt = {
+            f"{name}_T{T}": _run_backend({**BACKENDS[name], **adaptive}, T, repeats)
+            for T in (15, 50)
+            for name in ("clarabel_direct_socp", "clarabel_direct_qp")
+        }
         naive = _run_backend(dict(interface="cvxpy_rebuild", solver="clarabel"), 15, max(1, min(repeats, 5)))
         conv15 = _convexify_ms(15, repeats)
     d = paper[DEFAULT_BACKEND]
@@ -134,10 +139,14 @@ def planner_benchmark(repeats: int = 20) -> dict:
             "backends": {k: v["median_ms"] for k, v in t50.items()},
             "details": t50,
         },
-        "naive_rebuild": {"backend": "cvxpy_rebuild_clarabel_socp", "median_ms": naive["median_ms"],
-                          "details": naive},
+        "naive_rebuild": {
+            "backend": "cvxpy_rebuild_clarabel_socp",
+            "median_ms": naive["median_ms"],
+            "details": naive,
+        },
         "adaptive_trust_region": {
-            "note": "the same problems with the adaptive trust region and the convergence test, not 12 fixed iterations",
+            "note": "the same problems with the adaptive trust region and the convergence test, "
+            "not 12 fixed iterations",
             "median_ms": {k: v["median_ms"] for k, v in adapt.items()},
             "iterations": {k: v["iterations"] for k, v in adapt.items()},
             "details": adapt,

@@ -11,7 +11,7 @@ from functools import lru_cache
 import numpy as np
 
 from nao_reach_env.kinematics import ARM_POINTS, point_position
-from nao_reach_env.robot_spec import JOINTS, N_JOINTS
+from nao_reach_env.robot_spec import N_JOINTS
 
 __all__ = ["arm_point_positions", "arm_point_derivatives", "split_hessian"]
 
@@ -23,12 +23,17 @@ __all__ = ["arm_point_positions", "arm_point_derivatives", "split_hessian"]
 _GRID = np.array([0.0, 2.0 * np.pi / 3.0, 4.0 * np.pi / 3.0])
 _UNIT = np.eye(N_JOINTS, dtype=int)
 # Derivative multi-indices of total order <= 2: 0, e_k, e_j + e_k.
-_ORDERS = [tuple(np.zeros(N_JOINTS, dtype=int))] + [tuple(_UNIT[k]) for k in range(N_JOINTS)] + [
-    tuple(_UNIT[j] + _UNIT[k]) for j in range(N_JOINTS) for k in range(j, N_JOINTS)]
+_ORDERS = (
+    [tuple(np.zeros(N_JOINTS, dtype=int))]
+    + [tuple(_UNIT[k]) for k in range(N_JOINTS)]
+    + [tuple(_UNIT[j] + _UNIT[k]) for j in range(N_JOINTS) for k in range(j, N_JOINTS)]
+)
 _ORDER_INDEX = {o: i for i, o in enumerate(_ORDERS)}
 _ORDER_TABLE = np.array(_ORDERS)  # (15, 4)
 _JAC_IDX = np.array([_ORDER_INDEX[tuple(_UNIT[k])] for k in range(N_JOINTS)])
-_HESS_IDX = np.array([[_ORDER_INDEX[tuple(_UNIT[j] + _UNIT[k])] for k in range(N_JOINTS)] for j in range(N_JOINTS)])
+_HESS_IDX = np.array(
+    [[_ORDER_INDEX[tuple(_UNIT[j] + _UNIT[k])] for k in range(N_JOINTS)] for j in range(N_JOINTS)]
+)
 
 
 # f^(o) = (0 or 1, cos(q + o pi/2), sin(q + o pi/2)), and sin(x) = cos(x - pi/2).
@@ -87,7 +92,9 @@ def arm_point_positions(theta: np.ndarray, points: tuple[str, ...]) -> np.ndarra
     return _evaluate(theta, tuple(points), 0)
 
 
-def arm_point_derivatives(theta: np.ndarray, points: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def arm_point_derivatives(
+    theta: np.ndarray, points: tuple[str, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions (P, T, 3), Jacobians (P, T, 3, 4) and Hessians (P, T, 3, 4, 4) of arm points.
 
     Exact, in a handful of array operations for all points and knots: each coordinate is a fixed

@@ -47,7 +47,9 @@ class IterationRecord:
     accepted: bool
     solver_status: str
     trust_radius_rad: float
-    true_infeasibility: float  # sum of every violation under the true kinematics (m for positions, rad for limits)
+    true_infeasibility: (
+        float  # sum of every violation under the true kinematics (m for positions, rad for limits)
+    )
     true_objective: float  # merit: cost + slack weight * position violation
     true_cost: float
     model_objective: float
@@ -178,12 +180,17 @@ class Planner:
         s = self.settings
         key = (shape, s.interface, s.solver, s.solver_tol, s.solver_max_iter)
         if key not in self._solvers:
-            self._solvers[key] = make_solver(shape, s.interface, s.solver, tol=s.solver_tol,
-                                             max_iter=s.solver_max_iter)
+            self._solvers[key] = make_solver(
+                shape, s.interface, s.solver, tol=s.solver_tol, max_iter=s.solver_max_iter
+            )
         return self._solvers[key]
 
-    def plan_multistart(self, problem: PlanningProblem, initial_guess: Optional[np.ndarray] = None,
-                        stop_at_first_success: bool = False) -> PlanResult:
+    def plan_multistart(
+        self,
+        problem: PlanningProblem,
+        initial_guess: Optional[np.ndarray] = None,
+        stop_at_first_success: bool = False,
+    ) -> PlanResult:
         """Plan with face selection free, then once per finite face of each obstacle as a hint.
 
         Local face choice can leave the arm pressed against a face it cannot get round (a local
@@ -206,16 +213,24 @@ class Planner:
         for hints in starts:
             res = self.plan(problem, initial_guess, face_hints=hints)
             tunnels = res.between_knots_violation_m > self.settings.feasibility_tol_m
-            key = (not res.success, tunnels, res.between_knots_violation_m if tunnels else 0.0,
-                   res.true_objective if res.success else res.true_infeasibility)
+            key = (
+                not res.success,
+                tunnels,
+                res.between_knots_violation_m if tunnels else 0.0,
+                res.true_objective if res.success else res.true_infeasibility,
+            )
             if best is None or key < best[0]:
                 best = (key, res)
             if stop_at_first_success and res.success:
                 break
         return best[1]
 
-    def plan(self, problem: PlanningProblem, initial_guess: Optional[np.ndarray] = None,
-             face_hints: Optional[tuple] = None) -> PlanResult:
+    def plan(
+        self,
+        problem: PlanningProblem,
+        initial_guess: Optional[np.ndarray] = None,
+        face_hints: Optional[tuple] = None,
+    ) -> PlanResult:
         """Plan a trajectory for ``problem``, starting from ``initial_guess`` (T, 4) or the paper's.
 
         ``face_hints``: one entry per obstacle, None or a face name ("-x", ..., "+z") by which to
@@ -281,12 +296,28 @@ class Planner:
                 )
                 sol = solver.solve(data)
                 if sol.status not in ("optimal", "inaccurate"):
-                    history.append(IterationRecord(it, False, sol.solver_status, radius, pos_viol + lim_viol,
-                                                   merit, cost, float("nan"), float("nan"), float("nan"), 0.0,
-                                                   convexify_s, sol.solve_s))
+                    history.append(
+                        IterationRecord(
+                            it,
+                            False,
+                            sol.solver_status,
+                            radius,
+                            pos_viol + lim_viol,
+                            merit,
+                            cost,
+                            float("nan"),
+                            float("nan"),
+                            float("nan"),
+                            0.0,
+                            convexify_s,
+                            sol.solve_s,
+                        )
+                    )
                     certificate = sol.certificate
-                    status = {"infeasible": PlanStatus.SUBPROBLEM_INFEASIBLE,
-                              "unbounded": PlanStatus.SUBPROBLEM_UNBOUNDED}.get(sol.status, PlanStatus.NUMERICAL_FAILURE)
+                    status = {
+                        "infeasible": PlanStatus.SUBPROBLEM_INFEASIBLE,
+                        "unbounded": PlanStatus.SUBPROBLEM_UNBOUNDED,
+                    }.get(sol.status, PlanStatus.NUMERICAL_FAILURE)
                     message = f"iteration {it}: subproblem {sol.status} ({sol.solver_status})"
                     break
                 new = np.clip(sol.theta, LOWER_RAD, UPPER_RAD)
@@ -313,9 +344,23 @@ class Planner:
                 if accepted:
                     theta = new
                     merit, cost, pos_viol, lim_viol = n_merit, n_cost, n_pos, n_lim
-                history.append(IterationRecord(it, accepted, sol.solver_status, rec_radius, pos_viol + lim_viol,
-                                               merit, cost, model_obj, predicted, actual, step,
-                                               convexify_s, sol.solve_s))
+                history.append(
+                    IterationRecord(
+                        it,
+                        accepted,
+                        sol.solver_status,
+                        rec_radius,
+                        pos_viol + lim_viol,
+                        merit,
+                        cost,
+                        model_obj,
+                        predicted,
+                        actual,
+                        step,
+                        convexify_s,
+                        sol.solve_s,
+                    )
+                )
                 if s.trust_region == "adaptive":
                     if accepted:
                         if predicted > 0 and actual >= s.expand_ratio * predicted:
@@ -326,17 +371,23 @@ class Planner:
                         if radius < s.min_trust_radius_rad:
                             radius = s.min_trust_radius_rad
                             status = PlanStatus.CONVERGED
-                            message = f"iteration {it}: trust region shrank below {s.min_trust_radius_rad} rad"
+                            message = (
+                                f"iteration {it}: trust region shrank below {s.min_trust_radius_rad} rad"
+                            )
                             break
                         if rejections > s.max_rejections:
                             status = PlanStatus.CONVERGED
-                            message = f"iteration {it}: no improving step after {rejections} trust-region cuts"
+                            message = (
+                                f"iteration {it}: no improving step after {rejections} trust-region cuts"
+                            )
                             break
                         continue
                 if s.stop_on_convergence:
                     if predicted <= s.improvement_abs_tol + s.improvement_rel_tol * abs(merit):
                         status = PlanStatus.CONVERGED
-                        message = f"iteration {it}: predicted merit improvement {predicted:.3g} below tolerance"
+                        message = (
+                            f"iteration {it}: predicted merit improvement {predicted:.3g} below tolerance"
+                        )
                     elif step <= s.step_tol_rad:
                         status = PlanStatus.CONVERGED
                         message = f"iteration {it}: step {step:.3g} rad below tolerance"
@@ -352,17 +403,33 @@ class Planner:
             status = PlanStatus.CONVERGED_INFEASIBLE
             message += f"; residual position violation {pos_viol:.3g} m"
         return PlanResult(
-            status=status, message=message, trajectory_rad=theta, theta_init_rad=problem.theta_init_rad,
-            feasible=feasible, true_infeasibility=pos_viol + lim_viol, true_objective=merit, true_cost=cost,
-            position_violation_m=pos_viol, limit_violation_rad=lim_viol, history=tuple(history),
-            initial_infeasibility=init_infeas, initial_objective=init_merit, certificate=certificate,
-            wall_s=time.perf_counter() - t_start, row_labels=tuple(terms.labels()), face_hints=face_hints,
+            status=status,
+            message=message,
+            trajectory_rad=theta,
+            theta_init_rad=problem.theta_init_rad,
+            feasible=feasible,
+            true_infeasibility=pos_viol + lim_viol,
+            true_objective=merit,
+            true_cost=cost,
+            position_violation_m=pos_viol,
+            limit_violation_rad=lim_viol,
+            history=tuple(history),
+            initial_infeasibility=init_infeas,
+            initial_objective=init_merit,
+            certificate=certificate,
+            wall_s=time.perf_counter() - t_start,
+            row_labels=tuple(terms.labels()),
+            face_hints=face_hints,
             between_knots_violation_m=terms.obstacle_violation_between_knots(problem.theta_init_rad, theta),
         )
 
 
-def plan(problem: PlanningProblem, settings: Optional[PlannerSettings] = None,
-         initial_guess: Optional[np.ndarray] = None, planner: Optional[Planner] = None) -> PlanResult:
+def plan(
+    problem: PlanningProblem,
+    settings: Optional[PlannerSettings] = None,
+    initial_guess: Optional[np.ndarray] = None,
+    planner: Optional[Planner] = None,
+) -> PlanResult:
     """Plan once. For repeated calls keep a :class:`Planner` (it reuses solver structures)."""
     if planner is None:
         planner = Planner(settings)

@@ -7,7 +7,6 @@ paper (1.8) are in its units: ``ratio_paper = gamma / (delta_SI / 10)``.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Optional
 
@@ -17,7 +16,7 @@ from nao_reach_env.kinematics import HAND, point_derivatives, point_position
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
 from .fastkin import split_hessian
-from .optimizer import Planner, PlanResult
+from .optimizer import Planner
 from .problem import KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
 __all__ = [
@@ -67,7 +66,9 @@ class PaperObstacle:
 PAPER_OBSTACLE = PaperObstacle()
 
 
-def paper_corridor(theta_init_rad: np.ndarray, n_knots: int, obstacle: PaperObstacle = PAPER_OBSTACLE) -> KnotBoxes:
+def paper_corridor(
+    theta_init_rad: np.ndarray, n_knots: int, obstacle: PaperObstacle = PAPER_OBSTACLE
+) -> KnotBoxes:
     """The paper's hand-made three-phase corridor of boxes around the obstacle (hand y and z only).
 
     For a hand that starts below the obstacle: first third z <= c_z - r and y <= y_init; second
@@ -99,8 +100,9 @@ def paper_corridor(theta_init_rad: np.ndarray, n_knots: int, obstacle: PaperObst
     return KnotBoxes("hand", lo, hi)
 
 
-def paper_problem(gamma_per_rad: float = GAMMA_PER_RAD, delta_per_m: float = DELTA_PER_M,
-                  n_knots: int = PAPER_N_KNOTS) -> PlanningProblem:
+def paper_problem(
+    gamma_per_rad: float = GAMMA_PER_RAD, delta_per_m: float = DELTA_PER_M, n_knots: int = PAPER_N_KNOTS
+) -> PlanningProblem:
     """The paper's problem: straight-line reference, fixed final configuration, the corridor."""
     return PlanningProblem(
         theta_init_rad=PAPER_THETA_INIT_RAD,
@@ -127,14 +129,20 @@ def paper_obstacle_problem(n_knots: int = PAPER_N_KNOTS, margin_m: float = 0.0) 
 
 def paper_settings(**overrides) -> PlannerSettings:
     """The paper's loop: second-order model, fixed trust box 0.075 rad, 12 iterations, no convergence test."""
-    kw = dict(model="second_order", interface="direct", solver="clarabel", max_iterations=PAPER_ITERATIONS,
-              stop_on_convergence=False, trust_region="fixed", trust_radius_rad=PAPER_TRUST_RADIUS_RAD)
+    kw = dict(
+        model="second_order",
+        interface="direct",
+        solver="clarabel",
+        max_iterations=PAPER_ITERATIONS,
+        stop_on_convergence=False,
+        trust_region="fixed",
+        trust_radius_rad=PAPER_TRUST_RADIUS_RAD,
+    )
     kw.update(overrides)
     return PlannerSettings(**kw)
 
 
-def approximation_error(radius_rad: float, n_points: int = 200, n_samples: int = 200,
-                        seed: int = 0) -> dict:
+def approximation_error(radius_rad: float, n_points: int = 200, n_samples: int = 200, seed: int = 0) -> dict:
     """Real error of the convex and concave second-order models of the hand position.
 
     ``n_points`` expansion points theta_0 uniform in the joint limits, ``n_samples`` offsets phi
@@ -177,8 +185,12 @@ def approximation_error(radius_rad: float, n_points: int = 200, n_samples: int =
     }
 
 
-def stall_sweep(ratios_paper_units: np.ndarray, iterations: int = 30,
-                settings: Optional[PlannerSettings] = None, feasibility_tol_m: float = 1e-5) -> dict:
+def stall_sweep(
+    ratios_paper_units: np.ndarray,
+    iterations: int = 30,
+    settings: Optional[PlannerSettings] = None,
+    feasibility_tol_m: float = 1e-5,
+) -> dict:
     """Plan the paper problem for each gamma/delta ratio (paper units, delta in per decimetre).
 
     delta stays 15 per metre; gamma = ratio * delta / 10. Returns per-ratio final infeasibility and
@@ -192,18 +204,18 @@ def stall_sweep(ratios_paper_units: np.ndarray, iterations: int = 30,
         gamma = float(ratio) * DELTA_PER_M / DECIMETRES_PER_METRE
         res = planner.plan(paper_problem(gamma_per_rad=gamma))
         avoided = res.position_violation_m <= feasibility_tol_m
-        rows.append({"ratio_paper_units": float(ratio), "ratio_si": gamma / DELTA_PER_M, "gamma_per_rad": gamma,
-                     "initial_infeasibility_m": res.initial_infeasibility,
-                     "final_infeasibility_m": res.position_violation_m, "avoided": bool(avoided),
-                     "slacks_never_move": bool(res.position_violation_m >= 0.99 * res.initial_infeasibility),
-                     "status": res.status.value})
+        rows.append(
+            {
+                "ratio_paper_units": float(ratio),
+                "ratio_si": gamma / DELTA_PER_M,
+                "gamma_per_rad": gamma,
+                "initial_infeasibility_m": res.initial_infeasibility,
+                "final_infeasibility_m": res.position_violation_m,
+                "avoided": bool(avoided),
+                "slacks_never_move": bool(res.position_violation_m >= 0.99 * res.initial_infeasibility),
+                "status": res.status.value,
+            }
+        )
         if not avoided and stall is None:
             stall = float(ratio)
     return {"rows": rows, "stall_ratio": stall, "iterations": iterations}
-
-
-def timed_plan(planner: Planner, problem: PlanningProblem) -> tuple[PlanResult, float]:
-    """A plan and its wall time in seconds."""
-    t0 = time.perf_counter()
-    res = planner.plan(problem)
-    return res, time.perf_counter() - t0

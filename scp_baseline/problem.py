@@ -199,9 +199,9 @@ class PlanningProblem:
     """A trajectory problem over knots theta_1..theta_T; theta_0 = ``theta_init_rad`` is fixed.
 
     Give either ``theta_final_rad`` (theta_T is fixed) or ``target_m`` (the hand at knot T within
-    ``target_tolerance_m`` of it per axis, with a penalised slack scaled by ``target_weight``). ``reference_rad`` (T, 4) is
-    the path of the l1 term; by default the straight line to ``theta_final_rad``, or theta_init
-    held if there is no final configuration. ``max_step_rad`` is the paper's alpha (scalar or per
+    ``target_tolerance_m`` of it per axis, with a penalised slack scaled by ``target_weight``).
+    ``reference_rad`` (T, 4) is the path of the l1 term; by default the straight line to
+    ``theta_final_rad``, or theta_init held if there is no final configuration. ``max_step_rad`` is the paper's alpha (scalar or per
     joint); ``None`` means no limit.
     """
 
@@ -244,8 +244,11 @@ class PlanningProblem:
         if not np.isfinite(tol) or tol < 0:
             raise ValueError(f"target_tolerance_m={tol} is negative or not finite")
         if self.max_step_rad is not None:
-            step = np.broadcast_to(np.array(self.max_step_rad, dtype=float), (N_JOINTS,)).copy() \
-                if np.ndim(self.max_step_rad) == 0 else _vector("max_step_rad", self.max_step_rad, N_JOINTS).copy()
+            step = (
+                np.broadcast_to(np.array(self.max_step_rad, dtype=float), (N_JOINTS,)).copy()
+                if np.ndim(self.max_step_rad) == 0
+                else _vector("max_step_rad", self.max_step_rad, N_JOINTS).copy()
+            )
             if np.isnan(step).any() or (step <= 0).any():
                 raise ValueError(f"max_step_rad={step.tolist()} is not positive")
             step.setflags(write=False)
@@ -345,8 +348,11 @@ class PlannerSettings:
             )
         if self.trust_region not in ("fixed", "adaptive"):
             raise ValueError(f"trust_region={self.trust_region!r} is not 'fixed' or 'adaptive'")
-        if isinstance(self.max_iterations, bool) or int(self.max_iterations) != self.max_iterations \
-                or self.max_iterations < 1:
+        if (
+            isinstance(self.max_iterations, bool)
+            or int(self.max_iterations) != self.max_iterations
+            or self.max_iterations < 1
+        ):
             raise ValueError(f"max_iterations={self.max_iterations} is not a positive integer")
         for name in ("trust_radius_rad", "min_trust_radius_rad", "max_trust_radius_rad"):
             v = getattr(self, name)
@@ -361,8 +367,16 @@ class PlannerSettings:
             raise ValueError(f"trust_shrink={self.trust_shrink} is not in (0, 1)")
         if not self.trust_expand >= 1:
             raise ValueError(f"trust_expand={self.trust_expand} is below 1")
-        for name in ("improvement_abs_tol", "improvement_rel_tol", "step_tol_rad", "feasibility_tol_m",
-                     "limit_tol_rad", "accept_ratio", "expand_ratio", "proximal_weight"):
+        for name in (
+            "improvement_abs_tol",
+            "improvement_rel_tol",
+            "step_tol_rad",
+            "feasibility_tol_m",
+            "limit_tol_rad",
+            "accept_ratio",
+            "expand_ratio",
+            "proximal_weight",
+        ):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name}={v} is negative or not finite")

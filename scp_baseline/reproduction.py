@@ -15,11 +15,10 @@ import numpy as np
 
 from nao_reach_env.kinematics import ELBOW, HAND, WRIST, joint_frames, point_position
 
-from .optimizer import Planner, PlanResult
+from .optimizer import Planner, PlanResult, subproblem_shape
 from .paper import (
     DELTA_PER_M,
     GAMMA_PER_RAD,
-    PAPER_ITERATIONS,
     PAPER_OBSTACLE,
     approximation_error,
     paper_obstacle_problem,
@@ -28,7 +27,6 @@ from .paper import (
     stall_sweep,
 )
 from .subproblem import problem_size
-from .optimizer import subproblem_shape
 from .terms import build_terms
 
 __all__ = ["PAPER_REPORTED", "reproduction_data", "reproduce_paper", "write_figures", "summary_markdown"]
@@ -65,16 +63,22 @@ def _history_rows(res: PlanResult) -> list[dict]:
     ]
 
 
-def reproduction_data(n_points: int = 200, n_samples: int = 200, sweep_iterations: int = 30,
-                      sweep_ratios: Optional[np.ndarray] = None, timing_repeats: int = 5) -> dict:
+def reproduction_data(
+    n_points: int = 200,
+    n_samples: int = 200,
+    sweep_iterations: int = 30,
+    sweep_ratios: Optional[np.ndarray] = None,
+    timing_repeats: int = 5,
+) -> dict:
     """Run the paper's problem and studies; a JSON-ready dict (numpy arrays kept for figures)."""
     data: dict = {
         "units": {
             "lengths": "metres (the prototype used decimetres)",
             "delta_per_m": DELTA_PER_M,
             "gamma_per_rad": GAMMA_PER_RAD,
-            "scaling": "delta = 1.5 per decimetre in the paper = 15 per metre here; gamma = 1.1 per rad unchanged; "
-                       "gamma/delta ratios are quoted in the paper's units, ratio_paper = gamma / (delta_SI / 10)",
+            "scaling": "delta = 1.5 per decimetre in the paper = 15 per metre here; gamma = 1.1 "
+            "per rad unchanged; "
+            "gamma/delta ratios are quoted in the paper's units, ratio_paper = gamma / (delta_SI / 10)",
         },
         "paper": PAPER_REPORTED,
     }
@@ -122,31 +126,47 @@ def reproduction_data(n_points: int = 200, n_samples: int = 200, sweep_iteration
     data["problem_size"] = size
     # Converged run (convergence test on) for the status.
     conv = Planner(paper_settings(stop_on_convergence=True, max_iterations=50)).plan(problem)
-    data["converged_run"] = {"status": conv.status.value, "iterations": conv.n_iterations,
-                             "true_objective": conv.true_objective, "feasible": conv.feasible}
+    data["converged_run"] = {
+        "status": conv.status.value,
+        "iterations": conv.n_iterations,
+        "true_objective": conv.true_objective,
+        "feasible": conv.feasible,
+    }
     # The obstacle as a box with faces picked per iteration (no hand-made corridor).
     obst_planner = Planner(paper_settings(stop_on_convergence=True, max_iterations=50))
     obst = obst_planner.plan(paper_obstacle_problem())
     t0 = time.perf_counter()
     multi = obst_planner.plan_multistart(paper_obstacle_problem())
     multi_s = time.perf_counter() - t0
-    data["obstacle_box_variant"] = {"status": obst.status.value, "iterations": obst.n_iterations,
-                                    "position_violation_m": obst.position_violation_m,
-                                    "feasible": obst.feasible,
-                                    "multistart": {"status": multi.status.value, "face_hints": multi.face_hints,
-                                                   "feasible": multi.feasible, "true_objective": multi.true_objective,
-                                                   "between_knots_violation_m": multi.between_knots_violation_m,
-                                                   "wall_s": multi_s},
-                                    }
+    data["obstacle_box_variant"] = {
+        "status": obst.status.value,
+        "iterations": obst.n_iterations,
+        "position_violation_m": obst.position_violation_m,
+        "feasible": obst.feasible,
+        "multistart": {
+            "status": multi.status.value,
+            "face_hints": multi.face_hints,
+            "feasible": multi.feasible,
+            "true_objective": multi.true_objective,
+            "between_knots_violation_m": multi.between_knots_violation_m,
+            "wall_s": multi_s,
+        },
+    }
     # The gamma/delta sweep.
     if sweep_ratios is None:
         sweep_ratios = np.round(np.arange(0.2, 3.01, 0.1), 3)
     sweep = stall_sweep(sweep_ratios, iterations=sweep_iterations)
     if sweep["stall_ratio"] is not None:
         # Refine between the last ratio that avoided and the first that stalled.
-        ok = [r["ratio_paper_units"] for r in sweep["rows"] if r["avoided"] and r["ratio_paper_units"] < sweep["stall_ratio"]]
+        ok = [
+            r["ratio_paper_units"]
+            for r in sweep["rows"]
+            if r["avoided"] and r["ratio_paper_units"] < sweep["stall_ratio"]
+        ]
         lo = max(ok) if ok else sweep["stall_ratio"]
-        fine = stall_sweep(np.round(np.arange(lo + 0.01, sweep["stall_ratio"], 0.01), 3), iterations=sweep_iterations)
+        fine = stall_sweep(
+            np.round(np.arange(lo + 0.01, sweep["stall_ratio"], 0.01), 3), iterations=sweep_iterations
+        )
         merged = {r["ratio_paper_units"]: r for r in sweep["rows"] + fine["rows"]}
         sweep["rows"] = [merged[k] for k in sorted(merged)]
         first_fail = [r["ratio_paper_units"] for r in sweep["rows"] if not r["avoided"]]
@@ -162,8 +182,15 @@ def reproduction_data(n_points: int = 200, n_samples: int = 200, sweep_iteration
 def _arm_points(theta: np.ndarray) -> np.ndarray:
     """Shoulder, elbow, wrist, hand (K, 4, 3) for configurations (K, 4)."""
     _, origin = joint_frames(theta)
-    return np.stack([origin[:, 0], point_position(theta, ELBOW), point_position(theta, WRIST),
-                     point_position(theta, HAND)], axis=1)
+    return np.stack(
+        [
+            origin[:, 0],
+            point_position(theta, ELBOW),
+            point_position(theta, WRIST),
+            point_position(theta, HAND),
+        ],
+        axis=1,
+    )
 
 
 def write_figures(data: dict, out: Path) -> dict:
@@ -179,10 +206,23 @@ def write_figures(data: dict, out: Path) -> dict:
     for ax, key in zip(axes, ("0.05", "0.2")):
         a = data["approximation_error"][key]
         bins = np.linspace(0, max(a["errors_convex_m"].max(), a["errors_concave_m"].max()) * 1000, 60)
-        ax.hist(a["errors_convex_m"] * 1000, bins=bins, alpha=0.6, label=f"convex, mean {a['mean_convex_m']*1000:.2f} mm")
-        ax.hist(a["errors_concave_m"] * 1000, bins=bins, alpha=0.6, label=f"concave, mean {a['mean_concave_m']*1000:.2f} mm")
+        ax.hist(
+            a["errors_convex_m"] * 1000,
+            bins=bins,
+            alpha=0.6,
+            label=f"convex, mean {a['mean_convex_m'] * 1000:.2f} mm",
+        )
+        ax.hist(
+            a["errors_concave_m"] * 1000,
+            bins=bins,
+            alpha=0.6,
+            label=f"concave, mean {a['mean_concave_m'] * 1000:.2f} mm",
+        )
         p = data["paper"]["approximation_error"][key]
-        ax.set_title(f"r = {key} rad (paper: means {p['mean_convex_m']*100:.1f} / {p['mean_concave_m']*100:.1f} cm, max {p['max_m']*100:.0f} cm)")
+        ax.set_title(
+            f"r = {key} rad (paper: means {p['mean_convex_m'] * 100:.1f} / "
+            f"{p['mean_concave_m'] * 100:.1f} cm, max {p['max_m'] * 100:.0f} cm)"
+        )
         ax.set_xlabel("|model - true| averaged over x, y, z (mm)")
         ax.set_ylabel("count")
         ax.legend()
@@ -200,7 +240,9 @@ def write_figures(data: dict, out: Path) -> dict:
     axes[1].set_title("true objective (delta * violation + gamma * l1)")
     for ax in axes:
         ax.set_xlabel("iteration")
-        ax.axvline(data["paper"]["first_feasible_iteration"], color="grey", ls=":", label="paper: feasible from 8")
+        ax.axvline(
+            data["paper"]["first_feasible_iteration"], color="grey", ls=":", label="paper: feasible from 8"
+        )
         ax.legend()
     fig.tight_layout()
     files["fig3"] = "fig3_iterations.png"
@@ -218,7 +260,14 @@ def write_figures(data: dict, out: Path) -> dict:
     r = PAPER_OBSTACLE.inflated_radius_m
     ang = np.linspace(0, 2 * np.pi, 40)
     for x in np.linspace(0.0, 0.25, 6):
-        ax.plot(np.full_like(ang, x), c[1] + r * np.cos(ang), c[2] + r * np.sin(ang), color="red", lw=0.6, alpha=0.6)
+        ax.plot(
+            np.full_like(ang, x),
+            c[1] + r * np.cos(ang),
+            c[2] + r * np.sin(ang),
+            color="red",
+            lw=0.6,
+            alpha=0.6,
+        )
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
@@ -239,7 +288,12 @@ def write_figures(data: dict, out: Path) -> dict:
     # Sweep
     rows = data["stall_sweep"]["rows"]
     fig, ax = plt.subplots(figsize=(5.5, 3.5))
-    ax.semilogy([q["ratio_paper_units"] for q in rows], [max(q["final_infeasibility_m"], 1e-9) for q in rows], "o-", ms=3)
+    ax.semilogy(
+        [q["ratio_paper_units"] for q in rows],
+        [max(q["final_infeasibility_m"], 1e-9) for q in rows],
+        "o-",
+        ms=3,
+    )
     ax.axvline(1.8, color="grey", ls=":", label="paper: 1.8")
     ax.set_xlabel("gamma / delta (paper units, delta per dm)")
     ax.set_ylabel(f"violation after {data['stall_sweep']['iterations']} iterations (m)")
@@ -253,11 +307,117 @@ def write_figures(data: dict, out: Path) -> dict:
 
 def summary_markdown(data: dict, files: dict) -> str:
     """A Markdown table of our figures beside the paper's."""
-    p = data["paper"]
     a05, a2 = data["approximation_error"]["0.05"], data["approximation_error"]["0.2"]
     size = data["problem_size"]
     t = data["timing"]
-    mm = lambda v: f"{v * 1000:.2f} mm"  # noqa: E731
+    sweep = data["stall_sweep"]
+    e = data["ecos_cvxpy"]
+    ob = data["obstacle_box_variant"]
+    ms = ob["multistart"]
+    cr = data["converged_run"]
+
+    def mm(v: float) -> str:
+        return f"{v * 1000:.2f} mm"
+
+    rows = [
+        ("mean error, convex model, r = 0.05 rad", "3.8 cm", mm(a05["mean_convex_m"])),
+        ("mean error, concave model, r = 0.05 rad", "3.88 cm", mm(a05["mean_concave_m"])),
+        ("max error, r = 0.05 rad", "11 cm", mm(a05["max_m"])),
+        (
+            "mean error, convex / concave, r = 0.2 rad",
+            "about 15 cm",
+            f"{mm(a2['mean_convex_m'])} / {mm(a2['mean_concave_m'])}",
+        ),
+        ("max error, r = 0.2 rad", "about 45 cm", mm(a2["max_m"])),
+        ("first feasible iteration (of 12)", "8", str(data["first_feasible_iteration"])),
+        (
+            "stall ratio gamma/delta, paper units: smallest with residual violation",
+            "1.8",
+            f"{data['stall_ratio']} (SI: {data['stall_ratio_si']})",
+        ),
+        ("... smallest at which the slacks never move", "", str(sweep["full_stall_ratio"])),
+        ("variables per subproblem", "165", str(size["variables"])),
+        ("linear inequalities", "285", f"{size['linear_inequalities']} (+ {size['equalities']} equalities)"),
+        ("second-order cones", "120", f"{size['soc_constraints']} (dimension {size['soc_dimension']})"),
+        ("solve per iteration", "0.4 s", f"{t['median_solve_s_per_iteration'] * 1000:.2f} ms"),
+        (
+            "re-approximation per iteration",
+            "1.66 s",
+            f"{t['median_convexify_s_per_iteration'] * 1000:.3f} ms",
+        ),
+        ("whole problem (12 iterations)", "25 s", f"{t['median_total_s'] * 1000:.1f} ms"),
+    ]
+    approx = " ".join(
+        [
+            "The prototype compared the expansion at each sample with the true position at the expansion",
+            "point, not at the sample, and used the concave part for every coordinate; its figure "
+            "measures how",
+            "far the hand moves within the trust region, not the model's error. Measured that way here: mean",
+            f"{mm(a05['prototype_measure_mean_m'])}, max {mm(a05['prototype_measure_max_m'])} at r "
+            "= 0.05 rad.",
+            f"The real mean error of the convex and concave models is {mm(a05['mean_convex_m'])} and",
+            f"{mm(a05['mean_concave_m'])} at r = 0.05 rad. The convex model lies above the true "
+            "coordinate in",
+            f"{a05['convex_over_fraction'] * 100:.1f} % of samples and the concave one below it in",
+            f"{a05['concave_under_fraction'] * 100:.1f} % (r = 0.05 rad); the rest are within the "
+            "third-order",
+            "Taylor remainder. The prototype's measure, in metres, has means",
+            f"{a05['prototype_measure_mean_m'] * 100:.2f} cm (r = 0.05) and",
+            f"{a2['prototype_measure_mean_m'] * 100:.2f} cm (r = 0.2): a tenth of the paper's 3.8 "
+            "cm and 15 cm,",
+            "as if the prototype's decimetre values were read as metres.",
+        ]
+    )
+    status = " ".join(
+        [
+            f"Status after the paper's fixed 12 iterations: `{data['status']}` (feasible: "
+            f"{data['feasible']}).",
+            f"With the convergence test on: `{cr['status']}` after {cr['iterations']} iterations.",
+            "On ECOS through CVXPY (the paper's solver): first feasible iteration "
+            f"{e['first_feasible_iteration']},",
+            "largest difference from the direct Clarabel trajectory "
+            f"{e['max_trajectory_difference_rad']:.2e} rad,",
+            f"{e['median_solve_s_per_iteration'] * 1000:.2f} ms per solve.",
+        ]
+    )
+    hint = ms["face_hints"][0] if ms["face_hints"] else "no"
+    obstacle = " ".join(
+        [
+            "The obstacle as a box (infinite along x), with the face picked per knot and "
+            "iteration instead of",
+            f"the hand-made corridor: `{ob['status']}`, residual violation "
+            f"{ob['position_violation_m']:.4f} m.",
+            "Face selection is local: the middle knots take the nearest exit, towards +y, which "
+            "the right arm",
+            "cannot reach at those heights (the hand's largest reachable y there is about 0.034 "
+            "m, the inflated",
+            "face is at 0.036 m); the hand-made corridor routes the hand round -y. Trying each "
+            "face as a hint",
+            f"(`Planner.plan_multistart`) gives `{ms['status']}` passing by the `{hint}` face, "
+            "true objective",
+            f"{ms['true_objective']:.4f} (the corridor run to convergence: {cr['true_objective']:.4f}), in",
+            f"{ms['wall_s'] * 1000:.0f} ms for all starts. Like the paper's, these constraints "
+            "hold at the knots",
+            "only: between knots the hand cuts into the obstacle by",
+            f"{ms['between_knots_violation_m']:.3f} m in all (3 samples per step). Passing over or "
+            "under in one",
+            "step (the +z and -z hints) is feasible at the knots but cuts deeper, and the "
+            "multistart prefers the",
+            "route that cuts least. A step limit or more knots shortens the cut.",
+        ]
+    )
+    sizes = " ".join(
+        [
+            "Problem size counts our direct Clarabel form: variables are theta (nT), one slack "
+            "per bounded row",
+            "and the l1 epigraph (nT); linear inequalities are the trust-region/limit box, the "
+            "slacks' signs and",
+            "the epigraph; each bounded row is one 6-dimensional second-order cone. The paper "
+            "counted a slack per",
+            "coordinate and knot (3T: 165 = 3T + nT + nT); here only bounded rows carry a slack (20: the",
+            "corridor bounds y and z in the first third, y in the second and z in the last).",
+        ]
+    )
     lines = [
         "# Paper reproduction: SCP for the Nao right arm",
         "",
@@ -265,33 +425,11 @@ def summary_markdown(data: dict, files: dict) -> str:
         "",
         "| quantity | paper | here |",
         "|---|---|---|",
-        f"| mean error, convex model, r = 0.05 rad | 3.8 cm | {mm(a05['mean_convex_m'])} |",
-        f"| mean error, concave model, r = 0.05 rad | 3.88 cm | {mm(a05['mean_concave_m'])} |",
-        f"| max error, r = 0.05 rad | 11 cm | {mm(a05['max_m'])} |",
-        f"| mean error, convex / concave, r = 0.2 rad | about 15 cm | {mm(a2['mean_convex_m'])} / {mm(a2['mean_concave_m'])} |",
-        f"| max error, r = 0.2 rad | about 45 cm | {mm(a2['max_m'])} |",
-        f"| first feasible iteration (of 12) | 8 | {data['first_feasible_iteration']} |",
-        f"| stall ratio gamma/delta (paper units): smallest with residual violation | 1.8 | {data['stall_ratio']} (SI: {data['stall_ratio_si']}) |",
-        f"| ... smallest at which the slacks never move | | {data['stall_sweep']['full_stall_ratio']} |",
-        f"| variables per subproblem | 165 | {size['variables']} |",
-        f"| linear inequalities | 285 | {size['linear_inequalities']} (+ {size['equalities']} equalities) |",
-        f"| second-order cones | 120 | {size['soc_constraints']} (dimension {size['soc_dimension']}) |",
-        f"| solve per iteration | 0.4 s | {t['median_solve_s_per_iteration'] * 1000:.2f} ms |",
-        f"| re-approximation per iteration | 1.66 s | {t['median_convexify_s_per_iteration'] * 1000:.3f} ms |",
-        f"| whole problem (12 iterations) | 25 s | {t['median_total_s'] * 1000:.1f} ms |",
+        *[f"| {a} | {b} | {c} |" for a, b, c in rows],
         "",
         "## Why the approximation errors differ",
         "",
-        "The prototype compared the expansion at each sample with the true position at the expansion point, "
-        "not at the sample, and used the concave part for every coordinate; its figure measures how far the "
-        "hand moves within the trust region, not the model's error. Measured that way here: mean "
-        f"{mm(a05['prototype_measure_mean_m'])}, max {mm(a05['prototype_measure_max_m'])} at r = 0.05 rad. "
-        f"The real mean error of the convex and concave models is {mm(a05['mean_convex_m'])} and {mm(a05['mean_concave_m'])} at r = 0.05 rad. The convex model "
-        f"lies above the true coordinate in {a05['convex_over_fraction'] * 100:.1f} % of samples and the concave one "
-        f"below it in {a05['concave_under_fraction'] * 100:.1f} % (r = 0.05 rad); the rest are within the third-order "
-        "Taylor remainder. The prototype's measure, in metres, has means "
-        f"{a05['prototype_measure_mean_m'] * 100:.2f} cm (r = 0.05) and {a2['prototype_measure_mean_m'] * 100:.2f} cm "
-        "(r = 0.2): a tenth of the paper's 3.8 cm and 15 cm, as if the prototype's decimetre values were read as metres.",
+        approx,
         "",
         "## Iterations (Fig. 3)",
         "",
@@ -299,42 +437,19 @@ def summary_markdown(data: dict, files: dict) -> str:
         "|---|---|---|---|---|",
     ]
     for r in data["iterations"]:
-        lines.append(f"| {r['iteration']} | {r['true_infeasibility']:.5f} | {r['true_objective']:.4f} | "
-                     f"{r['solve_s'] * 1000:.2f} | {r['convexify_s'] * 1000:.3f} |")
-    e = data["ecos_cvxpy"]
-    ob = data["obstacle_box_variant"]
-    cr = data["converged_run"]
+        lines.append(
+            f"| {r['iteration']} | {r['true_infeasibility']:.5f} | {r['true_objective']:.4f} | "
+            f"{r['solve_s'] * 1000:.2f} | {r['convexify_s'] * 1000:.3f} |"
+        )
     lines += [
         "",
-        f"Status after the paper's fixed 12 iterations: `{data['status']}` (feasible: {data['feasible']}). "
-        f"With the convergence test on: `{cr['status']}` after {cr['iterations']} iterations. "
-        f"On ECOS through CVXPY (the paper's solver): first feasible iteration {e['first_feasible_iteration']}, "
-        f"largest difference from the direct Clarabel trajectory {e['max_trajectory_difference_rad']:.2e} rad, "
-        f"{e['median_solve_s_per_iteration'] * 1000:.2f} ms per solve.",
+        status,
         "",
-        "The obstacle as a box (infinite along x), with the face picked per knot and iteration instead of the "
-        f"hand-made corridor: `{ob['status']}`, residual violation {ob['position_violation_m']:.4f} m. Face "
-        "selection is local: the middle knots take the nearest exit, towards +y, which the right arm cannot reach at "
-        "those heights (the hand's largest reachable y there is about 0.034 m, the inflated face is at 0.036 m); the "
-        "hand-made corridor routes the hand round -y. Trying each face as a hint (`Planner.plan_multistart`) "
-        f"clears it: `{ob['multistart']['status']}` passing by the `{ob['multistart']['face_hints'][0]}` face, true "
-        f"objective {ob['multistart']['true_objective']:.4f} against {cr['true_objective']:.4f} for the corridor run "
-        f"to convergence, in {ob['multistart']['wall_s'] * 1000:.0f} ms for all starts. Like the paper's, these "
-        "constraints hold at the knots only: between knots the hand cuts into the obstacle by "
-        f"{ob['multistart']['between_knots_violation_m']:.3f} m in all (sampled at 3 points per step); passing over "
-        "or under in one step (the +z and -z hints) cuts deeper, so the multistart prefers the -y route. A step "
-        "limit or more knots shortens the cut.",
+        obstacle,
         "",
-        "Problem size counts our direct Clarabel form: variables are theta (nT), one slack per bounded row and "
-        "the l1 epigraph (nT); linear inequalities are the trust-region/limit box, the slacks' signs and the "
-        "epigraph; each bounded row is one 6-dimensional second-order cone. The paper counted a slack per "
-        "coordinate and knot (3T: 165 = 3T + nT + nT); here only bounded rows carry a slack (20: the corridor bounds y "
-        "and z in the first third, y in the second and z in the last).",
+        sizes,
         "",
-        f"![Fig. 1]({files['fig1']})",
-        f"![Fig. 3]({files['fig3']})",
-        f"![Fig. 4]({files['fig4']})",
-        f"![sweep]({files['sweep']})",
+        *[f"![{k}]({v})" for k, v in files.items()],
         "",
     ]
     return "\n".join(lines)

@@ -8,8 +8,10 @@ epigraph variables e (T, n) with |theta - ref| <= e. The subproblem is
                 theta_T = theta_final                   (if the final configuration is fixed)
                 |theta_t - theta_{t-1}| <= max_step      (theta_0 = theta_init)
                 -e <= theta - ref <= e,  s >= 0
-                c_r + g_r.d_r + |L_r d_r|^2 <= s_r       (second-order model, d_r = theta_{t_r} - theta_bar_{t_r})
+                c_r + g_r.d_r + |L_r d_r|^2 <= s_r       (second-order model)
                 c_r + g_r.d_r <= s_r                     (first-order model)
+
+with d_r = theta_{t_r} - theta_bar_{t_r} for row r at knot t_r.
 
 Three interfaces solve it: :class:`ClarabelSolver` and :class:`OsqpSolver` assemble the solver's
 matrices once with a fixed sparsity pattern and update their values in place each iteration;
@@ -89,12 +91,15 @@ class SubproblemSolution:
 
 
 def _objective_hessian(shape: SubproblemShape, n_var: int) -> sp.csc_matrix:
-    """Upper triangle of P: 0.5 theta^T P theta = w_vel sum_t |theta_t - theta_{t-1}|^2 + w_prox |theta|^2 (+ linear)."""
+    """Upper triangle of P: 0.5 theta^T P theta = w_vel sum_t |theta_t - theta_{t-1}|^2 + w_prox "
+    "|theta|^2 (+ linear)."""
     T, n = shape.n_knots, shape.n_joints
     diag = np.full(T, 2.0)
     diag[-1] = 1.0
     D = sp.diags([diag, -np.ones(T - 1)], [0, 1], shape=(T, T))
-    P = 2.0 * shape.velocity_weight * sp.kron(D, sp.identity(n)) + 2.0 * shape.proximal_weight * sp.identity(T * n)
+    P = 2.0 * shape.velocity_weight * sp.kron(D, sp.identity(n)) + 2.0 * shape.proximal_weight * sp.identity(
+        T * n
+    )
     P = sp.triu(sp.csc_matrix(P)).tocoo()
     keep = P.data != 0
     return sp.csc_matrix((P.data[keep], (P.row[keep], P.col[keep])), shape=(n_var, n_var))
@@ -134,7 +139,9 @@ class _Coo:
         self.n = 0
 
     def add(self, rows, cols, vals) -> None:
-        rows, cols, vals = np.broadcast_arrays(np.asarray(rows), np.asarray(cols), np.asarray(vals, dtype=float))
+        rows, cols, vals = np.broadcast_arrays(
+            np.asarray(rows), np.asarray(cols), np.asarray(vals, dtype=float)
+        )
         self.rows.append(rows.ravel())
         self.cols.append(cols.ravel())
         self.vals.append(vals.ravel())
@@ -223,6 +230,7 @@ class ClarabelSolver:
             coo.add(r, lay.theta.ravel(), -1.0)
             coo.add(r, lay.epi.ravel(), -1.0)
             self._l1_lo = r
+
         # Entries that change: count COO entries so far to locate them.
         def n_entries() -> int:
             return int(sum(v.size for v in coo.vals))
@@ -322,11 +330,18 @@ class ClarabelSolver:
         dt = time.perf_counter() - t0
         raw = str(sol.status)
         x = np.asarray(sol.x)
-        status = {"Solved": "optimal", "AlmostSolved": "inaccurate", "PrimalInfeasible": "infeasible",
-                  "AlmostPrimalInfeasible": "infeasible", "DualInfeasible": "unbounded",
-                  "AlmostDualInfeasible": "unbounded"}.get(raw, "failed")
+        status = {
+            "Solved": "optimal",
+            "AlmostSolved": "inaccurate",
+            "PrimalInfeasible": "infeasible",
+            "AlmostPrimalInfeasible": "infeasible",
+            "DualInfeasible": "unbounded",
+            "AlmostDualInfeasible": "unbounded",
+        }.get(raw, "failed")
         if status in ("optimal", "inaccurate"):
-            return SubproblemSolution(status, raw, x[self.lay.theta], x[self.lay.slack], None, dt, sol.iterations)
+            return SubproblemSolution(
+                status, raw, x[self.lay.theta], x[self.lay.slack], None, dt, sol.iterations
+            )
         cert = np.asarray(sol.z) if status == "infeasible" else (x if status == "unbounded" else None)
         return SubproblemSolution(status, raw, None, None, cert, dt, sol.iterations)
 
@@ -412,9 +427,22 @@ class OsqpSolver:
         if self._solver is None:
             self.A.data[:] = a_data
             self._solver = self._osqp.OSQP()
-            self._solver.setup(self.P, q, self.A, self.l, self.u, verbose=False, eps_abs=self.tol,
-                               eps_rel=self.tol, eps_prim_inf=1e-6, eps_dual_inf=1e-6, polishing=True,
-                               max_iter=self.max_iter, warm_starting=True, adaptive_rho=True)
+            self._solver.setup(
+                self.P,
+                q,
+                self.A,
+                self.l,
+                self.u,
+                verbose=False,
+                eps_abs=self.tol,
+                eps_rel=self.tol,
+                eps_prim_inf=1e-6,
+                eps_dual_inf=1e-6,
+                polishing=True,
+                max_iter=self.max_iter,
+                warm_starting=True,
+                adaptive_rho=True,
+            )
         else:
             self._solver.update(q=q, l=self.l, u=self.u, Ax=a_data)
         res = self._solver.solve(raise_error=False)
@@ -434,7 +462,9 @@ class OsqpSolver:
             status = "failed"
         if status in ("optimal", "inaccurate"):
             x = np.asarray(res.x)
-            return SubproblemSolution(status, raw, x[self.lay.theta], x[self.lay.slack], None, dt, res.info.iter)
+            return SubproblemSolution(
+                status, raw, x[self.lay.theta], x[self.lay.slack], None, dt, res.info.iter
+            )
         cert = None
         if status == "infeasible":
             cert = np.asarray(res.prim_inf_cert)
@@ -449,8 +479,9 @@ class CvxpySolver:
     With ``rebuild=True`` a new problem is built from constants on every call (the naive loop).
     """
 
-    def __init__(self, shape: SubproblemShape, solver: str = "clarabel", rebuild: bool = False,
-                 tol: float = 1e-7) -> None:
+    def __init__(
+        self, shape: SubproblemShape, solver: str = "clarabel", rebuild: bool = False, tol: float = 1e-7
+    ) -> None:
         import cvxpy as cp
 
         self._cp = cp
@@ -510,7 +541,7 @@ class CvxpySolver:
             rep = theta[np.repeat(knots, n), :]
             Y = cp.sum(cp.multiply(P("L", (R * n, n)), rep), axis=1) - P("m", (R * n,))
             for r in range(R):
-                cons.append(cp.sum_squares(Y[r * n:(r + 1) * n]) + lin[r] <= s[r])
+                cons.append(cp.sum_squares(Y[r * n : (r + 1) * n]) + lin[r] <= s[r])
         elif R:
             cons.append(lin <= s)
         problem = cp.Problem(cp.Minimize(cost), cons)
@@ -523,7 +554,8 @@ class CvxpySolver:
         free = T - 1 if sh.fixed_final else T
         tb = data.theta_bar[knots]
         v = {
-            "lower": data.lower[:free], "upper": data.upper[:free],
+            "lower": data.lower[:free],
+            "upper": data.upper[:free],
             "theta_init": data.theta_init.reshape(1, n),
         }
         if sh.n_rows:
@@ -573,9 +605,14 @@ class CvxpySolver:
         except cp.error.SolverError as exc:
             raw = f"solver error: {exc}"
         dt = time.perf_counter() - t0
-        status = {"optimal": "optimal", "optimal_inaccurate": "inaccurate", "infeasible": "infeasible",
-                  "infeasible_inaccurate": "infeasible", "unbounded": "unbounded",
-                  "unbounded_inaccurate": "unbounded"}.get(raw, "failed")
+        status = {
+            "optimal": "optimal",
+            "optimal_inaccurate": "inaccurate",
+            "infeasible": "infeasible",
+            "infeasible_inaccurate": "infeasible",
+            "unbounded": "unbounded",
+            "unbounded_inaccurate": "unbounded",
+        }.get(raw, "failed")
         if status in ("optimal", "inaccurate") and theta.value is not None:
             return SubproblemSolution(status, raw, np.array(theta.value), np.array(s.value), None, dt)
         cert = None

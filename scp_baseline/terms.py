@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fastkin import arm_point_derivatives, arm_point_positions
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
+from .fastkin import arm_point_derivatives, arm_point_positions
 from .problem import PlanningProblem
 
 __all__ = ["PointBoundRows", "ObstacleRows", "ArmTerms", "RowModel", "build_terms", "FACES"]
@@ -76,8 +76,17 @@ class ObstacleRows:
     would push further dropped. A face that the arm cannot move towards is then not chosen.
     """
 
-    def __init__(self, point: str, lower_m: np.ndarray, upper_m: np.ndarray, margin_m: float,
-                 n_knots: int, label: str, weight: float = 1.0, hint: str | None = None) -> None:
+    def __init__(
+        self,
+        point: str,
+        lower_m: np.ndarray,
+        upper_m: np.ndarray,
+        margin_m: float,
+        n_knots: int,
+        label: str,
+        weight: float = 1.0,
+        hint: str | None = None,
+    ) -> None:
         self.point = point
         self.weight = float(weight)
         self.lower = np.asarray(lower_m, dtype=float) - margin_m
@@ -148,10 +157,12 @@ class ArmTerms:
         self.terms = terms
         self.points = tuple(sorted({t.point for t in terms}))
         self._index = {p: i for i, p in enumerate(self.points)}
-        self.knots = (np.concatenate([t.knots for t in terms]) if terms else np.zeros(0, dtype=int))
+        self.knots = np.concatenate([t.knots for t in terms]) if terms else np.zeros(0, dtype=int)
         self.n_rows = int(self.knots.size)
         # Relative slack weight of every row.
-        self.row_weights = np.concatenate([np.full(t.n_rows, t.weight) for t in terms]) if terms else np.zeros(0)
+        self.row_weights = (
+            np.concatenate([np.full(t.n_rows, t.weight) for t in terms]) if terms else np.zeros(0)
+        )
 
     def values(self, theta: np.ndarray) -> np.ndarray:
         """True g (R,) at a trajectory theta (T, 4)."""
@@ -172,8 +183,9 @@ class ArmTerms:
             np.concatenate([p.hess for p in parts]),
         )
 
-    def obstacle_violation_between_knots(self, theta_init: np.ndarray, theta: np.ndarray,
-                                         samples: int = 3) -> float:
+    def obstacle_violation_between_knots(
+        self, theta_init: np.ndarray, theta: np.ndarray, samples: int = 3
+    ) -> float:
         """Sum of obstacle penetrations at configurations interpolated between consecutive knots.
 
         The rows constrain the knots only; a large step can carry a point through an obstacle
@@ -204,8 +216,9 @@ def build_terms(problem: PlanningProblem, face_hints: tuple | None = None) -> Ar
     an obstacle pass by that face wherever it separates the point or the point is inside.
     """
     if face_hints is not None and len(face_hints) != len(problem.obstacles):
-        raise ValueError(f"face_hints has {len(face_hints)} entries; expected one per obstacle "
-                         f"({len(problem.obstacles)})")
+        raise ValueError(
+            f"face_hints has {len(face_hints)} entries; expected one per obstacle ({len(problem.obstacles)})"
+        )
     T = problem.n_knots
     terms: list = []
     for i, box in enumerate(problem.corridors):
@@ -213,17 +226,43 @@ def build_terms(problem: PlanningProblem, face_hints: tuple | None = None) -> Ar
             t, c = np.nonzero(np.isfinite(arr))
             if t.size:
                 side = "upper" if sign > 0 else "lower"
-                terms.append(PointBoundRows(box.point, t, c, np.full(t.size, sign), arr[t, c],
-                                            f"corridor[{i}].{box.point}.{side}", box.weight))
+                terms.append(
+                    PointBoundRows(
+                        box.point,
+                        t,
+                        c,
+                        np.full(t.size, sign),
+                        arr[t, c],
+                        f"corridor[{i}].{box.point}.{side}",
+                        box.weight,
+                    )
+                )
     if problem.target_m is not None:
         tol = problem.target_tolerance_m
         tgt = problem.target_m
-        terms.append(PointBoundRows("hand", [T - 1] * 6, [0, 1, 2, 0, 1, 2], [1, 1, 1, -1, -1, -1],
-                                    np.concatenate([tgt + tol, tgt - tol]), "target.hand",
-                                    problem.target_weight))
+        terms.append(
+            PointBoundRows(
+                "hand",
+                [T - 1] * 6,
+                [0, 1, 2, 0, 1, 2],
+                [1, 1, 1, -1, -1, -1],
+                np.concatenate([tgt + tol, tgt - tol]),
+                "target.hand",
+                problem.target_weight,
+            )
+        )
     for j, obs in enumerate(problem.obstacles):
         for c in problem.clearances:
-            terms.append(ObstacleRows(c.point, obs.lower_m, obs.upper_m, c.margin_m, T,
-                                      f"obstacle[{j}].{c.point}", c.weight,
-                                      None if face_hints is None else face_hints[j]))
+            terms.append(
+                ObstacleRows(
+                    c.point,
+                    obs.lower_m,
+                    obs.upper_m,
+                    c.margin_m,
+                    T,
+                    f"obstacle[{j}].{c.point}",
+                    c.weight,
+                    None if face_hints is None else face_hints[j],
+                )
+            )
     return ArmTerms(terms)

@@ -19,19 +19,24 @@ from scp_baseline.reproduction import reproduce_paper  # noqa: E402
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--out", default="results/paper", help="output directory")
     parser.add_argument("--points", type=int, default=200, help="expansion points for Fig. 1")
     parser.add_argument("--samples", type=int, default=200, help="samples per expansion point for Fig. 1")
     parser.add_argument("--sweep-iterations", type=int, default=30, help="SCP iterations per sweep run")
     args = parser.parse_args(argv)
-    data = reproduce_paper(args.out, n_points=args.points, n_samples=args.samples,
-                           sweep_iterations=args.sweep_iterations)
+    data = reproduce_paper(
+        args.out, n_points=args.points, n_samples=args.samples, sweep_iterations=args.sweep_iterations
+    )
     summary = {
         "first_feasible_iteration": data["first_feasible_iteration"],
         "stall_ratio": data["stall_ratio"],
-        "approximation_error": {k: {m: v[m] for m in ("mean_convex_m", "mean_concave_m", "max_m")}
-                                for k, v in data["approximation_error"].items()},
+        "approximation_error": {
+            k: {m: v[m] for m in ("mean_convex_m", "mean_concave_m", "max_m")}
+            for k, v in data["approximation_error"].items()
+        },
         "problem_size": data["problem_size"],
         "timing": data["timing"],
     }

@@ -80,7 +80,9 @@ def test_row_models_bound_the_true_rows_within_the_trust_region():
     for _ in range(20):
         new = theta + RNG.uniform(-r, r, size=theta.shape)
         d = new[terms.knots] - theta[terms.knots]
-        g_model = model.value + np.einsum("rj,rj->r", model.grad, d) + (np.einsum("rij,rj->ri", lp, d) ** 2).sum(1)
+        g_model = (
+            model.value + np.einsum("rj,rj->r", model.grad, d) + (np.einsum("rij,rj->ri", lp, d) ** 2).sum(1)
+        )
         assert (g_model - terms.values(new)).min() >= -remainder_bound(r)
 
 

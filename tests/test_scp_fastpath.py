@@ -4,38 +4,54 @@ import numpy as np
 import pytest
 
 from nao_reach_env.kinematics import hand_position
+from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 from scp_baseline import Clearance, ObjectiveWeights, Planner, PlannerSettings, PlanningProblem
 from scp_baseline.fastkin import split_hessian
 from scp_baseline.optimizer import subproblem_shape
 from scp_baseline.paper import PAPER_OBSTACLE, PAPER_THETA_INIT_RAD, paper_problem, paper_settings
 from scp_baseline.subproblem import ClarabelSolver, CvxpySolver, OsqpSolver, SubproblemData, problem_size
 from scp_baseline.terms import build_terms
-from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
 RNG = np.random.default_rng(7)
 
 
 def target_problem(velocity: float = 1.0, l1: float = 0.3) -> PlanningProblem:
     return PlanningProblem(
-        theta_init_rad=PAPER_THETA_INIT_RAD, target_m=hand_position(np.array([0.3, -0.3, 0.2, 1.0])),
-        n_knots=12, max_step_rad=0.15, obstacles=(PAPER_OBSTACLE.as_box(),),
+        theta_init_rad=PAPER_THETA_INIT_RAD,
+        target_m=hand_position(np.array([0.3, -0.3, 0.2, 1.0])),
+        n_knots=12,
+        max_step_rad=0.15,
+        obstacles=(PAPER_OBSTACLE.as_box(),),
         clearances=(Clearance("hand", 0.01), Clearance("elbow", 0.03)),
-        weights=ObjectiveWeights(l1_reference=l1, velocity=velocity, slack_per_m=50.0))
+        weights=ObjectiveWeights(l1_reference=l1, velocity=velocity, slack_per_m=50.0),
+    )
 
 
 def subproblem(problem, model: str, radius: float = 0.1, proximal: float = 0.0):
     settings = PlannerSettings(model=model, proximal_weight=proximal)
     terms = build_terms(problem)
     shape = subproblem_shape(problem, settings, terms)
-    theta = np.clip(problem.initial_guess() + RNG.uniform(-0.05, 0.05, (problem.n_knots, 4)), LOWER_RAD, UPPER_RAD)
+    theta = np.clip(
+        problem.initial_guess() + RNG.uniform(-0.05, 0.05, (problem.n_knots, 4)), LOWER_RAD, UPPER_RAD
+    )
     if problem.fixed_final:
         theta[-1] = problem.theta_final_rad
     m = terms.model(theta)
     w = problem.weights
-    data = SubproblemData(theta, np.maximum(theta - radius, LOWER_RAD), np.minimum(theta + radius, UPPER_RAD),
-                          problem.theta_init_rad, problem.theta_final_rad, problem.max_step_rad,
-                          problem.reference_rad, w.l1_reference, w.slack_per_m, m.value, m.grad,
-                          split_hessian(m.hess)[0] if model == "second_order" else None)
+    data = SubproblemData(
+        theta,
+        np.maximum(theta - radius, LOWER_RAD),
+        np.minimum(theta + radius, UPPER_RAD),
+        problem.theta_init_rad,
+        problem.theta_final_rad,
+        problem.max_step_rad,
+        problem.reference_rad,
+        w.l1_reference,
+        w.slack_per_m,
+        m.value,
+        m.grad,
+        split_hessian(m.hess)[0] if model == "second_order" else None,
+    )
     return shape, data, terms
 
 
@@ -44,8 +60,12 @@ def model_objective(problem, shape, data, sol):
     th, s = sol.theta, sol.slack
     w = problem.weights
     d = np.diff(np.vstack([data.theta_init, th]), axis=0)
-    return (w.l1_reference * np.abs(th - data.reference).sum() + w.velocity * (d ** 2).sum()
-            + w.slack_per_m * s.sum() + shape.proximal_weight * ((th - data.theta_bar) ** 2).sum())
+    return (
+        w.l1_reference * np.abs(th - data.reference).sum()
+        + w.velocity * (d**2).sum()
+        + w.slack_per_m * s.sum()
+        + shape.proximal_weight * ((th - data.theta_bar) ** 2).sum()
+    )
 
 
 @pytest.mark.parametrize("make", [paper_problem, target_problem])
@@ -57,7 +77,8 @@ def test_direct_clarabel_socp_matches_cvxpy(make):
         ref = CvxpySolver(shape, solver=name).solve(data)
         assert direct.status == ref.status == "optimal"
         assert model_objective(problem, shape, data, direct) == pytest.approx(
-            model_objective(problem, shape, data, ref), rel=1e-5, abs=1e-6)
+            model_objective(problem, shape, data, ref), rel=1e-5, abs=1e-6
+        )
         if problem.weights.velocity > 0:  # strictly convex in theta: the same minimiser
             np.testing.assert_allclose(direct.theta, ref.theta, atol=2e-4)
 
@@ -66,11 +87,14 @@ def test_direct_clarabel_socp_matches_cvxpy(make):
 def test_direct_first_order_matches_cvxpy(solver):
     problem = target_problem()
     shape, data, _ = subproblem(problem, "first_order", proximal=1e-2)
-    direct = (ClarabelSolver(shape) if solver == "clarabel" else OsqpSolver(shape, tol=1e-8, max_iter=50000)).solve(data)
+    direct = (
+        ClarabelSolver(shape) if solver == "clarabel" else OsqpSolver(shape, tol=1e-8, max_iter=50000)
+    ).solve(data)
     ref = CvxpySolver(shape, solver="clarabel").solve(data)
     assert direct.status == ref.status == "optimal"
     assert model_objective(problem, shape, data, direct) == pytest.approx(
-        model_objective(problem, shape, data, ref), rel=1e-4, abs=1e-5)
+        model_objective(problem, shape, data, ref), rel=1e-4, abs=1e-5
+    )
     np.testing.assert_allclose(direct.theta, ref.theta, atol=2e-3)
 
 

@@ -23,56 +23,89 @@ def problem(**kw):
     return PlanningProblem(**args)
 
 
-@pytest.mark.parametrize("kw, match", [
-    (dict(theta_init_rad=[1.0, 0.5, -0.4, 0.6]), r"theta_init_rad\[1\]=0.5 is above RShoulderRoll's upper limit 0.3142 rad"),
-    (dict(theta_init_rad=[1.0, 0.1, -0.4, 0.0]), r"theta_init_rad\[3\]=0 is below RElbowRoll's lower limit"),
-    (dict(theta_final_rad=[-3.0, 0.1, -0.4, 0.6]), r"theta_final_rad\[0\]=-3 is below RShoulderPitch"),
-    (dict(theta_init_rad=[np.nan, 0.1, -0.4, 0.6]), r"theta_init_rad=.*NaN"),
-    (dict(theta_final_rad=[0.1, np.nan, 0.0, 0.6]), r"theta_final_rad=.*NaN"),
-    (dict(theta_init_rad=[1.0, 0.1, -0.4]), r"theta_init_rad has shape \(3,\)"),
-    (dict(theta_final_rad=np.zeros((2, 4))), r"theta_final_rad has shape \(2, 4\)"),
-    (dict(n_knots=1), r"n_knots=1 is below 2"),
-    (dict(n_knots=2.5), r"n_knots=2.5 is not an integer"),
-    (dict(target_m=[0.1, 0.0, 0.1]), r"exactly one of theta_final_rad and target_m"),
-    (dict(theta_final_rad=None), r"exactly one of theta_final_rad and target_m"),
-    (dict(theta_final_rad=None, target_m=[0.1, np.nan, 0.1]), r"target_m=.*NaN"),
-    (dict(theta_final_rad=None, target_m=[0.1, 0.0, 0.1], target_tolerance_m=-0.01), r"target_tolerance_m=-0.01"),
-    (dict(max_step_rad=-0.1), r"max_step_rad=.* is not positive"),
-    (dict(theta_final_rad=None, target_m=[0.1, 0.0, 0.1], target_weight=-2.0), r"target_weight=-2.0 is not positive"),
-    (dict(max_step_rad=[0.1, 0.1]), r"max_step_rad has shape \(2,\)"),
-    (dict(reference_rad=np.zeros((9, 4))), r"reference_rad has shape \(9, 4\)"),
-    (dict(corridors=(KnotBoxes("hand", np.full((5, 3), -1.0), np.full((5, 3), 1.0)),)), r"corridors\[0\] has 5 knots"),
-    (dict(obstacles=("box",)), r"obstacles\[0\] is a str"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (
+            dict(theta_init_rad=[1.0, 0.5, -0.4, 0.6]),
+            r"theta_init_rad\[1\]=0.5 is above RShoulderRoll's upper limit 0.3142 rad",
+        ),
+        (
+            dict(theta_init_rad=[1.0, 0.1, -0.4, 0.0]),
+            r"theta_init_rad\[3\]=0 is below RElbowRoll's lower limit",
+        ),
+        (dict(theta_final_rad=[-3.0, 0.1, -0.4, 0.6]), r"theta_final_rad\[0\]=-3 is below RShoulderPitch"),
+        (dict(theta_init_rad=[np.nan, 0.1, -0.4, 0.6]), r"theta_init_rad=.*NaN"),
+        (dict(theta_final_rad=[0.1, np.nan, 0.0, 0.6]), r"theta_final_rad=.*NaN"),
+        (dict(theta_init_rad=[1.0, 0.1, -0.4]), r"theta_init_rad has shape \(3,\)"),
+        (dict(theta_final_rad=np.zeros((2, 4))), r"theta_final_rad has shape \(2, 4\)"),
+        (dict(n_knots=1), r"n_knots=1 is below 2"),
+        (dict(n_knots=2.5), r"n_knots=2.5 is not an integer"),
+        (dict(target_m=[0.1, 0.0, 0.1]), r"exactly one of theta_final_rad and target_m"),
+        (dict(theta_final_rad=None), r"exactly one of theta_final_rad and target_m"),
+        (dict(theta_final_rad=None, target_m=[0.1, np.nan, 0.1]), r"target_m=.*NaN"),
+        (
+            dict(theta_final_rad=None, target_m=[0.1, 0.0, 0.1], target_tolerance_m=-0.01),
+            r"target_tolerance_m=-0.01",
+        ),
+        (dict(max_step_rad=-0.1), r"max_step_rad=.* is not positive"),
+        (
+            dict(theta_final_rad=None, target_m=[0.1, 0.0, 0.1], target_weight=-2.0),
+            r"target_weight=-2.0 is not positive",
+        ),
+        (dict(max_step_rad=[0.1, 0.1]), r"max_step_rad has shape \(2,\)"),
+        (dict(reference_rad=np.zeros((9, 4))), r"reference_rad has shape \(9, 4\)"),
+        (
+            dict(corridors=(KnotBoxes("hand", np.full((5, 3), -1.0), np.full((5, 3), 1.0)),)),
+            r"corridors\[0\] has 5 knots",
+        ),
+        (dict(obstacles=("box",)), r"obstacles\[0\] is a str"),
+    ],
+)
 def test_bad_problem(kw, match):
     with pytest.raises(ValueError, match=match):
         problem(**kw)
 
 
-@pytest.mark.parametrize("make, match", [
-    (lambda: KnotBoxes("hand", np.zeros((4, 3)), -np.ones((4, 3))), r"lower_m\[0, 0\]=0 is above upper_m\[0, 0\]=-1"),
-    (lambda: KnotBoxes("hand", np.zeros((4, 2)), np.ones((4, 2))), r"KnotBoxes.lower_m has shape \(4, 2\)"),
-    (lambda: KnotBoxes("hand", np.full((4, 3), np.inf), np.full((4, 3), np.inf)), r"empty box"),
-    (lambda: KnotBoxes("knee", np.zeros((4, 3)), np.ones((4, 3))), r"KnotBoxes.point='knee'"),
-    (lambda: ObstacleBox([0.1, 0.0, 0.1], [0.05, 0.0, 0.05]), r"half_extents_m\[1\]=0 is not positive"),
-    (lambda: ObstacleBox([0.1, 0.0, 0.1], [0.05, -0.1, 0.05]), r"half_extents_m\[1\]=-0.1"),
-    (lambda: ObstacleBox([0.1, np.nan, 0.1], [0.05, 0.05, 0.05]), r"ObstacleBox.center_m=.*NaN"),
-    (lambda: ObstacleBox([0.1, 0.0], [0.05, 0.05, 0.05]), r"ObstacleBox.center_m has shape \(2,\)"),
-    (lambda: Clearance("hand", -0.01), r"Clearance.margin_m=-0.01"),
-    (lambda: Clearance("hand", 0.01, weight=-1.0), r"Clearance.weight=-1.0 is not positive"),
-    (lambda: KnotBoxes("hand", np.zeros((4, 3)), np.ones((4, 3)), weight=0.0), r"KnotBoxes.weight=0.0 is not positive"),
-    (lambda: ObjectiveWeights(l1_reference=-1.0), r"ObjectiveWeights.l1_reference=-1.0"),
-    (lambda: ObjectiveWeights(slack_per_m=-15.0), r"ObjectiveWeights.slack_per_m=-15.0"),
-    (lambda: ObjectiveWeights(velocity=np.nan), r"ObjectiveWeights.velocity=nan"),
-    (lambda: PlannerSettings(trust_radius_rad=-0.075), r"trust_radius_rad=-0.075 is not positive"),
-    (lambda: PlannerSettings(trust_radius_rad=0.0), r"trust_radius_rad=0.0 is not positive"),
-    (lambda: PlannerSettings(max_iterations=0), r"max_iterations=0"),
-    (lambda: PlannerSettings(model="third_order"), r"model='third_order'"),
-    (lambda: PlannerSettings(solver="osqp"), r"solver='osqp' cannot solve the second_order model"),
-    (lambda: PlannerSettings(trust_region="elastic"), r"trust_region='elastic'"),
-    (lambda: PlannerSettings(proximal_weight=-1.0), r"proximal_weight=-1.0"),
-    (lambda: paper_corridor(np.array([0.0, 0.2, -0.45, 0.65]), 15), r"theta_init_rad puts the hand .* inside the inflated obstacle"),
-])
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (
+            lambda: KnotBoxes("hand", np.zeros((4, 3)), -np.ones((4, 3))),
+            r"lower_m\[0, 0\]=0 is above upper_m\[0, 0\]=-1",
+        ),
+        (
+            lambda: KnotBoxes("hand", np.zeros((4, 2)), np.ones((4, 2))),
+            r"KnotBoxes.lower_m has shape \(4, 2\)",
+        ),
+        (lambda: KnotBoxes("hand", np.full((4, 3), np.inf), np.full((4, 3), np.inf)), r"empty box"),
+        (lambda: KnotBoxes("knee", np.zeros((4, 3)), np.ones((4, 3))), r"KnotBoxes.point='knee'"),
+        (lambda: ObstacleBox([0.1, 0.0, 0.1], [0.05, 0.0, 0.05]), r"half_extents_m\[1\]=0 is not positive"),
+        (lambda: ObstacleBox([0.1, 0.0, 0.1], [0.05, -0.1, 0.05]), r"half_extents_m\[1\]=-0.1"),
+        (lambda: ObstacleBox([0.1, np.nan, 0.1], [0.05, 0.05, 0.05]), r"ObstacleBox.center_m=.*NaN"),
+        (lambda: ObstacleBox([0.1, 0.0], [0.05, 0.05, 0.05]), r"ObstacleBox.center_m has shape \(2,\)"),
+        (lambda: Clearance("hand", -0.01), r"Clearance.margin_m=-0.01"),
+        (lambda: Clearance("hand", 0.01, weight=-1.0), r"Clearance.weight=-1.0 is not positive"),
+        (
+            lambda: KnotBoxes("hand", np.zeros((4, 3)), np.ones((4, 3)), weight=0.0),
+            r"KnotBoxes.weight=0.0 is not positive",
+        ),
+        (lambda: ObjectiveWeights(l1_reference=-1.0), r"ObjectiveWeights.l1_reference=-1.0"),
+        (lambda: ObjectiveWeights(slack_per_m=-15.0), r"ObjectiveWeights.slack_per_m=-15.0"),
+        (lambda: ObjectiveWeights(velocity=np.nan), r"ObjectiveWeights.velocity=nan"),
+        (lambda: PlannerSettings(trust_radius_rad=-0.075), r"trust_radius_rad=-0.075 is not positive"),
+        (lambda: PlannerSettings(trust_radius_rad=0.0), r"trust_radius_rad=0.0 is not positive"),
+        (lambda: PlannerSettings(max_iterations=0), r"max_iterations=0"),
+        (lambda: PlannerSettings(model="third_order"), r"model='third_order'"),
+        (lambda: PlannerSettings(solver="osqp"), r"solver='osqp' cannot solve the second_order model"),
+        (lambda: PlannerSettings(trust_region="elastic"), r"trust_region='elastic'"),
+        (lambda: PlannerSettings(proximal_weight=-1.0), r"proximal_weight=-1.0"),
+        (
+            lambda: paper_corridor(np.array([0.0, 0.2, -0.45, 0.65]), 15),
+            r"theta_init_rad puts the hand .* inside the inflated obstacle",
+        ),
+    ],
+)
 def test_bad_parts(make, match):
     with pytest.raises(ValueError, match=match):
         make()

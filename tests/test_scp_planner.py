@@ -75,10 +75,19 @@ def test_adaptive_trust_region_reaches_the_same_optimum(paper_run):
 def test_adaptive_trust_region_rejects_and_shrinks():
     # A huge first radius makes the linearised model poor far from the iterate: some step is rejected.
     target = hand_position(np.array([-1.0, -1.0, 1.5, 1.4]))
-    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, target_m=target, n_knots=10,
-                              weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
-    settings = PlannerSettings(trust_region="adaptive", model="first_order", trust_radius_rad=2.0,
-                               max_trust_radius_rad=3.0, max_iterations=40)
+    problem = PlanningProblem(
+        theta_init_rad=PAPER_THETA_INIT_RAD,
+        target_m=target,
+        n_knots=10,
+        weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0),
+    )
+    settings = PlannerSettings(
+        trust_region="adaptive",
+        model="first_order",
+        trust_radius_rad=2.0,
+        max_trust_radius_rad=3.0,
+        max_iterations=40,
+    )
     res = plan(problem, settings)
     idx = [i for i, h in enumerate(res.history) if not h.accepted]
     assert idx
@@ -99,8 +108,12 @@ def test_iteration_cap_status():
 def test_residual_infeasibility_is_told_apart():
     # The fixed final configuration puts the hand inside the obstacle: it cannot be cleared.
     box = ObstacleBox(hand_position(PAPER_THETA_FINAL_RAD), np.array([0.03, 0.03, 0.03]))
-    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, theta_final_rad=PAPER_THETA_FINAL_RAD,
-                              n_knots=15, obstacles=(box,))
+    problem = PlanningProblem(
+        theta_init_rad=PAPER_THETA_INIT_RAD,
+        theta_final_rad=PAPER_THETA_FINAL_RAD,
+        n_knots=15,
+        obstacles=(box,),
+    )
     res = plan(problem, PlannerSettings(max_iterations=40))
     assert res.status == PlanStatus.CONVERGED_INFEASIBLE
     assert not res.success and not res.feasible
@@ -135,9 +148,14 @@ def test_obstacle_box_is_cleared_by_face_selection():
     final = np.array([0.4, -0.2, -0.5, 0.9])
     mid = hand_position(0.5 * (init + final))
     box = ObstacleBox(mid, np.array([0.02, 0.02, 0.02]))
-    problem = PlanningProblem(theta_init_rad=init, theta_final_rad=final, n_knots=15, obstacles=(box,),
-                              clearances=(Clearance("hand", 0.01), Clearance("wrist", 0.0)),
-                              weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
+    problem = PlanningProblem(
+        theta_init_rad=init,
+        theta_final_rad=final,
+        n_knots=15,
+        obstacles=(box,),
+        clearances=(Clearance("hand", 0.01), Clearance("wrist", 0.0)),
+        weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0),
+    )
     straight = plan(problem, PlannerSettings(max_iterations=1))
     assert straight.initial_infeasibility > 0.01
     res = plan(problem, PlannerSettings(max_iterations=40))
@@ -149,12 +167,19 @@ def test_obstacle_box_is_cleared_by_face_selection():
 
 def test_terminal_workspace_target_with_step_limit():
     target = hand_position(np.array([0.2, -0.4, 0.3, 1.0]))
-    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, target_m=target, target_tolerance_m=0.002,
-                              n_knots=20, max_step_rad=0.08,
-                              weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
-    for settings in (PlannerSettings(max_iterations=60),
-                     PlannerSettings(model="first_order", solver="clarabel", max_iterations=60),
-                     PlannerSettings(model="first_order", solver="osqp", max_iterations=60, solver_tol=1e-5)):
+    problem = PlanningProblem(
+        theta_init_rad=PAPER_THETA_INIT_RAD,
+        target_m=target,
+        target_tolerance_m=0.002,
+        n_knots=20,
+        max_step_rad=0.08,
+        weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0),
+    )
+    for settings in (
+        PlannerSettings(max_iterations=60),
+        PlannerSettings(model="first_order", solver="clarabel", max_iterations=60),
+        PlannerSettings(model="first_order", solver="osqp", max_iterations=60, solver_tol=1e-5),
+    ):
         res = plan(problem, settings)
         assert res.status == PlanStatus.CONVERGED and res.success, res.message
         assert np.abs(hand_position(res.trajectory_rad[-1]) - target).max() <= 0.002 + 1e-5
@@ -164,10 +189,17 @@ def test_terminal_workspace_target_with_step_limit():
 
 def test_infeasible_subproblem_is_a_status_with_certificate():
     # 2 rad of shoulder pitch in 5 steps of at most 0.1 rad cannot be done.
-    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, theta_final_rad=PAPER_THETA_FINAL_RAD,
-                              n_knots=5, max_step_rad=0.1)
-    for settings in (PlannerSettings(), PlannerSettings(model="first_order", solver="osqp"),
-                     PlannerSettings(interface="cvxpy", solver="ecos")):
+    problem = PlanningProblem(
+        theta_init_rad=PAPER_THETA_INIT_RAD,
+        theta_final_rad=PAPER_THETA_FINAL_RAD,
+        n_knots=5,
+        max_step_rad=0.1,
+    )
+    for settings in (
+        PlannerSettings(),
+        PlannerSettings(model="first_order", solver="osqp"),
+        PlannerSettings(interface="cvxpy", solver="ecos"),
+    ):
         res = plan(problem, settings)
         assert res.status == PlanStatus.SUBPROBLEM_INFEASIBLE, settings
         assert res.certificate is not None and np.isfinite(res.certificate).all()
@@ -200,9 +232,13 @@ def test_warm_start_from_a_previous_plan():
 
 def test_velocity_objective_is_smoother_than_l1():
     l1 = plan(paper_problem(), paper_settings(stop_on_convergence=True, max_iterations=40))
-    problem = PlanningProblem(theta_init_rad=PAPER_THETA_INIT_RAD, theta_final_rad=PAPER_THETA_FINAL_RAD,
-                              n_knots=15, corridors=paper_problem().corridors,
-                              weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=15.0))
+    problem = PlanningProblem(
+        theta_init_rad=PAPER_THETA_INIT_RAD,
+        theta_final_rad=PAPER_THETA_FINAL_RAD,
+        n_knots=15,
+        corridors=paper_problem().corridors,
+        weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=15.0),
+    )
     smooth = plan(problem, PlannerSettings(max_iterations=60))
     assert smooth.success
     energy = lambda r: (np.diff(r.full_trajectory(), axis=0) ** 2).sum()  # noqa: E731
@@ -211,13 +247,20 @@ def test_velocity_objective_is_smoother_than_l1():
 
 def test_row_weights_make_a_soft_attraction():
     target = hand_position(np.array([0.2, -0.4, 0.3, 1.0]))
-    base = dict(theta_init_rad=PAPER_THETA_INIT_RAD, target_m=target, n_knots=15, max_step_rad=0.1,
-                weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
+    base = dict(
+        theta_init_rad=PAPER_THETA_INIT_RAD,
+        target_m=target,
+        n_knots=15,
+        max_step_rad=0.1,
+        weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0),
+    )
     plain = plan(PlanningProblem(**base), PlannerSettings(max_iterations=60))
     lo = np.tile(target - 0.005, (15, 1))
     hi = np.tile(target + 0.005, (15, 1))
-    pulled = plan(PlanningProblem(**base, corridors=(KnotBoxes("hand", lo, hi, weight=0.05),)),
-                  PlannerSettings(max_iterations=60))
+    pulled = plan(
+        PlanningProblem(**base, corridors=(KnotBoxes("hand", lo, hi, weight=0.05),)),
+        PlannerSettings(max_iterations=60),
+    )
     assert plain.success
     assert pulled.status in (PlanStatus.CONVERGED, PlanStatus.CONVERGED_INFEASIBLE)
     d_plain = np.abs(hand_position(plain.trajectory_rad) - target).max(axis=1)
@@ -226,7 +269,10 @@ def test_row_weights_make_a_soft_attraction():
     assert d_pulled[-1] <= 0.005 + 1e-5
     # The merit weighs each row's violation by its weight.
     from scp_baseline.terms import build_terms
+
     prob = PlanningProblem(**base, corridors=(KnotBoxes("hand", lo, hi, weight=0.05),))
     g = build_terms(prob).values(pulled.trajectory_rad)
     w = build_terms(prob).row_weights
-    assert pulled.true_objective == pytest.approx(pulled.true_cost + 100.0 * float(w @ np.maximum(g, 0)), rel=1e-9)
+    assert pulled.true_objective == pytest.approx(
+        pulled.true_cost + 100.0 * float(w @ np.maximum(g, 0)), rel=1e-9
+    )

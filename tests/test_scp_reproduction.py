@@ -9,14 +9,23 @@ from scp_baseline.reproduction import reproduce_paper
 
 
 def test_reproduce_paper_writes_json_figures_and_summary(tmp_path):
-    data = reproduce_paper(tmp_path, n_points=20, n_samples=20, sweep_iterations=12,
-                           sweep_ratios=np.array([1.4, 1.6]), timing_repeats=1)
+    data = reproduce_paper(
+        tmp_path,
+        n_points=20,
+        n_samples=20,
+        sweep_iterations=12,
+        sweep_ratios=np.array([1.4, 1.6]),
+        timing_repeats=1,
+    )
     on_disk = json.loads((tmp_path / "paper_reproduction.json").read_text())
     assert on_disk["first_feasible_iteration"] == data["first_feasible_iteration"] == 8
     for r in ("0.05", "0.2"):
         a = on_disk["approximation_error"][r]
         assert 0 < a["mean_convex_m"] < a["max_m"] and 0 < a["mean_concave_m"] < a["max_m"]
-    assert on_disk["approximation_error"]["0.2"]["mean_convex_m"] > on_disk["approximation_error"]["0.05"]["mean_convex_m"]
+    assert (
+        on_disk["approximation_error"]["0.2"]["mean_convex_m"]
+        > on_disk["approximation_error"]["0.05"]["mean_convex_m"]
+    )
     its = on_disk["iterations"]
     assert len(its) == 12
     assert all({"true_infeasibility", "true_objective", "solve_s", "convexify_s"} <= set(i) for i in its)
@@ -36,8 +45,14 @@ def test_planner_benchmark_reports_every_key():
     r = planner_benchmark(repeats=1)
     for key in ("median_ms", "convexify_ms_per_iteration", "solve_ms_per_iteration"):
         assert r["paper"][key] > 0
-    assert set(r["paper"]["backends"]) >= {"clarabel_direct_socp", "cvxpy_clarabel_socp", "cvxpy_ecos_socp",
-                                           "cvxpy_scs_socp", "clarabel_direct_qp", "osqp_direct_qp"}
+    assert set(r["paper"]["backends"]) >= {
+        "clarabel_direct_socp",
+        "cvxpy_clarabel_socp",
+        "cvxpy_ecos_socp",
+        "cvxpy_scs_socp",
+        "clarabel_direct_qp",
+        "osqp_direct_qp",
+    }
     assert r["T50"]["median_ms"] > 0 and r["naive_rebuild"]["median_ms"] > 0
     assert r["convexify_15_knots_ms"] > 0
     # Every backend solved the same problem to a feasible trajectory from iteration 8 (SOCP).
