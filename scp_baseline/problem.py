@@ -201,8 +201,8 @@ class PlanningProblem:
     Give either ``theta_final_rad`` (theta_T is fixed) or ``target_m`` (the hand at knot T within
     ``target_tolerance_m`` of it per axis, with a penalised slack scaled by ``target_weight``).
     ``reference_rad`` (T, 4) is the path of the l1 term; by default the straight line to
-    ``theta_final_rad``, or theta_init held if there is no final configuration. ``max_step_rad`` is the paper's alpha (scalar or per
-    joint); ``None`` means no limit.
+    ``theta_final_rad``, or theta_init held if there is no final configuration.
+    ``max_step_rad`` is the paper's alpha (scalar or per joint); ``None`` means no limit.
     """
 
     theta_init_rad: np.ndarray
