@@ -171,19 +171,24 @@ class Planner:
     the solver's data in place and warm-start it, which is what receding-horizon use needs.
     """
 
-    def __init__(self, settings: Optional[PlannerSettings] = None) -> None:
+    def __init__(self, settings: Optional[PlannerSettings] = None, max_cached_solvers: int = 16) -> None:
         self.settings = settings if settings is not None else PlannerSettings()
+        if max_cached_solvers < 1:
+            raise ValueError(f"max_cached_solvers={max_cached_solvers} is below 1")
+        self.max_cached_solvers = max_cached_solvers
         self._solvers: dict = {}
 
     def solver_for(self, shape: SubproblemShape):
-        """The cached subproblem solver for a shape, built on first use."""
+        """The cached subproblem solver for a shape, built on first use (least recently used evicted)."""
         s = self.settings
         key = (shape, s.interface, s.solver, s.solver_tol, s.solver_max_iter)
-        if key not in self._solvers:
-            self._solvers[key] = make_solver(
-                shape, s.interface, s.solver, tol=s.solver_tol, max_iter=s.solver_max_iter
-            )
-        return self._solvers[key]
+        solver = self._solvers.pop(key, None)
+        if solver is None:
+            solver = make_solver(shape, s.interface, s.solver, tol=s.solver_tol, max_iter=s.solver_max_iter)
+            while len(self._solvers) >= self.max_cached_solvers:
+                self._solvers.pop(next(iter(self._solvers)))
+        self._solvers[key] = solver
+        return solver
 
     def plan_multistart(
         self,

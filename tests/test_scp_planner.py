@@ -276,3 +276,11 @@ def test_row_weights_make_a_soft_attraction():
     assert pulled.true_objective == pytest.approx(
         pulled.true_cost + 100.0 * float(w @ np.maximum(g, 0)), rel=1e-9
     )
+
+
+def test_solver_cache_is_bounded():
+    planner = Planner(paper_settings(max_iterations=1), max_cached_solvers=2)
+    for T in (6, 9, 12):
+        planner.plan(paper_problem(n_knots=T))
+    assert len(planner._solvers) == 2
+    assert planner.plan(paper_problem(n_knots=6)).n_iterations == 1
