@@ -6,23 +6,32 @@
 from gymnasium.envs.registration import register, registry
 
 from . import kinematics, robot_spec
-from .env import NaoReachEnv
+from .env import NaoReachEnv, NaoReachMovingEnv
 
-__all__ = ["NaoReachEnv", "kinematics", "robot_spec"]
+__all__ = ["NaoReachEnv", "NaoReachMovingEnv", "kinematics", "robot_spec"]
+
+_DEFAULTS = {
+    "n_obstacles": 1,
+    "obstacle_half_extent_range_m": (0.02, 0.04),
+    "control_dt_s": 0.02,
+    "substeps": 2,
+    "speed_fraction": 1.0,
+    "success_threshold_m": 0.02,
+    "reward_type": "dense",
+    "terminate_on_collision": True,
+}
 
 if "NaoReachBox-v0" not in registry:
     register(
         id="NaoReachBox-v0",
         entry_point="nao_reach_env.env:NaoReachEnv",
         max_episode_steps=100,
-        kwargs={
-            "n_obstacles": 1,
-            "obstacle_half_extent_range_m": (0.02, 0.04),
-            "control_dt_s": 0.02,
-            "substeps": 2,
-            "speed_fraction": 1.0,
-            "success_threshold_m": 0.02,
-            "reward_type": "dense",
-            "terminate_on_collision": True,
-        },
+        kwargs=dict(_DEFAULTS),
+    )
+if "NaoReachMovingBox-v0" not in registry:
+    register(
+        id="NaoReachMovingBox-v0",
+        entry_point="nao_reach_env.env:NaoReachMovingEnv",
+        max_episode_steps=100,
+        kwargs={**_DEFAULTS, "obstacle_speed_range_m_s": (0.02, 0.08), "motion": "mixed", "episode_steps": 100},
     )

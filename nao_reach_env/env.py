@@ -14,11 +14,12 @@ import numpy as np
 from gymnasium import spaces
 
 from .controller import ServoLimits, shape_velocity_command
+from .motion import BoxMotion, box_center_at, motion_from_options, sample_motions
 from .robot_spec import N_JOINTS
 from .scenarios import SamplerConfig, Scenario, sample_scenario, scenario_from_options
 from .simulation import ArmSimulation
 
-__all__ = ["NaoReachEnv"]
+__all__ = ["NaoReachEnv", "NaoReachMovingEnv"]
 
 _OBS_ARM = 2 * N_JOINTS + 3  # q, qd, hand position
 _OBS_PER_BOX = 6  # centre, half extents
@@ -115,13 +116,7 @@ class NaoReachEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode on a sampled scenario, or the one ``options`` describes (see README)."""
         super().reset(seed=seed)
-        if options:
-            scenario = scenario_from_options(options, self.np_random, self.sampler)
-        else:
-            scenario = sample_scenario(self.np_random, self.sampler)
-        if len(scenario.obstacles) > self.n_obstacles:
-            raise ValueError(f"options['obstacles'] has {len(scenario.obstacles)} boxes; this env observes at "
-                             f"most n_obstacles={self.n_obstacles}")
+        scenario = self._scenario_for(options)  # validates; changes nothing in the running episode
         self._apply(scenario)
         obs = self._observation()
         contacts = self.sim.contacts(self.collision_margin_m)
@@ -187,6 +182,16 @@ class NaoReachEnv(gym.Env):
             raise ValueError(f"action={a.tolist()} contains NaN or infinity")
         return a.clip(-1.0, 1.0)
 
+    def _scenario_for(self, options: dict[str, Any] | None) -> Scenario:
+        if options:
+            scenario = scenario_from_options(options, self.np_random, self.sampler)
+        else:
+            scenario = sample_scenario(self.np_random, self.sampler)
+        if len(scenario.obstacles) > self.n_obstacles:
+            raise ValueError(f"options['obstacles'] has {len(scenario.obstacles)} boxes; this env observes at "
+                             f"most n_obstacles={self.n_obstacles}")
+        return scenario
+
     def _apply(self, scenario: Scenario) -> None:
         self.scenario = scenario
         self._goal = np.asarray(scenario.goal_m, dtype=np.float64)
@@ -234,3 +239,68 @@ def _from_info(info: Any, key: str, shape: tuple) -> np.ndarray:
     return values.reshape(shape)
 
 
+
+
+class NaoReachMovingEnv(NaoReachEnv):
+    """NaoReachBox with boxes that move during the episode (NaoReachMovingBox-v0).
+
+    Each box moves back and forth along a seeded segment at constant speed, or at constant
+    velocity throughout; its current centre is in the observation each step (the layout is the
+    static env's). The segment a box sweeps keeps ``clearance_m`` from the whole arm at the start
+    and at the goal configuration. Extra args: ``obstacle_speed_range_m_s``, ``motion`` ("mixed",
+    "oscillate" or "constant"), ``max_episode_steps`` (for the motion's extent; the time limit
+    itself is the registration's). ``reset(options={"motion": [{"velocity_m_s": v,
+    "amplitude_m": a, "phase_m": s0}, ...]})`` fixes the motions of the scenario's boxes.
+    """
+
+    def __init__(self, *args: Any, obstacle_speed_range_m_s: tuple[float, float] = (0.02, 0.08),
+                 motion: str = "mixed", episode_steps: int = 100, **kwargs: Any) -> None:
+        lo, hi = obstacle_speed_range_m_s
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo <= hi):
+            raise ValueError(f"obstacle_speed_range_m_s={obstacle_speed_range_m_s} must satisfy 0 <= low <= high")
+        if motion not in ("mixed", "oscillate", "constant"):
+            raise ValueError(f"motion={motion!r} is not 'mixed', 'oscillate' or 'constant'")
+        super().__init__(*args, **kwargs)
+        self.speed_range_m_s = (float(lo), float(hi))
+        self.motion_mode = motion
+        self.episode_s = episode_steps * self.control_dt_s
+        self.motions: tuple[BoxMotion, ...] = ()
+        self._time_s = 0.0
+
+    def _scenario_for(self, options: dict[str, Any] | None) -> Scenario:
+        options = dict(options or {})
+        given = options.pop("motion", None)
+        scenario = super()._scenario_for(options or None)
+        if given is not None:
+            motions = motion_from_options(given, scenario.obstacles, np.asarray(scenario.start_rad))
+        else:
+            goal_rad = scenario.goal_rad if scenario.goal_rad is not None else scenario.start_rad
+            ends = np.array([scenario.start_rad, goal_rad])
+            motions = sample_motions(self.np_random, scenario.obstacles, ends, self.speed_range_m_s,
+                                     self.episode_s, self.sampler.clearance_m, self.motion_mode)
+        self._pending_motions = motions
+        return scenario
+
+    def _apply(self, scenario: Scenario) -> None:
+        super()._apply(scenario)
+        self.motions = self._pending_motions
+        self._time_s = 0.0
+        self._move_boxes()
+
+    def step(self, action: np.ndarray):
+        """Move the boxes to where they are at the end of this control period, then step the arm."""
+        if self.scenario is None:
+            raise RuntimeError("call reset() before step()")
+        self._check_action(action)  # reject bad actions before the boxes move
+        self._time_s += self.control_dt_s
+        self._move_boxes()
+        return super().step(action)
+
+    def _move_boxes(self) -> None:
+        boxes = self.scenario.obstacles
+        centers = [box_center_at(b, m, self._time_s) for b, m in zip(boxes, self.motions)]
+        self.sim.move_obstacles(centers)
+        block = self._box_block.reshape(self.n_obstacles, _OBS_PER_BOX).copy()
+        for i, c in enumerate(centers):
+            block[i, :3] = c
+        self._box_block = block.ravel()
