@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from .fastkin import split_hessian
+from .fastkin import convex_factor
 from .optimizer import Planner
 from .paper import paper_problem, paper_settings
 from .terms import build_terms
@@ -91,7 +91,7 @@ def _convexify_ms(n_knots: int, repeats: int) -> float:
 
     def once():
         m = terms.model(theta)
-        return split_hessian(m.hess)
+        return convex_factor(m.hess)
 
     once()
     return _median_ms(once, max(repeats, 200))[0]

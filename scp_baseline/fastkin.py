@@ -13,7 +13,15 @@ import numpy as np
 from nao_reach_env.kinematics import ARM_POINTS, point_position
 from nao_reach_env.robot_spec import N_JOINTS
 
-__all__ = ["arm_point_positions", "arm_point_derivatives", "split_hessian"]
+__all__ = [
+    "arm_point_positions",
+    "arm_point_derivatives",
+    "arm_point_table",
+    "split_hessian",
+    "convex_factor",
+    "JAC_INDEX",
+    "HESS_INDEX",
+]
 
 # Every coordinate of an arm point is multilinear in (1, cos q_k, sin q_k) of each joint (a chain
 # of rotations), so it is exactly a combination of the 3^4 = 81 products
@@ -31,9 +39,11 @@ _ORDERS = (
 _ORDER_INDEX = {o: i for i, o in enumerate(_ORDERS)}
 _ORDER_TABLE = np.array(_ORDERS)  # (15, 4)
 _JAC_IDX = np.array([_ORDER_INDEX[tuple(_UNIT[k])] for k in range(N_JOINTS)])
+JAC_INDEX = _JAC_IDX
 _HESS_IDX = np.array(
     [[_ORDER_INDEX[tuple(_UNIT[j] + _UNIT[k])] for k in range(N_JOINTS)] for j in range(N_JOINTS)]
 )
+HESS_INDEX = _HESS_IDX
 
 
 # f^(o) = (0 or 1, cos(q + o pi/2), sin(q + o pi/2)), and sin(x) = cos(x - pi/2).
@@ -60,14 +70,22 @@ def _coefficients(points: tuple[str, ...]) -> np.ndarray:
     return coef
 
 
+_JOINT_ROWS = np.arange(N_JOINTS)[:, None]
+
+
 def _basis(q: np.ndarray, max_order: int) -> np.ndarray:
     """(81, n_orders * K) product-basis values and partial derivatives at q (K, 4).
 
     The long axis is last so that every product runs over contiguous memory.
     """
-    f = _factors(q)
     n_o = 1 if max_order == 0 else len(_ORDERS)
-    g = [f[k][:, _ORDER_TABLE[:n_o, k], :].reshape(3, -1) for k in range(N_JOINTS)]  # (3, n_o K)
+    if n_o == 1:
+        c, s = np.cos(q.T), np.sin(q.T)  # underived factors only: (1, cos, sin) per joint
+        g = np.stack([np.ones_like(c), c, s], axis=1)  # (4, 3, K)
+    else:
+        f = _factors(q)  # (4, 3 basis, 3 orders, K)
+        g = f[_JOINT_ROWS, :, _ORDER_TABLE.T, :]  # (4, n_o, 3 basis, K)
+        g = g.transpose(0, 2, 1, 3).reshape(N_JOINTS, 3, -1)  # (4, 3, n_o K)
     b = (g[0][:, None, :] * g[1][None, :, :]).reshape(9, -1)
     b = (b[:, None, :] * g[2][None, :, :]).reshape(27, -1)
     return (b[:, None, :] * g[3][None, :, :]).reshape(81, -1)
@@ -85,6 +103,17 @@ def _evaluate(theta: np.ndarray, points: tuple[str, ...], max_order: int):
     jac = vals[:, :, _JAC_IDX].transpose(0, 3, 1, 2).reshape((P,) + lead + (3, N_JOINTS))
     hess = vals[:, :, _HESS_IDX].transpose(0, 4, 1, 2, 3).reshape((P,) + lead + (3, N_JOINTS, N_JOINTS))
     return pos, jac, hess
+
+
+def arm_point_table(theta: np.ndarray, points: tuple[str, ...]) -> np.ndarray:
+    """Every coordinate and partial derivative up to order 2: (P, 3, 15, T) for theta (T, 4).
+
+    Axis 2 holds the value (0), the first derivatives (``JAC_INDEX``) and the second ones
+    (``HESS_INDEX``, a (4, 4) index array, symmetric).
+    """
+    theta = np.asarray(theta, dtype=float)
+    P, K = len(points), theta.shape[0]
+    return (_coefficients(tuple(points)).T @ _basis(theta, 2)).reshape(P, 3, -1, K)
 
 
 def arm_point_positions(theta: np.ndarray, points: tuple[str, ...]) -> np.ndarray:
@@ -115,3 +144,9 @@ def split_hessian(hess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lp = np.sqrt(np.maximum(lam, 0.0) * 0.5)[..., :, None] * vt
     ln = np.sqrt(np.maximum(-lam, 0.0) * 0.5)[..., :, None] * vt
     return lp, ln
+
+
+def convex_factor(hess: np.ndarray) -> np.ndarray:
+    """The PSD factor Lp of :func:`split_hessian` alone (0.5 d^T hess_+ d = |Lp d|^2)."""
+    lam, vec = np.linalg.eigh(hess)
+    return np.sqrt(np.maximum(lam, 0.0) * 0.5)[..., :, None] * np.swapaxes(vec, -1, -2)

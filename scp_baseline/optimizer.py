@@ -20,7 +20,7 @@ import numpy as np
 
 from nao_reach_env.robot_spec import LOWER_RAD, N_JOINTS, UPPER_RAD
 
-from .fastkin import split_hessian
+from .fastkin import convex_factor
 from .problem import PlannerSettings, PlanningProblem
 from .subproblem import SubproblemData, SubproblemShape, make_solver
 from .terms import ArmTerms, build_terms
@@ -278,7 +278,7 @@ class Planner:
             it += 1
             t0 = time.perf_counter()
             model = terms.model(theta)
-            L = split_hessian(model.hess)[0] if second else None
+            L = convex_factor(model.hess) if second else None
             convexify_s = time.perf_counter() - t0
             # The model's merit at the iterate; it equals the true merit unless a term's model is
             # not exact there (an obstacle row bounding a face other than the shallowest).

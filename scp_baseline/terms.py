@@ -15,7 +15,7 @@ import numpy as np
 
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
-from .fastkin import arm_point_derivatives, arm_point_positions
+from .fastkin import HESS_INDEX, JAC_INDEX, arm_point_positions, arm_point_table
 from .problem import PlanningProblem
 
 __all__ = ["PointBoundRows", "ObstacleRows", "ArmTerms", "RowModel", "build_terms", "FACES"]
@@ -52,6 +52,12 @@ class PointBoundRows:
     def values(self, pos: np.ndarray) -> np.ndarray:
         """True g (R,) from the point's positions (T, 3)."""
         return self.signs * (pos[self.knots, self.coords] - self.bounds)
+
+    needs_jacobian = False
+
+    def select(self, pos: np.ndarray, jac, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The coordinate, sign and bound (each (R,)) each row bounds at this iterate."""
+        return self.coords, self.signs, self.bounds
 
     def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray, theta: np.ndarray) -> RowModel:
         s = self.signs
@@ -138,6 +144,13 @@ class ObstacleRows:
             face = np.where(use, self.hint, face)
         return face
 
+    needs_jacobian = True
+
+    def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray):
+        """The coordinate, sign and bound (each (T,)) of the face each knot's row bounds."""
+        face = self.choose_faces(pos, jac, theta)
+        return self._face_coord[face], self._face_sign[face], self._face_bound[face]
+
     def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray, theta: np.ndarray) -> RowModel:
         face = self.choose_faces(pos, jac, theta)
         coord = self._face_coord[face]
@@ -159,6 +172,11 @@ class ArmTerms:
         self._index = {p: i for i, p in enumerate(self.points)}
         self.knots = np.concatenate([t.knots for t in terms]) if terms else np.zeros(0, dtype=int)
         self.n_rows = int(self.knots.size)
+        self._row_point = (
+            np.concatenate([np.full(t.n_rows, self._index[t.point]) for t in terms])
+            if terms
+            else np.zeros(0, dtype=int)
+        )
         # Relative slack weight of every row.
         self.row_weights = (
             np.concatenate([np.full(t.n_rows, t.weight) for t in terms]) if terms else np.zeros(0)
@@ -175,12 +193,24 @@ class ArmTerms:
         """Value, gradient and Hessian of every row at theta (T, 4)."""
         if not self.terms:
             return RowModel(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4, 4)))
-        pos, jac, hess = arm_point_derivatives(theta, self.points)
-        parts = [t.model(pos[i], jac[i], hess[i], theta) for t in self.terms for i in (self._index[t.point],)]
+        table = arm_point_table(theta, self.points)  # (P, 3, 15, T)
+        pos = table[:, :, 0, :].transpose(0, 2, 1)  # (P, T, 3)
+        jac = None
+        if any(t.needs_jacobian for t in self.terms):
+            jac = table[:, :, JAC_INDEX, :].transpose(0, 3, 1, 2)  # (P, T, 3, 4)
+        coords, signs, bounds = [], [], []
+        for t in self.terms:
+            i = self._index[t.point]
+            c, s, b = t.select(pos[i], None if jac is None else jac[i], theta)
+            coords.append(c)
+            signs.append(s)
+            bounds.append(b)
+        c, s, b = np.concatenate(coords), np.concatenate(signs), np.concatenate(bounds)
+        rows = table[self._row_point, c, :, self.knots]  # (R, 15)
         return RowModel(
-            np.concatenate([p.value for p in parts]),
-            np.concatenate([p.grad for p in parts]),
-            np.concatenate([p.hess for p in parts]),
+            s * (rows[:, 0] - b),
+            s[:, None] * rows[:, JAC_INDEX],
+            s[:, None, None] * rows[:, HESS_INDEX],
         )
 
     def obstacle_violation_between_knots(

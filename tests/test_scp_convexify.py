@@ -5,7 +5,13 @@ import pytest
 
 from nao_reach_env.kinematics import ARM_POINTS, point_derivatives, point_position
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
-from scp_baseline.fastkin import arm_point_derivatives, arm_point_positions, split_hessian
+from scp_baseline.fastkin import (
+    arm_point_derivatives,
+    arm_point_positions,
+    arm_point_table,
+    convex_factor,
+    split_hessian,
+)
 from scp_baseline.paper import approximation_error, paper_problem
 from scp_baseline.terms import build_terms
 
@@ -38,6 +44,18 @@ def test_split_hessian_reassembles_and_is_semidefinite():
     np.testing.assert_allclose(both, hess, atol=1e-12)
     # The two parts live on orthogonal eigenvectors: Lp Ln^T = 0.
     np.testing.assert_allclose(lp @ np.swapaxes(ln, -1, -2), 0, atol=1e-12)
+    np.testing.assert_allclose(convex_factor(hess), lp, atol=0)
+
+
+def test_point_table_holds_values_and_derivatives():
+    from scp_baseline.fastkin import HESS_INDEX, JAC_INDEX
+
+    theta = RNG.uniform(LOWER_RAD, UPPER_RAD, size=(7, 4))
+    table = arm_point_table(theta, POINTS)
+    pos, jac, hess = arm_point_derivatives(theta, POINTS)
+    np.testing.assert_allclose(table[:, :, 0, :].transpose(0, 2, 1), pos, atol=1e-14)
+    np.testing.assert_allclose(table[:, :, JAC_INDEX, :].transpose(0, 3, 1, 2), jac, atol=1e-14)
+    np.testing.assert_allclose(table[:, :, HESS_INDEX, :].transpose(0, 4, 1, 2, 3), hess, atol=1e-14)
 
 
 @pytest.mark.parametrize("r", [0.05, 0.075, 0.2])
