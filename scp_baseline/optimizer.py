@@ -72,7 +72,7 @@ class PlanResult:
     true_infeasibility: float
     true_objective: float
     true_cost: float
-    position_violation_m: float
+    position_violation_m: float  # hard rows only
     limit_violation_rad: float
     history: tuple[IterationRecord, ...]
     initial_infeasibility: float
@@ -82,6 +82,7 @@ class PlanResult:
     row_labels: tuple[str, ...] = field(default=())
     face_hints: Optional[tuple] = None
     between_knots_violation_m: float = 0.0  # obstacle penetration between knots (diagnostic)
+    violation_by_term: dict = field(default_factory=dict)  # true violation (m) per term label, soft ones too
 
     @property
     def success(self) -> bool:
@@ -158,7 +159,7 @@ class _Evaluator:
     def evaluate(self, theta: np.ndarray) -> tuple[float, float, float, float]:
         """(merit, cost, position violation, limit violation)."""
         g = self.terms.values(theta)
-        pos_viol = float(np.maximum(g, 0).sum())
+        pos_viol = float(np.maximum(g[self.terms.row_hard], 0).sum())
         cost = self.cost(theta)
         merit = cost + float(self.row_slack_weights @ np.maximum(g, 0))
         return merit, cost, pos_viol, self.limit_violation(theta)
@@ -426,6 +427,7 @@ class Planner:
             row_labels=tuple(terms.labels()),
             face_hints=face_hints,
             between_knots_violation_m=terms.obstacle_violation_between_knots(problem.theta_init_rad, theta),
+            violation_by_term=terms.violation_by_term(theta),
         )
 
 

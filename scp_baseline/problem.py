@@ -89,13 +89,15 @@ class KnotBoxes:
 
     Infinite entries leave a coordinate free. This is the paper's "sequence of rectangular prisms".
     ``weight`` scales the slack weight of these rows (a small weight makes a soft attraction, e.g.
-    towards a target at every knot).
+    towards a target at every knot). ``soft`` rows count in the merit only, not in the
+    feasibility of a plan.
     """
 
     point: str
     lower_m: np.ndarray
     upper_m: np.ndarray
     weight: float = 1.0
+    soft: bool = False
 
     def __post_init__(self) -> None:
         _check_point("KnotBoxes.point", self.point)
@@ -331,7 +333,7 @@ class PlannerSettings:
     feasibility_tol_m: float = 1e-5
     limit_tol_rad: float = 1e-6
     proximal_weight: float = 0.0
-    solver_tol: float = 1e-7
+    solver_tol: float = 1e-6
     solver_max_iter: int = 4000
     verbose: bool = False
 

@@ -276,6 +276,8 @@ class ClarabelSolver:
         self.settings.tol_feas = tol
         self.settings.max_iter = max_iter
         self._solver = None
+        self._retry_settings = None
+        self.retries = 0
         self.n_soc = R if shape.second_order else 0
         self.n_linear = int(coo.n - (n if shape.fixed_final else 0) - 6 * self.n_soc)
         self.n_equalities = n if shape.fixed_final else 0
@@ -327,8 +329,27 @@ class ClarabelSolver:
         else:
             self._solver.update(q=q, A=a_data, b=b)
         sol = self._solver.solve()
-        dt = time.perf_counter() - t0
         raw = str(sol.status)
+        if raw in ("InsufficientProgress", "NumericalError"):
+            # Rare on these small problems; equilibration usually cures it. Solve once more with it.
+            if self._retry_settings is None:
+                self._retry_settings = self._clarabel.DefaultSettings()
+                for name in (
+                    "verbose",
+                    "presolve_enable",
+                    "tol_gap_abs",
+                    "tol_gap_rel",
+                    "tol_feas",
+                    "max_iter",
+                ):
+                    setattr(self._retry_settings, name, getattr(self.settings, name))
+                self._retry_settings.equilibrate_enable = True
+            A = self.A.copy()
+            A.data[:] = a_data
+            sol = self._clarabel.DefaultSolver(self.P, q, A, b, self.cones, self._retry_settings).solve()
+            raw = f"{sol.status} (after {raw}, retried with equilibration)"
+            self.retries += 1
+        dt = time.perf_counter() - t0
         x = np.asarray(sol.x)
         status = {
             "Solved": "optimal",
@@ -337,7 +358,7 @@ class ClarabelSolver:
             "AlmostPrimalInfeasible": "infeasible",
             "DualInfeasible": "unbounded",
             "AlmostDualInfeasible": "unbounded",
-        }.get(raw, "failed")
+        }.get(str(sol.status), "failed")
         if status in ("optimal", "inaccurate"):
             return SubproblemSolution(
                 status, raw, x[self.lay.theta], x[self.lay.slack], None, dt, sol.iterations

@@ -39,9 +39,12 @@ class PointBoundRows:
     sign = +1 is an upper bound K <= bound, sign = -1 a lower bound K >= bound.
     """
 
-    def __init__(self, point: str, knots, coords, signs, bounds, label: str, weight: float = 1.0) -> None:
+    def __init__(
+        self, point: str, knots, coords, signs, bounds, label: str, weight: float = 1.0, soft: bool = False
+    ) -> None:
         self.point = point
         self.weight = float(weight)
+        self.soft = bool(soft)
         self.knots = np.asarray(knots, dtype=int)
         self.coords = np.asarray(coords, dtype=int)
         self.signs = np.asarray(signs, dtype=float)
@@ -95,6 +98,7 @@ class ObstacleRows:
     ) -> None:
         self.point = point
         self.weight = float(weight)
+        self.soft = False
         self.lower = np.asarray(lower_m, dtype=float) - margin_m
         self.upper = np.asarray(upper_m, dtype=float) + margin_m
         self.knots = np.arange(n_knots)
@@ -177,6 +181,12 @@ class ArmTerms:
             if terms
             else np.zeros(0, dtype=int)
         )
+        # Rows that count in a plan's feasibility (soft rows count in the merit only).
+        self.row_hard = (
+            np.concatenate([np.full(t.n_rows, not t.soft) for t in terms])
+            if terms
+            else np.zeros(0, dtype=bool)
+        )
         # Relative slack weight of every row.
         self.row_weights = (
             np.concatenate([np.full(t.n_rows, t.weight) for t in terms]) if terms else np.zeros(0)
@@ -235,6 +245,16 @@ class ArmTerms:
                 total += float(np.maximum(t.values(pos[idx[t.point]]), 0).sum())
         return total
 
+    def violation_by_term(self, theta: np.ndarray) -> dict[str, float]:
+        """True violation summed per term label (metres)."""
+        out: dict[str, float] = {}
+        if not self.terms:
+            return out
+        g = np.maximum(self.values(theta), 0)
+        for label, v in zip(self.labels(), g):
+            out[label] = out.get(label, 0.0) + float(v)
+        return out
+
     def labels(self) -> list[str]:
         return [t.label for t in self.terms for _ in range(t.n_rows)]
 
@@ -265,6 +285,7 @@ def build_terms(problem: PlanningProblem, face_hints: tuple | None = None) -> Ar
                         arr[t, c],
                         f"corridor[{i}].{box.point}.{side}",
                         box.weight,
+                        box.soft,
                     )
                 )
     if problem.target_m is not None:

@@ -110,8 +110,8 @@ def test_in_place_updates_equal_fresh_solvers():
 
 
 def test_whole_plan_direct_equals_cvxpy():
-    direct = Planner(paper_settings()).plan(paper_problem())
-    ref = Planner(paper_settings(interface="cvxpy", solver="clarabel")).plan(paper_problem())
+    direct = Planner(paper_settings(solver_tol=1e-8)).plan(paper_problem())
+    ref = Planner(paper_settings(interface="cvxpy", solver="clarabel", solver_tol=1e-8)).plan(paper_problem())
     assert direct.first_feasible_iteration() == ref.first_feasible_iteration() == 8
     np.testing.assert_allclose(direct.trajectory_rad, ref.trajectory_rad, atol=1e-4)
     for a, b in zip(direct.history, ref.history):
@@ -120,9 +120,9 @@ def test_whole_plan_direct_equals_cvxpy():
 
 
 def test_rebuild_interface_gives_the_same_plan():
-    settings = paper_settings(interface="cvxpy_rebuild", solver="clarabel", max_iterations=3)
+    settings = paper_settings(interface="cvxpy_rebuild", solver="clarabel", max_iterations=3, solver_tol=1e-8)
     a = Planner(settings).plan(paper_problem())
-    b = Planner(paper_settings(max_iterations=3)).plan(paper_problem())
+    b = Planner(paper_settings(max_iterations=3, solver_tol=1e-8)).plan(paper_problem())
     np.testing.assert_allclose(a.trajectory_rad, b.trajectory_rad, atol=1e-4)
 
 

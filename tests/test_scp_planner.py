@@ -284,3 +284,49 @@ def test_solver_cache_is_bounded():
         planner.plan(paper_problem(n_knots=T))
     assert len(planner._solvers) == 2
     assert planner.plan(paper_problem(n_knots=6)).n_iterations == 1
+
+
+@pytest.mark.parametrize("model", ["first_order", "second_order"])
+def test_receding_horizon_with_shifted_warm_starts(model):
+    from nao_reach_env.kinematics import ARM_POINTS, point_position
+    from nao_reach_env.robot_spec import MAX_SPEED_RAD_S
+
+    theta = PAPER_THETA_INIT_RAD.copy()
+    q_goal = np.array([0.3, -0.3, -0.2, 1.0])
+    target = hand_position(q_goal)
+    box = ObstacleBox(
+        hand_position(0.5 * (theta + q_goal)) + np.array([0.0, 0.04, 0.0]), np.array([0.03, 0.02, 0.03])
+    )
+    clear = (Clearance("hand", 0.03), Clearance("wrist", 0.025), Clearance("elbow", 0.03))
+    T, dt, tol = 15, 0.02, 0.01
+    step_limit = MAX_SPEED_RAD_S * dt
+    pull = KnotBoxes(
+        "hand", np.tile(target - tol, (T, 1)), np.tile(target + tol, (T, 1)), weight=0.05, soft=True
+    )
+    planner = Planner(PlannerSettings(model=model, max_iterations=3))
+    guess = None
+    for _ in range(40):
+        problem = PlanningProblem(
+            theta_init_rad=theta,
+            target_m=target,
+            target_tolerance_m=tol,
+            n_knots=T,
+            max_step_rad=step_limit,
+            obstacles=(box,),
+            clearances=clear,
+            corridors=(pull,),
+            weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0),
+        )
+        res = planner.plan(problem, initial_guess=guess)
+        assert res.status != PlanStatus.NUMERICAL_FAILURE, res.message
+        assert res.limit_violation_rad <= 1e-6
+        assert "corridor[0].hand.upper" in res.violation_by_term
+        step = res.trajectory_rad[0] - theta
+        assert (np.abs(step) <= step_limit + 1e-6).all()
+        theta = res.trajectory_rad[0]
+        guess = np.vstack([res.trajectory_rad[1:], res.trajectory_rad[-1:]])
+        for c in clear:
+            p = point_position(theta, ARM_POINTS[c.point])
+            assert ((p <= box.lower_m - c.margin_m + 1e-4) | (p >= box.upper_m + c.margin_m - 1e-4)).any()
+    assert np.abs(hand_position(theta) - target).max() <= tol + 1e-4
+    assert res.success and len(planner._solvers) == 1
