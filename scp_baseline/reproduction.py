@@ -63,6 +63,24 @@ def _history_rows(res: PlanResult) -> list[dict]:
     ]
 
 
+def _iterate(planner: Planner, problem, k: int) -> np.ndarray:
+    """The k-th iterate of the paper's loop (a fixed trust region makes runs prefixes of each other)."""
+    from dataclasses import replace
+
+    sub = Planner(replace(planner.settings, max_iterations=k))
+    return sub.plan(problem).trajectory_rad
+
+
+def _prototype_objective(problem, corridor, theta: np.ndarray) -> float:
+    """delta * (y violations at knots 2, 4, ... + z violations at knots 3, 6, ...) + gamma * l1."""
+    pos = point_position(theta, HAND)
+    viol = np.maximum(pos - corridor.upper_m, 0) + np.maximum(corridor.lower_m - pos, 0)  # (T, 3)
+    knot = np.arange(1, len(theta) + 1)
+    sampled = viol[knot % 2 == 0, 1].sum() + viol[knot % 3 == 0, 2].sum()
+    w = problem.weights
+    return float(w.slack_per_m * sampled + w.l1_reference * np.abs(theta - problem.reference_rad).sum())
+
+
 def reproduction_data(
     n_points: int = 200,
     n_samples: int = 200,
@@ -100,6 +118,13 @@ def reproduction_data(
     data["status"] = res.status.value
     data["feasible"] = res.feasible
     data["iterations"] = _history_rows(res)
+    # The prototype's "true objective" counted y violations only at knots (1-based) divisible by 2 and
+    # z violations only at those divisible by 3; recompute it on every iterate to show what it hid.
+    corridor = problem.corridors[0]
+    for row in data["iterations"]:
+        theta_k = _iterate(planner, problem, row["iteration"])
+        row["prototype_objective"] = _prototype_objective(problem, corridor, theta_k)
+    data["initial_prototype_objective"] = _prototype_objective(problem, corridor, problem.initial_guess())
     data["first_feasible_iteration"] = res.first_feasible_iteration()
     data["initial_infeasibility"] = res.initial_infeasibility
     data["initial_objective"] = res.initial_objective
@@ -236,8 +261,21 @@ def write_figures(data: dict, out: Path) -> dict:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     axes[0].plot([0] + k, [data["initial_infeasibility"]] + [r["true_infeasibility"] for r in it], "o-")
     axes[0].set_title("true infeasibility (sum of violations, m)")
-    axes[1].plot([0] + k, [data["initial_objective"]] + [r["true_objective"] for r in it], "o-")
-    axes[1].set_title("true objective (delta * violation + gamma * l1)")
+    axes[1].plot(
+        [0] + k,
+        [data["initial_objective"]] + [r["true_objective"] for r in it],
+        "o-",
+        label="true objective, every knot",
+    )
+    axes[1].plot(
+        [0] + k,
+        [data["initial_prototype_objective"]] + [r["prototype_objective"] for r in it],
+        "s--",
+        label="the prototype's (some knots only)",
+    )
+    l1_0 = data["initial_objective"] - DELTA_PER_M * data["initial_infeasibility"]
+    axes[1].plot([0] + k, [l1_0] + [r["true_cost"] for r in it], "^:", label="gamma * l1 term alone")
+    axes[1].set_title("objective (delta * violation + gamma * l1)")
     for ax in axes:
         ax.set_xlabel("iteration")
         ax.axvline(
@@ -368,6 +406,19 @@ def summary_markdown(data: dict, files: dict) -> str:
             "as if the prototype's decimetre values were read as metres.",
         ]
     )
+    costs = [r["true_cost"] for r in data["iterations"]]
+    peak = int(np.argmax(costs))
+    shape = " ".join(
+        [
+            "The paper's objective curve (rising until the trajectory clears the obstacle, then falling and",
+            "flattening) is here the shape of the gamma * l1 term alone: it rises to",
+            f"{costs[peak]:.3f} at iteration {data['iterations'][peak]['iteration']} and falls after, to",
+            f"{costs[-1]:.3f}. The full objective, with every knot's violation weighted by delta, falls",
+            "at every",
+            "iteration; the prototype's version, which counted y only at even knots and z only at knots",
+            "divisible by 3, falls too (column 'prototype').",
+        ]
+    )
     status = " ".join(
         [
             f"Status after the paper's fixed 12 iterations: `{data['status']}` (feasible: "
@@ -433,12 +484,16 @@ def summary_markdown(data: dict, files: dict) -> str:
         "",
         "## Iterations (Fig. 3)",
         "",
-        "| iteration | true infeasibility (m) | true objective | solve (ms) | convexify (ms) |",
-        "|---|---|---|---|---|",
+        shape,
+        "",
+        "| iteration | true infeasibility (m) | true objective | gamma * l1 | prototype | solve (ms) "
+        "| convexify (ms) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in data["iterations"]:
         lines.append(
             f"| {r['iteration']} | {r['true_infeasibility']:.5f} | {r['true_objective']:.4f} | "
+            f"{r['true_cost']:.4f} | {r['prototype_objective']:.4f} | "
             f"{r['solve_s'] * 1000:.2f} | {r['convexify_s'] * 1000:.3f} |"
         )
     lines += [

@@ -30,6 +30,11 @@ def test_reproduce_paper_writes_json_figures_and_summary(tmp_path):
     assert len(its) == 12
     assert all({"true_infeasibility", "true_objective", "solve_s", "convexify_s"} <= set(i) for i in its)
     assert its[-1]["true_infeasibility"] <= 1e-5 < its[0]["true_infeasibility"]
+    # The l1 term rises while the path leaves the straight line, then falls once clear (the paper's curve).
+    costs = [i["true_cost"] for i in its]
+    peak = int(np.argmax(costs))
+    assert 5 <= peak <= 8 and costs[-1] < costs[peak]
+    assert all("prototype_objective" in i for i in its)
     assert 1.4 < on_disk["stall_ratio"] <= 1.6
     size = on_disk["problem_size"]
     assert size["variables"] == 140 and size["soc_constraints"] == 20 and size["linear_inequalities"] == 252
