@@ -346,6 +346,30 @@ class Planner:
                     if not accepted and model_at_bar > merit + 1e-12 and predicted > 0:
                         # The model changed (a new face): judge the step by the true merit alone.
                         accepted = actual > 0
+                    if small and not accepted:
+                        # Nothing left to gain in the model: converged here, keep the iterate.
+                        history.append(
+                            IterationRecord(
+                                it,
+                                False,
+                                sol.solver_status,
+                                radius,
+                                pos_viol + lim_viol,
+                                merit,
+                                cost,
+                                model_obj,
+                                predicted,
+                                actual,
+                                step,
+                                convexify_s,
+                                sol.solve_s,
+                            )
+                        )
+                        status = PlanStatus.CONVERGED
+                        message = (
+                            f"iteration {it}: predicted merit improvement {predicted:.3g} below tolerance"
+                        )
+                        break
                 rec_radius = radius
                 if accepted:
                     theta = new
