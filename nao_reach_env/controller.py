@@ -5,7 +5,7 @@ asks a torque-limited joint to change speed instantly saturates its motor, and t
 one saturated joint on the others can then drive them past their speed limits. The command is
 therefore shaped before it reaches the motors:
 
-1. the action in [-1, 1] scales each joint's speed limit (times a safety fraction, and a 1 %
+1. the action in [-1, 1] scales each joint's speed limit (times a safety fraction, and a 3 %
    guard band for the constraint solver's tracking error);
 2. its change per control period is bounded by an acceleration limit;
 3. near a position limit it is bounded so the joint can brake (at ``brake_rad_s2``) and stop

@@ -6,6 +6,7 @@ HerReplayBuffer works unchanged. See the README for the spaces, the reward and t
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -75,7 +76,13 @@ class NaoReachEnv(gym.Env):
         for name, value in (("collision_penalty", collision_penalty), ("action_cost", action_cost)):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}={value} must be non-negative and finite")
+        if int(render_width) != render_width or int(render_height) != render_height or min(render_width, render_height) < 16:
+            raise ValueError(f"render_width={render_width}, render_height={render_height} must be integers >= 16")
+        if not isinstance(terminate_on_collision, (bool, np.bool_)):
+            raise ValueError(f"terminate_on_collision={terminate_on_collision!r} must be a bool")
         self.render_mode = render_mode
+        # Frames come at the control rate.
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / control_dt_s))}
         self.sampler = SamplerConfig(n_obstacles=n_obstacles, half_extent_range_m=tuple(obstacle_half_extent_range_m),
                                      clearance_m=clearance_m)
         self.servo = ServoLimits(speed_fraction=speed_fraction, max_acceleration_rad_s2=max_acceleration_rad_s2)
@@ -115,8 +122,14 @@ class NaoReachEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode on a sampled scenario, or the one ``options`` describes (see README)."""
+        # A rejected reset leaves everything as it was, the random stream included.
+        saved_rng, saved_seed = copy.deepcopy(self._np_random), self._np_random_seed
         super().reset(seed=seed)
-        scenario = self._scenario_for(options)  # validates; changes nothing in the running episode
+        try:
+            scenario = self._scenario_for(options)
+        except ValueError:
+            self._np_random, self._np_random_seed = saved_rng, saved_seed
+            raise
         self._apply(scenario)
         obs = self._observation()
         contacts = self.sim.contacts(self.collision_margin_m)
@@ -142,7 +155,7 @@ class NaoReachEnv(gym.Env):
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray | float:
         """Reward for (batches of) achieved and desired goals; ``info`` a dict or an array of dicts."""
         if isinstance(info, dict) and np.ndim(achieved_goal) == 1:  # one transition: plain floats
-            distance = math.dist(achieved_goal.tolist(), desired_goal.tolist())
+            distance = math.dist(np.asarray(achieved_goal).tolist(), np.asarray(desired_goal).tolist())
             penalty = self.collision_penalty * float(info.get("collision", 0.0))
             if self.reward_type == "sparse":
                 return -float(distance >= self.success_threshold_m) - penalty
@@ -184,7 +197,7 @@ class NaoReachEnv(gym.Env):
 
     def _scenario_for(self, options: dict[str, Any] | None) -> Scenario:
         if options:
-            scenario = scenario_from_options(options, self.np_random, self.sampler)
+            scenario = scenario_from_options(options, self.np_random, self.sampler, self.collision_margin_m)
         else:
             scenario = sample_scenario(self.np_random, self.sampler)
         if len(scenario.obstacles) > self.n_obstacles:
@@ -248,8 +261,8 @@ class NaoReachMovingEnv(NaoReachEnv):
     velocity throughout; its current centre is in the observation each step (the layout is the
     static env's). The segment a box sweeps keeps ``clearance_m`` from the whole arm at the start
     and at the goal configuration. Extra args: ``obstacle_speed_range_m_s``, ``motion`` ("mixed",
-    "oscillate" or "constant"), ``max_episode_steps`` (for the motion's extent; the time limit
-    itself is the registration's). ``reset(options={"motion": [{"velocity_m_s": v,
+    "oscillate" or "constant"), ``episode_steps`` (for the motion's extent; the time limit
+    itself is the registration's: give both when changing it). ``reset(options={"motion": [{"velocity_m_s": v,
     "amplitude_m": a, "phase_m": s0}, ...]})`` fixes the motions of the scenario's boxes.
     """
 

@@ -9,7 +9,7 @@ import numpy as np
 from .kinematics import point_derivatives
 from .robot_spec import LOWER_RAD, UPPER_RAD
 
-__all__ = ["solve_hand_ik", "default_seeds"]
+__all__ = ["solve_hand_ik", "hand_ik_solutions", "default_seeds"]
 
 
 def default_seeds() -> np.ndarray:
@@ -25,6 +25,32 @@ def solve_hand_ik(target_m: np.ndarray, seeds: np.ndarray | None = None, iterati
     Runs projected damped-least-squares (Levenberg-Marquardt) steps from every seed at once
     (default: `default_seeds`) and returns the best result.
     """
+    q, err = _solve_all(target_m, seeds, iterations, damping)
+    best = int(np.argmin(err))
+    return q[best], float(err[best])
+
+
+def hand_ik_solutions(target_m: np.ndarray, tolerance_m: float = 1e-4, distinct_rad: float = 0.1,
+                      near_rad: np.ndarray | None = None) -> np.ndarray:
+    """Distinct IK solutions (k, 4) reaching ``target_m`` within ``tolerance_m``, nearest ``near_rad`` first.
+
+    The hand position has a one-parameter family of solutions (elbow yaw and shoulder trade off);
+    the 16 seeds find several members, which a planner can try as different ways to the goal.
+    """
+    seeds = default_seeds() if near_rad is None else np.vstack([near_rad, default_seeds()])
+    q, err = _solve_all(target_m, seeds, 60, 1e-4)
+    good = q[err < tolerance_m]
+    if near_rad is not None and len(good):
+        good = good[np.argsort(np.abs(good - near_rad).sum(axis=1))]
+    kept: list[np.ndarray] = []
+    for candidate in good:
+        if all(np.abs(candidate - k).max() > distinct_rad for k in kept):
+            kept.append(candidate)
+    return np.array(kept).reshape(-1, 4)
+
+
+def _solve_all(target_m: np.ndarray, seeds: np.ndarray | None, iterations: int,
+               damping: float) -> tuple[np.ndarray, np.ndarray]:
     target = np.asarray(target_m, dtype=float)
     q = np.clip(np.atleast_2d(default_seeds() if seeds is None else seeds).astype(float), LOWER_RAD, UPPER_RAD)
     eye = np.eye(4)
@@ -44,7 +70,6 @@ def solve_hand_ik(target_m: np.ndarray, seeds: np.ndarray | None = None, iterati
         jac = np.where(better[:, None, None], jac_t, jac)
         err = np.where(better, err_t, err)
         lam = np.where(better, lam * 0.3, lam * 10.0).clip(1e-9, 1e3)
-        if err.min() < 1e-10:
+        if err.max() < 1e-10:
             break
-    best = int(np.argmin(err))
-    return q[best], float(err[best])
+    return q, err

@@ -57,6 +57,8 @@ class SamplerConfig:
     def __post_init__(self) -> None:
         if int(self.n_obstacles) != self.n_obstacles or self.n_obstacles < 1:
             raise ValueError(f"n_obstacles={self.n_obstacles} must be a positive integer")
+        if len(self.half_extent_range_m) != 2:
+            raise ValueError(f"half_extent_range_m={self.half_extent_range_m} must be (low, high)")
         lo, hi = self.half_extent_range_m
         if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
             raise ValueError(f"half_extent_range_m={self.half_extent_range_m} must satisfy 0 < low <= high")
@@ -150,8 +152,12 @@ def _vector(value, name: str, size: int) -> np.ndarray:
     return arr
 
 
-def scenario_from_options(options: dict, rng: np.random.Generator, config: SamplerConfig) -> Scenario:
+def scenario_from_options(options: dict, rng: np.random.Generator, config: SamplerConfig,
+                          collision_margin_m: float = 0.0) -> Scenario:
     """The scenario a `reset(options=...)` asks for, validated; raises ValueError naming the field.
+
+    A start closer than ``collision_margin_m`` to the torso or a box (a collision at once) is
+    rejected, and so is a box that overlaps the torso.
 
     Keys: ``"scenario"`` ("paper" or "random"), or any of ``"start"`` (rad), ``"goal"`` (m),
     ``"obstacles"`` (a list of {"center": xyz, "half_extents": xyz}); missing parts are sampled.
@@ -175,8 +181,10 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
                 raise ValueError(f"options['start'][{i}]={value} is below {JOINT_NAMES[i]}'s lower limit {low} rad")
             if value > high:
                 raise ValueError(f"options['start'][{i}]={value} is above {JOINT_NAMES[i]}'s upper limit {high} rad")
-        if arm_torso_clearance(start_given) < 0.0:
-            raise ValueError(f"options['start']={start_given.tolist()} puts the arm inside the torso")
+        torso = float(arm_torso_clearance(start_given))
+        if torso <= collision_margin_m:
+            raise ValueError(f"options['start']={start_given.tolist()} puts the arm {torso:.4f} m from the torso "
+                             f"(inside the torso or within the collision margin {collision_margin_m} m)")
     if "goal" in options:
         goal = _vector(options["goal"], "options['goal']", 3)
         goal_rad, residual = solve_hand_ik(goal)
@@ -198,12 +206,17 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
     else:
         raise ValueError("options['obstacles'] is missing and no box fits across the path between the start and "
                          "the goal with the sampler's clearance; give options['obstacles']")
+    torso_c, torso_h = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)
     for i, box in enumerate(obstacles):
-        clearance = float(arm_box_clearance(start, np.asarray(box.center_m), np.asarray(box.half_extents_m))[0])
-        if clearance < 0.0:
+        c, h = np.asarray(box.center_m), np.asarray(box.half_extents_m)
+        clearance = float(arm_box_clearance(start, c, h)[0])
+        if clearance <= collision_margin_m:
             raise ValueError(f"options['obstacles'][{i}] (center {list(box.center_m)}, half_extents "
-                             f"{list(box.half_extents_m)}) overlaps the arm at the start configuration "
-                             f"by {-clearance:.4f} m")
+                             f"{list(box.half_extents_m)}) is {clearance:.4f} m from the arm at the start "
+                             f"configuration: it overlaps it or lies within the collision margin {collision_margin_m} m")
+        if box_signed_distance(torso_c, c, h + torso_h) < 0.0:
+            raise ValueError(f"options['obstacles'][{i}] (center {list(box.center_m)}, half_extents "
+                             f"{list(box.half_extents_m)}) overlaps the torso")
         if box_signed_distance(goal, np.asarray(box.center_m), np.asarray(box.half_extents_m)) < 0.0:
             raise ValueError(f"options['goal']={goal.tolist()} lies inside options['obstacles'][{i}]")
     return Scenario(tuple(map(float, start)), tuple(map(float, goal)), obstacles, "custom",

@@ -39,6 +39,8 @@ class Contact:
 
 
 _OBSTACLE_RGBA = (0.85, 0.2, 0.2, 0.75)
+# Box shapes created before the world is rebuilt (PyBullet keeps every shape a body used).
+_MAX_SHAPES = 1000
 _TARGET_RGBA = (0.1, 0.75, 0.2, 0.9)
 
 
@@ -68,10 +70,20 @@ class ArmSimulation:
         self._client = p.connect(p.GUI if gui else p.DIRECT)
         if self._client < 0:
             raise RuntimeError("could not connect to PyBullet")
+        self.solver_iterations = int(solver_iterations)
+        self._forces = list(MAX_TORQUE_NM)
+        try:
+            self._build_world()
+        except Exception:
+            p.disconnect(physicsClientId=self._client)
+            raise
+
+    def _build_world(self) -> None:
+        """Load the arm and the target marker into an empty world (at start and after a rebuild)."""
         c = self._client
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
         p.setTimeStep(self.physics_dt_s, physicsClientId=c)
-        p.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), deterministicOverlappingPairs=1,
+        p.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, deterministicOverlappingPairs=1,
                                     physicsClientId=c)
         flags = p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_SELF_COLLISION
         self.robot = p.loadURDF(str(URDF_PATH), [0.0, 0.0, 0.0], useFixedBase=True, flags=flags,
@@ -100,8 +112,9 @@ class ArmSimulation:
         visual = p.createVisualShape(p.GEOM_SPHERE, radius=0.015, rgbaColor=_TARGET_RGBA, physicsClientId=c)
         self.target_marker = p.createMultiBody(0.0, -1, visual, basePosition=[0.0, 0.0, -1.0],
                                                physicsClientId=c)
-        self._forces = list(MAX_TORQUE_NM)
         self.obstacles: list[BoxSpec] = []
+        self._shapes_created = 0
+
 
     # ----------------------------------------------------------------- state
     @property
@@ -132,6 +145,11 @@ class ArmSimulation:
         """Replace the obstacle boxes (static bodies); reuse bodies whose size is unchanged."""
         c = self._client
         sizes = [tuple(float(v) for v in b.half_extents_m) for b in boxes]
+        if sizes != self._obstacle_half_extents and self._shapes_created + len(sizes) > _MAX_SHAPES:
+            # PyBullet never frees a collision shape once a body used it: rebuild the world
+            # before the shapes pile up (the arm's state is set again by the caller's reset).
+            p.resetSimulation(physicsClientId=c)
+            self._build_world()
         if sizes != self._obstacle_half_extents:
             # PyBullet keeps a removed body's shapes registered (removeCollisionShape refuses them).
             for body in self._obstacles:
@@ -144,6 +162,7 @@ class ArmSimulation:
                                           physicsClientId=c)
                 body = p.createMultiBody(0.0, col, vis, basePosition=list(boxes[i].center_m), physicsClientId=c)
                 self._obstacles.append(body)
+                self._shapes_created += 1
                 self._obstacle_shapes.append((col, vis))
                 self._body_names[body] = f"box{i}"
             self._obstacle_half_extents = sizes

@@ -8,6 +8,7 @@ for the loop and its result, :mod:`scp_baseline.paper` for the paper's experimen
 """
 
 from .optimizer import IterationRecord, Planner, PlanResult, PlanStatus, plan
+from .policy import PolicyState, SCPPolicy, SCPPolicyConfig
 from .problem import (
     Clearance,
     KnotBoxes,
@@ -29,6 +30,9 @@ __all__ = [
     "PlanStatus",
     "PlannerSettings",
     "PlanningProblem",
+    "PolicyState",
+    "SCPPolicy",
+    "SCPPolicyConfig",
     "plan",
     "straight_line",
 ]

@@ -6,13 +6,13 @@ table it writes comes from the dict it also writes as ``paper_reproduction.json`
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
+from nao_reach_env.fileio import atomic_write, atomic_write_json, atomic_write_text
 from nao_reach_env.kinematics import ELBOW, HAND, WRIST, joint_frames, point_position
 
 from .optimizer import Planner, PlanResult, subproblem_shape
@@ -253,7 +253,7 @@ def write_figures(data: dict, out: Path) -> dict:
         ax.legend()
     fig.tight_layout()
     files["fig1"] = "fig1_approximation_error.png"
-    fig.savefig(out / files["fig1"], dpi=120)
+    atomic_write(out / files["fig1"], lambda tmp: fig.savefig(tmp, format="png", dpi=120))
     plt.close(fig)
     # Fig. 3
     it = data["iterations"]
@@ -284,7 +284,7 @@ def write_figures(data: dict, out: Path) -> dict:
         ax.legend()
     fig.tight_layout()
     files["fig3"] = "fig3_iterations.png"
-    fig.savefig(out / files["fig3"], dpi=120)
+    atomic_write(out / files["fig3"], lambda tmp: fig.savefig(tmp, format="png", dpi=120))
     plt.close(fig)
     # Fig. 4: time lapse in 3D and the hand path in the y-z plane.
     theta = np.asarray(data["trajectory_rad"])
@@ -321,7 +321,7 @@ def write_figures(data: dict, out: Path) -> dict:
     ax2.legend(fontsize=8)
     fig.tight_layout()
     files["fig4"] = "fig4_timelapse.png"
-    fig.savefig(out / files["fig4"], dpi=120)
+    atomic_write(out / files["fig4"], lambda tmp: fig.savefig(tmp, format="png", dpi=120))
     plt.close(fig)
     # Sweep
     rows = data["stall_sweep"]["rows"]
@@ -338,7 +338,7 @@ def write_figures(data: dict, out: Path) -> dict:
     ax.legend()
     fig.tight_layout()
     files["sweep"] = "stall_sweep.png"
-    fig.savefig(out / files["sweep"], dpi=120)
+    atomic_write(out / files["sweep"], lambda tmp: fig.savefig(tmp, format="png", dpi=120))
     plt.close(fig)
     return files
 
@@ -530,6 +530,6 @@ def reproduce_paper(out_dir, **kwargs) -> dict:
     files = write_figures(data, out)
     data["figures"] = files
     clean = _jsonable(data)
-    (out / "paper_reproduction.json").write_text(json.dumps(clean, indent=2))
-    (out / "paper_reproduction.md").write_text(summary_markdown(data, files))
+    atomic_write_json(out / "paper_reproduction.json", clean)
+    atomic_write_text(out / "paper_reproduction.md", summary_markdown(data, files))
     return clean

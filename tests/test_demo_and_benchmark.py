@@ -10,7 +10,8 @@ import numpy as np
 
 import nao_reach_env  # noqa: F401
 from nao_reach_env.benchmark import env_benchmark, limits_stress
-from nao_reach_env.demo import run_demo, run_episode
+from nao_reach_env.demo import run_demo
+from nao_reach_env.evaluation import run_episode, summarise
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.reference_policies import JointSpaceLinePolicy, RandomPolicy
 
@@ -23,6 +24,10 @@ def test_line_policy_reaches_an_unobstructed_target():
     summary, _ = run_episode(env, JointSpaceLinePolicy(), options=options)
     env.close()
     assert summary.success and not summary.collision and summary.steps < 100
+    assert summary.hand_path_m >= np.linalg.norm(hand_position(q1) - hand_position(q0)) - 0.02
+    assert summary.joint_path_rad > 0.5 and len(summary.decision_ms) == summary.steps
+    stats = summarise([summary])
+    assert stats["success_rate"] == 1.0 and stats["collision_rate"] == 0.0
 
 
 def test_line_policy_hits_the_box_of_a_sampled_scenario():

@@ -90,11 +90,17 @@ def test_compute_reward_is_vectorised_and_matches_step():
         batch = e.unwrapped.compute_reward(ag, dg, np.array(infos))
         assert batch.shape == (len(rewards),)
         np.testing.assert_allclose(batch, rewards, rtol=0, atol=1e-12)
-        # Relabelled with the achieved goal, sparse reward is 0 (success) barring collisions.
+        # Relabelled with the achieved goal: sparse reward 0 (success), dense reward minus the
+        # costs only, barring collisions.
         relabelled = e.unwrapped.compute_reward(ag, ag, np.array(infos))
+        penalty = e.unwrapped.collision_penalty * np.array([i["collision"] for i in infos], dtype=float)
         if reward_type == "sparse":
-            expected = -e.unwrapped.collision_penalty * np.array([i["collision"] for i in infos], dtype=float)
-            np.testing.assert_array_equal(relabelled, expected)
+            np.testing.assert_array_equal(relabelled, -penalty)
+        else:
+            costs = np.array([i["action_cost"] for i in infos])
+            np.testing.assert_allclose(relabelled, -costs - penalty, atol=1e-12)
+        # Lists are accepted as well as arrays.
+        assert e.unwrapped.compute_reward(list(ag[0]), list(dg[0]), infos[0]) == rewards[0]
         e.close()
 
 
@@ -171,7 +177,13 @@ BAD_OPTIONS = [
     ({"goal": [0.5, 0.0, 0.0]}, r"options\['goal'\].*unreachable"),
     ({"goal": [0.1, np.inf, 0.0]}, r"options\['goal'\].*NaN or infinity"),
     ({"start": [1.0, 0.1, -0.4, 0.6], "obstacles": [{"center": [0.07, -0.07, -0.03], "half_extents": [0.02, 0.02, 0.02]}]},
-     r"options\['obstacles'\]\[0\].*overlaps the arm at the start"),
+     r"options\['obstacles'\]\[0\].*from the arm at the start configuration"),
+    # 1 mm from the forearm: inside the 5 mm collision margin, a collision at once.
+    ({"start": [1.0, 0.1, -0.4, 0.6], "obstacles": [{"center": [0.25, -0.02, -0.05], "half_extents": [0.02, 0.02, 0.02]}]},
+     None),
+    ({"start": [1.5, 0.25, 0.0, 0.1]}, r"options\['start'\].*from the torso"),
+    ({"obstacles": [{"center": [0.0, 0.0, 0.05], "half_extents": [0.02, 0.02, 0.02]}]},
+     r"options\['obstacles'\]\[0\].*overlaps the torso"),
     ({"obstacles": [{"center": [0.3, 0.0, 0.0], "half_extents": [0.02, 0.0, 0.02]}]},
      r"options\['obstacles'\]\[0\]\['half_extents'\].*positive"),
     ({"obstacles": [{"center": [0.3, 0.0, 0.0], "half_extents": [0.02, -0.01, 0.02]}]},
@@ -184,6 +196,24 @@ BAD_OPTIONS = [
 ]
 
 
+def _near_box_options() -> dict:
+    """A box 1 mm from the arm at the paper's start (computed, so it is exactly 1 mm)."""
+    from nao_reach_env.geometry import arm_box_clearance
+
+    q = np.array([1.0, 0.1, -0.4, 0.6])
+    half = np.array([0.02, 0.02, 0.02])
+    hand = hand_position(q)
+    direction = np.array([0.0, 0.0, -1.0])  # below the hand
+    for shift in np.linspace(0.02, 0.2, 2000):
+        center = hand + shift * direction
+        if arm_box_clearance(q, center, half)[0] >= 0.001:
+            return {"start": q, "obstacles": [{"center": center, "half_extents": half}]}
+    raise AssertionError("no placement found")
+
+
+BAD_OPTIONS = [(o, m) if m is not None else (_near_box_options(), r"within the collision margin") for o, m in BAD_OPTIONS]
+
+
 @pytest.mark.parametrize("options, message", BAD_OPTIONS)
 def test_bad_reset_options_are_rejected_and_env_stays_usable(env, options, message):
     obs0, _ = env.reset(seed=2)
@@ -193,6 +223,15 @@ def test_bad_reset_options_are_rejected_and_env_stays_usable(env, options, messa
     # The running episode is untouched and the env keeps working.
     obs2, *_ = env.step(np.zeros(4))
     np.testing.assert_allclose(obs2["desired_goal"], obs0["desired_goal"])
+    # The random stream is untouched: the next unseeded reset is the one a fresh env makes.
+    twin = gym.make("NaoReachBox-v0")
+    twin.reset(seed=2)
+    twin.step(np.zeros(4))
+    twin.step(np.zeros(4))
+    nxt, _ = env.reset()
+    expected, _ = twin.reset()
+    np.testing.assert_array_equal(nxt["observation"], expected["observation"])
+    twin.close()
     obs3, _ = env.reset(seed=2)
     np.testing.assert_array_equal(obs3["observation"], obs0["observation"])
 
@@ -389,3 +428,23 @@ def test_her_replay_buffer_trains_on_the_env():
     allowed = {0.0, -1.0, -e.unwrapped.collision_penalty, -1.0 - e.unwrapped.collision_penalty}
     assert set(np.unique(sample.rewards.numpy()).tolist()) <= allowed
     e.close()
+
+
+def test_box_shapes_are_bounded_by_rebuilding_the_world(monkeypatch):
+    """PyBullet keeps every collision shape a body used; the scene is rebuilt before they pile up."""
+    import nao_reach_env.simulation as simulation
+
+    monkeypatch.setattr(simulation, "_MAX_SHAPES", 20)
+    e = gym.make("NaoReachBox-v0").unwrapped
+    for seed in range(60):
+        e.reset(seed=seed)
+        assert e.sim._shapes_created <= 20
+        assert p.getNumBodies(physicsClientId=e.sim.client) == 3  # arm, target marker, one box
+    obs, _ = e.reset(seed=5)
+    trace = [e.step(np.full(4, 0.3))[0]["observation"] for _ in range(5)]
+    fresh = gym.make("NaoReachBox-v0").unwrapped
+    obs_fresh, _ = fresh.reset(seed=5)
+    np.testing.assert_array_equal(obs["observation"], obs_fresh["observation"])
+    for a in trace:
+        np.testing.assert_array_equal(a, fresh.step(np.full(4, 0.3))[0]["observation"])
+    e.close(), fresh.close()

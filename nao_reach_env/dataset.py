@@ -1,0 +1,123 @@
+"""Recorded episodes (e.g. expert demonstrations) in a documented ``.npz`` schema.
+
+One row per transition, episodes back to back. Arrays (N transitions, D observation size):
+
+| key | shape | dtype | meaning |
+|---|---|---|---|
+| ``observation``, ``achieved_goal``, ``desired_goal`` | (N, D), (N, 3), (N, 3) | float32 | the observation the action was taken in |
+| ``next_observation``, ``next_achieved_goal``, ``next_desired_goal`` | same | float32 | the observation after the step |
+| ``action`` | (N, 4) | float32 | the action taken, in [-1, 1] |
+| ``reward`` | (N,) | float64 | the step's reward |
+| ``terminated``, ``truncated`` | (N,) | bool | Gymnasium's end flags of the step |
+| ``episode`` | (N,) | int64 | episode index, 0..E-1 |
+| ``is_success``, ``collision`` | (N,) | bool | the step's info flags |
+| ``distance_m`` | (N,) | float64 | hand-target distance after the step |
+| ``metadata`` | () | str | JSON: schema version, env id and kwargs, seeds, policy |
+
+Observations follow the env's Dict layout (see the README); ``load_dataset`` checks the schema.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import gymnasium as gym
+import numpy as np
+
+from .fileio import atomic_write
+
+__all__ = ["SCHEMA_VERSION", "TransitionDataset", "record_episodes", "save_dataset", "load_dataset"]
+
+SCHEMA_VERSION = 1
+_ARRAYS = {
+    "observation": np.float32, "achieved_goal": np.float32, "desired_goal": np.float32,
+    "next_observation": np.float32, "next_achieved_goal": np.float32, "next_desired_goal": np.float32,
+    "action": np.float32, "reward": np.float64, "terminated": np.bool_, "truncated": np.bool_,
+    "episode": np.int64, "is_success": np.bool_, "collision": np.bool_, "distance_m": np.float64,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class TransitionDataset:
+    """Transitions of whole episodes, as arrays keyed by the schema's names, and metadata."""
+
+    arrays: dict[str, np.ndarray]
+    metadata: dict[str, Any]
+
+    def __len__(self) -> int:
+        return int(self.arrays["action"].shape[0])
+
+    @property
+    def n_episodes(self) -> int:
+        """Number of episodes."""
+        return int(self.arrays["episode"].max()) + 1 if len(self) else 0
+
+    def observations(self) -> dict[str, np.ndarray]:
+        """The observations as the env's Dict (batched)."""
+        return {k: self.arrays[k] for k in ("observation", "achieved_goal", "desired_goal")}
+
+
+def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str = "",
+                    env_kwargs: dict | None = None, policy_name: str = "") -> TransitionDataset:
+    """Run ``policy`` (SB3's ``predict``) for one episode per seed and record every transition."""
+    rows: dict[str, list] = {k: [] for k in _ARRAYS}
+    seeds = [int(s) for s in seeds]
+    for episode, seed in enumerate(seeds):
+        obs, _ = env.reset(seed=seed)
+        state, start, done = None, True, False
+        while not done:
+            action, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
+            start = False
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            for key in ("observation", "achieved_goal", "desired_goal"):
+                rows[key].append(obs[key])
+                rows[f"next_{key}"].append(next_obs[key])
+            rows["action"].append(np.asarray(action, dtype=np.float32))
+            rows["reward"].append(reward)
+            rows["terminated"].append(terminated)
+            rows["truncated"].append(truncated)
+            rows["episode"].append(episode)
+            rows["is_success"].append(info["is_success"])
+            rows["collision"].append(info["collision"])
+            rows["distance_m"].append(info["distance_m"])
+            obs, done = next_obs, terminated or truncated
+    arrays = {k: np.asarray(v, dtype=_ARRAYS[k]) for k, v in rows.items()}
+    metadata = {"schema_version": SCHEMA_VERSION, "env_id": env_id, "env_kwargs": env_kwargs or {},
+                "seeds": seeds, "policy": policy_name}
+    return TransitionDataset(arrays, metadata)
+
+
+def save_dataset(path: Path | str, dataset: TransitionDataset) -> Path:
+    """Write ``dataset`` to ``path`` (.npz, compressed) atomically."""
+    payload = dict(dataset.arrays, metadata=np.array(json.dumps(dataset.metadata)))
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as handle:
+            np.savez_compressed(handle, **payload)
+
+    return atomic_write(path, write)
+
+
+def load_dataset(path: Path | str) -> TransitionDataset:
+    """Read a dataset written by `save_dataset`; ValueError if the file does not follow the schema."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files if k != "metadata"}
+            metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else None
+    except (OSError, ValueError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not a readable dataset file: {exc}") from None
+    if metadata is None or metadata.get("schema_version") != SCHEMA_VERSION:
+        raise ValueError(f"{path}: metadata missing or schema_version is not {SCHEMA_VERSION}")
+    missing = set(_ARRAYS) - set(arrays)
+    if missing:
+        raise ValueError(f"{path} lacks the arrays {sorted(missing)}")
+    n = arrays["action"].shape[0]
+    for key, dtype in _ARRAYS.items():
+        if arrays[key].shape[0] != n or arrays[key].dtype != dtype:
+            raise ValueError(f"{path}: {key} has shape {arrays[key].shape} and dtype {arrays[key].dtype}; "
+                             f"expected {n} rows of {np.dtype(dtype)}")
+    return TransitionDataset(arrays, metadata)

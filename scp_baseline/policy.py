@@ -1,0 +1,291 @@
+"""The SCP planner as a policy in NaoReachBox-v0 / NaoReachMovingBox-v0 (stable-baselines3's predict).
+
+The policy reads joint angles, target and boxes from the observation (nothing privileged),
+plans a joint trajectory to the target with the planner's terminal workspace constraint and
+whole-arm clearance constraints (hand, wrist and elbow points, margins from the link shapes),
+and tracks it with normalised velocity actions, one knot per control step. It replans in
+receding horizon every ``replan_every`` steps, and at once when a box has moved, warm-started
+from the previous plan shifted by the steps taken. A plan is only followed if it is feasible
+under the true kinematics and keeps the whole arm clear of every box between the knots too;
+otherwise the policy keeps the rest of its last safe plan if that is still clear, or holds still,
+and its state says why.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Optional
+
+import numpy as np
+
+from nao_reach_env.controller import SOLVER_GUARD_BAND
+from nao_reach_env.geometry import arm_box_clearance, arm_torso_clearance
+from nao_reach_env.ik import hand_ik_solutions
+from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S, N_JOINTS, TORSO_CENTER_M,
+                                      TORSO_HALF_EXTENTS_M, UPPER_RAD)
+
+from .optimizer import Planner, PlanResult
+from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
+
+__all__ = ["SCPPolicyConfig", "PolicyState", "SCPPolicy"]
+
+
+@dataclass(frozen=True)
+class SCPPolicyConfig:
+    """Settings of the SCP policy.
+
+    n_knots: knots per plan, one per control step (the horizon is n_knots * control period).
+    planned_speed_fraction: the plan's per-knot step limit, as a fraction of the speed limits
+        (below 1 so the torque- and acceleration-limited arm can follow it).
+    replan_every: replan after this many steps (receding horizon); also when a box moved more
+        than ``moved_tolerance_m`` since the plan was made.
+    safety_margin_m: clearance kept beyond the link radius and the env's collision margin.
+    """
+
+    n_knots: int = 50
+    planned_speed_fraction: float = 0.35
+    replan_every: int = 5
+    retry_every: int = 25
+    moved_tolerance_m: float = 0.003
+    safety_margin_m: float = 0.015
+    collision_margin_m: float = 0.005
+    target_tolerance_m: float = 0.004
+    max_ik_solutions: int = 2
+    pull_weight: float = 0.005
+    catch_up_fraction: float = 1.0
+    tracking_allowance_m: float = 0.01
+    check_samples: int = 4
+    settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
+        model="first_order", trust_region="adaptive", max_iterations=30))
+    replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
+        model="first_order", trust_region="adaptive", max_iterations=4))
+    weights: ObjectiveWeights = field(default_factory=lambda: ObjectiveWeights(
+        l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
+
+    def __post_init__(self) -> None:
+        if int(self.n_knots) != self.n_knots or self.n_knots < 2:
+            raise ValueError(f"n_knots={self.n_knots} must be an integer >= 2")
+        if not 0 < self.planned_speed_fraction <= 1:
+            raise ValueError(f"planned_speed_fraction={self.planned_speed_fraction} must be in (0, 1]")
+        if int(self.replan_every) != self.replan_every or self.replan_every < 1:
+            raise ValueError(f"replan_every={self.replan_every} must be a positive integer")
+        for name in ("moved_tolerance_m", "safety_margin_m", "collision_margin_m", "target_tolerance_m"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name}={getattr(self, name)} must be non-negative")
+
+
+@dataclass
+class PolicyState:
+    """What the policy keeps between steps of one episode (returned as SB3's ``state``)."""
+
+    plan_rad: Optional[np.ndarray] = None  # (T + 1, 4): the configuration now, then the knots ahead
+    index: int = 0  # knot of plan_rad the arm should be at now
+    boxes: Optional[np.ndarray] = None  # (n, 6) boxes the plan was made for
+    goal_m: Optional[np.ndarray] = None
+    steps_since_plan: int = 0
+    reason: str = "no plan yet"
+    holding: bool = False
+    held_steps: int = 0
+    n_plans: int = 0
+    last_status: str = ""
+    decision_s: list = field(default_factory=list)
+
+
+def _point_margins(config: SCPPolicyConfig) -> dict[str, float]:
+    """Clearance of each planned point: its link's capsule radius, the collision margin and a safety margin."""
+    radius = {c.link: c.radius_m for c in LINK_CAPSULES}
+    extra = config.collision_margin_m + config.safety_margin_m
+    return {"hand": radius["RWrist"] + extra, "wrist": max(radius["RWrist"], radius["RForeArm"]) + extra,
+            "elbow": max(radius["RBicep"], radius["RForeArm"]) + extra}
+
+
+class SCPPolicy:
+    """Receding-horizon SCP planning as a policy with SB3's ``predict``.
+
+    Args:
+        env: an env (or VecEnv) of NaoReachBox / NaoReachMovingBox; its control period and number
+            of box slots are read from it. Alternatively give ``control_dt_s`` and ``n_obstacles``.
+        config: the policy's settings.
+    """
+
+    def __init__(self, env: Any = None, config: SCPPolicyConfig | None = None, *,
+                 control_dt_s: float | None = None, n_obstacles: int | None = None) -> None:
+        self.config = config or SCPPolicyConfig()
+        base = None
+        if env is not None:
+            base = env.unwrapped if hasattr(env, "unwrapped") else None
+            if base is None or not hasattr(base, "control_dt_s"):
+                base = env.get_attr("unwrapped", 0)[0] if hasattr(env, "get_attr") else None
+            if base is None and hasattr(env, "envs"):
+                base = env.envs[0].unwrapped
+        self.control_dt_s = float(control_dt_s if control_dt_s is not None else base.control_dt_s)
+        self.n_obstacles = int(n_obstacles if n_obstacles is not None else base.n_obstacles)
+        # Per knot, no joint moves more than the planned fraction of its speed limit.
+        self.max_step_rad = self.config.planned_speed_fraction * MAX_SPEED_RAD_S * self.control_dt_s
+        self.speed_scale = SOLVER_GUARD_BAND * MAX_SPEED_RAD_S  # an action of 1 commands this
+        self.margins = _point_margins(self.config)
+        # The torso is an obstacle too; the env counts arm-torso contacts as collisions.
+        self._torso = ObstacleBox(np.array(TORSO_CENTER_M), np.array(TORSO_HALF_EXTENTS_M))
+        self.planner = Planner(self.config.settings)
+        self.replanner = Planner(self.config.replan_settings)
+        self._states: list[PolicyState] = []
+
+    # ------------------------------------------------------------------ SB3 API
+    def predict(self, observation: dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Actions for one observation or a batch; ``state`` carries one PolicyState per env."""
+        obs = {k: np.asarray(v) for k, v in observation.items()}
+        single = obs["observation"].ndim == 1
+        batch = {k: (v[None] if single else v) for k, v in obs.items()}
+        n = batch["observation"].shape[0]
+        states = list(state) if state is not None else [None] * n
+        if episode_start is not None:
+            starts = np.atleast_1d(episode_start)
+            states = [None if bool(starts[i]) else states[i] for i in range(n)]
+        actions = np.zeros((n, N_JOINTS), dtype=np.float32)
+        for i in range(n):
+            if states[i] is None:
+                states[i] = PolicyState()
+            t0 = time.perf_counter()
+            actions[i] = self._act(batch["observation"][i], batch["desired_goal"][i], states[i])
+            states[i].decision_s.append(time.perf_counter() - t0)
+        return (actions[0] if single else actions), tuple(states)
+
+    # ------------------------------------------------------------------ internals
+    def _parse(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o = np.asarray(observation, dtype=float)
+        q = o[:N_JOINTS]
+        boxes = o[11:11 + 6 * self.n_obstacles].reshape(self.n_obstacles, 6)
+        boxes = boxes[(boxes[:, 3:] > 0).all(axis=1)]  # zero half extents: an empty slot
+        return q, boxes
+
+    def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray) -> PlanningProblem:
+        c = self.config
+        return PlanningProblem(
+            theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=c.n_knots, target_m=goal,
+            target_tolerance_m=c.target_tolerance_m, max_step_rad=self.max_step_rad,
+            obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso,),
+            clearances=tuple(Clearance(p, m) for p, m in self.margins.items()),
+            corridors=(KnotBoxes("hand", np.tile(goal - c.target_tolerance_m, (c.n_knots, 1)),
+                                 np.tile(goal + c.target_tolerance_m, (c.n_knots, 1)),
+                                 weight=c.pull_weight, soft=True),),
+            weights=c.weights)
+
+    def _guess(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+        """The straight joint-space line to q_goal at the step limit, then held there."""
+        steps = np.ceil(np.max(np.abs(q_goal - q) / self.max_step_rad))
+        frac = np.minimum(np.arange(1, self.config.n_knots + 1) / max(steps, 1.0), 1.0)
+        return q + frac[:, None] * (q_goal - q)
+
+    def _within_steps(self, q: np.ndarray, knots: np.ndarray) -> np.ndarray:
+        """``knots`` moved, in order, so that no step from q exceeds the per-knot step limit."""
+        out = np.empty_like(knots)
+        prev = q
+        for t, k in enumerate(knots):
+            prev = prev + np.clip(k - prev, -self.max_step_rad, self.max_step_rad)
+            out[t] = prev
+        return out
+
+    def _safe(self, full: np.ndarray, boxes: np.ndarray) -> bool:
+        """The whole arm (its capsules) keeps the collision margin from every box and from the
+        torso along the plan, between knots too."""
+        s = self.config.check_samples
+        a = np.arange(s) / s
+        dense = (full[:-1, None, :] * (1 - a)[:, None] + full[1:, None, :] * a[:, None]).reshape(-1, 4)
+        dense = np.vstack([dense, full[-1:]])
+        margin = self.config.collision_margin_m + self.config.tracking_allowance_m
+        if arm_torso_clearance(dense).min() <= self.config.collision_margin_m:
+            return False
+        return len(boxes) == 0 or bool(arm_box_clearance(dense, boxes[:, :3], boxes[:, 3:]).min() > margin)
+
+    def _accept(self, result: PlanResult, q: np.ndarray, boxes: np.ndarray) -> Optional[np.ndarray]:
+        if not result.success:
+            return None
+        full = np.vstack([q, result.trajectory_rad])
+        return full if self._safe(full, boxes) else None
+
+    def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
+        """Plan from scratch, keeping the first safe plan: from the straight lines to a few IK
+        solutions (the nearest first), then every way round each box (face hints) from the nearest."""
+        problem = self._problem(q, goal, boxes)
+        candidates = hand_ik_solutions(goal, near_rad=q)[: self.config.max_ik_solutions]
+        if len(candidates) == 0:
+            st.last_status = "target unreachable"
+            return None
+        guesses = [self._guess(q, q_goal) for q_goal in candidates]
+        attempts = [(g, None) for g in guesses] + [(guesses[0], "multistart")]
+        for guess, how in attempts:
+            if how == "multistart":
+                result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True)
+            else:
+                result = self.planner.plan(problem, guess)
+            st.n_plans += 1
+            st.last_status = result.status.value
+            full = self._accept(result, q, boxes)
+            if full is not None:
+                return full
+            if result.success:
+                st.last_status = "plan cuts a box between knots"
+        return None
+
+    def _replan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
+        """Warm-started replan from the previous plan shifted to the current step."""
+        rest = st.plan_rad[st.index + 1:]
+        T = self.config.n_knots
+        guess = np.vstack([rest, np.repeat(st.plan_rad[-1:], max(T - len(rest), 0), axis=0)])[:T]
+        guess = self._within_steps(q, guess)
+        result = self.replanner.plan(self._problem(q, goal, boxes), guess)
+        st.n_plans += 1
+        st.last_status = result.status.value
+        return self._accept(result, q, boxes)
+
+    def _adopt(self, st: PolicyState, full: np.ndarray, boxes: np.ndarray, goal: np.ndarray, why: str) -> None:
+        st.plan_rad, st.index, st.boxes, st.goal_m = full, 0, boxes.copy(), goal.copy()
+        st.steps_since_plan, st.reason, st.holding, st.held_steps = 0, why, False, 0
+
+    def _act(self, observation: np.ndarray, goal: np.ndarray, st: PolicyState) -> np.ndarray:
+        q, boxes = self._parse(observation)
+        goal = np.asarray(goal, dtype=float)
+        c = self.config
+        new_goal = st.goal_m is None or not np.allclose(goal, st.goal_m, atol=1e-6)
+        moved = (st.boxes is not None and (len(boxes) != len(st.boxes) or
+                 (len(boxes) and np.abs(boxes - st.boxes).max() > c.moved_tolerance_m)))
+        if st.goal_m is None or new_goal:
+            full = self._full_plan(q, goal, boxes, st)
+            if full is not None:
+                self._adopt(st, full, boxes, goal, "planned")
+            else:
+                st.reason, st.holding, st.goal_m = f"no safe plan ({st.last_status}): holding still", True, goal.copy()
+                st.boxes = boxes.copy()
+        elif st.holding:
+            st.held_steps += 1
+            if moved or st.held_steps % c.retry_every == 0:
+                full = self._full_plan(q, goal, boxes, st)
+                if full is not None:
+                    self._adopt(st, full, boxes, goal, "planned after holding")
+                st.boxes = boxes.copy()
+        elif moved or st.steps_since_plan >= c.replan_every:
+            full = self._replan(q, goal, boxes, st)
+            if full is None and moved:
+                full = self._full_plan(q, goal, boxes, st)
+            if full is not None:
+                self._adopt(st, full, boxes, goal, "replanned" + (" (box moved)" if moved else ""))
+            else:
+                rest = st.plan_rad[st.index:] if st.plan_rad is not None else None
+                if rest is not None and len(rest) >= 1 and self._safe(rest, boxes):
+                    st.reason, st.holding = f"replan failed ({st.last_status}): keeping the last safe plan", False
+                    st.boxes, st.steps_since_plan = boxes.copy(), 0
+                else:
+                    st.reason, st.holding = f"replan failed ({st.last_status}), last plan unsafe: holding still", True
+                    st.boxes = boxes.copy()
+        if st.holding or st.plan_rad is None:
+            return np.zeros(N_JOINTS, dtype=np.float32)
+        # Track: follow the plan's path, moving the aim one knot on only once the arm has caught
+        # up with the current one (a torque-limited arm lags; waiting keeps it on the checked path).
+        if np.all(np.abs(st.plan_rad[st.index] - q) <= c.catch_up_fraction * self.max_step_rad):
+            st.index = min(st.index + 1, len(st.plan_rad) - 1)
+        st.steps_since_plan += 1
+        # Never faster than the plan: a lagging arm that sprints to catch up overshoots the path.
+        step = np.clip(st.plan_rad[st.index] - q, -self.max_step_rad, self.max_step_rad)
+        return np.clip(step / self.control_dt_s / self.speed_scale, -1.0, 1.0).astype(np.float32)

@@ -1,0 +1,46 @@
+#!/usr/bin/env python
+"""Record SCP-policy episodes as expert demonstrations (the .npz schema of nao_reach_env.dataset).
+
+    python scripts/collect_demos.py --episodes N --out PATH.npz [--env ID] [--seed-start S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+
+import nao_reach_env  # noqa: F401
+from nao_reach_env.dataset import record_episodes, save_dataset
+from scp_baseline import SCPPolicy
+
+# Demonstration seeds: apart from the evaluation suites (run_scp.py uses 100,000 and up).
+DEFAULT_SEED_START = 200_000
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, required=True, help="number of episodes")
+    parser.add_argument("--out", type=Path, required=True, help="output .npz file")
+    parser.add_argument("--env", default="NaoReachBox-v0", help="env id")
+    parser.add_argument("--seed-start", type=int, default=DEFAULT_SEED_START, help="first scenario seed")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes={args.episodes} must be at least 1")
+    if args.env not in gym.registry:
+        parser.error(f"--env={args.env!r} is not a registered env id")
+    env = gym.make(args.env)
+    policy = SCPPolicy(env)
+    data = record_episodes(env, policy, range(args.seed_start, args.seed_start + args.episodes),
+                           env_id=args.env, policy_name="scp_baseline.SCPPolicy (default config)")
+    env.close()
+    save_dataset(args.out, data)
+    successes = int(data.arrays["is_success"].sum())
+    print(f"wrote {args.out}: {len(data)} transitions, {data.n_episodes} episodes, {successes} successful")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+#!/usr/bin/env python
+"""Run the SCP policy on seeded scenarios and print a table of its results.
+
+    python scripts/run_scp.py --episodes N [--env NaoReachMovingBox-v0] [--seed-start S]
+                              [--json FILE] [--render] [--video PATH.gif]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import nao_reach_env  # noqa: F401  (registers the envs)
+from nao_reach_env.evaluation import run_episode, summarise
+from nao_reach_env.fileio import atomic_write, atomic_write_json
+from scp_baseline import SCPPolicy
+
+# Scenario seeds of this script's default suite (apart from the seeds training uses).
+DEFAULT_SEED_START = 100_000
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
+    parser.add_argument("--env", default="NaoReachBox-v0", help="env id (NaoReachBox-v0 or NaoReachMovingBox-v0)")
+    parser.add_argument("--seed-start", type=int, default=DEFAULT_SEED_START, help="first scenario seed")
+    parser.add_argument("--json", type=Path, help="write the summary and every episode to this JSON file")
+    parser.add_argument("--render", action="store_true", help="show the PyBullet GUI (needs a display)")
+    parser.add_argument("--video", type=Path, help="save the first episode as an animated GIF")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes={args.episodes} must be at least 1")
+    if args.env not in gym.registry:
+        parser.error(f"--env={args.env!r} is not a registered env id")
+
+    render_mode = "human" if args.render else ("rgb_array" if args.video else None)
+    env = gym.make(args.env, render_mode=render_mode)
+    policy = SCPPolicy(env)
+    episodes = []
+    for i, seed in enumerate(range(args.seed_start, args.seed_start + args.episodes)):
+        metrics, frames = run_episode(env, policy, seed=seed, frame_every=1 if (args.video and i == 0) else 0)
+        episodes.append(metrics)
+        outcome = "success" if metrics.success else ("collision" if metrics.collision else "no success")
+        print(f"seed {seed}: {outcome} in {metrics.steps} steps, final distance {metrics.final_distance_m:.3f} m")
+        if frames:
+            _write_gif(args.video, frames, fps=int(round(1.0 / env.unwrapped.control_dt_s)))
+    env.close()
+    summary = summarise(episodes)
+    _print_table(args.env, summary)
+    if args.json:
+        atomic_write_json(args.json, {"env": args.env, "seeds": [e.seed for e in episodes], "summary": summary,
+                                      "episodes": [e.__dict__ for e in episodes]})
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _write_gif(path: Path, frames: list[np.ndarray], fps: int) -> None:
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    atomic_write(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                                                  duration=int(1000 / fps), loop=0))
+    print(f"wrote {path}")
+
+
+def _print_table(env_id: str, s: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"SCP policy on {env_id}, {s['episodes']} episodes")
+    for column in ("success", "collisions", "final distance", "hand path", "joint path", "decision ms (median / p95)"):
+        table.add_column(column, justify="right")
+    table.add_row(f"{s['success_rate']:.1%}", f"{s['collision_rate']:.1%}", f"{s['final_distance_m_mean']:.3f} m",
+                  f"{s['hand_path_m_mean']:.3f} m", f"{s['joint_path_rad_mean']:.2f} rad",
+                  f"{s['decision_ms_median']:.2f} / {s['decision_ms_p95']:.1f}")
+    Console().print(table)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

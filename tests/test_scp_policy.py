@@ -1,0 +1,119 @@
+"""The SCP planner as a policy: reaching, the safety fallback, replanning, batches, SB3, demos."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import nao_reach_env  # noqa: F401
+from nao_reach_env.dataset import load_dataset, record_episodes, save_dataset
+from nao_reach_env.evaluation import run_episode
+from nao_reach_env.kinematics import hand_position
+from nao_reach_env.reference_policies import JointSpaceLinePolicy
+from scp_baseline import PlannerSettings, SCPPolicy, SCPPolicyConfig
+
+# A start and goal with a box across the straight joint-space path between them.
+Q0 = np.array([0.3, -0.3, 0.2, 0.5])
+Q1 = np.array([-0.4, -0.8, 0.6, 1.0])
+
+
+def _blocking_box() -> dict:
+    mid = hand_position(0.5 * (Q0 + Q1))
+    return {"center": list(mid), "half_extents": [0.02, 0.02, 0.02]}
+
+
+@pytest.mark.parametrize("seed", [100_003, 100_009])
+def test_policy_goes_round_the_box_the_straight_line_hits(seed):
+    """On seeded scenarios (a box across the straight joint-space path) the line collides; SCP does not."""
+    env = gym.make("NaoReachBox-v0")
+    line, _ = run_episode(env, JointSpaceLinePolicy(), seed=seed)
+    assert line.collision  # avoidance is needed
+    metrics, _ = run_episode(env, SCPPolicy(env), seed=seed)
+    env.close()
+    assert metrics.success and not metrics.collision, metrics
+    assert max(metrics.decision_ms) > 10 * np.median(metrics.decision_ms)  # planning once, then tracking
+
+
+def test_safety_fallback_holds_still_when_the_planner_fails():
+    """With one iteration allowed the planner cannot clear the box: the policy must not move."""
+    env = gym.make("NaoReachBox-v0")
+    one = PlannerSettings(model="first_order", max_iterations=1)
+    policy = SCPPolicy(env, SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1))
+    obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [_blocking_box()]})
+    state = None
+    for k in range(30):
+        action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
+        assert np.all(action == 0.0)
+        obs, _, term, _, info = env.step(action)
+        assert not info["collision"]
+    assert state[0].holding and "holding still" in state[0].reason
+    np.testing.assert_allclose(obs["observation"][:4], Q0, atol=2e-3)
+    env.close()
+
+
+def test_replans_when_a_box_moves():
+    env = gym.make("NaoReachMovingBox-v0")
+    box = {"center": [0.02, -0.3, -0.2], "half_extents": [0.02, 0.02, 0.02]}
+    options = {"start": Q0, "goal": hand_position(Q1), "obstacles": [box],
+               "motion": [{"velocity_m_s": [0.0, 0.0, 0.05], "amplitude_m": 0.02}]}
+    policy = SCPPolicy(env)
+    obs, _ = env.reset(options=options)
+    state, reasons = None, []
+    for k in range(40):
+        action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
+        reasons.append(state[0].reason)
+        obs, _, term, trunc, info = env.step(action)
+        assert not info["collision"]
+        if term:
+            break
+    assert any("box moved" in r for r in reasons)
+    assert state[0].n_plans > 2
+    env.close()
+
+
+def test_batched_observations_and_sb3_evaluate_policy():
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([lambda: gym.make("NaoReachBox-v0") for _ in range(2)])
+    venv.seed(100_003)
+    policy = SCPPolicy(venv)
+    obs = venv.reset()
+    actions, states = policy.predict(obs, None, np.array([True, True]))
+    assert actions.shape == (2, 4) and len(states) == 2 and np.all(np.abs(actions) <= 1)
+    rewards, lengths = evaluate_policy(policy, venv, n_eval_episodes=2, return_episode_rewards=True)
+    assert len(rewards) == 2 and all(1 <= n <= 100 for n in lengths)
+    venv.close()
+
+
+def test_policy_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="n_knots"):
+        SCPPolicyConfig(n_knots=1)
+    with pytest.raises(ValueError, match="planned_speed_fraction"):
+        SCPPolicyConfig(planned_speed_fraction=1.5)
+    with pytest.raises(ValueError, match="replan_every"):
+        SCPPolicyConfig(replan_every=0)
+
+
+def test_demo_dataset_round_trip(tmp_path):
+    env = gym.make("NaoReachBox-v0")
+    data = record_episodes(env, JointSpaceLinePolicy(), seeds=[3, 4], env_id="NaoReachBox-v0", policy_name="line")
+    env.close()
+    assert data.n_episodes == 2 and len(data) == data.arrays["observation"].shape[0]
+    ends = data.arrays["terminated"] | data.arrays["truncated"]
+    assert ends.sum() == 2 and ends[-1]
+    # Each next observation is the following row's observation within an episode.
+    same = data.arrays["episode"][1:] == data.arrays["episode"][:-1]
+    np.testing.assert_array_equal(data.arrays["next_observation"][:-1][same], data.arrays["observation"][1:][same])
+    path = save_dataset(tmp_path / "demos.npz", data)
+    back = load_dataset(path)
+    assert back.metadata == data.metadata
+    for key, value in data.arrays.items():
+        np.testing.assert_array_equal(back.arrays[key], value)
+    (tmp_path / "bad.npz").write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="bad.npz"):
+        load_dataset(tmp_path / "bad.npz")
+    np.savez(tmp_path / "partial.npz", action=np.zeros((2, 4), np.float32))
+    with pytest.raises(ValueError, match="metadata"):
+        load_dataset(tmp_path / "partial.npz")
