@@ -20,7 +20,7 @@ from .optimizer import Planner
 from .paper import paper_problem, paper_settings
 from .terms import build_terms
 
-__all__ = ["planner_benchmark", "BACKENDS"]
+__all__ = ["planner_benchmark", "policy_benchmark", "BACKENDS"]
 
 # name -> settings overrides on the paper's loop (12 iterations, fixed trust box).
 BACKENDS: dict[str, dict] = {
@@ -157,3 +157,22 @@ def planner_benchmark(repeats: int = 20) -> dict:
         "pinned_core": core,
         "statistic": "median over repeats after one warm-up call",
     }
+
+
+def policy_benchmark(episodes: int = 20, env_id: str = "NaoReachBox-v0", seed_start: int = 100_000) -> dict:
+    """The SCP policy on seeded episodes: decision time per step (median, p95) and outcome rates.
+
+    A decision is one ``predict`` call: a plan or replan when one is due, plus tracking.
+    """
+    import gymnasium as gym
+
+    import nao_reach_env  # noqa: F401
+    from nao_reach_env.evaluation import run_episode, summarise
+
+    from .policy import SCPPolicy
+
+    env = gym.make(env_id)
+    policy = SCPPolicy(env)
+    runs = [run_episode(env, policy, seed=s)[0] for s in range(seed_start, seed_start + episodes)]
+    env.close()
+    return {"env": env_id, "seed_start": seed_start, **summarise(runs)}

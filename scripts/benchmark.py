@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Benchmarks: env throughput and planner timings, written to a JSON file.
 
-    python scripts/benchmark.py --json results/benchmark.json [--only env|planner] [--quick]
+    python scripts/benchmark.py --json results/benchmark.json [--only env|planner|policy] [--quick]
 
 The env part also runs a stress test of the joint limits (100,000 steps of random and bang-bang
 actions) and reports the largest measured speed and position excursion.
@@ -21,7 +21,8 @@ from nao_reach_env.fileio import atomic_write_json
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, required=True, help="output JSON file")
-    parser.add_argument("--only", choices=("env", "planner"), help="run one part only")
+    parser.add_argument("--only", choices=("env", "planner", "policy"), help="run one part only")
+    parser.add_argument("--policy-episodes", type=int, default=20, help="episodes of the SCP policy")
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run, not for reporting)")
     args = parser.parse_args(argv)
 
@@ -43,6 +44,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"planner: paper problem {result['planner']['paper']['median_ms']:.1f} ms, "
               f"T=50 {result['planner']['T50']['median_ms']:.1f} ms, "
               f"naive CVXPY rebuild {result['planner']['naive_rebuild']['median_ms']:.1f} ms (medians)")
+    if args.only in (None, "policy"):
+        from scp_baseline.benchmark import policy_benchmark
+
+        result["policy"] = policy_benchmark(episodes=2 if args.quick else args.policy_episodes)
+        print(f"policy: decision {result['policy']['decision_ms_median']:.2f} ms median, "
+              f"{result['policy']['decision_ms_p95']:.1f} ms p95; success {result['policy']['success_rate']:.0%}")
     atomic_write_json(args.json, result)
     print(f"wrote {args.json}")
     return 0

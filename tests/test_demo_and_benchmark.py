@@ -70,3 +70,11 @@ def test_limits_stress_reports_measured_extremes():
     assert 0.0 < result["max_speed_ratio"] < 1.05
     assert result["max_command_ratio"] <= 0.97 + 1e-12
     assert result["max_excursion_rad"] < 0.01
+
+
+def test_policy_benchmark_reports_decision_times():
+    from scp_baseline.benchmark import policy_benchmark
+
+    result = policy_benchmark(episodes=1, seed_start=100_003)
+    assert result["episodes"] == 1 and 0.0 <= result["success_rate"] <= 1.0
+    assert result["decision_ms_median"] <= result["decision_ms_p95"] <= result["decision_ms_max"]
