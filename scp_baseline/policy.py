@@ -3,18 +3,23 @@
 The policy reads joint angles, target and boxes from the observation (nothing privileged),
 plans a joint trajectory to the target with the planner's terminal workspace constraint and
 whole-arm clearance constraints (hand, wrist and elbow points, margins from the link shapes),
-and tracks it with normalised velocity actions, one knot per control step. It replans in
-receding horizon every ``replan_every`` steps, and at once when a box has moved, warm-started
-from the previous plan shifted by the steps taken. A plan is only followed if it is feasible
-under the true kinematics and keeps the whole arm clear of every box between the knots too;
-otherwise the policy keeps the rest of its last safe plan if that is still clear, or holds still,
-and its state says why.
+and tracks it with normalised velocity actions, one knot per control step: it aims at the next
+knot only once the arm has caught up with the current one, never faster than the plan. It
+replans in receding horizon every ``replan_every`` steps, and at once when a box has moved,
+warm-started from the previous plan shifted to the current step. A plan is only followed if it
+is feasible under the true kinematics and keeps the arm's capsules (not only the three points)
+clear of every box and the torso between the knots too; otherwise the policy keeps the rest of
+its last plan if that is still clear, or holds still and tries a fresh plan every
+``retry_every`` steps, and its state says why.
+
+A first plan tries the straight joint-space lines to a few IK solutions of the target as initial
+guesses, then every way round each box (the planner's multistart over box faces).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Optional
 
 import numpy as np
@@ -40,7 +45,14 @@ class SCPPolicyConfig:
         (below 1 so the torque- and acceleration-limited arm can follow it).
     replan_every: replan after this many steps (receding horizon); also when a box moved more
         than ``moved_tolerance_m`` since the plan was made.
-    safety_margin_m: clearance kept beyond the link radius and the env's collision margin.
+    retry_every: while holding still for want of a safe plan, plan afresh this often.
+    safety_margin_m: the planned points' clearance beyond their link's radius and the env's
+        collision margin (per axis, as the planner's box rows are).
+    tracking_allowance_m: a plan is followed only if the capsules keep the collision margin plus
+        this much from every box along it (room for the arm lagging behind its plan).
+    pull_weight: weight of the soft pull of the hand to the target at every knot, which makes
+        the arm arrive early rather than at the horizon's end.
+    settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
     """
 
     n_knots: int = 50
@@ -260,15 +272,13 @@ class SCPPolicy:
                 st.boxes = boxes.copy()
         elif st.holding:
             st.held_steps += 1
-            if moved or st.held_steps % c.retry_every == 0:
+            if st.held_steps % c.retry_every == 0:
                 full = self._full_plan(q, goal, boxes, st)
                 if full is not None:
                     self._adopt(st, full, boxes, goal, "planned after holding")
                 st.boxes = boxes.copy()
         elif moved or st.steps_since_plan >= c.replan_every:
             full = self._replan(q, goal, boxes, st)
-            if full is None and moved:
-                full = self._full_plan(q, goal, boxes, st)
             if full is not None:
                 self._adopt(st, full, boxes, goal, "replanned" + (" (box moved)" if moved else ""))
             else:
