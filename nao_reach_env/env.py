@@ -134,6 +134,8 @@ class NaoReachEnv(gym.Env):
         obs = self._observation()
         contacts = self.sim.contacts(self.collision_margin_m)
         info = self._info(obs, bool(contacts), contacts, 0.0)
+        if self.render_mode == "human":
+            self.render()
         return obs, info
 
     def step(self, action: np.ndarray):

@@ -106,9 +106,12 @@ def motion_from_options(value, boxes: tuple[BoxSpec, ...], start_rad: np.ndarray
         if not isinstance(entry, dict) or not {"velocity_m_s", "amplitude_m"} <= set(entry) <= {
                 "velocity_m_s", "amplitude_m", "phase_m"}:
             raise ValueError(f"{name}={entry!r} must be a dict with velocity_m_s, amplitude_m (and phase_m)")
-        velocity = np.asarray(entry["velocity_m_s"], dtype=float)
-        amplitude = float(entry["amplitude_m"])
-        phase = float(entry.get("phase_m", 0.0))
+        try:
+            velocity = np.asarray(entry["velocity_m_s"], dtype=float)
+            amplitude = float(entry["amplitude_m"])
+            phase = float(entry.get("phase_m", 0.0))
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}={entry!r}: velocity_m_s, amplitude_m and phase_m must be numbers") from None
         if velocity.shape != (3,) or not np.isfinite(velocity).all():
             raise ValueError(f"{name}['velocity_m_s']={entry['velocity_m_s']!r} must be 3 finite numbers")
         if not (np.isfinite(amplitude) and amplitude >= 0):
