@@ -268,7 +268,7 @@ def test_speed_and_position_limits_under_bang_bang_actions(speed_fraction):
     The arm is simulated with torque-limited motors: under adversarial bang-bang commands the
     reaction of one joint on another can drag a joint slightly past its command, and PyBullet's
     joint-limit constraint is stiff but not rigid. Over 100,000 such steps the worst measured
-    speed was 1.008 x the limit and the deepest excursion 0.004 rad (README, "Limits"); the
+    speed was 1.012 x the limit and the deepest excursion 0.0034 rad (README, "Limits"); the
     bounds below leave room for that and nothing more.
     """
     e = gym.make("NaoReachBox-v0", speed_fraction=speed_fraction, terminate_on_collision=False)
