@@ -141,7 +141,6 @@ class SCPPolicy:
         self._torso = ObstacleBox(np.array(TORSO_CENTER_M), np.array(TORSO_HALF_EXTENTS_M))
         self.planner = Planner(self.config.settings)
         self.replanner = Planner(self.config.replan_settings)
-        self._states: list[PolicyState] = []
 
     # ------------------------------------------------------------------ SB3 API
     def predict(self, observation: dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
@@ -168,7 +167,8 @@ class SCPPolicy:
     def _parse(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         o = np.asarray(observation, dtype=float)
         q = o[:N_JOINTS]
-        boxes = o[11:11 + 6 * self.n_obstacles].reshape(self.n_obstacles, 6)
+        start = 2 * N_JOINTS + 3  # after q, q-dot and the hand position (the env's layout)
+        boxes = o[start:start + 6 * self.n_obstacles].reshape(self.n_obstacles, 6)
         boxes = boxes[(boxes[:, 3:] > 0).all(axis=1)]  # zero half extents: an empty slot
         return q, boxes
 
