@@ -48,6 +48,8 @@ class SCPPolicyConfig:
     retry_every: while holding still for want of a safe plan, plan afresh this often.
     safety_margin_m: the planned points' clearance beyond their link's radius and the env's
         collision margin (per axis, as the planner's box rows are).
+    fallback_safety_margin_m: if no first plan is safe, the straight-line guesses are tried once
+        more with this smaller margin (the capsule check stays as strict); None: no second try.
     tracking_allowance_m: a plan is followed only if the capsules keep the collision margin plus
         this much from every box along it (room for the arm lagging behind its plan).
     pull_weight: weight of the soft pull of the hand to the target at every knot, which makes
@@ -61,6 +63,7 @@ class SCPPolicyConfig:
     retry_every: int = 25
     moved_tolerance_m: float = 0.003
     safety_margin_m: float = 0.015
+    fallback_safety_margin_m: Optional[float] = 0.01
     collision_margin_m: float = 0.005
     target_tolerance_m: float = 0.004
     max_ik_solutions: int = 2
@@ -104,10 +107,10 @@ class PolicyState:
     decision_s: list = field(default_factory=list)
 
 
-def _point_margins(config: SCPPolicyConfig) -> dict[str, float]:
+def _point_margins(safety_margin_m: float, collision_margin_m: float) -> dict[str, float]:
     """Clearance of each planned point: its link's capsule radius, the collision margin and a safety margin."""
     radius = {c.link: c.radius_m for c in LINK_CAPSULES}
-    extra = config.collision_margin_m + config.safety_margin_m
+    extra = collision_margin_m + safety_margin_m
     return {"hand": radius["RWrist"] + extra, "wrist": max(radius["RWrist"], radius["RForeArm"]) + extra,
             "elbow": max(radius["RBicep"], radius["RForeArm"]) + extra}
 
@@ -136,7 +139,9 @@ class SCPPolicy:
         # Per knot, no joint moves more than the planned fraction of its speed limit.
         self.max_step_rad = self.config.planned_speed_fraction * MAX_SPEED_RAD_S * self.control_dt_s
         self.speed_scale = SOLVER_GUARD_BAND * MAX_SPEED_RAD_S  # an action of 1 commands this
-        self.margins = _point_margins(self.config)
+        self.margins = _point_margins(self.config.safety_margin_m, self.config.collision_margin_m)
+        fallback = self.config.fallback_safety_margin_m
+        self.fallback_margins = None if fallback is None else _point_margins(fallback, self.config.collision_margin_m)
         # The torso is an obstacle too; the env counts arm-torso contacts as collisions.
         self._torso = ObstacleBox(np.array(TORSO_CENTER_M), np.array(TORSO_HALF_EXTENTS_M))
         self.planner = Planner(self.config.settings)
@@ -172,13 +177,15 @@ class SCPPolicy:
         boxes = boxes[(boxes[:, 3:] > 0).all(axis=1)]  # zero half extents: an empty slot
         return q, boxes
 
-    def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray) -> PlanningProblem:
+    def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
+                 margins: dict[str, float] | None = None) -> PlanningProblem:
         c = self.config
+        margins = self.margins if margins is None else margins
         return PlanningProblem(
             theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=c.n_knots, target_m=goal,
             target_tolerance_m=c.target_tolerance_m, max_step_rad=self.max_step_rad,
             obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso,),
-            clearances=tuple(Clearance(p, m) for p, m in self.margins.items()),
+            clearances=tuple(Clearance(p, m) for p, m in margins.items()),
             corridors=(KnotBoxes("hand", np.tile(goal - c.target_tolerance_m, (c.n_knots, 1)),
                                  np.tile(goal + c.target_tolerance_m, (c.n_knots, 1)),
                                  weight=c.pull_weight, soft=True),),
@@ -226,8 +233,11 @@ class SCPPolicy:
             st.last_status = "target unreachable"
             return None
         guesses = [self._guess(q, q_goal) for q_goal in candidates]
-        attempts = [(g, None) for g in guesses] + [(guesses[0], "multistart")]
-        for guess, how in attempts:
+        attempts = [(problem, g, None) for g in guesses] + [(problem, guesses[0], "multistart")]
+        if self.fallback_margins is not None:
+            tighter = self._problem(q, goal, boxes, self.fallback_margins)
+            attempts += [(tighter, g, None) for g in guesses]
+        for problem, guess, how in attempts:
             if how == "multistart":
                 result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True)
             else:
