@@ -275,6 +275,12 @@ class Planner:
         message = ""
         certificate = None
         it = 0
+
+        def record(accepted: bool, model_obj: float, predicted: float, actual: float, step: float) -> IterationRecord:
+            """This solve's record, with the kept trajectory's true values (read when called)."""
+            return IterationRecord(it, accepted, sol.solver_status, radius, pos_viol + lim_viol, merit, cost,
+                                   model_obj, predicted, actual, step, convexify_s, sol.solve_s)
+
         while it < s.max_iterations and status is None:
             it += 1
             t0 = time.perf_counter()
@@ -302,23 +308,7 @@ class Planner:
                 )
                 sol = solver.solve(data)
                 if sol.status not in ("optimal", "inaccurate"):
-                    history.append(
-                        IterationRecord(
-                            it,
-                            False,
-                            sol.solver_status,
-                            radius,
-                            pos_viol + lim_viol,
-                            merit,
-                            cost,
-                            float("nan"),
-                            float("nan"),
-                            float("nan"),
-                            0.0,
-                            convexify_s,
-                            sol.solve_s,
-                        )
-                    )
+                    history.append(record(False, float("nan"), float("nan"), float("nan"), 0.0))
                     certificate = sol.certificate
                     status = {
                         "infeasible": PlanStatus.SUBPROBLEM_INFEASIBLE,
@@ -348,49 +338,16 @@ class Planner:
                         accepted = actual > 0
                     if small and not accepted:
                         # Nothing left to gain in the model: converged here, keep the iterate.
-                        history.append(
-                            IterationRecord(
-                                it,
-                                False,
-                                sol.solver_status,
-                                radius,
-                                pos_viol + lim_viol,
-                                merit,
-                                cost,
-                                model_obj,
-                                predicted,
-                                actual,
-                                step,
-                                convexify_s,
-                                sol.solve_s,
-                            )
-                        )
+                        history.append(record(False, model_obj, predicted, actual, step))
                         status = PlanStatus.CONVERGED
                         message = (
                             f"iteration {it}: predicted merit improvement {predicted:.3g} below tolerance"
                         )
                         break
-                rec_radius = radius
                 if accepted:
                     theta = new
                     merit, cost, pos_viol, lim_viol = n_merit, n_cost, n_pos, n_lim
-                history.append(
-                    IterationRecord(
-                        it,
-                        accepted,
-                        sol.solver_status,
-                        rec_radius,
-                        pos_viol + lim_viol,
-                        merit,
-                        cost,
-                        model_obj,
-                        predicted,
-                        actual,
-                        step,
-                        convexify_s,
-                        sol.solve_s,
-                    )
-                )
+                history.append(record(accepted, model_obj, predicted, actual, step))
                 if s.trust_region == "adaptive":
                     if accepted:
                         if predicted > 0 and actual >= s.expand_ratio * predicted:
