@@ -14,10 +14,11 @@ import gymnasium as gym
 
 import nao_reach_env  # noqa: F401
 from nao_reach_env.dataset import record_episodes, save_dataset
+from nao_reach_env.seeds import SEED_STARTS
 from scp_baseline import SCPPolicy
 
-# Demonstration seeds: apart from the evaluation suites (run_scp.py uses 100,000 and up).
-DEFAULT_SEED_START = 200_000
+# Demonstration seeds, apart from every evaluation suite (nao_reach_env.seeds).
+DEFAULT_SEED_START = SEED_STARTS["demos"]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,10 +17,11 @@ import numpy as np
 import nao_reach_env  # noqa: F401  (registers the envs)
 from nao_reach_env.evaluation import run_episode, summarise
 from nao_reach_env.fileio import atomic_write, atomic_write_json
+from nao_reach_env.seeds import SEED_STARTS
 from scp_baseline import SCPPolicy
 
 # Scenario seeds of this script's default suite (apart from the seeds training uses).
-DEFAULT_SEED_START = 100_000
+DEFAULT_SEED_START = SEED_STARTS["scp_runs"]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,117 @@
+"""A trained agent on disk, and loading it back as a policy with SB3's ``predict``.
+
+An agent directory holds:
+
+| file | what |
+|---|---|
+| ``model.zip`` | the SB3 model (``model.save``) |
+| ``vecnormalize.pkl`` | observation-normalisation statistics, when the agent was trained with them |
+| ``metadata.json`` | ``algo``, ``env_id``, ``env_kwargs``, ``total_timesteps``, ``wall_time_s``, ``seed``, ``command``, ``git_revision``, ``packages``, ``hyperparams``, ``final_evaluation`` (``success_rate``, ``collision_rate``, ``episodes``, ``seeds``) |
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ALGORITHMS", "MODEL_FILE", "NORMALIZE_FILE", "METADATA_FILE", "LoadedAgent", "load_agent",
+           "algorithm_class", "read_metadata"]
+
+MODEL_FILE = "model.zip"
+NORMALIZE_FILE = "vecnormalize.pkl"
+METADATA_FILE = "metadata.json"
+ALGORITHMS = ("ppo", "sac", "td3", "tqc")
+
+
+def algorithm_class(algo: str) -> type:
+    """The SB3 (or sb3-contrib) class for an algorithm name of ``ALGORITHMS``."""
+    name = str(algo).lower()
+    if name == "tqc":
+        from sb3_contrib import TQC
+        return TQC
+    import stable_baselines3 as sb3
+    classes = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}
+    if name not in classes:
+        raise ValueError(f"algo={algo!r} is not one of {list(ALGORITHMS)}")
+    return classes[name]
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    """The metadata of an agent directory; a clear error when it is missing or not valid JSON."""
+    meta_path = Path(path) / METADATA_FILE
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"agent directory {str(path)!r} has no {METADATA_FILE}")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{str(meta_path)!r} is not valid JSON: {err}") from None
+    if not isinstance(meta, dict) or "algo" not in meta:
+        raise ValueError(f"{str(meta_path)!r} has no 'algo' field")
+    return meta
+
+
+@dataclass
+class LoadedAgent:
+    """A trained SB3 agent as a policy: ``predict`` takes raw env observations (single or batched)."""
+
+    name: str
+    model: Any
+    metadata: dict[str, Any]
+    obs_rms: Any = None  # RunningMeanStd per observation key, or None
+    clip_obs: float = 10.0
+    epsilon: float = 1e-8
+    path: Path | None = field(default=None)
+
+    def normalize(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The observation as the model saw it in training (VecNormalize's transformation)."""
+        if self.obs_rms is None:
+            return observation
+        out = dict(observation)
+        for key, rms in self.obs_rms.items():
+            x = np.asarray(observation[key], dtype=np.float64)
+            out[key] = np.clip((x - rms.mean) / np.sqrt(rms.var + self.epsilon),
+                               -self.clip_obs, self.clip_obs).astype(np.float32)
+        return out
+
+    def predict(self, observation: dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """SB3's ``predict`` on the normalised observation."""
+        return self.model.predict(self.normalize(observation), state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+
+def load_agent(path: str | Path, device: str = "cpu") -> LoadedAgent:
+    """Load an agent directory (see the module docstring) or a bare ``model.zip`` beside its metadata."""
+    path = Path(path)
+    directory = path.parent if path.suffix == ".zip" else path
+    model_path = path if path.suffix == ".zip" else directory / MODEL_FILE
+    if not directory.is_dir():
+        raise FileNotFoundError(f"agent path {str(path)!r} does not exist")
+    meta = read_metadata(directory)
+    if not model_path.is_file():
+        raise FileNotFoundError(f"agent directory {str(directory)!r} has no {model_path.name}")
+    cls = algorithm_class(meta["algo"])
+    try:
+        model = cls.load(model_path, device=device)
+    except Exception as err:  # SB3 raises zipfile, pickle or torch errors on a damaged file
+        raise ValueError(f"cannot load the model {str(model_path)!r}: {type(err).__name__}: {err}") from None
+    obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
+    norm_path = directory / NORMALIZE_FILE
+    if norm_path.is_file():
+        try:
+            with norm_path.open("rb") as f:
+                vecnorm = pickle.load(f)
+        except Exception as err:
+            raise ValueError(f"cannot load {str(norm_path)!r}: {type(err).__name__}: {err}") from None
+        if getattr(vecnorm, "norm_obs", False):
+            rms = vecnorm.obs_rms
+            keys = getattr(vecnorm, "norm_obs_keys", None) or list(rms)
+            obs_rms = {k: rms[k] for k in keys} if isinstance(rms, dict) else {"observation": rms}
+            clip_obs, epsilon = float(vecnorm.clip_obs), float(vecnorm.epsilon)
+    return LoadedAgent(name=directory.name, model=model, metadata=meta, obs_rms=obs_rms, clip_obs=clip_obs,
+                       epsilon=epsilon, path=directory)
