@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any, Iterable
@@ -9,12 +10,22 @@ from typing import Any, Iterable
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["EpisodeMetrics", "run_episode", "run_episodes", "summarise"]
+__all__ = ["EpisodeMetrics", "run_episode", "run_episodes", "summarise", "rms_jerk_rad_s3"]
+
+_N_JOINTS = 4
+_OBS_ARM = 11  # q, q-dot, hand position; then 6 numbers per box slot
 
 
 @dataclass(frozen=True)
 class EpisodeMetrics:
-    """One episode: outcome, paths and the policy's decision times."""
+    """One episode: outcome, paths and the policy's decision times.
+
+    ``steps_to_success`` is the step count of a successful episode (None otherwise);
+    ``jerk_rms_rad_s3`` is :func:`rms_jerk_rad_s3` of the joint angles observed at every step;
+    ``obstacle_half_extent_m`` is the mean half extent of the scenario's boxes (over boxes and
+    axes); ``hand_positions_m`` and ``boxes_m`` (per step, each box's centre and half extents as in
+    the observation) are filled only when ``run_episode(record_path=True)``.
+    """
 
     seed: int | None
     steps: int
@@ -28,11 +39,34 @@ class EpisodeMetrics:
     decision_ms: tuple[float, ...]  # wall time of each predict call
     start_rad: tuple[float, ...]
     goal_m: tuple[float, ...]
+    steps_to_success: int | None = None
+    jerk_rms_rad_s3: float = math.nan
+    obstacle_half_extent_m: float = math.nan
+    hand_positions_m: tuple[tuple[float, ...], ...] = ()
+    boxes_m: tuple[tuple[float, ...], ...] = ()
+
+
+def rms_jerk_rad_s3(joint_rad: np.ndarray, dt_s: float) -> float:
+    """Root mean square joint jerk of a sampled joint path, in rad/s^3.
+
+    ``joint_rad`` is (N + 1, n): the angles at reset and after each of N control steps of
+    ``dt_s``. Jerk is the third finite difference q[k+3] - 3 q[k+2] + 3 q[k+1] - q[k] divided by
+    dt^3; the result is the square root of its mean square over every k and joint. NaN when fewer
+    than four samples exist (an episode of under three steps).
+    """
+    q = np.asarray(joint_rad, dtype=float)
+    if q.ndim != 2 or q.shape[0] < 4:
+        return math.nan
+    third = np.diff(q, n=3, axis=0) / dt_s ** 3
+    return float(np.sqrt(np.mean(third ** 2)))
 
 
 def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dict | None = None,
-                frame_every: int = 0) -> tuple[EpisodeMetrics, list[np.ndarray]]:
-    """Run ``policy`` for one episode; keep a rendered frame every ``frame_every`` steps (0: none)."""
+                frame_every: int = 0, record_path: bool = False) -> tuple[EpisodeMetrics, list[np.ndarray]]:
+    """Run ``policy`` for one episode; keep a rendered frame every ``frame_every`` steps (0: none).
+
+    With ``record_path`` the metrics carry the hand position and the boxes at every step.
+    """
     obs, info = env.reset(seed=seed, options=options)
     frames = [env.render()] if frame_every else []
     state, start, done = None, True, False
@@ -40,6 +74,9 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
     pairs: set[str] = set()
     collided = False
     decisions = []
+    joints = [np.array(obs["observation"][:_N_JOINTS], dtype=float)]
+    hands = [tuple(float(v) for v in obs["achieved_goal"])] if record_path else []
+    boxes = [tuple(float(v) for v in obs["observation"][_OBS_ARM:])] if record_path else []
     while not done:
         t0 = time.perf_counter()
         action, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
@@ -49,6 +86,10 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
         hand_path += float(np.linalg.norm(next_obs["achieved_goal"] - obs["achieved_goal"]))
         joint_path += float(np.abs(next_obs["observation"][:4] - obs["observation"][:4]).sum())
         obs = next_obs
+        joints.append(np.array(obs["observation"][:_N_JOINTS], dtype=float))
+        if record_path:
+            hands.append(tuple(float(v) for v in obs["achieved_goal"]))
+            boxes.append(tuple(float(v) for v in obs["observation"][_OBS_ARM:]))
         total += float(reward)
         steps += 1
         collided |= info["collision"]
@@ -56,10 +97,18 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
         done = terminated or truncated
         if frame_every and (steps % frame_every == 0 or done):
             frames.append(env.render())
-    scenario = env.unwrapped.scenario
-    metrics = EpisodeMetrics(seed, steps, bool(info["is_success"]), collided, tuple(sorted(pairs)),
+    base = env.unwrapped
+    scenario = base.scenario
+    success = bool(info["is_success"])
+    halves = [h for box in scenario.obstacles for h in box.half_extents_m]
+    dt_s = float(getattr(base, "control_dt_s", 0.02))
+    metrics = EpisodeMetrics(seed, steps, success, collided, tuple(sorted(pairs)),
                              float(info["distance_m"]), total, hand_path, joint_path, tuple(decisions),
-                             tuple(scenario.start_rad), tuple(scenario.goal_m))
+                             tuple(scenario.start_rad), tuple(scenario.goal_m),
+                             steps_to_success=steps if success else None,
+                             jerk_rms_rad_s3=rms_jerk_rad_s3(np.array(joints), dt_s),
+                             obstacle_half_extent_m=float(np.mean(halves)) if halves else math.nan,
+                             hand_positions_m=tuple(hands), boxes_m=tuple(boxes))
     return metrics, frames
 
 

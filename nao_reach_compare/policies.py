@@ -1,0 +1,213 @@
+"""The comparison's policies: names -> specs -> policies built for an env.
+
+Built-in names:
+
+| name | policy |
+|---|---|
+| ``scp`` | :class:`scp_baseline.SCPPolicy` with its defaults (the project's best settings) |
+| ``scp_paper`` | the SCP policy with the paper's planner settings (:func:`paper_scp_config`) |
+| ``line`` | :class:`JointSpaceLinePolicy`: the straight joint-space line to the goal, blind to obstacles (the paper's theta_lin) |
+| ``random`` | uniformly random actions, seeded from each episode's seed |
+
+Every agent directory ``<models_dir>/<name>/`` holding a ``model.zip`` is a policy named
+``<name>``; a policy given as a path (it contains a ``/`` or names an existing directory or
+``.zip``) is an agent too, named by its directory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = ["BUILTIN_POLICIES", "PolicySpec", "paper_scp_config", "discover_agents", "resolve_policies",
+           "validate_agents", "build_policy", "EpisodeSeededRandomPolicy"]
+
+BUILTIN_POLICIES = {
+    "scp": "SCP policy, the project's best settings (SCPPolicyConfig defaults)",
+    "scp_paper": "SCP policy, the paper's planner settings (second-order model, fixed trust box 0.075 rad, "
+                 "12 iterations, T = 15, delta = 15 per m)",
+    "line": "straight joint-space line to an IK goal, ignoring obstacles (the paper's theta_lin)",
+    "random": "uniformly random actions, seeded per episode",
+}
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """What a worker needs to build a policy: picklable, no live objects.
+
+    kind: ``"scp"``, ``"scp_paper"``, ``"line"``, ``"random"`` or ``"agent"``; path: the agent
+    directory (agents only); training_timesteps / training_wall_time_s: the agent's training cost
+    from its metadata (``total_timesteps``, ``wall_time_s``), None for the others.
+    """
+
+    name: str
+    kind: str
+    description: str
+    path: Optional[str] = None
+    algo: Optional[str] = None
+    training_timesteps: Optional[int] = None
+    training_wall_time_s: Optional[float] = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The spec as a JSON-able dict."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "PolicySpec":
+        """The inverse of :meth:`to_dict`."""
+        return cls(**{k: data.get(k) for k in cls.__dataclass_fields__})
+
+
+def paper_scp_config() -> Any:
+    """The SCP policy with the paper's planner settings, as far as ``SCPPolicyConfig`` expresses them.
+
+    From the paper (Sec. 4-5): T = 15 knots, the second-order (convex/concave Taylor split) model
+    solved as an SOCP, a fixed trust box theta_r = 0.075 rad, a fixed 12 iterations without a
+    convergence test, slack weight delta = 1.5 per decimetre = 15 per metre; every replan uses the
+    same loop. Kept from the policy because the config has no field for them: the whole-arm
+    clearance points and the capsule check before a plan is followed (the paper bounds the hand
+    only), the velocity objective (the paper's gamma ||theta - theta_lin||_1 needs the goal
+    configuration, which the policy does not observe), and one knot per control step, so the
+    15-knot horizon covers 0.3 s.
+    """
+    from scp_baseline import ObjectiveWeights, SCPPolicyConfig
+    from scp_baseline.paper import DELTA_PER_M, PAPER_N_KNOTS, paper_settings
+
+    return SCPPolicyConfig(
+        n_knots=PAPER_N_KNOTS,
+        settings=paper_settings(),
+        replan_settings=paper_settings(),
+        weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=DELTA_PER_M),
+    )
+
+
+class EpisodeSeededRandomPolicy:
+    """Uniform random actions whose stream restarts from the episode's seed (``seed_episode``)."""
+
+    def __init__(self, action_space: gym.spaces.Box) -> None:
+        from nao_reach_env.reference_policies import RandomPolicy
+
+        self._policy = RandomPolicy(action_space, seed=0)
+
+    def seed_episode(self, seed: int) -> None:
+        """Restart the random stream for the episode of scenario seed ``seed``."""
+        self._policy.rng = np.random.default_rng(seed)
+
+    def predict(self, observation: dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Random actions (SB3's convention)."""
+        return self._policy.predict(observation, state, episode_start, deterministic)
+
+
+def _is_path(name: str) -> bool:
+    return "/" in name or name.endswith(".zip") or Path(name).is_dir()
+
+
+def _agent_spec(path: Path) -> PolicySpec:
+    directory = path.parent if path.suffix == ".zip" else path
+    return PolicySpec(name=directory.name, kind="agent", description=f"trained agent {directory}",
+                      path=str(path))
+
+
+def discover_agents(models_dir: str | Path) -> list[PolicySpec]:
+    """An agent spec for every ``<models_dir>/<name>/`` with a ``model.zip``, sorted by name."""
+    root = Path(models_dir)
+    if not root.is_dir():
+        return []
+    return [_agent_spec(d) for d in sorted(root.iterdir()) if d.is_dir() and (d / "model.zip").is_file()]
+
+
+def resolve_policies(names: Optional[list[str]], models_dir: str | Path = "models") -> list[PolicySpec]:
+    """Specs for ``names`` (built-in names, agent names under ``models_dir`` or agent paths).
+
+    ``None`` (or an empty list) means every built-in policy and every agent under ``models_dir``.
+    Raises ValueError for an unknown name or two policies of the same name.
+    """
+    agents = {s.name: s for s in discover_agents(models_dir)}
+    if not names:
+        specs = [PolicySpec(n, n, d) for n, d in BUILTIN_POLICIES.items()] + list(agents.values())
+    else:
+        specs = []
+        for name in names:
+            if name in BUILTIN_POLICIES:
+                specs.append(PolicySpec(name, name, BUILTIN_POLICIES[name]))
+            elif name in agents:
+                specs.append(agents[name])
+            elif _is_path(name):
+                specs.append(_agent_spec(Path(name)))
+            else:
+                known = list(BUILTIN_POLICIES) + sorted(agents)
+                raise ValueError(f"unknown policy {name!r}: choose from {known} or give an agent "
+                                 f"directory path (agents are looked for in {str(models_dir)!r})")
+    seen: dict[str, PolicySpec] = {}
+    for spec in specs:
+        if spec.name in seen:
+            raise ValueError(f"two policies are named {spec.name!r} ({seen[spec.name].path or seen[spec.name].kind} "
+                             f"and {spec.path or spec.kind}); rename one agent directory")
+        seen[spec.name] = spec
+    return specs
+
+
+def _space_shapes(space: gym.spaces.Space) -> dict[str, tuple[int, ...]]:
+    if isinstance(space, gym.spaces.Dict):
+        return {k: tuple(s.shape) for k, s in space.spaces.items()}
+    return {"": tuple(space.shape)}
+
+
+def validate_agents(specs: list[PolicySpec], env: gym.Env) -> list[PolicySpec]:
+    """Load every agent once (a missing or corrupt file raises ValueError naming it), check that its
+    observation and action spaces fit ``env``, and fill in its algorithm and training cost."""
+    from agents.artifacts import load_agent
+
+    out = []
+    for spec in specs:
+        if spec.kind != "agent":
+            out.append(spec)
+            continue
+        try:
+            agent = load_agent(spec.path)
+        except (FileNotFoundError, ValueError) as err:
+            raise ValueError(f"policy {spec.name!r}: {err}") from None
+        model_obs = _space_shapes(agent.model.observation_space)
+        env_obs = _space_shapes(env.observation_space)
+        if model_obs != env_obs:
+            raise ValueError(f"policy {spec.name!r} ({spec.path}) expects observations {model_obs}; "
+                             f"the env gives {env_obs}")
+        if tuple(agent.model.action_space.shape) != tuple(env.action_space.shape):
+            raise ValueError(f"policy {spec.name!r} ({spec.path}) acts in shape {agent.model.action_space.shape}; "
+                             f"the env takes {env.action_space.shape}")
+        meta = agent.metadata
+        steps = meta.get("total_timesteps")
+        wall = meta.get("wall_time_s")
+        out.append(PolicySpec(spec.name, "agent", f"{meta.get('algo', '?')} agent {spec.path}", spec.path,
+                              algo=str(meta.get("algo")),
+                              training_timesteps=int(steps) if steps is not None else None,
+                              training_wall_time_s=float(wall) if wall is not None else None))
+    return out
+
+
+def build_policy(spec: PolicySpec, env: gym.Env) -> Any:
+    """The policy of ``spec`` for ``env`` (an object with SB3's ``predict``)."""
+    if spec.kind == "scp":
+        from scp_baseline import SCPPolicy
+
+        return SCPPolicy(env)
+    if spec.kind == "scp_paper":
+        from scp_baseline import SCPPolicy
+
+        return SCPPolicy(env, paper_scp_config())
+    if spec.kind == "line":
+        from nao_reach_env.reference_policies import JointSpaceLinePolicy
+
+        return JointSpaceLinePolicy(control_dt_s=env.unwrapped.control_dt_s)
+    if spec.kind == "random":
+        return EpisodeSeededRandomPolicy(env.action_space)
+    if spec.kind == "agent":
+        from agents.artifacts import load_agent
+
+        return load_agent(spec.path)
+    raise ValueError(f"policy kind={spec.kind!r} is not one of {list(BUILTIN_POLICIES) + ['agent']}")

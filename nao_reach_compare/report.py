@@ -1,0 +1,371 @@
+"""The comparison's report, built from the saved results alone: JSON, Markdown, CSV, plots, a rich table.
+
+Every file is written to a temporary name in the output directory and renamed into place.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from nao_reach_env.fileio import atomic_write, atomic_write_json, atomic_write_text
+
+from .stats import bootstrap_mean_ci, finite_mean, wilson_interval
+
+__all__ = ["RESULTS_FILE", "COMPARISON_JSON", "COMPARISON_MD", "EPISODES_CSV", "PLOT_FILES", "CSV_COLUMNS",
+           "SCHEMA", "summarise_policy", "build_comparison", "markdown_table", "episodes_csv", "rich_table",
+           "write_results", "load_results", "write_report"]
+
+SCHEMA = "naoreach-comparison/1"
+RESULTS_FILE = "results.json"
+COMPARISON_JSON = "comparison.json"
+COMPARISON_MD = "comparison.md"
+EPISODES_CSV = "episodes.csv"
+PLOT_FILES = {
+    "rates": "success_collision.png",
+    "obstacle_size": "success_vs_obstacle_size.png",
+    "distributions": "distributions.png",
+    "showcase": "showcase.png",
+}
+CSV_COLUMNS = ("policy", "seed", "success", "collision", "collision_pairs", "steps", "steps_to_success",
+               "final_distance_m", "total_reward", "hand_path_m", "joint_path_rad", "jerk_rms_rad_s3",
+               "obstacle_half_extent_m", "decision_ms_median", "decision_ms_p95", "decision_ms_max")
+# Per-episode quantities reported as a mean with a bootstrap interval: (record field, summary key).
+MEAN_FIELDS = (("final_distance_m", "final_distance_m"), ("hand_path_m", "hand_path_m"),
+               ("joint_path_rad", "joint_path_rad"), ("jerk_rms_rad_s3", "jerk_rms_rad_s3"),
+               ("steps_to_success", "steps_to_success"), ("steps", "steps"))
+
+
+def _clean(x: Any) -> Any:
+    """NaN and inf -> None, recursively (JSON has no NaN)."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+def summarise_policy(records: Sequence[dict], spec: dict, bootstrap_seed: int = 0) -> dict[str, Any]:
+    """One policy's metrics over its episodes, with 95 % intervals (Wilson for rates, bootstrap for means)."""
+    n = len(records)
+    successes = sum(r["success"] for r in records)
+    collisions = sum(r["collision"] for r in records)
+    out: dict[str, Any] = {
+        "kind": spec["kind"],
+        "description": spec["description"],
+        "path": spec.get("path"),
+        "episodes": n,
+        "successes": successes,
+        "success_rate": successes / n if n else math.nan,
+        "success_ci95": list(wilson_interval(successes, n)),
+        "collisions": collisions,
+        "collision_rate": collisions / n if n else math.nan,
+        "collision_ci95": list(wilson_interval(collisions, n)),
+    }
+    for field, key in MEAN_FIELDS:
+        values = [math.nan if r[field] is None else float(r[field]) for r in records]
+        out[f"{key}_mean"] = finite_mean(values)
+        out[f"{key}_ci95"] = list(bootstrap_mean_ci(values, seed=bootstrap_seed))
+    decisions = np.concatenate([np.asarray(r["decision_ms"], dtype=float) for r in records]) if n else np.zeros(0)
+    out["decision_ms_median"] = float(np.median(decisions)) if decisions.size else math.nan
+    out["decision_ms_p95"] = float(np.percentile(decisions, 95)) if decisions.size else math.nan
+    out["decision_ms_mean"] = float(decisions.mean()) if decisions.size else math.nan
+    out["decision_ms_max"] = float(decisions.max()) if decisions.size else math.nan
+    out["decisions"] = int(decisions.size)
+    out["training_timesteps"] = spec.get("training_timesteps")
+    out["training_wall_time_s"] = spec.get("training_wall_time_s")
+    return out
+
+
+def build_comparison(results: dict) -> dict[str, Any]:
+    """The content of ``comparison.json`` from the saved results (see :func:`write_results`)."""
+    by_policy: dict[str, list[dict]] = {s["name"]: [] for s in results["policies"]}
+    for r in results["episodes"]:
+        by_policy[r["policy"]].append(r)
+    policies = {s["name"]: summarise_policy(by_policy[s["name"]], s) for s in results["policies"]}
+    return _clean({
+        "schema": SCHEMA,
+        "env_id": results["env_id"],
+        "episodes": len(results["seeds"]),
+        "seeds": list(results["seeds"]),
+        "seed_range": results.get("seed_range"),
+        "showcase_seed": results.get("showcase_seed"),
+        "intervals": {"rates": "Wilson score, 95 %", "means": "percentile bootstrap of the mean, 2000 resamples, "
+                      "seed 0, 95 %"},
+        "jerk": "RMS over steps and joints of the third difference of joint angles / dt^3 (rad/s^3)",
+        "run": results.get("run", {}),
+        "policies": policies,
+    })
+
+
+def _fmt(x: Optional[float], spec: str) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def _rate(p: dict, key: str) -> str:
+    lo, hi = p[f"{key}_ci95"]
+    return f"{_fmt(p[f'{key}_rate'] * 100 if p[f'{key}_rate'] is not None else None, '.1f')} % " \
+           f"({_fmt(lo * 100 if lo is not None else None, '.0f')}-{_fmt(hi * 100 if hi is not None else None, '.0f')})"
+
+
+def _mean(p: dict, key: str, spec: str) -> str:
+    lo, hi = p[f"{key}_ci95"]
+    if p[f"{key}_mean"] is None:
+        return "-"
+    return f"{_fmt(p[f'{key}_mean'], spec)} ({_fmt(lo, spec)}-{_fmt(hi, spec)})"
+
+
+def _training(p: dict) -> str:
+    steps, wall = p.get("training_timesteps"), p.get("training_wall_time_s")
+    if steps is None and wall is None:
+        return "-"
+    return f"{_fmt(steps, ',d') if steps is not None else '-'} / {_fmt(wall, '.0f')} s"
+
+
+TABLE_COLUMNS = ("policy", "success", "collision", "final distance m", "hand path m", "joint path rad",
+                 "jerk rad/s^3", "steps to success", "decision ms median / p95", "training steps / wall")
+
+
+def _rows(comparison: dict) -> list[list[str]]:
+    rows = []
+    for name, p in comparison["policies"].items():
+        rows.append([name, _rate(p, "success"), _rate(p, "collision"), _mean(p, "final_distance_m", ".3f"),
+                     _mean(p, "hand_path_m", ".3f"), _mean(p, "joint_path_rad", ".2f"),
+                     _mean(p, "jerk_rms_rad_s3", ".0f"), _mean(p, "steps_to_success", ".1f"),
+                     f"{_fmt(p['decision_ms_median'], '.2f')} / {_fmt(p['decision_ms_p95'], '.1f')}", _training(p)])
+    return rows
+
+
+def markdown_table(comparison: dict) -> str:
+    """``comparison.md``: the table of every policy, 95 % intervals in brackets."""
+    lines = [f"# Comparison on {comparison['env_id']}, {comparison['episodes']} scenarios", "",
+             f"Scenario seeds {comparison['seeds'][0]}-{comparison['seeds'][-1]} (the `comparison` range), "
+             "the same for every policy. In brackets: 95 % intervals (Wilson for rates, bootstrap for means). "
+             "Means are over every episode, steps to success over successful ones; jerk is the RMS joint jerk; "
+             "decision time is per step over every step of every episode.", "",
+             "| " + " | ".join(TABLE_COLUMNS) + " |", "|" + "---|" * len(TABLE_COLUMNS)]
+    lines += ["| " + " | ".join(row) + " |" for row in _rows(comparison)]
+    return "\n".join(lines) + "\n"
+
+
+def rich_table(comparison: dict) -> Any:
+    """The same table as a ``rich.table.Table``."""
+    from rich.table import Table
+
+    table = Table(title=f"{comparison['env_id']}: {comparison['episodes']} scenarios per policy (95 % intervals)")
+    for i, column in enumerate(TABLE_COLUMNS):
+        table.add_column(column, justify="left" if i == 0 else "right")
+    for row in _rows(comparison):
+        table.add_row(*row)
+    return table
+
+
+def episodes_csv(results: dict) -> str:
+    """One row per episode (policy x seed), the columns of :data:`CSV_COLUMNS`."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for r in results["episodes"]:
+        row = []
+        for c in CSV_COLUMNS:
+            v = r.get(c)
+            if c == "collision_pairs":
+                v = "|".join(v)
+            elif isinstance(v, bool):
+                v = int(v)
+            elif v is None:
+                v = ""
+            elif isinstance(v, float):
+                v = repr(v)
+            row.append(v)
+        writer.writerow(row)
+    return buf.getvalue()
+
+
+def write_results(out_dir: Path | str, results: dict) -> Path:
+    """Save the raw results (every episode record, the policies, the suite) as ``results.json``."""
+    return atomic_write_json(Path(out_dir) / RESULTS_FILE, _clean(results))
+
+
+def load_results(out_dir: Path | str) -> dict:
+    """Read ``results.json`` back; ValueError naming the file when it is missing or not valid."""
+    path = Path(out_dir) / RESULTS_FILE
+    if not path.is_file():
+        raise ValueError(f"{str(path)!r} does not exist: nothing to rebuild a report from")
+    try:
+        results = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{str(path)!r} is not valid JSON: {err}") from None
+    missing = [k for k in ("env_id", "seeds", "policies", "episodes") if k not in results]
+    if missing:
+        raise ValueError(f"{str(path)!r} lacks the fields {missing}")
+    return results
+
+
+# ------------------------------------------------------------------ plots
+def _figure_writer(fig: Any) -> Any:
+    def write(tmp: str) -> None:
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+    return write
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    try:
+        atomic_write(path, _figure_writer(fig))
+    finally:
+        plt.close(fig)
+    return path
+
+
+def _plot_rates(comparison: dict, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    names = list(comparison["policies"])
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(names) + 2), 3.6))
+    for offset, key, colour in ((-0.2, "success", "tab:green"), (0.2, "collision", "tab:red")):
+        rates = np.array([np.nan if (v := comparison["policies"][n][f"{key}_rate"]) is None else v for n in names])
+        ci = np.array([[np.nan if v is None else v for v in comparison["policies"][n][f"{key}_ci95"]] for n in names])
+        err = np.clip(np.vstack([rates - ci[:, 0], ci[:, 1] - rates]), 0.0, None)
+        ax.bar(x + offset, rates, width=0.4, color=colour, label=f"{key} rate", yerr=err, capsize=4)
+    ax.set_xticks(x, names, rotation=20, ha="right")
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("rate (95 % Wilson interval)")
+    ax.set_title(f"{comparison['env_id']}, {comparison['episodes']} scenarios")
+    ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, path)
+
+
+def _plot_obstacle_size(results: dict, path: Path, n_bins: int = 4) -> Path:
+    import matplotlib.pyplot as plt
+
+    sizes = np.array([r["obstacle_half_extent_m"] if r["obstacle_half_extent_m"] is not None else np.nan
+                      for r in results["episodes"]], dtype=float)
+    finite = sizes[np.isfinite(sizes)]
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    if finite.size:
+        edges = np.quantile(finite, np.linspace(0, 1, n_bins + 1))
+        edges = np.unique(edges)
+        if edges.size < 2:
+            edges = np.array([finite.min() - 1e-6, finite.max() + 1e-6])
+        centres = 0.5 * (edges[:-1] + edges[1:])
+        for spec in results["policies"]:
+            recs = [r for r in results["episodes"] if r["policy"] == spec["name"]]
+            s = np.array([r["obstacle_half_extent_m"] if r["obstacle_half_extent_m"] is not None else np.nan
+                          for r in recs], dtype=float)
+            ok = np.array([r["success"] for r in recs], dtype=bool)
+            idx = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, len(centres) - 1)
+            rates, lo, hi = [], [], []
+            for b in range(len(centres)):
+                m = (idx == b) & np.isfinite(s)
+                k, n = int(ok[m].sum()), int(m.sum())
+                rate = k / n if n else np.nan
+                ci = wilson_interval(k, n)
+                rates.append(rate)
+                lo.append(max(rate - ci[0], 0.0) if n else np.nan)
+                hi.append(max(ci[1] - rate, 0.0) if n else np.nan)
+            ax.errorbar(centres * 1e3, rates, yerr=[lo, hi], marker="o", capsize=3, label=spec["name"])
+    ax.set_xlabel("mean box half extent (mm), bins of equal count")
+    ax.set_ylabel("success rate (95 % Wilson)")
+    ax.set_ylim(-0.02, 1.05)
+    ax.set_title("Success against obstacle size")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _plot_distributions(results: dict, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    names = [s["name"] for s in results["policies"]]
+    paths = [[r["hand_path_m"] for r in results["episodes"] if r["policy"] == n] for n in names]
+    times = [np.concatenate([np.asarray(r["decision_ms"], dtype=float)
+                             for r in results["episodes"] if r["policy"] == n]) for n in names]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(max(8.0, 1.8 * len(names) + 4), 3.8))
+    a.boxplot(paths, showfliers=True)
+    a.set_xticks(range(1, len(names) + 1), names, rotation=20, ha="right")
+    a.set_ylabel("hand path length per episode (m)")
+    a.set_title("Hand path length")
+    b.boxplot([np.maximum(t, 1e-4) for t in times], showfliers=True, whis=(5, 95))
+    b.set_yscale("log")
+    b.set_xticks(range(1, len(names) + 1), names, rotation=20, ha="right")
+    b.set_ylabel("decision time per step (ms, log)")
+    b.set_title("Decision time (whiskers 5-95 %)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _box_outline(ax: Any, centre: Sequence[float], half: Sequence[float], i: int, j: int, **kw: Any) -> None:
+    from matplotlib.patches import Rectangle
+
+    ax.add_patch(Rectangle((centre[i] - half[i], centre[j] - half[j]), 2 * half[i], 2 * half[j], **kw))
+
+
+def _plot_showcase(results: dict, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    seed = results.get("showcase_seed")
+    recs = {r["policy"]: r for r in results["episodes"] if r["seed"] == seed and "hand_positions_m" in r}
+    names = [s["name"] for s in results["policies"] if s["name"] in recs]
+    cols = max(1, len(names))
+    fig, axes = plt.subplots(2, cols, figsize=(2.8 * cols + 0.5, 5.6), squeeze=False)
+    views = (("side view (x-z)", 0, 2), ("top view (x-y)", 0, 1))
+    labels = "xyz"
+    for c, name in enumerate(names):
+        r = recs[name]
+        hand = np.asarray(r["hand_positions_m"], dtype=float)
+        boxes = np.asarray(r["boxes_m"], dtype=float).reshape(len(r["boxes_m"]), -1, 6)
+        goal = np.asarray(r["goal_m"])
+        outcome = "success" if r["success"] else ("collision" if r["collision"] else "no success")
+        for row, (title, i, j) in enumerate(views):
+            ax = axes[row][c]
+            for b in range(boxes.shape[1]):
+                if (boxes[0, b, 3:] > 0).all():
+                    _box_outline(ax, boxes[0, b, :3], boxes[0, b, 3:], i, j, color="tab:gray", alpha=0.4)
+                    if np.abs(boxes[-1, b, :3] - boxes[0, b, :3]).max() > 1e-6:
+                        _box_outline(ax, boxes[-1, b, :3], boxes[-1, b, 3:], i, j, fill=False, ls="--",
+                                     color="tab:gray")
+            ax.plot(hand[:, i], hand[:, j], "-", color="tab:blue", lw=1.5)
+            ax.plot(hand[0, i], hand[0, j], "o", color="black", ms=4, label="start")
+            ax.plot(goal[i], goal[j], "*", color="tab:green", ms=10, label="target")
+            ax.plot(hand[-1, i], hand[-1, j], "x", color="tab:red" if r["collision"] else "tab:blue", ms=6)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_xlabel(f"{labels[i]} (m)")
+            ax.set_ylabel(f"{labels[j]} (m)")
+            ax.tick_params(labelsize=7)
+            if row == 0:
+                ax.set_title(f"{name}\n{outcome}, {r['steps']} steps", fontsize=9)
+    if names:
+        axes[0][0].legend(fontsize=7, loc="best")
+    fig.suptitle(f"Scenario seed {seed}: the hand's path (grey: box at the start, dashed: at the end)", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def write_report(out_dir: Path | str, results: dict) -> tuple[dict, list[Path]]:
+    """Write ``comparison.json``, ``comparison.md``, ``episodes.csv`` and the plots; return the comparison
+    and the paths written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    out = Path(out_dir)
+    comparison = build_comparison(results)
+    written = [
+        atomic_write_json(out / COMPARISON_JSON, comparison),
+        atomic_write_text(out / COMPARISON_MD, markdown_table(comparison)),
+        atomic_write_text(out / EPISODES_CSV, episodes_csv(results)),
+        _plot_rates(comparison, out / PLOT_FILES["rates"]),
+        _plot_obstacle_size(results, out / PLOT_FILES["obstacle_size"]),
+        _plot_distributions(results, out / PLOT_FILES["distributions"]),
+        _plot_showcase(results, out / PLOT_FILES["showcase"]),
+    ]
+    return comparison, written

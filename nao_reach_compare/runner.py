@@ -1,0 +1,275 @@
+"""Running the comparison's episodes: tasks (policy, seed) -> per-episode records.
+
+Each episode depends only on its policy and seed: the env is reset with ``seed``, the policy is
+told ``episode_start=True`` on the first step (stateful policies start afresh), and the random
+policy restarts its stream from the seed. So the records are identical, episode by episode,
+whatever the backend (serial, a pool of local processes, a Ray cluster) and worker count; only
+the decision-time fields (:data:`TIMING_FIELDS`) differ between runs. Each worker builds its env
+and policies once and reuses them across its episodes.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Any, Callable, Iterable, Optional, Sequence
+
+import numpy as np
+
+from .policies import PolicySpec, build_policy
+
+__all__ = ["EpisodeTask", "EpisodeWorker", "TIMING_FIELDS", "make_tasks", "run_tasks", "without_timing",
+           "check_ray_address", "RayUnavailableError"]
+
+TIMING_FIELDS = ("decision_ms", "decision_ms_median", "decision_ms_p95", "decision_ms_max")
+RAY_CONNECT_TIMEOUT_S = 5.0
+
+Progress = Optional[Callable[[dict], None]]
+
+
+class RayUnavailableError(RuntimeError):
+    """Ray is not installed, or the given cluster address does not answer."""
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode of the suite: a policy by name, a scenario seed, and whether to keep its path."""
+
+    policy: str
+    seed: int
+    record_path: bool = False
+
+
+def make_tasks(specs: Sequence[PolicySpec], seeds: Sequence[int], showcase_seed: Optional[int]) -> list[EpisodeTask]:
+    """Every (policy, seed) pair, seed-major so that expensive policies spread over the workers."""
+    return [EpisodeTask(s.name, int(seed), int(seed) == showcase_seed) for seed in seeds for s in specs]
+
+
+def _finite(x: float) -> Optional[float]:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _record(task: EpisodeTask, metrics: Any) -> dict[str, Any]:
+    decisions = np.asarray(metrics.decision_ms, dtype=float)
+    rec: dict[str, Any] = {
+        "policy": task.policy,
+        "seed": task.seed,
+        "success": bool(metrics.success),
+        "collision": bool(metrics.collision),
+        "collision_pairs": list(metrics.collision_pairs),
+        "steps": int(metrics.steps),
+        "steps_to_success": metrics.steps_to_success,
+        "final_distance_m": float(metrics.final_distance_m),
+        "total_reward": float(metrics.total_reward),
+        "hand_path_m": float(metrics.hand_path_m),
+        "joint_path_rad": float(metrics.joint_path_rad),
+        "jerk_rms_rad_s3": _finite(metrics.jerk_rms_rad_s3),
+        "obstacle_half_extent_m": _finite(metrics.obstacle_half_extent_m),
+        "start_rad": [float(v) for v in metrics.start_rad],
+        "goal_m": [float(v) for v in metrics.goal_m],
+        "decision_ms": [float(v) for v in decisions],
+        "decision_ms_median": float(np.median(decisions)),
+        "decision_ms_p95": float(np.percentile(decisions, 95)),
+        "decision_ms_max": float(decisions.max()),
+    }
+    if task.record_path:
+        rec["hand_positions_m"] = [list(p) for p in metrics.hand_positions_m]
+        rec["boxes_m"] = [list(b) for b in metrics.boxes_m]
+    return rec
+
+
+def without_timing(record: dict[str, Any]) -> dict[str, Any]:
+    """The record without its decision-time fields (what is identical across runs)."""
+    return {k: v for k, v in record.items() if k not in TIMING_FIELDS}
+
+
+class EpisodeWorker:
+    """Runs episodes of one env id for a fixed set of policies, built once and reused.
+
+    With an agent among the policies torch is limited to one thread, so that its arithmetic (and
+    so every action) is the same in every process.
+    """
+
+    def __init__(self, env_id: str, specs: Sequence[PolicySpec]) -> None:
+        import gymnasium as gym
+
+        import nao_reach_env  # noqa: F401  (registers the envs)
+
+        if any(s.kind == "agent" for s in specs):
+            import torch
+
+            torch.set_num_threads(1)
+        self.env = gym.make(env_id)
+        self.specs = {s.name: s for s in specs}
+        self._policies: dict[str, Any] = {}
+
+    def policy(self, name: str) -> Any:
+        """The policy ``name``, built on first use."""
+        if name not in self._policies:
+            self._policies[name] = build_policy(self.specs[name], self.env)
+        return self._policies[name]
+
+    def run(self, task: EpisodeTask) -> dict[str, Any]:
+        """Run one episode and return its record."""
+        from nao_reach_env.evaluation import run_episode
+
+        policy = self.policy(task.policy)
+        if hasattr(policy, "seed_episode"):
+            policy.seed_episode(task.seed)
+        metrics, _ = run_episode(self.env, policy, seed=task.seed, record_path=task.record_path)
+        return _record(task, metrics)
+
+    def close(self) -> None:
+        """Close the env."""
+        self.env.close()
+
+
+# The pool's per-process worker, set by the pool initializer in each worker process.
+_PROCESS_WORKER: Optional[EpisodeWorker] = None
+
+
+def _init_process(env_id: str, specs: Sequence[PolicySpec]) -> None:
+    global _PROCESS_WORKER
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _PROCESS_WORKER = EpisodeWorker(env_id, specs)
+
+
+def _run_in_process(task: EpisodeTask) -> dict[str, Any]:
+    assert _PROCESS_WORKER is not None, "the worker process was not initialised"
+    return _PROCESS_WORKER.run(task)
+
+
+def _sorted(records: Iterable[dict], specs: Sequence[PolicySpec]) -> list[dict]:
+    order = {s.name: i for i, s in enumerate(specs)}
+    return sorted(records, key=lambda r: (order[r["policy"]], r["seed"]))
+
+
+def _run_serial(env_id: str, specs: Sequence[PolicySpec], tasks: Sequence[EpisodeTask],
+                progress: Progress) -> list[dict]:
+    worker = EpisodeWorker(env_id, specs)
+    out = []
+    try:
+        for task in tasks:
+            out.append(worker.run(task))
+            if progress:
+                progress(out[-1])
+    finally:
+        worker.close()
+    return out
+
+
+def _run_pool(env_id: str, specs: Sequence[PolicySpec], tasks: Sequence[EpisodeTask], workers: int,
+              progress: Progress) -> list[dict]:
+    out = []
+    context = get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_process,
+                             initargs=(env_id, tuple(specs))) as pool:
+        futures = [pool.submit(_run_in_process, t) for t in tasks]
+        try:
+            for future in as_completed(futures):
+                out.append(future.result())
+                if progress:
+                    progress(out[-1])
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    return out
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailableError("--ray-address needs Ray: pip install -e '.[ray]' (or pip install 'ray>=2.9')") from None
+    return ray
+
+
+def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Fail fast unless ``address`` (``auto``, ``local``, ``host:port`` or ``ray://host:port``) can work.
+
+    ``auto`` and ``local`` are left to Ray; for a host and port a TCP connection must open within
+    ``timeout_s``. Raises RayUnavailableError naming the address.
+    """
+    _import_ray()
+    if address in ("auto", "local"):
+        return
+    hostport = address.split("://", 1)[1] if "://" in address else address
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise RayUnavailableError(f"--ray-address={address!r} is not 'auto', 'local', host:port or ray://host:port")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except OSError as err:
+        raise RayUnavailableError(f"--ray-address={address!r} does not answer within {timeout_s:g} s: {err}") from None
+
+
+def connect_ray(address: str, num_cpus: Optional[int] = None) -> bool:
+    """Connect to (or, for ``local``, start) a Ray instance; True when this call initialised Ray.
+
+    A Ray instance already initialised in this process is used as it is.
+    """
+    ray = _import_ray()
+    if ray.is_initialized():
+        return False
+    check_ray_address(address)
+    try:
+        if address == "local":
+            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    except Exception as err:  # Ray raises ConnectionError, RuntimeError or its own errors
+        raise RayUnavailableError(f"--ray-address={address!r}: cannot connect: {type(err).__name__}: {err}") from None
+    return True
+
+
+def _run_ray(env_id: str, specs: Sequence[PolicySpec], tasks: Sequence[EpisodeTask], workers: Optional[int],
+             progress: Progress) -> list[dict]:
+    ray = _import_ray()
+    from ray.util import ActorPool
+
+    if not ray.is_initialized():
+        raise RayUnavailableError("Ray is not initialised: call connect_ray first")
+    n = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+    actor_cls = ray.remote(num_cpus=1)(EpisodeWorker)
+    actors = [actor_cls.remote(env_id, tuple(specs)) for _ in range(min(n, len(tasks)))]
+    out = []
+    try:
+        pool = ActorPool(actors)
+        for record in pool.map_unordered(lambda actor, task: actor.run.remote(task), list(tasks)):
+            out.append(record)
+            if progress:
+                progress(record)
+    finally:
+        for actor in actors:
+            ray.kill(actor)
+    return out
+
+
+def run_tasks(env_id: str, specs: Sequence[PolicySpec], tasks: Sequence[EpisodeTask], workers: int = 1,
+              backend: str = "auto", progress: Progress = None) -> list[dict]:
+    """Run ``tasks`` and return their records sorted by (policy, in the order of ``specs``, seed).
+
+    backend: ``"serial"`` (this process), ``"process"`` (``workers`` spawned processes), ``"ray"``
+    (actors on the Ray instance this process is connected to: see :func:`connect_ray`; ``workers``
+    actors, or one per CPU of the cluster when 0) or ``"auto"`` (serial for one worker, else
+    processes). ``progress`` is called with each record as it arrives.
+    """
+    if backend == "auto":
+        backend = "serial" if workers <= 1 else "process"
+    if backend == "serial":
+        records = _run_serial(env_id, specs, tasks, progress)
+    elif backend == "process":
+        if workers < 1:
+            raise ValueError(f"workers={workers} must be at least 1")
+        records = _run_pool(env_id, specs, tasks, workers, progress)
+    elif backend == "ray":
+        records = _run_ray(env_id, specs, tasks, workers, progress)
+    else:
+        raise ValueError(f"backend={backend!r} is not 'auto', 'serial', 'process' or 'ray'")
+    return _sorted(records, specs)

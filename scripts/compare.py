@@ -1,0 +1,18 @@
+#!/usr/bin/env python
+"""Compare the SCP planner, the trained agents and the reference policies on one seeded scenario suite.
+
+    python scripts/compare.py --episodes N --out DIR [--env ID] [--policies ...] [--workers K]
+                              [--ray-address ADDR]
+    python scripts/compare.py --report-only DIR
+
+See ``nao_reach_compare`` (the library) and ``python scripts/compare.py --help``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from nao_reach_compare.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())
