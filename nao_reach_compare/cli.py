@@ -180,6 +180,7 @@ def _finish(comparison: dict, written: list[Path], quiet: bool) -> None:
     from rich.console import Console
 
     console = Console()
+    console.width = max(console.width, 150)
     console.print(rich_table(comparison))
     for path in written:
         console.print(f"wrote {path}")

@@ -28,8 +28,8 @@ __all__ = ["BUILTIN_POLICIES", "PolicySpec", "paper_scp_config", "discover_agent
 
 BUILTIN_POLICIES = {
     "scp": "SCP policy, the project's best settings (SCPPolicyConfig defaults)",
-    "scp_paper": "SCP policy, the paper's planner settings (second-order model, fixed trust box 0.075 rad, "
-                 "12 iterations, T = 15, delta = 15 per m)",
+    "scp_paper": "SCP policy, the paper's planner settings (T = 15 knots, second-order model, fixed trust box "
+                 "0.075 rad, 12 iterations, delta = 15 per m)",
     "line": "straight joint-space line to an IK goal, ignoring obstacles (the paper's theta_lin)",
     "random": "uniformly random actions, seeded per episode",
 }
@@ -65,20 +65,25 @@ class PolicySpec:
 def paper_scp_config() -> Any:
     """The SCP policy with the paper's planner settings, as far as ``SCPPolicyConfig`` expresses them.
 
-    From the paper (Sec. 4-5): T = 15 knots, the second-order (convex/concave Taylor split) model
-    solved as an SOCP, a fixed trust box theta_r = 0.075 rad, a fixed 12 iterations without a
-    convergence test, slack weight delta = 1.5 per decimetre = 15 per metre; every replan uses the
-    same loop. Kept from the policy because the config has no field for them: the whole-arm
-    clearance points and the capsule check before a plan is followed (the paper bounds the hand
-    only), the velocity objective (the paper's gamma ||theta - theta_lin||_1 needs the goal
-    configuration, which the policy does not observe), and one knot per control step, so the
-    15-knot horizon covers 0.3 s.
+    From the paper (Sec. 4-5): a horizon of T = 15 knots; the second-order (convex/concave Taylor
+    split) model solved as an SOCP; a fixed trust box theta_r = 0.075 rad; a fixed 12 iterations
+    with no convergence test; slack weight delta = 1.5 per decimetre = 15 per metre. Every replan
+    runs the same loop. The paper's 15 knots span the whole motion (about 0.13 rad per knot on its
+    scenario); here a knot is one 20 ms control step, so the plan's step limit is the full speed
+    limit (``planned_speed_fraction=1``, up to 0.165 rad per knot), which lets 15 knots reach
+    targets up to about 2.5 rad away, as the paper's did.
+
+    Kept from the policy because the config has no field for them: the whole-arm clearance points
+    and the capsule check before a plan is followed (the paper bounds the hand only), and the
+    velocity objective (the paper's gamma ||theta - theta_lin||_1 pulls towards the straight line
+    to the goal configuration, which the policy does not observe).
     """
     from scp_baseline import ObjectiveWeights, SCPPolicyConfig
     from scp_baseline.paper import DELTA_PER_M, PAPER_N_KNOTS, paper_settings
 
     return SCPPolicyConfig(
         n_knots=PAPER_N_KNOTS,
+        planned_speed_fraction=1.0,
         settings=paper_settings(),
         replan_settings=paper_settings(),
         weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=DELTA_PER_M),

@@ -116,10 +116,12 @@ def _rate(p: dict, key: str) -> str:
            f"({_fmt(lo * 100 if lo is not None else None, '.0f')}-{_fmt(hi * 100 if hi is not None else None, '.0f')})"
 
 
-def _mean(p: dict, key: str, spec: str) -> str:
+def _mean(p: dict, key: str, spec: str, ci: bool = True) -> str:
     lo, hi = p[f"{key}_ci95"]
     if p[f"{key}_mean"] is None:
         return "-"
+    if not ci:
+        return _fmt(p[f"{key}_mean"], spec)
     return f"{_fmt(p[f'{key}_mean'], spec)} ({_fmt(lo, spec)}-{_fmt(hi, spec)})"
 
 
@@ -134,12 +136,12 @@ TABLE_COLUMNS = ("policy", "success", "collision", "final distance m", "hand pat
                  "jerk rad/s^3", "steps to success", "decision ms median / p95", "training steps / wall")
 
 
-def _rows(comparison: dict) -> list[list[str]]:
+def _rows(comparison: dict, ci: bool = True) -> list[list[str]]:
     rows = []
     for name, p in comparison["policies"].items():
-        rows.append([name, _rate(p, "success"), _rate(p, "collision"), _mean(p, "final_distance_m", ".3f"),
-                     _mean(p, "hand_path_m", ".3f"), _mean(p, "joint_path_rad", ".2f"),
-                     _mean(p, "jerk_rms_rad_s3", ".0f"), _mean(p, "steps_to_success", ".1f"),
+        rows.append([name, _rate(p, "success"), _rate(p, "collision"), _mean(p, "final_distance_m", ".3f", ci),
+                     _mean(p, "hand_path_m", ".3f", ci), _mean(p, "joint_path_rad", ".2f", ci),
+                     _mean(p, "jerk_rms_rad_s3", ".0f", ci), _mean(p, "steps_to_success", ".1f", ci),
                      f"{_fmt(p['decision_ms_median'], '.2f')} / {_fmt(p['decision_ms_p95'], '.1f')}", _training(p)])
     return rows
 
@@ -157,13 +159,14 @@ def markdown_table(comparison: dict) -> str:
 
 
 def rich_table(comparison: dict) -> Any:
-    """The same table as a ``rich.table.Table``."""
+    """The table as a ``rich.table.Table``: intervals for the rates only (the Markdown has them all)."""
     from rich.table import Table
 
-    table = Table(title=f"{comparison['env_id']}: {comparison['episodes']} scenarios per policy (95 % intervals)")
+    table = Table(title=f"{comparison['env_id']}: {comparison['episodes']} scenarios per policy "
+                        "(rates with 95 % Wilson intervals)")
     for i, column in enumerate(TABLE_COLUMNS):
         table.add_column(column, justify="left" if i == 0 else "right")
-    for row in _rows(comparison):
+    for row in _rows(comparison, ci=False):
         table.add_row(*row)
     return table
 

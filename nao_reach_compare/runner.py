@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 import os
 import socket
+import subprocess
+import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -23,10 +25,11 @@ import numpy as np
 from .policies import PolicySpec, build_policy
 
 __all__ = ["EpisodeTask", "EpisodeWorker", "TIMING_FIELDS", "make_tasks", "run_tasks", "without_timing",
-           "check_ray_address", "RayUnavailableError"]
+           "check_ray_address", "connect_ray", "RayUnavailableError"]
 
 TIMING_FIELDS = ("decision_ms", "decision_ms_median", "decision_ms_p95", "decision_ms_max")
 RAY_CONNECT_TIMEOUT_S = 5.0
+RAY_PROBE_TIMEOUT_S = 30.0
 
 Progress = Optional[Callable[[dict], None]]
 
@@ -189,24 +192,51 @@ def _import_ray() -> Any:
     return ray
 
 
-def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
-    """Fail fast unless ``address`` (``auto``, ``local``, ``host:port`` or ``ray://host:port``) can work.
-
-    ``auto`` and ``local`` are left to Ray; for a host and port a TCP connection must open within
-    ``timeout_s``. Raises RayUnavailableError naming the address.
-    """
-    _import_ray()
-    if address in ("auto", "local"):
+def _check_endpoint(address: str, timeout_s: float) -> None:
+    """The address is well formed and, unless ``auto``, its host accepts a TCP connection."""
+    if address == "auto":
         return
     hostport = address.split("://", 1)[1] if "://" in address else address
     host, sep, port = hostport.rpartition(":")
     if not sep or not host or not port.isdigit():
-        raise RayUnavailableError(f"--ray-address={address!r} is not 'auto', 'local', host:port or ray://host:port")
+        raise RayUnavailableError(f"--ray-address={address!r} is not 'auto', 'local', host:port or "
+                                  "ray://host:port")
     try:
         with socket.create_connection((host, int(port)), timeout=timeout_s):
             pass
     except OSError as err:
-        raise RayUnavailableError(f"--ray-address={address!r} does not answer within {timeout_s:g} s: {err}") from None
+        raise RayUnavailableError(f"--ray-address={address!r} does not answer within {timeout_s:g} s: "
+                                  f"{err}") from None
+
+
+def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S,
+                      probe_timeout_s: float = RAY_PROBE_TIMEOUT_S) -> None:
+    """Fail fast unless Ray can connect to ``address`` (``auto``, ``host:port`` or ``ray://host:port``).
+
+    A host and port must accept a TCP connection within ``timeout_s``; then a child process tries
+    ``ray.init(address)`` and must succeed within ``probe_timeout_s`` (``ray.init`` waits for
+    minutes on a port that answers but is not a Ray cluster, so it is bounded there, where it can
+    be killed). ``local`` (start a local instance) needs no check. Raises RayUnavailableError
+    naming the address.
+    """
+    _import_ray()
+    if address == "local":
+        return
+    _check_endpoint(address, timeout_s)
+    probe = ("import sys, ray\n"
+             "try:\n    ray.init(address=sys.argv[1], log_to_driver=False)\n"
+             "except Exception as err:\n    print(f'{type(err).__name__}: {err}', file=sys.stderr); sys.exit(1)\n"
+             "ray.shutdown()\n")
+    try:
+        done = subprocess.run([sys.executable, "-c", probe, address], capture_output=True, text=True,
+                              timeout=probe_timeout_s)
+    except subprocess.TimeoutExpired:
+        raise RayUnavailableError(f"--ray-address={address!r}: no Ray cluster answered within "
+                                  f"{probe_timeout_s:g} s") from None
+    if done.returncode != 0:
+        lines = [ln for ln in done.stderr.strip().splitlines() if ln.strip()]
+        reason = lines[-1] if lines else f"exit status {done.returncode}"
+        raise RayUnavailableError(f"--ray-address={address!r}: cannot connect: {reason}")
 
 
 def connect_ray(address: str, num_cpus: Optional[int] = None) -> bool:
@@ -216,6 +246,8 @@ def connect_ray(address: str, num_cpus: Optional[int] = None) -> bool:
     """
     ray = _import_ray()
     if ray.is_initialized():
+        if address != "local":
+            _check_endpoint(address, RAY_CONNECT_TIMEOUT_S)
         return False
     check_ray_address(address)
     try:

@@ -1,0 +1,276 @@
+"""The comparison (nao_reach_compare, scripts/compare.py): end to end on a small suite, the
+intervals, identity across backends and worker counts, and every bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nao_reach_compare.cli import main, run_comparison
+from nao_reach_compare.policies import PolicySpec, resolve_policies, validate_agents
+from nao_reach_compare.report import CSV_COLUMNS, PLOT_FILES
+from nao_reach_compare.runner import make_tasks, run_tasks, without_timing
+from nao_reach_compare.stats import bootstrap_mean_ci, wilson_interval
+from nao_reach_env.seeds import seed_range
+
+ENV_ID = "NaoReachBox-v0"
+N_EPISODES = 3
+POLICIES = ["line", "random", "scp"]
+
+
+def _make_agent(directory: Path) -> Path:
+    """A tiny SAC agent directory in the documented format (model.zip, metadata.json)."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    import nao_reach_env  # noqa: F401
+
+    directory.mkdir(parents=True)
+    env = gym.make(ENV_ID)
+    t0 = time.perf_counter()
+    model = SAC("MultiInputPolicy", env, learning_starts=50, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [16, 16]})
+    model.learn(60)
+    model.save(directory / "model.zip")
+    env.close()
+    meta = {"algo": "sac", "env_id": ENV_ID, "env_kwargs": {}, "total_timesteps": 60,
+            "wall_time_s": time.perf_counter() - t0, "seed": 0, "command": "test", "git_revision": None,
+            "packages": {}, "hyperparams": {}, "final_evaluation": None}
+    (directory / "metadata.json").write_text(json.dumps(meta))
+    return directory
+
+
+@pytest.fixture(scope="module")
+def agent_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _make_agent(tmp_path_factory.mktemp("models") / "tiny_sac")
+
+
+@pytest.fixture(scope="module")
+def serial_run(agent_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The CLI, one worker, on the small suite; returns DIR."""
+    out = tmp_path_factory.mktemp("compare") / "out"
+    rc = main(["--episodes", str(N_EPISODES), "--out", str(out), "--policies", *POLICIES, str(agent_dir),
+               "--quiet"])
+    assert rc == 0
+    return out
+
+
+def _listing(path: Path) -> list[str]:
+    return sorted(p.name for p in path.iterdir()) if path.exists() else []
+
+
+# ------------------------------------------------------------------ intervals
+def test_wilson_interval_known_values() -> None:
+    lo, hi = wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=5e-4) and hi == pytest.approx(0.9433, abs=5e-4)
+    assert wilson_interval(0, 10) == (0.0, pytest.approx(0.2775, abs=5e-4))
+    assert wilson_interval(10, 10) == (pytest.approx(0.7225, abs=5e-4), 1.0)
+    lo, hi = wilson_interval(50, 100)
+    assert lo == pytest.approx(0.4038, abs=5e-4) and hi == pytest.approx(0.5962, abs=5e-4)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+    with pytest.raises(ValueError, match="successes=11"):
+        wilson_interval(11, 10)
+
+
+def test_bootstrap_mean_ci_on_known_samples() -> None:
+    assert bootstrap_mean_ci([2.0, 2.0, 2.0]) == (2.0, 2.0)
+    assert bootstrap_mean_ci([5.0, float("nan")]) == (5.0, 5.0)
+    assert all(math.isnan(v) for v in bootstrap_mean_ci([float("nan")]))
+    sample = np.random.default_rng(1).normal(10.0, 2.0, size=400)
+    lo, hi = bootstrap_mean_ci(sample, seed=3)
+    half = 1.96 * sample.std(ddof=1) / math.sqrt(sample.size)
+    assert lo < sample.mean() < hi
+    assert (hi - lo) / 2 == pytest.approx(half, rel=0.1)
+    assert lo == pytest.approx(sample.mean() - half, abs=0.05) and hi == pytest.approx(sample.mean() + half, abs=0.05)
+    assert bootstrap_mean_ci(sample, seed=3) == (lo, hi)  # seeded: a pure function
+    # 0/1 data: the bootstrap interval of a mean of 8 ones in 10 is about the normal one.
+    lo, hi = bootstrap_mean_ci([1] * 8 + [0] * 2, n_resamples=20000)
+    assert lo == pytest.approx(0.5, abs=0.11) and hi == pytest.approx(1.0, abs=1e-12)
+
+
+# ------------------------------------------------------------------ end to end
+def test_end_to_end_files_schema_and_intervals(serial_run: Path, agent_dir: Path) -> None:
+    names = POLICIES + ["tiny_sac"]
+    expected = {"results.json", "comparison.json", "comparison.md", "episodes.csv", *PLOT_FILES.values()}
+    assert set(_listing(serial_run)) == expected  # nothing else (no temporary files)
+    for plot in PLOT_FILES.values():
+        assert (serial_run / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    comparison = json.loads((serial_run / "comparison.json").read_text())
+    for key in ("schema", "env_id", "episodes", "seeds", "showcase_seed", "policies", "intervals"):
+        assert key in comparison, key
+    assert comparison["env_id"] == ENV_ID
+    assert comparison["episodes"] == N_EPISODES
+    assert comparison["seeds"] == seed_range("comparison", N_EPISODES)
+    assert list(comparison["policies"]) == names
+
+    with (serial_run / "episodes.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    assert len(rows) == len(names) * N_EPISODES
+    assert {(r["policy"], int(r["seed"])) for r in rows} == {(n, s) for n in names for s in comparison["seeds"]}
+
+    per_policy_keys = ("success_rate", "collision_rate", "success_ci95", "collision_ci95", "decision_ms_median",
+                       "decision_ms_p95", "final_distance_m_mean", "final_distance_m_ci95", "hand_path_m_mean",
+                       "joint_path_rad_mean", "jerk_rms_rad_s3_mean", "steps_to_success_mean",
+                       "training_timesteps", "training_wall_time_s", "successes", "collisions", "episodes")
+    for name in names:
+        p = comparison["policies"][name]
+        for key in per_policy_keys:
+            assert key in p, (name, key)
+        mine = [r for r in rows if r["policy"] == name]
+        k = sum(int(r["success"]) for r in mine)
+        c = sum(int(r["collision"]) for r in mine)
+        assert p["successes"] == k and p["success_rate"] == pytest.approx(k / N_EPISODES)
+        assert p["collisions"] == c and p["collision_rate"] == pytest.approx(c / N_EPISODES)
+        assert p["success_ci95"] == pytest.approx(list(wilson_interval(k, N_EPISODES)))
+        assert p["collision_ci95"] == pytest.approx(list(wilson_interval(c, N_EPISODES)))
+        distances = [float(r["final_distance_m"]) for r in mine]
+        assert p["final_distance_m_mean"] == pytest.approx(np.mean(distances))
+        assert p["final_distance_m_ci95"] == pytest.approx(list(bootstrap_mean_ci(distances, seed=0)))
+        assert p["decision_ms_median"] > 0 and p["decision_ms_p95"] >= p["decision_ms_median"]
+    agent = comparison["policies"]["tiny_sac"]
+    meta = json.loads((agent_dir / "metadata.json").read_text())
+    assert agent["training_timesteps"] == 60 and agent["training_wall_time_s"] == pytest.approx(meta["wall_time_s"])
+    assert comparison["policies"]["line"]["training_timesteps"] is None
+    # The obstacle-blind line hits the box in the sampled scenarios (the sampler makes sure it would).
+    assert comparison["policies"]["line"]["collision_rate"] > 0
+
+    md = (serial_run / "comparison.md").read_text()
+    for name in names:
+        assert f"| {name} |" in md
+
+    results = json.loads((serial_run / "results.json").read_text())
+    showcase = [r for r in results["episodes"] if r["seed"] == comparison["showcase_seed"]]
+    assert len(showcase) == len(names) and all(len(r["hand_positions_m"]) == r["steps"] + 1 for r in showcase)
+
+
+def test_report_only_rebuilds_the_report(serial_run: Path, tmp_path: Path) -> None:
+    before = (serial_run / "comparison.json").read_text()
+    (serial_run / "comparison.md").unlink()
+    (serial_run / PLOT_FILES["showcase"]).unlink()
+    assert main(["--report-only", str(serial_run), "--quiet"]) == 0
+    assert (serial_run / "comparison.md").is_file() and (serial_run / PLOT_FILES["showcase"]).is_file()
+    assert (serial_run / "comparison.json").read_text() == before
+    assert main(["--report-only", str(tmp_path / "nowhere"), "--quiet"]) != 0
+
+
+# ------------------------------------------------------------------ identity across backends
+def test_identical_records_for_1_and_2_workers_and_ray(serial_run: Path, agent_dir: Path) -> None:
+    import ray
+
+    serial = json.loads((serial_run / "results.json").read_text())
+    specs = [PolicySpec.from_dict(d) for d in serial["policies"]]
+    seeds = serial["seeds"]
+    tasks = make_tasks(specs, seeds, serial["showcase_seed"])
+    reference = [without_timing(r) for r in serial["episodes"]]
+    assert len(reference) == len(specs) * len(seeds)
+    assert [(r["policy"], r["seed"]) for r in reference] == [(s.name, seed) for s in specs for seed in seeds]
+
+    two = run_tasks(ENV_ID, specs, tasks, workers=2, backend="process")
+    assert [without_timing(r) for r in two] == reference
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        on_ray = run_tasks(ENV_ID, specs, tasks, workers=2, backend="ray")
+    finally:
+        ray.shutdown()
+    assert [without_timing(r) for r in on_ray] == reference
+    # Something differs between episodes, so the identity is not vacuous.
+    assert len({json.dumps(r, sort_keys=True) for r in reference}) == len(reference)
+
+
+def test_run_comparison_records_depend_only_on_policy_and_seed() -> None:
+    """The same seed run after different episodes gives the same record (no state leaks between episodes)."""
+    specs = resolve_policies(["line", "random"])
+    seeds = seed_range("comparison", 3)
+    forward = run_comparison(ENV_ID, specs, seeds)["episodes"]
+    backward = run_tasks(ENV_ID, specs, list(reversed(make_tasks(specs, seeds, seeds[0]))), backend="serial")
+    assert [without_timing(r) for r in backward] == [without_timing(r) for r in forward]
+
+
+# ------------------------------------------------------------------ bad input
+@pytest.fixture()
+def out_dir(tmp_path: Path) -> Path:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("untouched")
+    return out
+
+
+def _fails(args: list[str], out: Path, capsys: pytest.CaptureFixture, *needles: str) -> None:
+    try:
+        rc = main(args)
+    except SystemExit as stop:
+        rc = stop.code
+    err = capsys.readouterr().err
+    assert rc not in (0, None)
+    for needle in needles:
+        assert needle in err, (needle, err)
+    assert _listing(out) == ["keep.txt"] and (out / "keep.txt").read_text() == "untouched"
+
+
+def test_unknown_policy(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
+    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", "no_such_policy"], out_dir, capsys,
+           "'no_such_policy'", "unknown policy")
+
+
+def test_missing_model_file(out_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    agent = tmp_path / "agent_without_model"
+    agent.mkdir()
+    (agent / "metadata.json").write_text(json.dumps({"algo": "sac", "total_timesteps": 1, "wall_time_s": 1.0}))
+    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", str(agent)], out_dir, capsys,
+           "model.zip", "agent_without_model")
+    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", str(tmp_path / "absent" / "agent")], out_dir,
+           capsys, "absent")
+
+
+def test_corrupt_model_file(out_dir: Path, agent_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    agent = tmp_path / "corrupt_agent"
+    agent.mkdir()
+    (agent / "metadata.json").write_text((agent_dir / "metadata.json").read_text())
+    (agent / "model.zip").write_bytes(b"this is not a zip file")
+    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", str(agent)], out_dir, capsys,
+           "corrupt_agent", "cannot load")
+    # A corrupt agent among those discovered under --models-dir is an error too.
+    models = tmp_path / "models"
+    models.mkdir()
+    agent.rename(models / "corrupt_agent")
+    _fails(["--episodes", "2", "--out", str(out_dir), "--models-dir", str(models)], out_dir, capsys,
+           "corrupt_agent")
+
+
+def test_unregistered_env(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
+    _fails(["--episodes", "2", "--out", str(out_dir), "--env", "NoSuchEnv-v9", "--policies", "line"], out_dir,
+           capsys, "'NoSuchEnv-v9'", "not a registered env id")
+
+
+def test_zero_episodes(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
+    _fails(["--episodes", "0", "--out", str(out_dir), "--policies", "line"], out_dir, capsys, "--episodes=0")
+    _fails(["--episodes", "-3", "--out", str(out_dir), "--policies", "line"], out_dir, capsys, "--episodes=-3")
+
+
+def test_ray_address_that_does_not_answer(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
+    t0 = time.perf_counter()
+    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", "--ray-address", "127.0.0.1:1"],
+           out_dir, capsys, "'127.0.0.1:1'", "does not answer")
+    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", "--ray-address", "not-an-address"],
+           out_dir, capsys, "'not-an-address'")
+    assert time.perf_counter() - t0 < 30
+
+
+def test_agent_for_another_observation_space_is_rejected(agent_dir: Path) -> None:
+    import gymnasium as gym
+
+    env = gym.make(ENV_ID, n_obstacles=2)
+    try:
+        with pytest.raises(ValueError, match="tiny_sac.*expects observations"):
+            validate_agents(resolve_policies([str(agent_dir)]), env)
+    finally:
+        env.close()
