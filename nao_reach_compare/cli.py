@@ -21,6 +21,7 @@ from .runner import RayUnavailableError, connect_ray, make_tasks, run_tasks
 __all__ = ["build_parser", "main", "run_comparison", "SEED_RANGE"]
 
 SEED_RANGE = "comparison"
+DEFAULT_MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 
 
 class InputError(ValueError):
@@ -39,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policies", nargs="+", metavar="POLICY",
                    help=f"policies: {', '.join(BUILTIN_POLICIES)}, agent names under --models-dir, or agent "
                         "directory paths (default: every built-in policy and every agent)")
-    p.add_argument("--models-dir", type=Path, default=Path("models"), help="where agents are looked for (models)")
+    p.add_argument("--models-dir", type=Path, default=DEFAULT_MODELS_DIR,
+                   help=f"where agents are looked for (default {DEFAULT_MODELS_DIR})")
     p.add_argument("--workers", type=int, default=1,
                    help="local worker processes (default 1); with --ray-address, Ray actors (0: one per CPU)")
     p.add_argument("--ray-address", help="run on Ray: 'auto', host:port, ray://host:port, or 'local' to start one")
@@ -77,6 +79,8 @@ def _validated_specs(env_id: str, names: Optional[list[str]], models_dir: Path) 
 def run_comparison(env_id: str, specs: Sequence[PolicySpec], seeds: Sequence[int], workers: int = 1,
                    backend: str = "auto", showcase_seed: Optional[int] = None, progress: Any = None) -> dict:
     """Run every policy on every seed and return the results (what ``results.json`` holds)."""
+    if backend == "auto":
+        backend = "serial" if workers <= 1 else "process"
     showcase = seeds[0] if showcase_seed is None else showcase_seed
     tasks = make_tasks(specs, seeds, showcase)
     t0 = time.perf_counter()

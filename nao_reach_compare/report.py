@@ -262,7 +262,9 @@ def _plot_obstacle_size(results: dict, path: Path, n_bins: int = 4) -> Path:
         if edges.size < 2:
             edges = np.array([finite.min() - 1e-6, finite.max() + 1e-6])
         centres = 0.5 * (edges[:-1] + edges[1:])
-        for spec in results["policies"]:
+        width = float(np.min(np.diff(edges))) if edges.size > 1 else 1e-3
+        n_pol = len(results["policies"])
+        for i_pol, spec in enumerate(results["policies"]):
             recs = [r for r in results["episodes"] if r["policy"] == spec["name"]]
             s = np.array([r["obstacle_half_extent_m"] if r["obstacle_half_extent_m"] is not None else np.nan
                           for r in recs], dtype=float)
@@ -277,7 +279,8 @@ def _plot_obstacle_size(results: dict, path: Path, n_bins: int = 4) -> Path:
                 rates.append(rate)
                 lo.append(max(rate - ci[0], 0.0) if n else np.nan)
                 hi.append(max(ci[1] - rate, 0.0) if n else np.nan)
-            ax.errorbar(centres * 1e3, rates, yerr=[lo, hi], marker="o", capsize=3, label=spec["name"])
+            dodge = (i_pol - (n_pol - 1) / 2) * 0.6 * width / max(n_pol, 1)
+            ax.errorbar((centres + dodge) * 1e3, rates, yerr=[lo, hi], marker="o", capsize=3, label=spec["name"])
     ax.set_xlabel("mean box half extent (mm), bins of equal count")
     ax.set_ylabel("success rate (95 % Wilson)")
     ax.set_ylim(-0.02, 1.05)
