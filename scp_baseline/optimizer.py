@@ -20,6 +20,7 @@ import numpy as np
 
 from nao_reach_env.robot_spec import LOWER_RAD, N_JOINTS, UPPER_RAD
 
+from .blas import single_threaded
 from .fastkin import convex_factor
 from .problem import PlannerSettings, PlanningProblem
 from .subproblem import SubproblemData, SubproblemShape, make_solver
@@ -242,6 +243,11 @@ class Planner:
         ``face_hints``: one entry per obstacle, None or a face name ("-x", ..., "+z") by which to
         pass that obstacle (see ``terms.build_terms``).
         """
+        with single_threaded():
+            return self._plan(problem, initial_guess, face_hints)
+
+    def _plan(self, problem: PlanningProblem, initial_guess: Optional[np.ndarray],
+              face_hints: Optional[tuple]) -> PlanResult:
         t_start = time.perf_counter()
         if not isinstance(problem, PlanningProblem):
             raise ValueError(f"problem is a {type(problem).__name__}, not a PlanningProblem")

@@ -19,7 +19,7 @@ guesses, then every way round each box (the planner's multistart over box faces)
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Optional
 
 import numpy as np
@@ -30,7 +30,8 @@ from nao_reach_env.ik import hand_ik_solutions
 from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S, N_JOINTS, TORSO_CENTER_M,
                                       TORSO_HALF_EXTENTS_M, UPPER_RAD)
 
-from .optimizer import Planner, PlanResult
+from .blas import single_threaded
+from .optimizer import Planner, PlanResult, PlanStatus
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
 __all__ = ["SCPPolicyConfig", "PolicyState", "SCPPolicy"]
@@ -54,6 +55,13 @@ class SCPPolicyConfig:
         this much from every box along it (room for the arm lagging behind its plan).
     pull_weight: weight of the soft pull of the hand to the target at every knot, which makes
         the arm arrive early rather than at the horizon's end.
+    pull_every: the pull is on every pull_every-th knot only (fewer rows, faster subproblems).
+    replan_knots: a replan re-optimises this many knots ahead (to a knot of the previous plan,
+        the rest kept), a small problem; the whole horizon is replanned only if that fails and
+        the previous plan is no longer clear.
+    replan_reference_weight: the l1 weight (per rad, the paper's gamma) that keeps a replan near
+        the shifted previous plan, its timing included (without it the velocity objective would
+        spread what is left of the motion over the whole window at every replan).
     settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
     """
 
@@ -68,13 +76,16 @@ class SCPPolicyConfig:
     target_tolerance_m: float = 0.004
     max_ik_solutions: int = 2
     pull_weight: float = 0.005
+    pull_every: int = 5
+    replan_knots: int = 15
+    replan_reference_weight: float = 1.0
     catch_up_fraction: float = 1.0
     tracking_allowance_m: float = 0.01
     check_samples: int = 4
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", trust_region="adaptive", max_iterations=30))
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
-        model="first_order", trust_region="adaptive", max_iterations=4))
+        model="first_order", trust_region="adaptive", max_iterations=2))
     weights: ObjectiveWeights = field(default_factory=lambda: ObjectiveWeights(
         l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
 
@@ -83,6 +94,10 @@ class SCPPolicyConfig:
             raise ValueError(f"n_knots={self.n_knots} must be an integer >= 2")
         if not 0 < self.planned_speed_fraction <= 1:
             raise ValueError(f"planned_speed_fraction={self.planned_speed_fraction} must be in (0, 1]")
+        if int(self.replan_knots) != self.replan_knots or self.replan_knots < 3:
+            raise ValueError(f"replan_knots={self.replan_knots} must be an integer >= 3")
+        if int(self.pull_every) != self.pull_every or self.pull_every < 1:
+            raise ValueError(f"pull_every={self.pull_every} must be a positive integer")
         if int(self.replan_every) != self.replan_every or self.replan_every < 1:
             raise ValueError(f"replan_every={self.replan_every} must be a positive integer")
         for name in ("moved_tolerance_m", "safety_margin_m", "collision_margin_m", "target_tolerance_m"):
@@ -103,6 +118,7 @@ class PolicyState:
     holding: bool = False
     held_steps: int = 0
     n_plans: int = 0
+    margins: Optional[dict] = None  # the point margins the plan was made with
     last_status: str = ""
     decision_s: list = field(default_factory=list)
 
@@ -164,7 +180,8 @@ class SCPPolicy:
             if states[i] is None:
                 states[i] = PolicyState()
             t0 = time.perf_counter()
-            actions[i] = self._act(batch["observation"][i], batch["desired_goal"][i], states[i])
+            with single_threaded():
+                actions[i] = self._act(batch["observation"][i], batch["desired_goal"][i], states[i])
             states[i].decision_s.append(time.perf_counter() - t0)
         return (actions[0] if single else actions), tuple(states)
 
@@ -181,13 +198,17 @@ class SCPPolicy:
                  margins: dict[str, float] | None = None) -> PlanningProblem:
         c = self.config
         margins = self.margins if margins is None else margins
+        # The soft pull on every pull_every-th knot (and the last): as strong an incentive to
+        # arrive early, with a fifth of the rows.
+        knots = np.arange(1, c.n_knots + 1)
+        pulled = ((knots % c.pull_every == 0) | (knots == c.n_knots))[:, None] & np.ones(3, dtype=bool)
         return PlanningProblem(
             theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=c.n_knots, target_m=goal,
             target_tolerance_m=c.target_tolerance_m, max_step_rad=self.max_step_rad,
             obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso,),
             clearances=tuple(Clearance(p, m) for p, m in margins.items()),
-            corridors=(KnotBoxes("hand", np.tile(goal - c.target_tolerance_m, (c.n_knots, 1)),
-                                 np.tile(goal + c.target_tolerance_m, (c.n_knots, 1)),
+            corridors=(KnotBoxes("hand", np.where(pulled, goal - c.target_tolerance_m, -np.inf),
+                                 np.where(pulled, goal + c.target_tolerance_m, np.inf),
                                  weight=c.pull_weight, soft=True),),
             weights=c.weights)
 
@@ -238,6 +259,7 @@ class SCPPolicy:
             tighter = self._problem(q, goal, boxes, self.fallback_margins)
             attempts += [(tighter, g, None) for g in guesses]
         for problem, guess, how in attempts:
+            st.margins = self.margins if problem is attempts[0][0] else self.fallback_margins
             if how == "multistart":
                 result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True)
             else:
@@ -251,16 +273,61 @@ class SCPPolicy:
                 st.last_status = "plan cuts a box between knots"
         return None
 
+    def _margins_in_use(self, st: PolicyState) -> dict[str, float]:
+        return self.margins if st.margins is None else st.margins
+
     def _replan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
-        """Warm-started replan from the previous plan shifted to the current step."""
+        """Warm-started replan of the whole horizon from the previous plan shifted to the current step."""
         rest = st.plan_rad[st.index + 1:]
         T = self.config.n_knots
         guess = np.vstack([rest, np.repeat(st.plan_rad[-1:], max(T - len(rest), 0), axis=0)])[:T]
         guess = self._within_steps(q, guess)
-        result = self.replanner.plan(self._problem(q, goal, boxes), guess)
+        result = self.replanner.plan(self._problem(q, goal, boxes, self._margins_in_use(st)), guess)
         st.n_plans += 1
         st.last_status = result.status.value
         return self._accept(result, q, boxes)
+
+    def _replan_window(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
+        """Receding-horizon replan of the next ``replan_knots`` knots only, warm-started from the
+        previous plan shifted to the current step: from q to the previous plan's knot
+        ``replan_knots`` ahead, the rest kept as it was (if the step limits cannot reach that knot
+        from where the arm is, one knot less far). A small fixed-final problem, so a replan costs
+        a few milliseconds."""
+        W = self.config.replan_knots
+        rest = st.plan_rad[st.index + 1:]
+        if len(rest) == 0:
+            rest = st.plan_rad[-1:]
+        same_boxes = st.boxes is not None and len(boxes) == len(st.boxes) and (
+            len(boxes) == 0 or np.abs(boxes - st.boxes).max() <= 1e-9)
+        # Knots the arm is behind its plan (it accelerates at a bounded rate): the window ends
+        # that many knots less far, so its steps are not all pinned at the step limit.
+        lag = int(np.ceil(np.max(np.abs(st.plan_rad[st.index] - q) / self.max_step_rad) - 1e-9))
+        result = None
+        for end in (min(W - lag, len(rest)) - 1, min(W - lag - 1, len(rest)) - 1):
+            end = max(end, 0)
+            final, tail = rest[end], rest[end + 1:]
+            guess = np.vstack([rest[:end + 1], np.repeat(final[None], W - end - 1, axis=0)])
+            guess = self._within_steps(q, guess)
+            problem = PlanningProblem(
+                theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=W, theta_final_rad=final,
+                max_step_rad=self.max_step_rad,
+                obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso,),
+                clearances=tuple(Clearance(p, m) for p, m in self._margins_in_use(st).items()),
+                weights=replace(self.config.weights, l1_reference=self.config.replan_reference_weight),
+                reference_rad=guess)
+            result = self.replanner.plan(problem, guess)
+            st.n_plans += 1
+            st.last_status = result.status.value
+            if result.status != PlanStatus.SUBPROBLEM_INFEASIBLE:
+                break
+        if not result.success:
+            return None
+        window = np.vstack([q, result.trajectory_rad])
+        full = np.vstack([window, tail])
+        # The rest of the plan was checked against these very boxes: check only what changed.
+        if same_boxes and len(tail):
+            return full if self._safe(np.vstack([window, tail[:1]]), boxes) else None
+        return full if self._safe(full, boxes) else None
 
     def _adopt(self, st: PolicyState, full: np.ndarray, boxes: np.ndarray, goal: np.ndarray, why: str) -> None:
         st.plan_rad, st.index, st.boxes, st.goal_m = full, 0, boxes.copy(), goal.copy()
@@ -288,14 +355,17 @@ class SCPPolicy:
                     self._adopt(st, full, boxes, goal, "planned after holding")
                 st.boxes = boxes.copy()
         elif moved or st.steps_since_plan >= c.replan_every:
-            full = self._replan(q, goal, boxes, st)
+            why = " (box moved)" if moved else ""
+            full = self._replan_window(q, boxes, st)
             if full is not None:
-                self._adopt(st, full, boxes, goal, "replanned" + (" (box moved)" if moved else ""))
+                self._adopt(st, full, boxes, goal, "replanned" + why)
             else:
                 rest = st.plan_rad[st.index:] if st.plan_rad is not None else None
                 if rest is not None and len(rest) >= 1 and self._safe(rest, boxes):
                     st.reason, st.holding = f"replan failed ({st.last_status}): keeping the last safe plan", False
                     st.boxes, st.steps_since_plan = boxes.copy(), 0
+                elif (full := self._replan(q, goal, boxes, st)) is not None:
+                    self._adopt(st, full, boxes, goal, "replanned the whole horizon" + why)
                 else:
                     st.reason, st.holding = f"replan failed ({st.last_status}), last plan unsafe: holding still", True
                     st.boxes = boxes.copy()

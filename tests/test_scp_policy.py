@@ -117,3 +117,48 @@ def test_demo_dataset_round_trip(tmp_path):
     np.savez(tmp_path / "partial.npz", action=np.zeros((2, 4), np.float32))
     with pytest.raises(ValueError, match="metadata"):
         load_dataset(tmp_path / "partial.npz")
+
+
+def test_window_replan_keeps_the_rest_of_the_plan_and_its_timing():
+    """A receding-horizon replan re-optimises the next replan_knots knots from the shifted plan:
+    it starts at the arm, ends on a knot of the previous plan, keeps the rest of it unchanged and
+    keeps its pace (the arm does not slow down at each replan)."""
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    obs, _ = env.reset(seed=100_003)
+    action, state = policy.predict(obs)
+    old = state[0].plan_rad.copy()
+    for _ in range(5):
+        obs, *_ = env.step(action)
+        action, state = policy.predict(obs, state)
+    st = state[0]
+    assert st.reason == "replanned" and st.index == 1
+    new = st.plan_rad
+    W = policy.config.replan_knots
+    np.testing.assert_allclose(new[0], obs["observation"][:4], atol=1e-6)  # starts where the arm was
+    # The window ends on a knot of the previous plan, at most a few knots (the arm's lag) short
+    # of W ahead, and beyond it the previous plan is kept as it was.
+    tail = len(new) - (W + 1)
+    assert tail > 0
+    np.testing.assert_allclose(new[W + 1:], old[len(old) - tail:], atol=1e-12)
+    end = len(old) - tail - 1
+    np.testing.assert_allclose(new[W], old[end], atol=1e-9)
+    assert 5 + W - 3 <= end <= 5 + W
+    # Within the window it stays near the shifted previous plan (its timing kept).
+    assert np.abs(new[1:W + 1] - old[6:6 + W]).max() < 0.15
+    assert np.all(np.abs(np.diff(new, axis=0)) <= policy.max_step_rad + 1e-6)
+    env.close()
+
+
+def test_single_threaded_blas_restores_the_thread_count():
+    from scp_baseline import blas
+
+    if blas._API is None:  # numpy without its bundled OpenBLAS: the context does nothing
+        with blas.single_threaded():
+            pass
+        return
+    get, set_ = blas._API
+    before = get()
+    with blas.single_threaded():
+        assert get() == 1
+    assert get() == before
