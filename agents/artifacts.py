@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ALGORITHMS", "MODEL_FILE", "NORMALIZE_FILE", "METADATA_FILE", "LoadedAgent", "load_agent",
+__all__ = ["ALGORITHMS", "MODEL_FILE", "NORMALIZE_FILE", "METADATA_FILE", "LoadedAgent", "load_agent", "export_agent",
            "algorithm_class", "read_metadata"]
 
 MODEL_FILE = "model.zip"
@@ -97,7 +97,10 @@ def load_agent(path: str | Path, device: str = "cpu") -> LoadedAgent:
         raise FileNotFoundError(f"agent directory {str(directory)!r} has no {model_path.name}")
     cls = algorithm_class(meta["algo"])
     try:
-        model = cls.load(model_path, device=device)
+        # For acting, an off-policy model needs no replay buffer (HER's would also need the env).
+        custom = {} if meta["algo"] == "ppo" else {"replay_buffer_class": None, "replay_buffer_kwargs": {},
+                                                   "buffer_size": 1}
+        model = cls.load(model_path, device=device, custom_objects=custom)
     except Exception as err:  # SB3 raises zipfile, pickle or torch errors on a damaged file
         raise ValueError(f"cannot load the model {str(model_path)!r}: {type(err).__name__}: {err}") from None
     obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
@@ -115,3 +118,23 @@ def load_agent(path: str | Path, device: str = "cpu") -> LoadedAgent:
             clip_obs, epsilon = float(vecnorm.clip_obs), float(vecnorm.epsilon)
     return LoadedAgent(name=directory.name, model=model, metadata=meta, obs_rms=obs_rms, clip_obs=clip_obs,
                        epsilon=epsilon, path=directory)
+
+
+def export_agent(run_dir: str | Path, dest: str | Path) -> Path:
+    """Copy a training run's final agent (model, normalisation, metadata, evaluations) to ``dest``.
+
+    Each file is copied to a temporary name and renamed, so ``dest`` never holds a partial agent file.
+    """
+    import shutil
+
+    from nao_reach_env.fileio import atomic_write
+
+    run_dir, dest = Path(run_dir), Path(dest)
+    read_metadata(run_dir)
+    if not (run_dir / MODEL_FILE).is_file():
+        raise FileNotFoundError(f"run directory {str(run_dir)!r} has no {MODEL_FILE}")
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in (MODEL_FILE, NORMALIZE_FILE, "evaluations.json", METADATA_FILE):
+        if (run_dir / name).is_file():
+            atomic_write(dest / name, lambda tmp, src=run_dir / name: shutil.copyfile(src, tmp))
+    return dest

@@ -1,6 +1,7 @@
 """NaoReach: the Nao humanoid's right arm reaching past box obstacles, as a Gymnasium environment.
 
-``import nao_reach_env`` registers ``NaoReachBox-v0``.
+``import nao_reach_env`` registers ``NaoReachBox-v0``, ``NaoReachBoxSparse-v0`` (the sparse reward)
+and ``NaoReachMovingBox-v0``.
 """
 
 from gymnasium.envs.registration import register, registry
@@ -27,6 +28,13 @@ if "NaoReachBox-v0" not in registry:
         entry_point="nao_reach_env.env:NaoReachEnv",
         max_episode_steps=100,
         kwargs=dict(_DEFAULTS),
+    )
+if "NaoReachBoxSparse-v0" not in registry:
+    register(
+        id="NaoReachBoxSparse-v0",
+        entry_point="nao_reach_env.env:NaoReachEnv",
+        max_episode_steps=100,
+        kwargs={**_DEFAULTS, "reward_type": "sparse"},
     )
 if "NaoReachMovingBox-v0" not in registry:
     register(

@@ -1,0 +1,78 @@
+"""Behaviour cloning: fit the actor of an SB3 model to an expert's actions.
+
+A small routine written against SB3's policy classes (the ``imitation`` library pins older
+gymnasium and SB3 releases). The loss is the mean squared error between the actor's
+deterministic action and the expert's, both in the normalised action space [-1, 1].
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+import torch as th
+
+__all__ = ["actor_of", "bc_pretrain", "deterministic_actions"]
+
+
+def actor_of(model: Any) -> tuple[list[th.nn.Parameter], Callable[[Any], th.Tensor]]:
+    """The parameters of ``model``'s actor and a function from observation tensors to actions."""
+    name = type(model).__name__
+    if name in ("SAC", "TQC"):
+        return list(model.actor.parameters()), lambda obs: model.actor(obs, deterministic=True)
+    if name == "TD3":
+        return list(model.actor.parameters()), model.actor
+    if name == "PPO":
+        return (list(model.policy.parameters()),
+                lambda obs: model.policy.get_distribution(obs).distribution.mean)
+    raise ValueError(f"behaviour cloning supports SAC, TQC, TD3 and PPO, not {name}")
+
+
+def deterministic_actions(model: Any, observations: dict[str, np.ndarray]) -> np.ndarray:
+    """The actor's deterministic actions for a batch of (already normalised) observations."""
+    _, forward = actor_of(model)
+    obs_t, _ = model.policy.obs_to_tensor(observations)
+    with th.no_grad():
+        return forward(obs_t).cpu().numpy()
+
+
+def bc_pretrain(model: Any, observations: dict[str, np.ndarray], actions: np.ndarray, epochs: int = 50,
+                batch_size: int = 256, learning_rate: float = 1e-3, seed: int = 0) -> list[float]:
+    """Fit the actor to ``actions`` on ``observations`` (as the model sees them); the loss per epoch.
+
+    For TD3 the target actor is set to the fitted actor afterwards.
+    """
+    actions = np.asarray(actions, dtype=np.float32)
+    n = actions.shape[0]
+    if n == 0:
+        raise ValueError("behaviour cloning needs at least one transition; the demonstrations are empty")
+    for key, value in observations.items():
+        if len(value) != n:
+            raise ValueError(f"observations[{key!r}] has {len(value)} rows, actions have {n}")
+    if epochs < 1 or batch_size < 1 or not learning_rate > 0:
+        raise ValueError(f"epochs={epochs}, batch_size={batch_size}, learning_rate={learning_rate} must be positive")
+    params, forward = actor_of(model)
+    obs_t, _ = model.policy.obs_to_tensor({k: np.asarray(v, dtype=np.float32) for k, v in observations.items()})
+    target = th.as_tensor(actions.clip(-1.0, 1.0), device=model.device)
+    optimizer = th.optim.Adam(params, lr=learning_rate)
+    rng = np.random.default_rng(seed)
+    model.policy.set_training_mode(True)
+    losses = []
+    try:
+        for _ in range(epochs):
+            order = th.as_tensor(rng.permutation(n), device=model.device)
+            total = 0.0
+            for start in range(0, n, batch_size):
+                idx = order[start:start + batch_size]
+                batch = {k: v[idx] for k, v in obs_t.items()} if isinstance(obs_t, dict) else obs_t[idx]
+                loss = th.nn.functional.mse_loss(forward(batch), target[idx])
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                total += float(loss) * len(idx)
+            losses.append(total / n)
+    finally:
+        model.policy.set_training_mode(False)
+    if type(model).__name__ == "TD3":
+        model.actor_target.load_state_dict(model.actor.state_dict())
+    return losses

@@ -1,0 +1,451 @@
+"""Training SB3 agents on NaoReach: evaluation on held-apart seeds, checkpoints, resume, metadata.
+
+``train(TrainConfig(...))`` writes, in ``config.out``:
+
+| path | what |
+|---|---|
+| ``model.zip``, ``vecnormalize.pkl``, ``metadata.json`` | the final agent (see ``agents.artifacts``) |
+| ``best/`` | the agent of the best periodic evaluation (success, then final distance), same files |
+| ``checkpoints/`` | SB3 checkpoints every ``checkpoint_every`` steps (model, replay buffer, normalisation) |
+| ``evaluations.json`` | every periodic evaluation: steps, wall time, success and collision rates |
+| ``logs/`` | TensorBoard events and ``progress.csv`` |
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+import nao_reach_env  # noqa: F401  (registers the envs)
+from nao_reach_env.dataset import TransitionDataset, load_dataset
+from nao_reach_env.evaluation import run_episodes, summarise
+from nao_reach_env.fileio import atomic_write, atomic_write_json
+from nao_reach_env.seeds import TRAINING_MAX, seed_range
+
+from .artifacts import ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, LoadedAgent, algorithm_class
+from .bc import bc_pretrain
+from .hyperparams import load_hyperparams
+
+__all__ = ["TrainConfig", "train", "evaluate_policy_on_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
+
+# Offsets in the "agent_eval" seed range: periodic evaluations, then the final one.
+EVAL_SEED_OFFSET = 0
+FINAL_EVAL_SEED_OFFSET = 50_000
+_PACKAGES = ("numpy", "torch", "gymnasium", "stable_baselines3", "sb3_contrib", "pybullet", "naoreach")
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run needs; ``None`` fields come from the hyperparameter file."""
+
+    algo: str
+    out: Path
+    env_id: str = "NaoReachBox-v0"
+    timesteps: int | None = None
+    seed: int = 0
+    hyperparams_file: Path | None = None
+    n_envs: int | None = None
+    demos: Path | None = None
+    demos_successful_only: bool = True
+    bc_epochs: int = 30
+    bc_learning_rate: float = 1e-3
+    critic_warmup_steps: int = 2000
+    eval_every: int = 10_000
+    eval_episodes: int = 50
+    final_eval_episodes: int = 200
+    checkpoint_every: int = 50_000
+    resume: bool = False
+    progress_bar: bool = True
+    torch_threads: int = 1
+    command: str = field(default_factory=lambda: " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]))
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad field."""
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"algo={self.algo!r} is not one of {list(ALGORITHMS)}")
+        if self.env_id.split(":")[-1] not in gym.registry:
+            raise ValueError(f"env_id={self.env_id!r} is not a registered env id")
+        if self.timesteps is not None and self.timesteps < 1:
+            raise ValueError(f"timesteps={self.timesteps} must be at least 1")
+        if not 0 <= self.seed < TRAINING_MAX:
+            raise ValueError(f"seed={self.seed} must lie in [0, {TRAINING_MAX}) (apart from evaluation seeds)")
+        for name in ("eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every", "torch_threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)} must be at least 1")
+        if self.n_envs is not None and self.n_envs < 1:
+            raise ValueError(f"n_envs={self.n_envs} must be at least 1")
+        if self.demos is not None and not Path(self.demos).is_file():
+            raise ValueError(f"demos={str(self.demos)!r} is not a file")
+        if self.demos is not None and self.bc_epochs < 0:
+            raise ValueError(f"bc_epochs={self.bc_epochs} must be non-negative")
+
+
+# ---------------------------------------------------------------------------------------- helpers
+def _git_revision() -> str:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                             check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return rev + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in _PACKAGES:
+        try:
+            versions[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, (str, int, float, bool)) or value is None:
+        return value
+    return repr(value)
+
+
+def _save_model(model: Any, path: Path) -> None:
+    """``model.save`` to a temporary name beside ``path``, then rename."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
+    os.close(fd)
+    try:
+        model.save(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _save_pickle(obj: Any, path: Path) -> None:
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            pickle.dump(obj, f)
+    atomic_write(path, write)
+
+
+def _normalizer(venv: Any) -> VecNormalize | None:
+    return venv if isinstance(venv, VecNormalize) else None
+
+
+def _as_policy(model: Any, venv: Any, name: str) -> LoadedAgent:
+    norm = _normalizer(venv)
+    rms = None
+    if norm is not None and norm.norm_obs:
+        rms = {k: norm.obs_rms[k] for k in (norm.norm_obs_keys or list(norm.obs_rms))}
+    return LoadedAgent(name=name, model=model, metadata={}, obs_rms=rms,
+                       clip_obs=norm.clip_obs if norm else 10.0, epsilon=norm.epsilon if norm else 1e-8)
+
+
+def evaluate_policy_on_seeds(policy: Any, env: gym.Env, seeds: list[int]) -> dict[str, Any]:
+    """Deterministic episodes, one per seed: success and collision rates and the rest of ``summarise``."""
+    episodes = run_episodes(env, policy, seeds)
+    summary = summarise(episodes)
+    summary["seeds"] = [int(s) for s in seeds]
+    summary["per_episode"] = [{"seed": int(e.seed), "success": bool(e.success), "collision": bool(e.collision),
+                               "steps": int(e.steps), "final_distance_m": round(float(e.final_distance_m), 6)}
+                              for e in episodes]
+    return summary
+
+
+class SeededEvaluation(BaseCallback):
+    """Every ``eval_every`` steps: deterministic episodes on fixed held-apart seeds; keep the best model."""
+
+    def __init__(self, config: TrainConfig, env_kwargs: dict, history: list[dict], best_key: tuple,
+                 wall_offset_s: float, write_metadata: Any) -> None:
+        super().__init__()
+        self.config = config
+        self.seeds = seed_range("agent_eval", config.eval_episodes, EVAL_SEED_OFFSET)
+        self.eval_env = gym.make(config.env_id, **env_kwargs)
+        self.history = history
+        self.best_key = best_key
+        self.wall_offset_s = wall_offset_s
+        self.write_metadata = write_metadata
+        self.t0 = time.perf_counter()
+        self.last_eval = history[-1]["timesteps"] if history else 0
+
+    def wall_time_s(self) -> float:
+        """Training wall time so far, including earlier runs of a resumed training."""
+        return self.wall_offset_s + time.perf_counter() - self.t0
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps - self.last_eval >= self.config.eval_every:
+            self.evaluate()
+        return True
+
+    def evaluate(self) -> dict:
+        """Run the evaluation now and record it."""
+        self.last_eval = self.num_timesteps
+        summary = evaluate_policy_on_seeds(_as_policy(self.model, self.training_env, "eval"), self.eval_env,
+                                           self.seeds)
+        row = {"timesteps": int(self.num_timesteps), "wall_time_s": round(self.wall_time_s(), 2),
+               **{k: summary[k] for k in ("episodes", "success_rate", "collision_rate",
+                                           "final_distance_m_mean", "steps_mean")}}
+        self.history.append(row)
+        for key in ("success_rate", "collision_rate", "final_distance_m_mean"):
+            self.logger.record(f"eval/{key}", row[key])
+        self.logger.dump(self.num_timesteps)
+        atomic_write_json(self.config.out / "evaluations.json", self.history)
+        key = (row["success_rate"], -row["collision_rate"], -row["final_distance_m_mean"])
+        if key > self.best_key:
+            self.best_key = key
+            best = self.config.out / "best"
+            best.mkdir(exist_ok=True)
+            _save_model(self.model, best / MODEL_FILE)
+            norm = _normalizer(self.training_env)
+            if norm is not None:
+                _save_pickle(norm, best / NORMALIZE_FILE)
+            self.write_metadata(best, self.model, self.wall_time_s(), summary)
+        return row
+
+    def _on_training_end(self) -> None:
+        self.eval_env.close()
+
+
+# ---------------------------------------------------------------------------------------- demos
+def _demo_arrays(data: TransitionDataset, successful_only: bool) -> dict[str, np.ndarray]:
+    arrays = data.arrays
+    keep = np.ones(len(data), dtype=bool)
+    if successful_only:
+        good = np.unique(arrays["episode"][arrays["is_success"]])
+        keep = np.isin(arrays["episode"], good)
+    if not keep.any():
+        raise ValueError("the demonstrations hold no successful episode; pass demos_successful_only=False")
+    return {k: v[keep] for k, v in arrays.items()}
+
+
+def _add_demos_to_buffer(model: Any, demos: dict[str, np.ndarray], env: gym.Env) -> int:
+    """Append demo transitions, episode by episode, with rewards recomputed by the training env."""
+    unwrapped = env.unwrapped
+    buffer = model.replay_buffer
+    n = len(demos["action"])
+    for i in range(n):
+        obs = {k: demos[k][i:i + 1] for k in ("observation", "achieved_goal", "desired_goal")}
+        nxt = {k: demos[f"next_{k}"][i:i + 1] for k in ("observation", "achieved_goal", "desired_goal")}
+        action = demos["action"][i:i + 1]
+        info = {"is_success": bool(demos["is_success"][i]), "collision": bool(demos["collision"][i]),
+                "distance_m": float(demos["distance_m"][i]),
+                "action_cost": unwrapped.action_cost * float(action[0] @ action[0]) / action.shape[1]}
+        reward = unwrapped.compute_reward(nxt["achieved_goal"][0], nxt["desired_goal"][0], info)
+        terminated, truncated = bool(demos["terminated"][i]), bool(demos["truncated"][i])
+        last_of_episode = i == n - 1 or demos["episode"][i + 1] != demos["episode"][i]
+        done = terminated or truncated or last_of_episode
+        info["TimeLimit.truncated"] = done and not terminated
+        buffer.add(obs, nxt, action, np.array([reward]), np.array([done]), [info])
+    return n
+
+
+def _warm_up_critic(model: Any, gradient_steps: int) -> None:
+    """Train the critic on the buffer while keeping the (cloned) actor as it is."""
+    actor_state = {k: v.clone() for k, v in model.actor.state_dict().items()}
+    optim_state = model.actor.optimizer.state_dict()
+    model.train(gradient_steps=gradient_steps, batch_size=model.batch_size)
+    model.actor.load_state_dict(actor_state)
+    model.actor.optimizer.load_state_dict(optim_state)
+    if hasattr(model, "actor_target"):
+        model.actor_target.load_state_dict(actor_state)
+
+
+# ---------------------------------------------------------------------------------------- training
+def _latest_checkpoint(directory: Path) -> tuple[int, Path] | None:
+    found = []
+    for path in directory.glob("rl_model_*_steps.zip"):
+        match = re.fullmatch(r"rl_model_(\d+)_steps\.zip", path.name)
+        if match:
+            found.append((int(match.group(1)), path))
+    return max(found) if found else None
+
+
+def _make_venv(config: TrainConfig, n_envs: int, env_kwargs: dict) -> Any:
+    # Worker processes start with forkserver/spawn, so they import the env's module by name.
+    env_id = config.env_id if ":" in config.env_id else f"nao_reach_env:{config.env_id}"
+    subproc = config.algo == "ppo" and n_envs > 1
+    return make_vec_env(env_id, n_envs=n_envs, seed=config.seed, env_kwargs=env_kwargs,
+                        vec_env_cls=SubprocVecEnv if subproc else DummyVecEnv,
+                        monitor_kwargs={"info_keywords": ("is_success", "collision")})
+
+
+def train(config: TrainConfig) -> Path:
+    """Train (or resume) the agent ``config`` describes; returns the output directory."""
+    config.validate()
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    config.out = out
+    th.set_num_threads(config.torch_threads)
+    params = load_hyperparams(config.algo, config.env_id, config.hyperparams_file)
+    run, model_kwargs = params.run, params.model
+    total = int(config.timesteps or run.get("n_timesteps", 100_000))
+    n_envs = int(config.n_envs or run.get("n_envs", 1))
+    env_kwargs = dict(run.get("env_kwargs") or {})
+    normalize = run.get("normalize", False)
+    norm_kwargs = normalize if isinstance(normalize, dict) else ({} if normalize else None)
+    if norm_kwargs is not None and "gamma" in model_kwargs:
+        norm_kwargs = {"gamma": model_kwargs["gamma"], **norm_kwargs}
+    if model_kwargs.get("replay_buffer_class") == "HerReplayBuffer":
+        from stable_baselines3 import HerReplayBuffer
+        model_kwargs["replay_buffer_class"] = HerReplayBuffer
+    if "noise_type" in run:
+        if run["noise_type"] != "normal":
+            raise ValueError(f"noise_type={run['noise_type']!r}: only 'normal' is supported")
+        model_kwargs["action_noise"] = NormalActionNoise(np.zeros(4), float(run["noise_std"]) * np.ones(4))
+    if config.demos is not None and config.algo != "ppo":
+        model_kwargs["learning_starts"] = 0  # the buffer starts full of demonstrations
+
+    cls = algorithm_class(config.algo)
+    ckpt_dir = out / "checkpoints"
+    state_path = out / "train_state.json"
+    history: list[dict] = []
+    wall_offset_s = 0.0
+    demo_info: dict[str, Any] | None = None
+    latest = _latest_checkpoint(ckpt_dir) if config.resume else None
+    if config.resume and latest is None:
+        raise ValueError(f"resume: no checkpoint in {str(ckpt_dir)!r}")
+
+    venv = _make_venv(config, n_envs, env_kwargs)
+    try:
+        if latest is not None:
+            steps, path = latest
+            norm_path = ckpt_dir / f"rl_model_vecnormalize_{steps}_steps.pkl"
+            if norm_path.is_file():
+                venv = VecNormalize.load(str(norm_path), venv)
+            model = cls.load(path, env=venv, device="cpu")
+            buffer_path = ckpt_dir / f"rl_model_replay_buffer_{steps}_steps.pkl"
+            if buffer_path.is_file() and hasattr(model, "replay_buffer"):
+                model.load_replay_buffer(buffer_path)
+            if state_path.is_file():
+                saved = json.loads(state_path.read_text())
+                wall_offset_s = float(saved.get("wall_time_s", 0.0))
+                demo_info = saved.get("demos")
+            eval_path = out / "evaluations.json"
+            if eval_path.is_file():
+                history = [r for r in json.loads(eval_path.read_text()) if r["timesteps"] <= steps]
+        else:
+            if norm_kwargs is not None:
+                venv = VecNormalize(venv, **norm_kwargs)
+            model = cls(env=venv, seed=config.seed, verbose=0, device="cpu", **model_kwargs)
+        model.set_logger(configure(str(out / "logs"), ["csv", "tensorboard"]))
+
+        t_start = time.perf_counter()
+        if latest is None and config.demos is not None:
+            demo_info = _learn_from_demos(model, venv, config)
+        bc_time_s = time.perf_counter() - t_start
+
+        def write_metadata(directory: Path, mdl: Any, wall_s: float, evaluation: dict) -> None:
+            meta = {
+                "algo": config.algo, "env_id": config.env_id.split(":")[-1], "env_kwargs": env_kwargs,
+                "total_timesteps": int(mdl.num_timesteps), "wall_time_s": round(wall_s, 1),
+                "seed": config.seed, "command": config.command, "git_revision": _git_revision(),
+                "packages": _package_versions(), "hyperparams": _jsonable(dict(params)),
+                "normalize": norm_kwargs is not None, "demos": demo_info,
+                "final_evaluation": _jsonable(evaluation),
+                "config": _jsonable({k: str(v) if isinstance(v, Path) else v for k, v in asdict(config).items()}),
+            }
+            atomic_write_json(directory / METADATA_FILE, meta)
+
+        best_key = (-1.0, 0.0, 0.0)
+        if history:
+            best_key = max((r["success_rate"], -r["collision_rate"], -r["final_distance_m_mean"]) for r in history)
+        evaluation = SeededEvaluation(config, env_kwargs, history, best_key, wall_offset_s + bc_time_s,
+                                      write_metadata)
+        checkpoints = _Checkpoints(config, n_envs, evaluation, demo_info)
+        remaining = total - model.num_timesteps
+        if remaining > 0:
+            model.learn(remaining, callback=CallbackList([evaluation, checkpoints]),
+                        reset_num_timesteps=latest is None, progress_bar=config.progress_bar)
+        wall_s = evaluation.wall_time_s()
+
+        final_seeds = seed_range("agent_eval", config.final_eval_episodes, FINAL_EVAL_SEED_OFFSET)
+        env = gym.make(config.env_id, **env_kwargs)
+        try:
+            final = evaluate_policy_on_seeds(_as_policy(model, venv, "final"), env, final_seeds)
+        finally:
+            env.close()
+        _save_model(model, out / MODEL_FILE)
+        if _normalizer(venv) is not None:
+            _save_pickle(venv, out / NORMALIZE_FILE)  # VecNormalize pickles without its envs
+        write_metadata(out, model, wall_s, final)
+        atomic_write_json(state_path, {"timesteps": int(model.num_timesteps), "wall_time_s": wall_s,
+                                       "demos": demo_info})
+    finally:
+        venv.close()
+    return out
+
+
+class _Checkpoints(CheckpointCallback):
+    """SB3's checkpoints (model, replay buffer, normalisation) plus the run's wall time."""
+
+    def __init__(self, config: TrainConfig, n_envs: int, evaluation: SeededEvaluation,
+                 demo_info: dict | None) -> None:
+        super().__init__(save_freq=max(config.checkpoint_every // n_envs, 1),
+                         save_path=str(config.out / "checkpoints"), name_prefix="rl_model",
+                         save_replay_buffer=True, save_vecnormalize=True)
+        self.evaluation = evaluation
+        self.config = config
+        self.demo_info = demo_info
+
+    def _on_step(self) -> bool:
+        result = super()._on_step()
+        if self.n_calls % self.save_freq == 0:
+            atomic_write_json(self.config.out / "train_state.json",
+                              {"timesteps": int(self.num_timesteps), "wall_time_s": self.evaluation.wall_time_s(),
+                               "demos": self.demo_info})
+        return result
+
+
+def _learn_from_demos(model: Any, venv: Any, config: TrainConfig) -> dict[str, Any]:
+    """Behaviour cloning of the actor, then (off-policy) demos in the buffer and a critic warm-up."""
+    data = load_dataset(config.demos)
+    demos = _demo_arrays(data, config.demos_successful_only)
+    obs = {k: demos[k] for k in ("observation", "achieved_goal", "desired_goal")}
+    norm = _normalizer(venv)
+    if norm is not None and norm.norm_obs:
+        # Start the statistics from the expert's states, so the cloned actor sees what it was fitted on.
+        for key in norm.obs_rms:
+            norm.obs_rms[key].update(obs[key])
+        obs = norm.normalize_obs(obs)
+    losses = bc_pretrain(model, obs, demos["action"], epochs=config.bc_epochs,
+                         learning_rate=config.bc_learning_rate, seed=config.seed) if config.bc_epochs else []
+    added = 0
+    if hasattr(model, "replay_buffer"):
+        env = gym.make(config.env_id)
+        try:
+            added = _add_demos_to_buffer(model, demos, env)
+        finally:
+            env.close()
+        if config.critic_warmup_steps:
+            _warm_up_critic(model, config.critic_warmup_steps)
+    return {"path": str(config.demos), "transitions": int(len(demos["action"])),
+            "episodes": int(len(np.unique(demos["episode"]))), "successful_only": config.demos_successful_only,
+            "bc_epochs": config.bc_epochs, "bc_loss_first": losses[0] if losses else None,
+            "bc_loss_last": losses[-1] if losses else None, "buffer_transitions": added,
+            "critic_warmup_steps": config.critic_warmup_steps if added else 0}

@@ -1,0 +1,239 @@
+"""Agents: short real training runs of each algorithm, resume, behaviour cloning, the Zoo, shipped models."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import nao_reach_env  # noqa: F401
+from agents.artifacts import export_agent, load_agent, read_metadata
+from agents.bc import bc_pretrain, deterministic_actions
+from agents.hyperparams import load_hyperparams, parse_zoo_value
+from agents.training import FINAL_EVAL_SEED_OFFSET, TrainConfig, evaluate_policy_on_seeds, train
+from nao_reach_env.dataset import load_dataset, record_episodes, save_dataset
+from nao_reach_env.reference_policies import JointSpaceLinePolicy
+from nao_reach_env.seeds import seed_range
+
+ROOT = Path(__file__).resolve().parent.parent
+MODELS = ROOT / "models"
+
+# Small settings of every algorithm, in the Zoo's format, so each run takes seconds.
+SMALL_YAML = """
+NaoReachBox-v0: &off
+  policy: 'MultiInputPolicy'
+  buffer_size: 2000
+  batch_size: 32
+  learning_starts: 100
+  gamma: 0.95
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=2)"
+  policy_kwargs: "dict(net_arch=[16, 16])"
+NaoReachBoxSparse-v0: *off
+"""
+SMALL_TD3 = SMALL_YAML.replace("  normalize:", "  noise_type: 'normal'\n  noise_std: 0.2\n  normalize:")
+SMALL_PPO = """
+NaoReachBox-v0:
+  policy: 'MultiInputPolicy'
+  n_envs: 2
+  n_steps: 64
+  batch_size: 32
+  n_epochs: 2
+  normalize: true
+  policy_kwargs: "dict(net_arch=[16, 16])"
+"""
+
+
+def _conf(tmp_path: Path, algo: str) -> Path:
+    text = {"ppo": SMALL_PPO, "td3": SMALL_TD3}.get(algo, SMALL_YAML)
+    path = tmp_path / f"{algo}.yml"
+    path.write_text(text)
+    return path
+
+
+def _config(tmp_path: Path, algo: str, steps: int, **kw) -> TrainConfig:
+    return TrainConfig(algo=algo, out=tmp_path / algo, timesteps=steps, seed=3,
+                       hyperparams_file=_conf(tmp_path, algo), eval_every=kw.pop("eval_every", 100),
+                       eval_episodes=2, final_eval_episodes=2, checkpoint_every=kw.pop("checkpoint_every", 10_000),
+                       progress_bar=False, command="test", **kw)
+
+
+@pytest.fixture(scope="module")
+def line_demos(tmp_path_factory) -> Path:
+    """Three episodes of the joint-space line policy, as a demo file."""
+    env = gym.make("NaoReachBox-v0")
+    data = record_episodes(env, JointSpaceLinePolicy(), seed_range("demos", 3, offset=90_000),
+                           env_id="NaoReachBox-v0", policy_name="line")
+    path = tmp_path_factory.mktemp("demos") / "line.npz"
+    save_dataset(path, data)
+    env.close()
+    return path
+
+
+@pytest.mark.parametrize("algo,env_id", [("ppo", "NaoReachBox-v0"), ("sac", "NaoReachBox-v0"),
+                                         ("td3", "NaoReachBox-v0"), ("tqc", "NaoReachBox-v0"),
+                                         ("sac", "NaoReachBoxSparse-v0")])
+def test_short_training_saves_reloads_and_predicts(tmp_path, algo, env_id):
+    config = _config(tmp_path, algo, 256 if algo == "ppo" else 200, env_id=env_id)
+    out = train(config)
+    meta = read_metadata(out)
+    assert meta["algo"] == algo and meta["env_id"] == env_id
+    assert meta["total_timesteps"] >= 200 and meta["wall_time_s"] > 0
+    assert meta["final_evaluation"]["episodes"] == 2
+    assert meta["final_evaluation"]["seeds"] == seed_range("agent_eval", 2, FINAL_EVAL_SEED_OFFSET)
+    assert len(meta["git_revision"]) >= 7 and meta["packages"]["stable_baselines3"]
+    assert meta["normalize"] is True and (out / "vecnormalize.pkl").is_file()
+    if algo != "ppo":
+        assert meta["hyperparams"]["replay_buffer_class"] == "HerReplayBuffer"
+    evaluations = json.loads((out / "evaluations.json").read_text())
+    assert [r["timesteps"] for r in evaluations] == sorted(r["timesteps"] for r in evaluations)
+    assert (out / "best" / "model.zip").is_file() and (out / "logs" / "progress.csv").is_file()
+
+    agent = load_agent(out)
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=5)
+    action, _ = agent.predict(obs, deterministic=True)
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1.0)
+    # The loaded agent is the trained one: it reproduces the final evaluation episode by episode.
+    again = evaluate_policy_on_seeds(agent, env, meta["final_evaluation"]["seeds"])
+    _same_episodes(again["per_episode"], meta["final_evaluation"]["per_episode"])
+    # Batched observations (a VecEnv's) work too.
+    batch = {k: np.stack([v, v]) for k, v in obs.items()}
+    actions, _ = agent.predict(batch, deterministic=True)
+    assert actions.shape == (2, 4)
+    np.testing.assert_allclose(actions[0], action, atol=1e-6)
+    env.close()
+
+
+def test_resume_continues_the_step_count(tmp_path):
+    config = _config(tmp_path, "sac", 200, checkpoint_every=100)
+    train(config)
+    first = json.loads((config.out / "evaluations.json").read_text())
+    assert (config.out / "checkpoints" / "rl_model_200_steps.zip").is_file()
+    assert (config.out / "checkpoints" / "rl_model_replay_buffer_200_steps.pkl").is_file()
+    resumed = _config(tmp_path, "sac", 400, checkpoint_every=100, resume=True)
+    train(resumed)
+    meta = read_metadata(config.out)
+    assert meta["total_timesteps"] == 400
+    assert (config.out / "checkpoints" / "rl_model_400_steps.zip").is_file()
+    rows = json.loads((config.out / "evaluations.json").read_text())
+    assert [r["timesteps"] for r in rows[:len(first)]] == [r["timesteps"] for r in first]
+    assert rows[-1]["timesteps"] == 400 and rows[-1]["wall_time_s"] >= first[-1]["wall_time_s"]
+    model = load_agent(config.out).model
+    assert model.num_timesteps == 400
+
+
+def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="no checkpoint"):
+        train(_config(tmp_path, "sac", 200, resume=True))
+
+
+@pytest.mark.parametrize("field,value,message", [("algo", "dqn", "algo='dqn'"), ("env_id", "Nope-v0", "Nope-v0"),
+                                                 ("timesteps", 0, "timesteps=0"), ("seed", 300_000, "seed=300000")])
+def test_bad_config_names_the_field(tmp_path, field, value, message):
+    config = _config(tmp_path, "sac", 200)
+    setattr(config, field, value)
+    with pytest.raises(ValueError, match=message):
+        train(config)
+    assert not (tmp_path / "sac" / "model.zip").exists()
+
+
+def test_zoo_strings_parse_without_eval():
+    assert parse_zoo_value("policy_kwargs", "dict(net_arch=[64, 64], n_critics=2)") == {
+        "net_arch": [64, 64], "n_critics": 2}
+    with pytest.raises(ValueError, match="policy_kwargs"):
+        parse_zoo_value("policy_kwargs", "dict(net_arch=__import__('os').getcwd())")
+    params = load_hyperparams("sac", "NaoReachBox-v0")
+    assert params.model["replay_buffer_class"] == "HerReplayBuffer"
+    assert params.run["n_timesteps"] == 300_000
+
+
+def test_bc_lowers_the_loss_and_matches_the_expert(tmp_path, line_demos):
+    from stable_baselines3 import SAC
+
+    data = load_dataset(line_demos)
+    env = gym.make("NaoReachBox-v0")
+    model = SAC("MultiInputPolicy", env, policy_kwargs={"net_arch": [64, 64]}, seed=0, device="cpu")
+    obs, actions = data.observations(), data.arrays["action"]
+    before = np.abs(deterministic_actions(model, obs) - actions).mean()
+    losses = bc_pretrain(model, obs, actions, epochs=150, batch_size=64, learning_rate=3e-3)
+    after = np.abs(deterministic_actions(model, obs) - actions).mean()
+    assert losses[-1] < 0.2 * losses[0]
+    assert after < 0.1 < before
+    env.close()
+
+
+def test_training_from_demos_fills_the_buffer(tmp_path, line_demos):
+    config = _config(tmp_path, "sac", 150, demos=line_demos, demos_successful_only=False, bc_epochs=5,
+                     critic_warmup_steps=20)
+    out = train(config)
+    demos = read_metadata(out)["demos"]
+    n = len(load_dataset(line_demos))
+    assert demos["transitions"] == n and demos["buffer_transitions"] == n
+    assert demos["bc_loss_last"] < demos["bc_loss_first"]
+
+
+def test_rl_zoo3_trains_from_the_shipped_hyperparameters(tmp_path):
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "NaoReachBox-v0",
+           "--gym-packages", "nao_reach_env", "--conf-file", str(ROOT / "agents" / "hyperparams" / "sac.yml"),
+           "-n", "200", "-f", str(tmp_path), "--eval-freq", "-1", "--seed", "1",
+           "--hyperparams", "learning_starts:100", "buffer_size:1000", "policy_kwargs:dict(net_arch=[16,16])"]
+    result = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=480,
+                            env={**os.environ, "MPLBACKEND": "Agg"})
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert list(tmp_path.glob("sac/NaoReachBox-v0_*/NaoReachBox-v0.zip"))
+
+
+def test_export_copies_an_agent(tmp_path):
+    out = train(_config(tmp_path, "sac", 150))
+    dest = export_agent(out, tmp_path / "models" / "tiny")
+    assert sorted(p.name for p in dest.iterdir()) == ["evaluations.json", "metadata.json", "model.zip",
+                                                       "vecnormalize.pkl"]
+    assert load_agent(dest).metadata == read_metadata(out)
+
+
+def test_load_agent_rejects_missing_and_corrupt_files(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_agent(tmp_path / "absent")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "metadata.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        load_agent(broken)
+    (broken / "metadata.json").write_text(json.dumps({"algo": "sac"}))
+    (broken / "model.zip").write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="cannot load the model"):
+        load_agent(broken)
+
+
+def _same_episodes(a: list[dict], b: list[dict]) -> None:
+    """Outcomes equal; distances to 1e-4 m (thread counts may change float rounding)."""
+    assert [(r["seed"], r["success"], r["collision"], r["steps"]) for r in a] == \
+        [(r["seed"], r["success"], r["collision"], r["steps"]) for r in b]
+    np.testing.assert_allclose([r["final_distance_m"] for r in a], [r["final_distance_m"] for r in b], atol=1e-4)
+
+
+SHIPPED = sorted(p for p in MODELS.iterdir() if (p / "metadata.json").is_file()) if MODELS.is_dir() else []
+
+
+def test_models_are_shipped():
+    assert len(SHIPPED) >= 3, f"expected the shipped agents under {MODELS}, found {[p.name for p in SHIPPED]}"
+
+
+@pytest.mark.parametrize("model_dir", SHIPPED, ids=[p.name for p in SHIPPED])
+def test_shipped_model_reproduces_its_recorded_evaluation(model_dir):
+    agent = load_agent(model_dir)
+    meta = agent.metadata
+    assert sum(f.stat().st_size for f in model_dir.iterdir()) < 5_000_000
+    env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
+    recorded = meta["final_evaluation"]["per_episode"][:4]
+    again = evaluate_policy_on_seeds(agent, env, [r["seed"] for r in recorded])
+    _same_episodes(again["per_episode"], recorded)
+    env.close()
