@@ -44,6 +44,9 @@ class SCPPolicyConfig:
     n_knots: knots per plan, one per control step (the horizon is n_knots * control period).
     planned_speed_fraction: the plan's per-knot step limit, as a fraction of the speed limits
         (below 1 so the torque- and acceleration-limited arm can follow it).
+    max_planned_speed_fraction, arrival_fraction: a first plan whose straight line at the planned
+        speed would not reach the goal within arrival_fraction of the horizon moves faster, up to
+        this fraction of the speed limits (long moves would otherwise not fit in the horizon).
     replan_every: replan after this many steps (receding horizon); also when a box moved more
         than ``moved_tolerance_m`` since the plan was made.
     retry_every: while holding still for want of a safe plan, plan afresh this often.
@@ -51,6 +54,9 @@ class SCPPolicyConfig:
         collision margin (per axis, as the planner's box rows are).
     fallback_safety_margin_m: if no first plan is safe, the straight-line guesses are tried once
         more with this smaller margin (the capsule check stays as strict); None: no second try.
+    tight_safety_margin_m, tight_tracking_allowance_m: the last tier of first plans (straight
+        lines, then every way round) with these smaller margins, for targets close to a box
+        (the paper's final configuration keeps the forearm 1.5 cm from it); None: no such tier.
     tracking_allowance_m: a plan is followed only if the capsules keep the collision margin plus
         this much from every box along it (room for the arm lagging behind its plan).
     pull_weight: weight of the soft pull of the hand to the target at every knot, which makes
@@ -67,6 +73,8 @@ class SCPPolicyConfig:
 
     n_knots: int = 50
     planned_speed_fraction: float = 0.35
+    max_planned_speed_fraction: float = 0.7
+    arrival_fraction: float = 0.6
     replan_every: int = 5
     retry_every: int = 25
     moved_tolerance_m: float = 0.003
@@ -81,6 +89,8 @@ class SCPPolicyConfig:
     replan_reference_weight: float = 1.0
     catch_up_fraction: float = 1.0
     tracking_allowance_m: float = 0.01
+    tight_safety_margin_m: Optional[float] = 0.005
+    tight_tracking_allowance_m: float = 0.003
     check_samples: int = 4
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", trust_region="adaptive", max_iterations=30))
@@ -119,6 +129,8 @@ class PolicyState:
     held_steps: int = 0
     n_plans: int = 0
     margins: Optional[dict] = None  # the point margins the plan was made with
+    allowance_m: Optional[float] = None  # and the capsule check's tracking allowance
+    max_step_rad: Optional[np.ndarray] = None  # and its per-knot step limit
     last_status: str = ""
     decision_s: list = field(default_factory=list)
 
@@ -158,6 +170,8 @@ class SCPPolicy:
         self.margins = _point_margins(self.config.safety_margin_m, self.config.collision_margin_m)
         fallback = self.config.fallback_safety_margin_m
         self.fallback_margins = None if fallback is None else _point_margins(fallback, self.config.collision_margin_m)
+        tight = self.config.tight_safety_margin_m
+        self.tight_margins = None if tight is None else _point_margins(tight, self.config.collision_margin_m)
         # The torso is an obstacle too; the env counts arm-torso contacts as collisions.
         self._torso = ObstacleBox(np.array(TORSO_CENTER_M), np.array(TORSO_HALF_EXTENTS_M))
         self.planner = Planner(self.config.settings)
@@ -195,7 +209,7 @@ class SCPPolicy:
         return q, boxes
 
     def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
-                 margins: dict[str, float] | None = None) -> PlanningProblem:
+                 margins: dict[str, float] | None = None, step: np.ndarray | None = None) -> PlanningProblem:
         c = self.config
         margins = self.margins if margins is None else margins
         # The soft pull on every pull_every-th knot (and the last): as strong an incentive to
@@ -204,7 +218,7 @@ class SCPPolicy:
         pulled = ((knots % c.pull_every == 0) | (knots == c.n_knots))[:, None] & np.ones(3, dtype=bool)
         return PlanningProblem(
             theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=c.n_knots, target_m=goal,
-            target_tolerance_m=c.target_tolerance_m, max_step_rad=self.max_step_rad,
+            target_tolerance_m=c.target_tolerance_m, max_step_rad=self.max_step_rad if step is None else step,
             obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso,),
             clearances=tuple(Clearance(p, m) for p, m in margins.items()),
             corridors=(KnotBoxes("hand", np.where(pulled, goal - c.target_tolerance_m, -np.inf),
@@ -212,38 +226,52 @@ class SCPPolicy:
                                  weight=c.pull_weight, soft=True),),
             weights=c.weights)
 
-    def _guess(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+    def _step_for(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+        """The per-knot step limit of a plan from q towards q_goal: the planned speed fraction,
+        raised (up to ``max_planned_speed_fraction``) if the straight line at that speed would
+        not reach q_goal within ``arrival_fraction`` of the horizon."""
+        c = self.config
+        per_knot = MAX_SPEED_RAD_S * self.control_dt_s
+        need = np.max(np.abs(q_goal - q) / per_knot) / (c.arrival_fraction * c.n_knots)
+        frac = min(max(c.planned_speed_fraction, need), max(c.max_planned_speed_fraction, c.planned_speed_fraction))
+        return frac * per_knot
+
+    def _guess(self, q: np.ndarray, q_goal: np.ndarray, step: np.ndarray | None = None) -> np.ndarray:
         """The straight joint-space line to q_goal at the step limit, then held there."""
-        steps = np.ceil(np.max(np.abs(q_goal - q) / self.max_step_rad))
+        step = self.max_step_rad if step is None else step
+        steps = np.ceil(np.max(np.abs(q_goal - q) / step))
         frac = np.minimum(np.arange(1, self.config.n_knots + 1) / max(steps, 1.0), 1.0)
         return q + frac[:, None] * (q_goal - q)
 
-    def _within_steps(self, q: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    def _within_steps(self, q: np.ndarray, knots: np.ndarray, step: np.ndarray | None = None) -> np.ndarray:
         """``knots`` moved, in order, so that no step from q exceeds the per-knot step limit."""
+        step = self.max_step_rad if step is None else step
         out = np.empty_like(knots)
         prev = q
         for t, k in enumerate(knots):
-            prev = prev + np.clip(k - prev, -self.max_step_rad, self.max_step_rad)
+            prev = prev + np.clip(k - prev, -step, step)
             out[t] = prev
         return out
 
-    def _safe(self, full: np.ndarray, boxes: np.ndarray) -> bool:
+    def _safe(self, full: np.ndarray, boxes: np.ndarray, allowance_m: Optional[float] = None) -> bool:
         """The whole arm (its capsules) keeps the collision margin from every box and from the
         torso along the plan, between knots too."""
         s = self.config.check_samples
         a = np.arange(s) / s
         dense = (full[:-1, None, :] * (1 - a)[:, None] + full[1:, None, :] * a[:, None]).reshape(-1, 4)
         dense = np.vstack([dense, full[-1:]])
-        margin = self.config.collision_margin_m + self.config.tracking_allowance_m
+        allowance = self.config.tracking_allowance_m if allowance_m is None else allowance_m
+        margin = self.config.collision_margin_m + allowance
         if arm_torso_clearance(dense).min() <= self.config.collision_margin_m:
             return False
         return len(boxes) == 0 or bool(arm_box_clearance(dense, boxes[:, :3], boxes[:, 3:]).min() > margin)
 
-    def _accept(self, result: PlanResult, q: np.ndarray, boxes: np.ndarray) -> Optional[np.ndarray]:
+    def _accept(self, result: PlanResult, q: np.ndarray, boxes: np.ndarray,
+                allowance_m: Optional[float] = None) -> Optional[np.ndarray]:
         if not result.success:
             return None
         full = np.vstack([q, result.trajectory_rad])
-        return full if self._safe(full, boxes) else None
+        return full if self._safe(full, boxes, allowance_m) else None
 
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
         """Plan from scratch, keeping the first safe plan: from the straight lines to a few IK
@@ -253,20 +281,30 @@ class SCPPolicy:
         if len(candidates) == 0:
             st.last_status = "target unreachable"
             return None
-        guesses = [self._guess(q, q_goal) for q_goal in candidates]
-        attempts = [(problem, g, None) for g in guesses] + [(problem, guesses[0], "multistart")]
+        steps = [self._step_for(q, q_goal) for q_goal in candidates]
+        guesses = [self._guess(q, q_goal, step) for q_goal, step in zip(candidates, steps)]
+        c = self.config
+        tiers = [(self.margins, c.tracking_allowance_m, True)]
         if self.fallback_margins is not None:
-            tighter = self._problem(q, goal, boxes, self.fallback_margins)
-            attempts += [(tighter, g, None) for g in guesses]
-        for problem, guess, how in attempts:
-            st.margins = self.margins if problem is attempts[0][0] else self.fallback_margins
+            tiers.append((self.fallback_margins, c.tracking_allowance_m, False))
+        if self.tight_margins is not None:
+            tiers.append((self.tight_margins, c.tight_tracking_allowance_m, True))
+        attempts = []
+        for margins, allowance, multistart in tiers:
+            attempts += [(self._problem(q, goal, boxes, margins, step), g, None, margins, allowance, step)
+                         for g, step in zip(guesses, steps)]
+            if multistart:
+                attempts.append((self._problem(q, goal, boxes, margins, steps[0]), guesses[0], "multistart",
+                                 margins, allowance, steps[0]))
+        for problem, guess, how, margins, allowance, step in attempts:
+            st.margins, st.allowance_m, st.max_step_rad = margins, allowance, step
             if how == "multistart":
                 result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True)
             else:
                 result = self.planner.plan(problem, guess)
             st.n_plans += 1
             st.last_status = result.status.value
-            full = self._accept(result, q, boxes)
+            full = self._accept(result, q, boxes, allowance)
             if full is not None:
                 return full
             if result.success:
@@ -276,16 +314,20 @@ class SCPPolicy:
     def _margins_in_use(self, st: PolicyState) -> dict[str, float]:
         return self.margins if st.margins is None else st.margins
 
+    def _step_in_use(self, st: PolicyState) -> np.ndarray:
+        return self.max_step_rad if st.max_step_rad is None else st.max_step_rad
+
     def _replan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
         """Warm-started replan of the whole horizon from the previous plan shifted to the current step."""
         rest = st.plan_rad[st.index + 1:]
         T = self.config.n_knots
         guess = np.vstack([rest, np.repeat(st.plan_rad[-1:], max(T - len(rest), 0), axis=0)])[:T]
-        guess = self._within_steps(q, guess)
-        result = self.replanner.plan(self._problem(q, goal, boxes, self._margins_in_use(st)), guess)
+        guess = self._within_steps(q, guess, self._step_in_use(st))
+        result = self.replanner.plan(self._problem(q, goal, boxes, self._margins_in_use(st), self._step_in_use(st)),
+                                     guess)
         st.n_plans += 1
         st.last_status = result.status.value
-        return self._accept(result, q, boxes)
+        return self._accept(result, q, boxes, st.allowance_m)
 
     def _replan_window(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
         """Receding-horizon replan of the next ``replan_knots`` knots only, warm-started from the
@@ -301,16 +343,17 @@ class SCPPolicy:
             len(boxes) == 0 or np.abs(boxes - st.boxes).max() <= 1e-9)
         # Knots the arm is behind its plan (it accelerates at a bounded rate): the window ends
         # that many knots less far, so its steps are not all pinned at the step limit.
-        lag = int(np.ceil(np.max(np.abs(st.plan_rad[st.index] - q) / self.max_step_rad) - 1e-9))
+        step = self._step_in_use(st)
+        lag = int(np.ceil(np.max(np.abs(st.plan_rad[st.index] - q) / step) - 1e-9))
         result = None
         for end in (min(W - lag, len(rest)) - 1, min(W - lag - 1, len(rest)) - 1):
             end = max(end, 0)
             final, tail = rest[end], rest[end + 1:]
             guess = np.vstack([rest[:end + 1], np.repeat(final[None], W - end - 1, axis=0)])
-            guess = self._within_steps(q, guess)
+            guess = self._within_steps(q, guess, step)
             problem = PlanningProblem(
                 theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=W, theta_final_rad=final,
-                max_step_rad=self.max_step_rad,
+                max_step_rad=step,
                 obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso,),
                 clearances=tuple(Clearance(p, m) for p, m in self._margins_in_use(st).items()),
                 weights=replace(self.config.weights, l1_reference=self.config.replan_reference_weight),
@@ -326,8 +369,8 @@ class SCPPolicy:
         full = np.vstack([window, tail])
         # The rest of the plan was checked against these very boxes: check only what changed.
         if same_boxes and len(tail):
-            return full if self._safe(np.vstack([window, tail[:1]]), boxes) else None
-        return full if self._safe(full, boxes) else None
+            return full if self._safe(np.vstack([window, tail[:1]]), boxes, st.allowance_m) else None
+        return full if self._safe(full, boxes, st.allowance_m) else None
 
     def _adopt(self, st: PolicyState, full: np.ndarray, boxes: np.ndarray, goal: np.ndarray, why: str) -> None:
         st.plan_rad, st.index, st.boxes, st.goal_m = full, 0, boxes.copy(), goal.copy()
@@ -361,7 +404,7 @@ class SCPPolicy:
                 self._adopt(st, full, boxes, goal, "replanned" + why)
             else:
                 rest = st.plan_rad[st.index:] if st.plan_rad is not None else None
-                if rest is not None and len(rest) >= 1 and self._safe(rest, boxes):
+                if rest is not None and len(rest) >= 1 and self._safe(rest, boxes, st.allowance_m):
                     st.reason, st.holding = f"replan failed ({st.last_status}): keeping the last safe plan", False
                     st.boxes, st.steps_since_plan = boxes.copy(), 0
                 elif (full := self._replan(q, goal, boxes, st)) is not None:
@@ -373,9 +416,10 @@ class SCPPolicy:
             return np.zeros(N_JOINTS, dtype=np.float32)
         # Track: follow the plan's path, moving the aim one knot on only once the arm has caught
         # up with the current one (a torque-limited arm lags; waiting keeps it on the checked path).
-        if np.all(np.abs(st.plan_rad[st.index] - q) <= c.catch_up_fraction * self.max_step_rad):
+        step = self._step_in_use(st)
+        if np.all(np.abs(st.plan_rad[st.index] - q) <= c.catch_up_fraction * step):
             st.index = min(st.index + 1, len(st.plan_rad) - 1)
         st.steps_since_plan += 1
         # Never faster than the plan: a lagging arm that sprints to catch up overshoots the path.
-        step = np.clip(st.plan_rad[st.index] - q, -self.max_step_rad, self.max_step_rad)
+        step = np.clip(st.plan_rad[st.index] - q, -step, step)
         return np.clip(step / self.control_dt_s / self.speed_scale, -1.0, 1.0).astype(np.float32)
