@@ -9,7 +9,8 @@ serially, in local processes or on Ray, :mod:`.stats` has the intervals, :mod:`.
 the JSON, Markdown, CSV and plots, :mod:`.cli` is the command line.
 """
 
-from .policies import BUILTIN_POLICIES, PolicySpec, build_policy, discover_agents, paper_scp_config, resolve_policies
+from .policies import (BUILTIN_POLICIES, PolicySpec, build_policy, discover_agents, paper_scp_config,
+                       resolve_policies)
 from .runner import EpisodeTask, EpisodeWorker, TIMING_FIELDS, make_tasks, run_tasks, without_timing
 from .stats import bootstrap_mean_ci, wilson_interval
 

@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "scenario suite and report where each wins.")
     p.add_argument("--episodes", type=int, help="scenarios in the suite (seeds of the 'comparison' range)")
     p.add_argument("--out", type=Path, help="output directory")
-    p.add_argument("--env", default="NaoReachBox-v0", help="env id (default NaoReachBox-v0; or NaoReachMovingBox-v0)")
+    p.add_argument("--env", default="NaoReachBox-v0",
+                   help="env id (default NaoReachBox-v0; or NaoReachMovingBox-v0)")
     p.add_argument("--policies", nargs="+", metavar="POLICY",
                    help=f"policies: {', '.join(BUILTIN_POLICIES)}, agent names under --models-dir, or agent "
                         "directory paths (default: every built-in policy and every agent)")
@@ -44,8 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"where agents are looked for (default {DEFAULT_MODELS_DIR})")
     p.add_argument("--workers", type=int, default=1,
                    help="local worker processes (default 1); with --ray-address, Ray actors (0: one per CPU)")
-    p.add_argument("--ray-address", help="run on Ray: 'auto', host:port, ray://host:port, or 'local' to start one")
-    p.add_argument("--showcase-seed", type=int, help="the scenario drawn for every policy (default: the first seed)")
+    p.add_argument("--ray-address",
+                   help="run on Ray: 'auto', host:port, ray://host:port, or 'local' to start one")
+    p.add_argument("--showcase-seed", type=int,
+                   help="the scenario drawn for every policy (default: the first seed)")
     p.add_argument("--report-only", type=Path, metavar="DIR", help="rebuild the report from DIR/results.json")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
     return p
@@ -147,7 +150,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         except ValueError as err:
             raise InputError(f"--episodes={args.episodes}: {err}") from None
         if args.showcase_seed is not None and args.showcase_seed not in seeds:
-            raise InputError(f"--showcase-seed={args.showcase_seed} is not in the suite {seeds[0]}..{seeds[-1]}")
+            raise InputError(f"--showcase-seed={args.showcase_seed} is not in the suite "
+                             f"{seeds[0]}..{seeds[-1]}")
         _check_env(args.env)
         specs = _validated_specs(args.env, args.policies, args.models_dir)
         backend = "auto"

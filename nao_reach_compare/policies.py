@@ -6,7 +6,7 @@ Built-in names:
 |---|---|
 | ``scp`` | :class:`scp_baseline.SCPPolicy` with its defaults (the project's best settings) |
 | ``scp_paper`` | the SCP policy with the paper's planner settings (:func:`paper_scp_config`) |
-| ``line`` | :class:`JointSpaceLinePolicy`: the straight joint-space line to the goal, blind to obstacles (the paper's theta_lin) |
+| ``line`` | :class:`JointSpaceLinePolicy`: the straight joint-space line to the goal (theta_lin) |
 | ``random`` | uniformly random actions, seeded from each episode's seed |
 
 Every agent directory ``<models_dir>/<name>/`` holding a ``model.zip`` is a policy named
@@ -28,8 +28,8 @@ __all__ = ["BUILTIN_POLICIES", "PolicySpec", "paper_scp_config", "discover_agent
 
 BUILTIN_POLICIES = {
     "scp": "SCP policy, the project's best settings (SCPPolicyConfig defaults)",
-    "scp_paper": "SCP policy, the paper's planner settings (T = 15 knots, second-order model, fixed trust box "
-                 "0.075 rad, 12 iterations, delta = 15 per m)",
+    "scp_paper": "SCP policy, the paper's planner settings (T = 15 knots, second-order model, fixed "
+                 "trust box 0.075 rad, 12 iterations, delta = 15 per m)",
     "line": "straight joint-space line to an IK goal, ignoring obstacles (the paper's theta_lin)",
     "random": "uniformly random actions, seeded per episode",
 }
@@ -151,8 +151,9 @@ def resolve_policies(names: Optional[list[str]], models_dir: str | Path = "model
     seen: dict[str, PolicySpec] = {}
     for spec in specs:
         if spec.name in seen:
-            raise ValueError(f"two policies are named {spec.name!r} ({seen[spec.name].path or seen[spec.name].kind} "
-                             f"and {spec.path or spec.kind}); rename one agent directory")
+            first = seen[spec.name].path or seen[spec.name].kind
+            raise ValueError(f"two policies are named {spec.name!r} ({first} and {spec.path or spec.kind}); "
+                             "rename one agent directory")
         seen[spec.name] = spec
     return specs
 
@@ -183,8 +184,8 @@ def validate_agents(specs: list[PolicySpec], env: gym.Env) -> list[PolicySpec]:
             raise ValueError(f"policy {spec.name!r} ({spec.path}) expects observations {model_obs}; "
                              f"the env gives {env_obs}")
         if tuple(agent.model.action_space.shape) != tuple(env.action_space.shape):
-            raise ValueError(f"policy {spec.name!r} ({spec.path}) acts in shape {agent.model.action_space.shape}; "
-                             f"the env takes {env.action_space.shape}")
+            raise ValueError(f"policy {spec.name!r} ({spec.path}) acts in shape "
+                             f"{agent.model.action_space.shape}; the env takes {env.action_space.shape}")
         meta = agent.metadata
         steps = meta.get("total_timesteps")
         wall = meta.get("wall_time_s")

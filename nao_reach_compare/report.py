@@ -74,7 +74,8 @@ def summarise_policy(records: Sequence[dict], spec: dict, bootstrap_seed: int = 
         values = [math.nan if r[field] is None else float(r[field]) for r in records]
         out[f"{key}_mean"] = finite_mean(values)
         out[f"{key}_ci95"] = list(bootstrap_mean_ci(values, seed=bootstrap_seed))
-    decisions = np.concatenate([np.asarray(r["decision_ms"], dtype=float) for r in records]) if n else np.zeros(0)
+    decisions = (np.concatenate([np.asarray(r["decision_ms"], dtype=float) for r in records]) if n
+                 else np.zeros(0))
     out["decision_ms_median"] = float(np.median(decisions)) if decisions.size else math.nan
     out["decision_ms_p95"] = float(np.percentile(decisions, 95)) if decisions.size else math.nan
     out["decision_ms_mean"] = float(decisions.mean()) if decisions.size else math.nan
@@ -98,8 +99,8 @@ def build_comparison(results: dict) -> dict[str, Any]:
         "seeds": list(results["seeds"]),
         "seed_range": results.get("seed_range"),
         "showcase_seed": results.get("showcase_seed"),
-        "intervals": {"rates": "Wilson score, 95 %", "means": "percentile bootstrap of the mean, 2000 resamples, "
-                      "seed 0, 95 %"},
+        "intervals": {"rates": "Wilson score, 95 %",
+                      "means": "percentile bootstrap of the mean, 2000 resamples, seed 0, 95 %"},
         "jerk": "RMS over steps and joints of the third difference of joint angles / dt^3 (rad/s^3)",
         "run": results.get("run", {}),
         "policies": policies,
@@ -110,10 +111,13 @@ def _fmt(x: Optional[float], spec: str) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
 
+def _percent(x: Optional[float], spec: str) -> str:
+    return _fmt(None if x is None else x * 100, spec)
+
+
 def _rate(p: dict, key: str) -> str:
     lo, hi = p[f"{key}_ci95"]
-    return f"{_fmt(p[f'{key}_rate'] * 100 if p[f'{key}_rate'] is not None else None, '.1f')} % " \
-           f"({_fmt(lo * 100 if lo is not None else None, '.0f')}-{_fmt(hi * 100 if hi is not None else None, '.0f')})"
+    return f"{_percent(p[f'{key}_rate'], '.1f')} % ({_percent(lo, '.0f')}-{_percent(hi, '.0f')})"
 
 
 def _mean(p: dict, key: str, spec: str, ci: bool = True) -> str:
@@ -139,10 +143,11 @@ TABLE_COLUMNS = ("policy", "success", "collision", "final distance m", "hand pat
 def _rows(comparison: dict, ci: bool = True) -> list[list[str]]:
     rows = []
     for name, p in comparison["policies"].items():
-        rows.append([name, _rate(p, "success"), _rate(p, "collision"), _mean(p, "final_distance_m", ".3f", ci),
-                     _mean(p, "hand_path_m", ".3f", ci), _mean(p, "joint_path_rad", ".2f", ci),
+        decision = f"{_fmt(p['decision_ms_median'], '.2f')} / {_fmt(p['decision_ms_p95'], '.1f')}"
+        rows.append([name, _rate(p, "success"), _rate(p, "collision"),
+                     _mean(p, "final_distance_m", ".3f", ci), _mean(p, "hand_path_m", ".3f", ci), _mean(p, "joint_path_rad", ".2f", ci),
                      _mean(p, "jerk_rms_rad_s3", ".0f", ci), _mean(p, "steps_to_success", ".1f", ci),
-                     f"{_fmt(p['decision_ms_median'], '.2f')} / {_fmt(p['decision_ms_p95'], '.1f')}", _training(p)])
+                     decision, _training(p)])
     return rows
 
 
@@ -150,9 +155,9 @@ def markdown_table(comparison: dict) -> str:
     """``comparison.md``: the table of every policy, 95 % intervals in brackets."""
     lines = [f"# Comparison on {comparison['env_id']}, {comparison['episodes']} scenarios", "",
              f"Scenario seeds {comparison['seeds'][0]}-{comparison['seeds'][-1]} (the `comparison` range), "
-             "the same for every policy. In brackets: 95 % intervals (Wilson for rates, bootstrap for means). "
-             "Means are over every episode, steps to success over successful ones; jerk is the RMS joint jerk; "
-             "decision time is per step over every step of every episode.", "",
+             "the same for every policy. In brackets: 95 % intervals (Wilson for rates, bootstrap for "
+             "means). Means are over every episode, steps to success over successful ones; jerk is the RMS "
+             "joint jerk; decision time is per step over every step of every episode.", "",
              "| " + " | ".join(TABLE_COLUMNS) + " |", "|" + "---|" * len(TABLE_COLUMNS)]
     lines += ["| " + " | ".join(row) + " |" for row in _rows(comparison)]
     return "\n".join(lines) + "\n"
@@ -237,8 +242,9 @@ def _plot_rates(comparison: dict, path: Path) -> Path:
     x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(names) + 2), 3.6))
     for offset, key, colour in ((-0.2, "success", "tab:green"), (0.2, "collision", "tab:red")):
-        rates = np.array([np.nan if (v := comparison["policies"][n][f"{key}_rate"]) is None else v for n in names])
-        ci = np.array([[np.nan if v is None else v for v in comparison["policies"][n][f"{key}_ci95"]] for n in names])
+        pols = [comparison["policies"][n] for n in names]
+        rates = np.array([np.nan if p[f"{key}_rate"] is None else p[f"{key}_rate"] for p in pols])
+        ci = np.array([[np.nan if v is None else v for v in p[f"{key}_ci95"]] for p in pols])
         err = np.clip(np.vstack([rates - ci[:, 0], ci[:, 1] - rates]), 0.0, None)
         ax.bar(x + offset, rates, width=0.4, color=colour, label=f"{key} rate", yerr=err, capsize=4)
     ax.set_xticks(x, names, rotation=20, ha="right")
@@ -280,7 +286,8 @@ def _plot_obstacle_size(results: dict, path: Path, n_bins: int = 4) -> Path:
                 lo.append(max(rate - ci[0], 0.0) if n else np.nan)
                 hi.append(max(ci[1] - rate, 0.0) if n else np.nan)
             dodge = (i_pol - (n_pol - 1) / 2) * 0.6 * width / max(n_pol, 1)
-            ax.errorbar((centres + dodge) * 1e3, rates, yerr=[lo, hi], marker="o", capsize=3, label=spec["name"])
+            ax.errorbar((centres + dodge) * 1e3, rates, yerr=[lo, hi], marker="o", capsize=3,
+                        label=spec["name"])
     ax.set_xlabel("mean box half extent (mm), bins of equal count")
     ax.set_ylabel("success rate (95 % Wilson)")
     ax.set_ylim(-0.02, 1.05)
@@ -352,7 +359,8 @@ def _plot_showcase(results: dict, path: Path) -> Path:
                 ax.set_title(f"{name}\n{outcome}, {r['steps']} steps", fontsize=9)
     if names:
         axes[0][0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"Scenario seed {seed}: the hand's path (grey: box at the start, dashed: at the end)", fontsize=10)
+    fig.suptitle(f"Scenario seed {seed}: the hand's path (grey: box at the start, dashed: at the end)",
+                 fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 

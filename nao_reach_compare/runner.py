@@ -47,7 +47,8 @@ class EpisodeTask:
     record_path: bool = False
 
 
-def make_tasks(specs: Sequence[PolicySpec], seeds: Sequence[int], showcase_seed: Optional[int]) -> list[EpisodeTask]:
+def make_tasks(specs: Sequence[PolicySpec], seeds: Sequence[int],
+               showcase_seed: Optional[int]) -> list[EpisodeTask]:
     """Every (policy, seed) pair, seed-major so that expensive policies spread over the workers."""
     return [EpisodeTask(s.name, int(seed), int(seed) == showcase_seed) for seed in seeds for s in specs]
 
@@ -188,7 +189,8 @@ def _import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise RayUnavailableError("--ray-address needs Ray: pip install -e '.[ray]' (or pip install 'ray>=2.9')") from None
+        raise RayUnavailableError("--ray-address needs Ray: pip install -e '.[ray]' "
+                                  "(or pip install 'ray>=2.9')") from None
     return ray
 
 
@@ -225,7 +227,8 @@ def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S,
     _check_endpoint(address, timeout_s)
     probe = ("import sys, ray\n"
              "try:\n    ray.init(address=sys.argv[1], log_to_driver=False)\n"
-             "except Exception as err:\n    print(f'{type(err).__name__}: {err}', file=sys.stderr); sys.exit(1)\n"
+             "except Exception as err:\n"
+             "    print(f'{type(err).__name__}: {err}', file=sys.stderr)\n    sys.exit(1)\n"
              "ray.shutdown()\n")
     try:
         done = subprocess.run([sys.executable, "-c", probe, address], capture_output=True, text=True,
@@ -256,7 +259,8 @@ def connect_ray(address: str, num_cpus: Optional[int] = None) -> bool:
         else:
             ray.init(address=address, log_to_driver=False)
     except Exception as err:  # Ray raises ConnectionError, RuntimeError or its own errors
-        raise RayUnavailableError(f"--ray-address={address!r}: cannot connect: {type(err).__name__}: {err}") from None
+        raise RayUnavailableError(f"--ray-address={address!r}: cannot connect: "
+                                  f"{type(err).__name__}: {err}") from None
     return True
 
 

@@ -87,7 +87,8 @@ def test_bootstrap_mean_ci_on_known_samples() -> None:
     half = 1.96 * sample.std(ddof=1) / math.sqrt(sample.size)
     assert lo < sample.mean() < hi
     assert (hi - lo) / 2 == pytest.approx(half, rel=0.1)
-    assert lo == pytest.approx(sample.mean() - half, abs=0.05) and hi == pytest.approx(sample.mean() + half, abs=0.05)
+    assert lo == pytest.approx(sample.mean() - half, abs=0.05)
+    assert hi == pytest.approx(sample.mean() + half, abs=0.05)
     assert bootstrap_mean_ci(sample, seed=3) == (lo, hi)  # seeded: a pure function
     # 0/1 data: the bootstrap interval of a mean of 8 ones in 10 is about the normal one.
     lo, hi = bootstrap_mean_ci([1] * 8 + [0] * 2, n_resamples=20000)
@@ -114,10 +115,12 @@ def test_end_to_end_files_schema_and_intervals(serial_run: Path, agent_dir: Path
         rows = list(csv.DictReader(f))
     assert tuple(rows[0]) == CSV_COLUMNS
     assert len(rows) == len(names) * N_EPISODES
-    assert {(r["policy"], int(r["seed"])) for r in rows} == {(n, s) for n in names for s in comparison["seeds"]}
+    pairs = {(n, s) for n in names for s in comparison["seeds"]}
+    assert {(r["policy"], int(r["seed"])) for r in rows} == pairs
 
-    per_policy_keys = ("success_rate", "collision_rate", "success_ci95", "collision_ci95", "decision_ms_median",
-                       "decision_ms_p95", "final_distance_m_mean", "final_distance_m_ci95", "hand_path_m_mean",
+    per_policy_keys = ("success_rate", "collision_rate", "success_ci95", "collision_ci95",
+                       "decision_ms_median", "decision_ms_p95", "final_distance_m_mean",
+                       "final_distance_m_ci95", "hand_path_m_mean",
                        "joint_path_rad_mean", "jerk_rms_rad_s3_mean", "steps_to_success_mean",
                        "training_timesteps", "training_wall_time_s", "successes", "collisions", "episodes")
     for name in names:
@@ -137,7 +140,8 @@ def test_end_to_end_files_schema_and_intervals(serial_run: Path, agent_dir: Path
         assert p["decision_ms_median"] > 0 and p["decision_ms_p95"] >= p["decision_ms_median"]
     agent = comparison["policies"]["tiny_sac"]
     meta = json.loads((agent_dir / "metadata.json").read_text())
-    assert agent["training_timesteps"] == 60 and agent["training_wall_time_s"] == pytest.approx(meta["wall_time_s"])
+    assert agent["training_timesteps"] == 60
+    assert agent["training_wall_time_s"] == pytest.approx(meta["wall_time_s"])
     assert comparison["policies"]["line"]["training_timesteps"] is None
     # The obstacle-blind line hits the box in the sampled scenarios (the sampler makes sure it would).
     assert comparison["policies"]["line"]["collision_rate"] > 0
@@ -217,21 +221,23 @@ def _fails(args: list[str], out: Path, capsys: pytest.CaptureFixture, *needles: 
 
 
 def test_unknown_policy(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
-    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", "no_such_policy"], out_dir, capsys,
-           "'no_such_policy'", "unknown policy")
+    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", "no_such_policy"], out_dir,
+           capsys, "'no_such_policy'", "unknown policy")
 
 
 def test_missing_model_file(out_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     agent = tmp_path / "agent_without_model"
     agent.mkdir()
-    (agent / "metadata.json").write_text(json.dumps({"algo": "sac", "total_timesteps": 1, "wall_time_s": 1.0}))
+    meta = {"algo": "sac", "total_timesteps": 1, "wall_time_s": 1.0}
+    (agent / "metadata.json").write_text(json.dumps(meta))
     _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", str(agent)], out_dir, capsys,
            "model.zip", "agent_without_model")
-    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", str(tmp_path / "absent" / "agent")], out_dir,
-           capsys, "absent")
+    absent = str(tmp_path / "absent" / "agent")
+    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", absent], out_dir, capsys, "absent")
 
 
-def test_corrupt_model_file(out_dir: Path, agent_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_corrupt_model_file(out_dir: Path, agent_dir: Path, tmp_path: Path,
+                            capsys: pytest.CaptureFixture) -> None:
     agent = tmp_path / "corrupt_agent"
     agent.mkdir()
     (agent / "metadata.json").write_text((agent_dir / "metadata.json").read_text())
@@ -253,15 +259,16 @@ def test_unregistered_env(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
 
 def test_zero_episodes(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
     _fails(["--episodes", "0", "--out", str(out_dir), "--policies", "line"], out_dir, capsys, "--episodes=0")
-    _fails(["--episodes", "-3", "--out", str(out_dir), "--policies", "line"], out_dir, capsys, "--episodes=-3")
+    _fails(["--episodes", "-3", "--out", str(out_dir), "--policies", "line"], out_dir, capsys,
+           "--episodes=-3")
 
 
 def test_ray_address_that_does_not_answer(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
     t0 = time.perf_counter()
     _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", "--ray-address", "127.0.0.1:1"],
            out_dir, capsys, "'127.0.0.1:1'", "does not answer")
-    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", "--ray-address", "not-an-address"],
-           out_dir, capsys, "'not-an-address'")
+    _fails(["--episodes", "2", "--out", str(out_dir), "--policies", "line", "--ray-address",
+            "not-an-address"], out_dir, capsys, "'not-an-address'")
     assert time.perf_counter() - t0 < 30
 
 
