@@ -10,10 +10,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from nao_reach_env.kinematics import ARM_POINTS, point_position
+from nao_reach_env.kinematics import ARM_POINTS as _ENV_POINTS
+from nao_reach_env.kinematics import ELBOW, WRIST, ArmPoint, point_position
 from nao_reach_env.robot_spec import N_JOINTS
 
 __all__ = [
+    "ARM_POINTS",
     "arm_point_positions",
     "arm_point_derivatives",
     "arm_point_table",
@@ -22,6 +24,13 @@ __all__ = [
     "JAC_INDEX",
     "HESS_INDEX",
 ]
+
+# The env's elbow, wrist and hand, and the middles of the upper arm and the forearm: a box corner
+# can sit between two of the end points of a link and touch the link's capsule while both points
+# clear it; a point in the middle keeps the capsule clear of such corners.
+ARM_POINTS: dict[str, ArmPoint] = dict(_ENV_POINTS)
+ARM_POINTS["upper_arm_mid"] = ArmPoint("upper_arm_mid", ELBOW.frame, tuple(0.5 * v for v in ELBOW.offset_m))
+ARM_POINTS["forearm_mid"] = ArmPoint("forearm_mid", WRIST.frame, tuple(0.5 * v for v in WRIST.offset_m))
 
 # Every coordinate of an arm point is multilinear in (1, cos q_k, sin q_k) of each joint (a chain
 # of rotations), so it is exactly a combination of the 3^4 = 81 products

@@ -57,6 +57,8 @@ class SCPPolicyConfig:
     tight_safety_margin_m, tight_tracking_allowance_m: the last tier of first plans (straight
         lines, then every way round) with these smaller margins, for targets close to a box
         (the paper's final configuration keeps the forearm 1.5 cm from it); None: no such tier.
+    torso_safety_margin_m: the planned points' safety margin from the torso (smaller than from
+        the boxes: arms start close to it).
     tracking_allowance_m: a plan is followed only if the capsules keep the collision margin plus
         this much from every box along it (room for the arm lagging behind its plan).
     pull_weight: weight of the soft pull of the hand to the target at every knot, which makes
@@ -90,6 +92,7 @@ class SCPPolicyConfig:
     catch_up_fraction: float = 1.0
     tracking_allowance_m: float = 0.01
     tight_safety_margin_m: Optional[float] = 0.005
+    torso_safety_margin_m: float = 0.002
     tight_tracking_allowance_m: float = 0.003
     check_samples: int = 4
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
@@ -140,7 +143,8 @@ def _point_margins(safety_margin_m: float, collision_margin_m: float) -> dict[st
     radius = {c.link: c.radius_m for c in LINK_CAPSULES}
     extra = collision_margin_m + safety_margin_m
     return {"hand": radius["RWrist"] + extra, "wrist": max(radius["RWrist"], radius["RForeArm"]) + extra,
-            "elbow": max(radius["RBicep"], radius["RForeArm"]) + extra}
+            "elbow": max(radius["RBicep"], radius["RForeArm"]) + extra,
+            "upper_arm_mid": radius["RBicep"] + extra, "forearm_mid": radius["RForeArm"] + extra}
 
 
 class SCPPolicy:
@@ -219,7 +223,7 @@ class SCPPolicy:
         return PlanningProblem(
             theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=c.n_knots, target_m=goal,
             target_tolerance_m=c.target_tolerance_m, max_step_rad=self.max_step_rad if step is None else step,
-            obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso,),
+            obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(margins),),
             clearances=tuple(Clearance(p, m) for p, m in margins.items()),
             corridors=(KnotBoxes("hand", np.where(pulled, goal - c.target_tolerance_m, -np.inf),
                                  np.where(pulled, goal + c.target_tolerance_m, np.inf),
@@ -235,6 +239,16 @@ class SCPPolicy:
         need = np.max(np.abs(q_goal - q) / per_knot) / (c.arrival_fraction * c.n_knots)
         frac = min(max(c.planned_speed_fraction, need), max(c.max_planned_speed_fraction, c.planned_speed_fraction))
         return frac * per_knot
+
+    def _torso_for(self, margins: dict[str, float]) -> ObstacleBox:
+        """The torso as the planner sees it: shrunk by the points' safety margin beyond
+        ``torso_safety_margin_m``, so that the torso keeps only that much (the arm may start
+        6 mm from it, as in the paper's start, and the capsule check holds it to the collision
+        margin only)."""
+        radius = {c.link: c.radius_m for c in LINK_CAPSULES}
+        safety = margins["hand"] - radius["RWrist"] - self.config.collision_margin_m
+        shrink = max(safety - self.config.torso_safety_margin_m, 0.0)
+        return ObstacleBox(self._torso.center_m, np.maximum(self._torso.half_extents_m - shrink, 1e-3))
 
     def _guess(self, q: np.ndarray, q_goal: np.ndarray, step: np.ndarray | None = None) -> np.ndarray:
         """The straight joint-space line to q_goal at the step limit, then held there."""
@@ -354,7 +368,7 @@ class SCPPolicy:
             problem = PlanningProblem(
                 theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=W, theta_final_rad=final,
                 max_step_rad=step,
-                obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso,),
+                obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(self._margins_in_use(st)),),
                 clearances=tuple(Clearance(p, m) for p, m in self._margins_in_use(st).items()),
                 weights=replace(self.config.weights, l1_reference=self.config.replan_reference_weight),
                 reference_rad=guess)

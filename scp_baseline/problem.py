@@ -16,7 +16,6 @@ from typing import Optional
 
 import numpy as np
 
-from nao_reach_env.kinematics import ARM_POINTS
 from nao_reach_env.robot_spec import JOINT_NAMES, LOWER_RAD, N_JOINTS, UPPER_RAD
 
 __all__ = [
@@ -67,6 +66,8 @@ def _check_in_limits(name: str, theta: np.ndarray, tol: float = 0.0) -> None:
 
 
 def _check_point(name: str, point: str) -> None:
+    from .fastkin import ARM_POINTS
+
     if point not in ARM_POINTS:
         raise ValueError(f"{name}={point!r} is not an arm point; expected one of {sorted(ARM_POINTS)}")
 

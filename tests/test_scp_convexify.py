@@ -112,3 +112,19 @@ def test_approximation_study_measures_the_real_error():
     assert a["prototype_measure_mean_m"] > 10 * a["mean_convex_m"]
     big = approximation_error(0.2, n_points=40, n_samples=40)
     assert big["mean_convex_m"] > a["mean_convex_m"] * 5
+
+
+def test_link_middle_points_are_the_middles_of_the_capsule_axes():
+    """The planner's upper_arm_mid and forearm_mid points lie halfway along the upper-arm and
+    forearm capsules of the env's collision model, at any configuration."""
+    from nao_reach_env.geometry import capsule_segments
+    from scp_baseline.fastkin import arm_point_positions
+
+    rng = np.random.default_rng(0)
+    from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
+
+    q = rng.uniform(LOWER_RAD, UPPER_RAD, size=(20, 4))
+    start, end = capsule_segments(q)  # (20, 3 capsules, 3): upper arm, forearm, hand
+    pos = arm_point_positions(q, ("upper_arm_mid", "forearm_mid"))
+    np.testing.assert_allclose(pos[0], 0.5 * (start[:, 0] + end[:, 0]), atol=1e-12)
+    np.testing.assert_allclose(pos[1], 0.5 * (start[:, 1] + end[:, 1]), atol=1e-12)

@@ -11,6 +11,7 @@ from nao_reach_env.dataset import load_dataset, record_episodes, save_dataset
 from nao_reach_env.evaluation import run_episode
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.reference_policies import JointSpaceLinePolicy
+from nao_reach_env.robot_spec import MAX_SPEED_RAD_S
 from scp_baseline import PlannerSettings, SCPPolicy, SCPPolicyConfig
 
 # A start and goal with a box across the straight joint-space path between them.
@@ -146,7 +147,7 @@ def test_window_replan_keeps_the_rest_of_the_plan_and_its_timing():
     assert 5 + W - 3 <= end <= 5 + W
     # Within the window it stays near the shifted previous plan (its timing kept).
     assert np.abs(new[1:W + 1] - old[6:6 + W]).max() < 0.15
-    assert np.all(np.abs(np.diff(new, axis=0)) <= policy.max_step_rad + 1e-6)
+    assert np.all(np.abs(np.diff(new, axis=0)) <= st.max_step_rad + 1e-6)  # the plan's own step limit
     env.close()
 
 
@@ -162,3 +163,31 @@ def test_single_threaded_blas_restores_the_thread_count():
     with blas.single_threaded():
         assert get() == 1
     assert get() == before
+
+
+def test_paper_scenario_is_solved_without_collision():
+    """Its final configuration keeps the forearm 1.5 cm from the box: only the tight tier of
+    margins (5 mm) plans it; the 1.5 cm and 1 cm tiers cannot."""
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    metrics, _ = run_episode(env, policy, options={"scenario": "paper"})
+    env.close()
+    assert metrics.success and not metrics.collision, metrics
+
+
+def test_a_move_too_long_for_the_horizon_at_the_planned_speed_is_planned_faster():
+    """Scenario 100,007 moves the shoulder pitch by 3.8 rad: at 35 % of the speed limit that takes
+    more than the 50-knot horizon, so the plan used to end short of the target and the policy held
+    still; the plan's step limit is now raised so that the move fits."""
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    obs, _ = env.reset(seed=100_007)
+    _, state = policy.predict(obs)
+    st = state[0]
+    assert not st.holding, st.reason
+    assert np.all(st.max_step_rad > policy.max_step_rad)
+    assert np.all(st.max_step_rad <= policy.config.max_planned_speed_fraction * MAX_SPEED_RAD_S
+                  * policy.control_dt_s + 1e-12)
+    metrics, _ = run_episode(env, SCPPolicy(env), seed=100_007)
+    env.close()
+    assert metrics.success and not metrics.collision, metrics
