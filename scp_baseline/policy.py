@@ -49,7 +49,7 @@ class SCPPolicyConfig:
         this fraction of the speed limits (long moves would otherwise not fit in the horizon).
     replan_every: replan after this many steps (receding horizon); also when a box moved more
         than ``moved_tolerance_m`` since the plan was made.
-    retry_every: while holding still for want of a safe plan, plan afresh this often.
+    retry_every: while holding still for want of a safe plan, or retreating, plan afresh this often.
     safety_margin_m: the planned points' clearance beyond their link's radius and the env's
         collision margin (per axis, as the planner's box rows are).
     fallback_safety_margin_m: if no first plan is safe, the straight-line guesses are tried once
@@ -134,6 +134,9 @@ class PolicyState:
     margins: Optional[dict] = None  # the point margins the plan was made with
     allowance_m: Optional[float] = None  # and the capsule check's tracking allowance
     max_step_rad: Optional[np.ndarray] = None  # and its per-knot step limit
+    visited: list = field(default_factory=list)  # the configurations of the episode so far
+    retreating: bool = False  # following the visited path back towards the start
+    retreat_steps: int = 0
     last_status: str = ""
     decision_s: list = field(default_factory=list)
 
@@ -386,7 +389,20 @@ class SCPPolicy:
             return full if self._safe(np.vstack([window, tail[:1]]), boxes, st.allowance_m) else None
         return full if self._safe(full, boxes, st.allowance_m) else None
 
+    def _retreat(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
+        """The path travelled so far, backwards, if it is clear of the boxes where they are now.
+
+        A moving box's whole sweep keeps clear of the start configuration (the env's guarantee),
+        so going back along the travelled path is a way out when the box comes at the arm and no
+        plan forward is safe; holding still is not (the box may run into the arm)."""
+        if len(st.visited) < 2:
+            return None
+        back = np.array(st.visited[::-1])
+        full = np.vstack([q, self._within_steps(q, back, self._step_in_use(st))])
+        return full if self._safe(full, boxes, st.allowance_m) else None
+
     def _adopt(self, st: PolicyState, full: np.ndarray, boxes: np.ndarray, goal: np.ndarray, why: str) -> None:
+        st.retreating = False
         st.plan_rad, st.index, st.boxes, st.goal_m = full, 0, boxes.copy(), goal.copy()
         st.steps_since_plan, st.reason, st.holding, st.held_steps = 0, why, False, 0
 
@@ -411,11 +427,18 @@ class SCPPolicy:
                 if full is not None:
                     self._adopt(st, full, boxes, goal, "planned after holding")
                 st.boxes = boxes.copy()
+        elif st.retreating and st.retreat_steps > 0 and st.retreat_steps % c.retry_every == 0:
+            st.retreat_steps += 1
+            full = self._full_plan(q, goal, boxes, st)
+            if full is not None:
+                self._adopt(st, full, boxes, goal, "planned after retreating")
         elif moved or st.steps_since_plan >= c.replan_every:
             why = " (box moved)" if moved else ""
             full = self._replan_window(q, boxes, st)
             if full is not None:
-                self._adopt(st, full, boxes, goal, "replanned" + why)
+                retreating = st.retreating  # a replan of a retreat goes on retreating
+                self._adopt(st, full, boxes, goal, ("replanned the retreat" if retreating else "replanned") + why)
+                st.retreating = retreating
             else:
                 rest = st.plan_rad[st.index:] if st.plan_rad is not None else None
                 if rest is not None and len(rest) >= 1 and self._safe(rest, boxes, st.allowance_m):
@@ -423,9 +446,16 @@ class SCPPolicy:
                     st.boxes, st.steps_since_plan = boxes.copy(), 0
                 elif (full := self._replan(q, goal, boxes, st)) is not None:
                     self._adopt(st, full, boxes, goal, "replanned the whole horizon" + why)
+                elif (full := self._retreat(q, boxes, st)) is not None:
+                    self._adopt(st, full, boxes, goal, f"replan failed ({st.last_status}), last plan unsafe: "
+                                "retreating along the path travelled")
+                    st.retreating, st.retreat_steps = True, 0
                 else:
                     st.reason, st.holding = f"replan failed ({st.last_status}), last plan unsafe: holding still", True
                     st.boxes = boxes.copy()
+        st.visited.append(q.copy())
+        if st.retreating:
+            st.retreat_steps += 1
         if st.holding or st.plan_rad is None:
             return np.zeros(N_JOINTS, dtype=np.float32)
         # Track: follow the plan's path, moving the aim one knot on only once the arm has caught
