@@ -69,7 +69,7 @@ def bc_pretrain(model: Any, observations: dict[str, np.ndarray], actions: np.nda
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
-                total += float(loss) * len(idx)
+                total += float(loss.detach()) * len(idx)
             losses.append(total / n)
     finally:
         model.policy.set_training_mode(False)

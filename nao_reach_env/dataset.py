@@ -29,7 +29,8 @@ import numpy as np
 
 from .fileio import atomic_write
 
-__all__ = ["SCHEMA_VERSION", "TransitionDataset", "record_episodes", "save_dataset", "load_dataset"]
+__all__ = ["SCHEMA_VERSION", "TransitionDataset", "record_episodes", "save_dataset", "load_dataset",
+           "concatenate_datasets"]
 
 SCHEMA_VERSION = 1
 _ARRAYS = {
@@ -121,3 +122,22 @@ def load_dataset(path: Path | str) -> TransitionDataset:
             raise ValueError(f"{path}: {key} has shape {arrays[key].shape} and dtype {arrays[key].dtype}; "
                              f"expected {n} rows of {np.dtype(dtype)}")
     return TransitionDataset(arrays, metadata)
+
+
+def concatenate_datasets(datasets: list[TransitionDataset]) -> TransitionDataset:
+    """Datasets of the same env and policy back to back (e.g. shards recorded in parallel), episodes renumbered."""
+    if not datasets:
+        raise ValueError("concatenate_datasets needs at least one dataset")
+    first = datasets[0].metadata
+    for data in datasets[1:]:
+        for key in ("env_id", "env_kwargs", "policy"):
+            if data.metadata.get(key) != first.get(key):
+                raise ValueError(f"datasets differ in {key}: {first.get(key)!r} and {data.metadata.get(key)!r}")
+    arrays: dict[str, list] = {k: [] for k in _ARRAYS}
+    offset = 0
+    for data in datasets:
+        for key in _ARRAYS:
+            arrays[key].append(data.arrays[key] + offset if key == "episode" else data.arrays[key])
+        offset += data.n_episodes
+    seeds = [s for data in datasets for s in data.metadata.get("seeds", [])]
+    return TransitionDataset({k: np.concatenate(v) for k, v in arrays.items()}, {**first, "seeds": seeds})

@@ -237,3 +237,13 @@ def test_shipped_model_reproduces_its_recorded_evaluation(model_dir):
     again = evaluate_policy_on_seeds(agent, env, [r["seed"] for r in recorded])
     _same_episodes(again["per_episode"], recorded)
     env.close()
+
+
+def test_demo_shards_concatenate(line_demos):
+    from nao_reach_env.dataset import concatenate_datasets
+
+    data = load_dataset(line_demos)
+    both = concatenate_datasets([data, data])
+    assert len(both) == 2 * len(data) and both.n_episodes == 2 * data.n_episodes
+    assert both.metadata["seeds"] == data.metadata["seeds"] * 2
+    np.testing.assert_array_equal(both.arrays["episode"][len(data):], data.arrays["episode"] + data.n_episodes)
