@@ -1,8 +1,11 @@
 """Behaviour cloning: fit the actor of an SB3 model to an expert's actions.
 
 A small routine written against SB3's policy classes (the ``imitation`` library pins older
-gymnasium and SB3 releases). The loss is the mean squared error between the actor's
-deterministic action and the expert's, both in the normalised action space [-1, 1].
+gymnasium and SB3 releases). Stochastic actors (SAC, TQC, PPO) are fitted by maximum likelihood
+of the expert's actions, which fits the spread of their actions as well as the mean, so RL
+fine-tuning starts from a policy that explores near the expert; TD3's deterministic actor by the
+mean squared error. Either way the reported loss is the mean squared error between the actor's
+deterministic action and the expert's, in the normalised action space [-1, 1].
 """
 
 from __future__ import annotations
@@ -12,7 +15,9 @@ from typing import Any, Callable
 import numpy as np
 import torch as th
 
-__all__ = ["actor_of", "bc_pretrain", "deterministic_actions"]
+__all__ = ["actor_of", "bc_pretrain", "deterministic_actions", "bc_losses"]
+
+_EDGE = 1e-3  # expert actions are kept this far inside [-1, 1] for the squashed Gaussian's log-likelihood
 
 
 def actor_of(model: Any) -> tuple[list[th.nn.Parameter], Callable[[Any], th.Tensor]]:
@@ -28,6 +33,23 @@ def actor_of(model: Any) -> tuple[list[th.nn.Parameter], Callable[[Any], th.Tens
     raise ValueError(f"behaviour cloning supports SAC, TQC, TD3 and PPO, not {name}")
 
 
+def bc_losses(model: Any, obs: Any, target: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """(training loss, MSE of the deterministic action) for a batch of observation tensors."""
+    name = type(model).__name__
+    if name in ("SAC", "TQC"):
+        mean, log_std, _ = model.actor.get_action_dist_params(obs)
+        dist = model.actor.action_dist.proba_distribution(mean, log_std)
+        nll = -dist.log_prob(target.clamp(-1 + _EDGE, 1 - _EDGE)).mean()
+        return nll, th.nn.functional.mse_loss(th.tanh(mean), target)
+    if name == "PPO":
+        dist = model.policy.get_distribution(obs)
+        mse = th.nn.functional.mse_loss(dist.distribution.mean, target)
+        return -dist.log_prob(target).mean(), mse
+    _, forward = actor_of(model)
+    mse = th.nn.functional.mse_loss(forward(obs), target)
+    return mse, mse
+
+
 def deterministic_actions(model: Any, observations: dict[str, np.ndarray]) -> np.ndarray:
     """The actor's deterministic actions for a batch of (already normalised) observations."""
     _, forward = actor_of(model)
@@ -38,7 +60,7 @@ def deterministic_actions(model: Any, observations: dict[str, np.ndarray]) -> np
 
 def bc_pretrain(model: Any, observations: dict[str, np.ndarray], actions: np.ndarray, epochs: int = 50,
                 batch_size: int = 256, learning_rate: float = 1e-3, seed: int = 0) -> list[float]:
-    """Fit the actor to ``actions`` on ``observations`` (as the model sees them); the loss per epoch.
+    """Fit the actor to ``actions`` on ``observations`` (as the model sees them); the MSE per epoch.
 
     For TD3 the target actor is set to the fitted actor afterwards.
     """
@@ -51,7 +73,7 @@ def bc_pretrain(model: Any, observations: dict[str, np.ndarray], actions: np.nda
             raise ValueError(f"observations[{key!r}] has {len(value)} rows, actions have {n}")
     if epochs < 1 or batch_size < 1 or not learning_rate > 0:
         raise ValueError(f"epochs={epochs}, batch_size={batch_size}, learning_rate={learning_rate} must be positive")
-    params, forward = actor_of(model)
+    params, _ = actor_of(model)
     obs_t, _ = model.policy.obs_to_tensor({k: np.asarray(v, dtype=np.float32) for k, v in observations.items()})
     target = th.as_tensor(actions.clip(-1.0, 1.0), device=model.device)
     optimizer = th.optim.Adam(params, lr=learning_rate)
@@ -65,11 +87,11 @@ def bc_pretrain(model: Any, observations: dict[str, np.ndarray], actions: np.nda
             for start in range(0, n, batch_size):
                 idx = order[start:start + batch_size]
                 batch = {k: v[idx] for k, v in obs_t.items()} if isinstance(obs_t, dict) else obs_t[idx]
-                loss = th.nn.functional.mse_loss(forward(batch), target[idx])
+                loss, mse = bc_losses(model, batch, target[idx])
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
-                total += float(loss.detach()) * len(idx)
+                total += float(mse.detach()) * len(idx)
             losses.append(total / n)
     finally:
         model.policy.set_training_mode(False)

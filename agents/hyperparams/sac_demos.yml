@@ -1,0 +1,28 @@
+# SAC fine-tuning a behaviour-cloned actor, with the demonstrations in its replay buffer
+# (scripts/train.py --demos). Otherwise as sac.yml.
+#   python -m rl_zoo3.train --algo sac --env NaoReachBox-v0 --gym-packages nao_reach_env \
+#       --conf-file agents/hyperparams/sac_demos.yml
+# HerReplayBuffer relabels goals with the env's compute_reward (dense reward by default;
+# NaoReachBoxSparse-v0 is the same task with the sparse reward).
+NaoReachBox-v0: &sac-her
+  n_timesteps: !!float 3e5
+  policy: 'MultiInputPolicy'
+  buffer_size: 300000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.05
+  learning_rate: !!float 1e-3
+  learning_starts: 1000
+  # One gradient step per two env steps: this CPU-only machine affords half the usual updates.
+  train_freq: 2
+  gradient_steps: 1
+  # From demonstrations: a small initial entropy weight keeps the cloned actor near the expert.
+  ent_coef: 'auto_0.01'
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+NaoReachBoxSparse-v0: *sac-her
+
+NaoReachMovingBox-v0: *sac-her
