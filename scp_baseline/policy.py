@@ -2,18 +2,23 @@
 
 The policy reads joint angles, target and boxes from the observation (nothing privileged),
 plans a joint trajectory to the target with the planner's terminal workspace constraint and
-whole-arm clearance constraints (hand, wrist and elbow points, margins from the link shapes),
-and tracks it with normalised velocity actions, one knot per control step: it aims at the next
-knot only once the arm has caught up with the current one, never faster than the plan. It
-replans in receding horizon every ``replan_every`` steps, and at once when a box has moved,
-warm-started from the previous plan shifted to the current step. A plan is only followed if it
-is feasible under the true kinematics and keeps the arm's capsules (not only the three points)
-clear of every box and the torso between the knots too; otherwise the policy keeps the rest of
-its last plan if that is still clear, or holds still and tries a fresh plan every
-``retry_every`` steps, and its state says why.
+whole-arm clearance constraints (elbow, wrist and hand points and the middles of the upper arm
+and forearm, margins from the link shapes), and tracks it with normalised velocity actions, one
+knot per control step: it aims at the next knot only once the arm has caught up with the current
+one, never faster than the plan. It replans in receding horizon every ``replan_every`` steps, and
+at once when a box has moved: the next ``replan_knots`` knots, from where the arm is to a knot of
+the previous plan, warm-started from the previous plan shifted to the current step (the whole
+horizon only if that fails and the previous plan is no longer clear). A plan is only followed if
+it is feasible under the true kinematics and keeps the arm's capsules clear of every box and the
+torso between the knots too; otherwise the policy keeps the rest of its last plan if that is
+still clear, or goes back along the path it has travelled if that is clear (a moving box can run
+into an arm that holds still), or holds still and tries a fresh plan every ``retry_every``
+steps, and its state says why.
 
 A first plan tries the straight joint-space lines to a few IK solutions of the target as initial
-guesses, then every way round each box (the planner's multistart over box faces).
+guesses, then every way round each box (the planner's multistart over box faces), in tiers of
+decreasing margins (1.5 cm, 1 cm, then 5 mm for targets close to a box). A move that would not
+fit in the horizon at the planned speed is planned faster.
 """
 
 from __future__ import annotations
@@ -293,7 +298,6 @@ class SCPPolicy:
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
         """Plan from scratch, keeping the first safe plan: from the straight lines to a few IK
         solutions (the nearest first), then every way round each box (face hints) from the nearest."""
-        problem = self._problem(q, goal, boxes)
         candidates = hand_ik_solutions(goal, near_rad=q)[: self.config.max_ik_solutions]
         if len(candidates) == 0:
             st.last_status = "target unreachable"
