@@ -16,8 +16,9 @@ NaoReachBox-v0: &sac-her
   # One gradient step per two env steps: this CPU-only machine affords half the usual updates.
   train_freq: 2
   gradient_steps: 1
-  # From demonstrations: a small initial entropy weight keeps the cloned actor near the expert.
-  ent_coef: 'auto_0.01'
+  # From demonstrations: a small, fixed entropy weight keeps the cloned actor near the expert
+  # (automatic tuning drives it up against the cloned actor's small spread, and the critic diverges).
+  ent_coef: 0.01
   normalize: "dict(norm_obs=True, norm_reward=False)"
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
