@@ -105,6 +105,9 @@ def load_agent(path: str | Path, device: str = "cpu") -> LoadedAgent:
         raise ValueError(f"cannot load the model {str(model_path)!r}: {type(err).__name__}: {err}") from None
     obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
     norm_path = directory / NORMALIZE_FILE
+    if meta.get("normalize") and not norm_path.is_file():
+        raise FileNotFoundError(f"agent directory {str(directory)!r} was trained with normalised observations "
+                                f"but has no {NORMALIZE_FILE}")
     if norm_path.is_file():
         try:
             with norm_path.open("rb") as f:

@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import pickle
@@ -87,13 +88,22 @@ class TrainConfig:
             raise ValueError(f"env_id={self.env_id!r} is not a registered env id")
         if self.timesteps is not None and self.timesteps < 1:
             raise ValueError(f"timesteps={self.timesteps} must be at least 1")
-        if not 0 <= self.seed < TRAINING_MAX:
-            raise ValueError(f"seed={self.seed} must lie in [0, {TRAINING_MAX}) (apart from evaluation seeds)")
+        n_envs = self.n_envs or 1
+        if not 0 <= self.seed or self.seed + n_envs > TRAINING_MAX:
+            raise ValueError(f"seed={self.seed} (with {n_envs} envs seeded seed..seed+{n_envs - 1}) must keep "
+                             f"below {TRAINING_MAX}, apart from the evaluation seeds")
         for name in ("eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every", "torch_threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)} must be at least 1")
         if self.n_envs is not None and self.n_envs < 1:
             raise ValueError(f"n_envs={self.n_envs} must be at least 1")
+        if self.eval_episodes > FINAL_EVAL_SEED_OFFSET:
+            raise ValueError(f"eval_episodes={self.eval_episodes} must be at most {FINAL_EVAL_SEED_OFFSET}")
+        if self.critic_warmup_steps < 0 or not self.bc_learning_rate > 0:
+            raise ValueError(f"critic_warmup_steps={self.critic_warmup_steps} must be >= 0 and "
+                             f"bc_learning_rate={self.bc_learning_rate} > 0")
+        if self.demos is not None and self.algo != "ppo" and (self.n_envs or 1) > 1:
+            raise ValueError(f"n_envs={self.n_envs}: demonstrations go into an off-policy buffer of one env")
         if self.demos is not None and not Path(self.demos).is_file():
             raise ValueError(f"demos={str(self.demos)!r} is not a file")
         if self.demos is not None and self.bc_epochs < 0:
@@ -228,8 +238,6 @@ class SeededEvaluation(BaseCallback):
             self.write_metadata(best, self.model, self.wall_time_s(), summary)
         return row
 
-    def _on_training_end(self) -> None:
-        self.eval_env.close()
 
 
 # ---------------------------------------------------------------------------------------- demos
@@ -267,11 +275,18 @@ def _add_demos_to_buffer(model: Any, demos: dict[str, np.ndarray], env: gym.Env)
 
 def _warm_up_critic(model: Any, gradient_steps: int) -> None:
     """Train the critic on the buffer while keeping the (cloned) actor as it is."""
-    actor_state = {k: v.clone() for k, v in model.actor.state_dict().items()}
-    optim_state = model.actor.optimizer.state_dict()
+    actor_state = copy.deepcopy(model.actor.state_dict())
+    optim_state = copy.deepcopy(model.actor.optimizer.state_dict())
+    ent_state = None
+    if getattr(model, "log_ent_coef", None) is not None:
+        ent_state = (model.log_ent_coef.detach().clone(), copy.deepcopy(model.ent_coef_optimizer.state_dict()))
     model.train(gradient_steps=gradient_steps, batch_size=model.batch_size)
     model.actor.load_state_dict(actor_state)
     model.actor.optimizer.load_state_dict(optim_state)
+    if ent_state is not None:
+        with th.no_grad():
+            model.log_ent_coef.copy_(ent_state[0])
+        model.ent_coef_optimizer.load_state_dict(ent_state[1])
     if hasattr(model, "actor_target"):
         model.actor_target.load_state_dict(actor_state)
 
@@ -336,11 +351,15 @@ def train(config: TrainConfig) -> Path:
         if latest is not None:
             steps, path = latest
             norm_path = ckpt_dir / f"rl_model_vecnormalize_{steps}_steps.pkl"
-            if norm_path.is_file():
+            buffer_path = ckpt_dir / f"rl_model_replay_buffer_{steps}_steps.pkl"
+            if norm_kwargs is not None and not norm_path.is_file():
+                raise ValueError(f"resume: checkpoint {path.name} has no {norm_path.name} (incomplete checkpoint)")
+            if config.algo != "ppo" and not buffer_path.is_file():
+                raise ValueError(f"resume: checkpoint {path.name} has no {buffer_path.name} (incomplete checkpoint)")
+            if norm_kwargs is not None:
                 venv = VecNormalize.load(str(norm_path), venv)
             model = cls.load(path, env=venv, device="cpu")
-            buffer_path = ckpt_dir / f"rl_model_replay_buffer_{steps}_steps.pkl"
-            if buffer_path.is_file() and hasattr(model, "replay_buffer"):
+            if config.algo != "ppo":
                 model.load_replay_buffer(buffer_path)
             if state_path.is_file():
                 saved = json.loads(state_path.read_text())
@@ -353,11 +372,13 @@ def train(config: TrainConfig) -> Path:
             if norm_kwargs is not None:
                 venv = VecNormalize(venv, **norm_kwargs)
             model = cls(env=venv, seed=config.seed, verbose=0, device="cpu", **model_kwargs)
-        model.set_logger(configure(str(out / "logs"), ["csv", "tensorboard"]))
+        # A resumed run logs beside the first one (SB3's CSV writer would truncate progress.csv).
+        log_dir = out / "logs" if latest is None else out / "logs" / f"resumed_at_{latest[0]}"
+        model.set_logger(configure(str(log_dir), ["csv", "tensorboard"]))
 
         t_start = time.perf_counter()
         if latest is None and config.demos is not None:
-            demo_info = _learn_from_demos(model, venv, config)
+            demo_info = _learn_from_demos(model, venv, config, env_kwargs)
         bc_time_s = time.perf_counter() - t_start
 
         def write_metadata(directory: Path, mdl: Any, wall_s: float, evaluation: dict) -> None:
@@ -379,9 +400,12 @@ def train(config: TrainConfig) -> Path:
                                       write_metadata)
         checkpoints = _Checkpoints(config, n_envs, evaluation, demo_info)
         remaining = total - model.num_timesteps
-        if remaining > 0:
-            model.learn(remaining, callback=CallbackList([evaluation, checkpoints]),
-                        reset_num_timesteps=latest is None, progress_bar=config.progress_bar)
+        try:
+            if remaining > 0:
+                model.learn(remaining, callback=CallbackList([evaluation, checkpoints]),
+                            reset_num_timesteps=latest is None, progress_bar=config.progress_bar)
+        finally:
+            evaluation.eval_env.close()
         wall_s = evaluation.wall_time_s()
 
         final_seeds = seed_range("agent_eval", config.final_eval_episodes, FINAL_EVAL_SEED_OFFSET)
@@ -422,10 +446,14 @@ class _Checkpoints(CheckpointCallback):
         return result
 
 
-def _learn_from_demos(model: Any, venv: Any, config: TrainConfig) -> dict[str, Any]:
+def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: dict) -> dict[str, Any]:
     """Behaviour cloning of the actor, then (off-policy) demos in the buffer and a critic warm-up."""
     data = load_dataset(config.demos)
+    if data.metadata.get("env_id") and data.metadata["env_id"].split(":")[-1] != config.env_id.split(":")[-1]:
+        raise ValueError(f"demos={str(config.demos)!r} were recorded on {data.metadata['env_id']!r}, "
+                         f"not on env_id={config.env_id!r}")
     demos = _demo_arrays(data, config.demos_successful_only)
+    demos["action"] = demos["action"].clip(-1.0, 1.0)  # what the env applied
     obs = {k: demos[k] for k in ("observation", "achieved_goal", "desired_goal")}
     norm = _normalizer(venv)
     if norm is not None and norm.norm_obs:
@@ -437,7 +465,7 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig) -> dict[str, A
                          learning_rate=config.bc_learning_rate, seed=config.seed) if config.bc_epochs else []
     added = 0
     if hasattr(model, "replay_buffer"):
-        env = gym.make(config.env_id)
+        env = gym.make(config.env_id, **env_kwargs)
         try:
             added = _add_demos_to_buffer(model, demos, env)
         finally:

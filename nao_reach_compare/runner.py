@@ -11,7 +11,6 @@ and policies once and reuses them across its episodes.
 from __future__ import annotations
 
 import math
-import os
 import socket
 import subprocess
 import sys
@@ -138,7 +137,6 @@ _PROCESS_WORKER: Optional[EpisodeWorker] = None
 
 def _init_process(env_id: str, specs: Sequence[PolicySpec]) -> None:
     global _PROCESS_WORKER
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     _PROCESS_WORKER = EpisodeWorker(env_id, specs)
 
 

@@ -34,7 +34,7 @@ NaoReachBox-v0: &off
   gamma: 0.95
   normalize: "dict(norm_obs=True, norm_reward=False)"
   replay_buffer_class: HerReplayBuffer
-  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=2)"
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=2, copy_info_dict=True)"
   policy_kwargs: "dict(net_arch=[16, 16])"
 NaoReachBoxSparse-v0: *off
 """
@@ -247,3 +247,27 @@ def test_demo_shards_concatenate(line_demos):
     assert len(both) == 2 * len(data) and both.n_episodes == 2 * data.n_episodes
     assert both.metadata["seeds"] == data.metadata["seeds"] * 2
     np.testing.assert_array_equal(both.arrays["episode"][len(data):], data.arrays["episode"] + data.n_episodes)
+
+
+def test_her_relabelled_rewards_keep_the_collision_penalty():
+    """Relabelled goals change the distance term only: a collision stays penalised."""
+    from stable_baselines3 import SAC
+
+    params = load_hyperparams("sac", "NaoReachBox-v0")
+    env = gym.make("NaoReachBox-v0")
+    from stable_baselines3 import HerReplayBuffer
+    model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
+                replay_buffer_kwargs=params.model["replay_buffer_kwargs"], buffer_size=500, device="cpu")
+    obs, _ = env.reset(seed=7)
+    penalty = env.unwrapped.collision_penalty
+    for t in range(20):
+        action = env.action_space.sample()
+        nxt, reward, _, _, info = env.step(action)
+        info = {**info, "collision": True, "TimeLimit.truncated": t == 19}
+        reward = env.unwrapped.compute_reward(nxt["achieved_goal"], nxt["desired_goal"], info)
+        model.replay_buffer.add({k: v[None] for k, v in obs.items()}, {k: v[None] for k, v in nxt.items()},
+                                action[None], np.array([reward]), np.array([t == 19]), [info])
+        obs = nxt
+    sample = model.replay_buffer.sample(200)
+    assert float(sample.rewards.max()) <= -penalty
+    env.close()

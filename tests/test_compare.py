@@ -187,7 +187,8 @@ def test_identical_records_for_1_and_2_workers_and_ray(serial_run: Path, agent_d
         ray.shutdown()
     assert [without_timing(r) for r in on_ray] == reference
     # Something differs between episodes, so the identity is not vacuous.
-    assert len({json.dumps(r, sort_keys=True) for r in reference}) == len(reference)
+    outcomes = [{k: v for k, v in r.items() if k not in ("policy", "seed")} for r in reference]
+    assert len({json.dumps(r, sort_keys=True) for r in outcomes}) > 1
 
 
 def test_run_comparison_records_depend_only_on_policy_and_seed() -> None:

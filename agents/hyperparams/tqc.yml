@@ -8,12 +8,12 @@ NaoReachBox-v0: &tqc-her
   tau: 0.05
   learning_rate: !!float 1e-3
   learning_starts: 1000
-  # One gradient step per two env steps: this CPU-only machine affords half the usual updates.
+  # One gradient step per two env steps: half the usual updates, for a CPU-only compute budget.
   train_freq: 2
   gradient_steps: 1
   normalize: "dict(norm_obs=True, norm_reward=False)"
   replay_buffer_class: HerReplayBuffer
-  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
   policy_kwargs: "dict(net_arch=[64, 64], n_critics=2)"
 
 NaoReachBoxSparse-v0: *tqc-her
