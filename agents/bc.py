@@ -2,9 +2,9 @@
 
 A small routine written against SB3's policy classes (the ``imitation`` library pins older
 gymnasium and SB3 releases). Stochastic actors (SAC, TQC, PPO) are fitted by maximum likelihood
-of the expert's actions, which fits the spread of their actions as well as the mean, so RL
-fine-tuning starts from a policy that explores near the expert; TD3's deterministic actor by the
-mean squared error. Either way the reported loss is the mean squared error between the actor's
+of the expert's actions, which fits the spread of their actions as well as the mean (for a
+deterministic expert it shrinks the spread, so RL fine-tuning starts by exploring close to the
+expert); TD3's deterministic actor by the mean squared error. Either way the reported loss is the mean squared error between the actor's
 deterministic action and the expert's, in the normalised action space [-1, 1].
 """
 

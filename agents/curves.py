@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_curve", "plot_learning_curves", "steps_to_reach"]
+__all__ = ["read_curve", "plot_learning_curves"]
 
 
 def read_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -19,12 +19,6 @@ def read_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return (np.array([r["timesteps"] for r in rows], dtype=np.int64),
             np.array([r["success_rate"] for r in rows], dtype=np.float64),
             np.array([r["collision_rate"] for r in rows], dtype=np.float64))
-
-
-def steps_to_reach(steps: np.ndarray, success: np.ndarray, target: float) -> int | None:
-    """The first evaluated step count whose success is at least ``target`` (None if never)."""
-    hits = np.flatnonzero(success >= target)
-    return int(steps[hits[0]]) if hits.size else None
 
 
 def plot_learning_curves(runs: dict[str, str | Path], out_path: str | Path, title: str = "") -> Path:

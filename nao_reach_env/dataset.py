@@ -140,4 +140,6 @@ def concatenate_datasets(datasets: list[TransitionDataset]) -> TransitionDataset
             arrays[key].append(data.arrays[key] + offset if key == "episode" else data.arrays[key])
         offset += data.n_episodes
     seeds = [s for data in datasets for s in data.metadata.get("seeds", [])]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError("the datasets share scenario seeds; record shards on disjoint seeds")
     return TransitionDataset({k: np.concatenate(v) for k, v in arrays.items()}, {**first, "seeds": seeds})

@@ -14,6 +14,7 @@ from agents.curves import plot_learning_curves, read_curve
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Plot the runs' learning curves; exit status 2 on a missing or bad run."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", action="append", required=True, help="LABEL=DIR of a training run")
     parser.add_argument("--out", type=Path, required=True, help="output PNG")

@@ -17,6 +17,7 @@ from agents.training import TrainConfig, train
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Train one agent from the command line; exit status 2 on bad input."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algo", required=True, choices=ALGORITHMS)
     parser.add_argument("--out", type=Path, required=True, help="output directory")

@@ -239,14 +239,17 @@ def test_shipped_model_reproduces_its_recorded_evaluation(model_dir):
     env.close()
 
 
-def test_demo_shards_concatenate(line_demos):
-    from nao_reach_env.dataset import concatenate_datasets
+def test_demo_shards_concatenate(tmp_path, line_demos):
+    from nao_reach_env.dataset import TransitionDataset, concatenate_datasets
 
     data = load_dataset(line_demos)
-    both = concatenate_datasets([data, data])
+    other = TransitionDataset(data.arrays, {**data.metadata, "seeds": [s + 10 for s in data.metadata["seeds"]]})
+    both = concatenate_datasets([data, other])
     assert len(both) == 2 * len(data) and both.n_episodes == 2 * data.n_episodes
-    assert both.metadata["seeds"] == data.metadata["seeds"] * 2
+    assert both.metadata["seeds"] == data.metadata["seeds"] + other.metadata["seeds"]
     np.testing.assert_array_equal(both.arrays["episode"][len(data):], data.arrays["episode"] + data.n_episodes)
+    with pytest.raises(ValueError, match="share scenario seeds"):
+        concatenate_datasets([data, data])
 
 
 def test_her_relabelled_rewards_keep_the_collision_penalty():
