@@ -361,13 +361,18 @@ def train(config: TrainConfig) -> Path:
             model = cls.load(path, env=venv, device="cpu")
             if config.algo != "ppo":
                 model.load_replay_buffer(buffer_path)
-            if state_path.is_file():
-                saved = json.loads(state_path.read_text())
-                wall_offset_s = float(saved.get("wall_time_s", 0.0))
-                demo_info = saved.get("demos")
             eval_path = out / "evaluations.json"
             if eval_path.is_file():
                 history = [r for r in json.loads(eval_path.read_text()) if r["timesteps"] <= steps]
+            # The wall time and demo record of this checkpoint (not of a later end of training).
+            for candidate in (ckpt_dir / f"train_state_{steps}_steps.json", state_path):
+                saved = json.loads(candidate.read_text()) if candidate.is_file() else {}
+                if saved.get("timesteps") == steps:
+                    wall_offset_s = float(saved.get("wall_time_s", 0.0))
+                    demo_info = saved.get("demos")
+                    break
+            else:
+                wall_offset_s = float(history[-1]["wall_time_s"]) if history else 0.0
         else:
             if norm_kwargs is not None:
                 venv = VecNormalize(venv, **norm_kwargs)
@@ -440,7 +445,7 @@ class _Checkpoints(CheckpointCallback):
     def _on_step(self) -> bool:
         result = super()._on_step()
         if self.n_calls % self.save_freq == 0:
-            atomic_write_json(self.config.out / "train_state.json",
+            atomic_write_json(Path(self.save_path) / f"train_state_{self.num_timesteps}_steps.json",
                               {"timesteps": int(self.num_timesteps), "wall_time_s": self.evaluation.wall_time_s(),
                                "demos": self.demo_info})
         return result

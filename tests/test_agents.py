@@ -125,7 +125,11 @@ def test_resume_continues_the_step_count(tmp_path):
     assert (config.out / "checkpoints" / "rl_model_400_steps.zip").is_file()
     rows = json.loads((config.out / "evaluations.json").read_text())
     assert [r["timesteps"] for r in rows[:len(first)]] == [r["timesteps"] for r in first]
-    assert rows[-1]["timesteps"] == 400 and rows[-1]["wall_time_s"] >= first[-1]["wall_time_s"]
+    saved = json.loads((config.out / "checkpoints" / "train_state_200_steps.json").read_text())
+    assert rows[-1]["timesteps"] == 400 and rows[-1]["wall_time_s"] > saved["wall_time_s"] > 0
+    assert (config.out / "logs" / "resumed_at_200" / "progress.csv").is_file()
+    # Wall time carries on from the checkpoint: every later evaluation is stamped after it.
+    assert all(r["wall_time_s"] >= saved["wall_time_s"] for r in rows[len(first):])
     model = load_agent(config.out).model
     assert model.num_timesteps == 400
 
