@@ -38,7 +38,7 @@ def plot_learning_curves(runs: dict[str, str | Path], out_path: str | Path, titl
     ax_c.set(xlabel="environment steps", ylabel="collisions (%)", ylim=(-2, 102), title="collisions")
     for ax in (ax_s, ax_c):
         ax.grid(alpha=0.3)
-    ax_s.legend(loc="lower right", fontsize=8)
+    ax_s.legend(loc="upper left", fontsize=8)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
