@@ -67,6 +67,18 @@ class LoadedAgent:
     epsilon: float = 1e-8
     path: Path | None = field(default=None)
 
+    @classmethod
+    def with_normalizer(cls, name: str, model: Any, metadata: dict[str, Any], vecnorm: Any,
+                        path: Path | None = None) -> "LoadedAgent":
+        """An agent that normalises observations as ``vecnorm`` (a VecNormalize, or None) does."""
+        if vecnorm is None or not getattr(vecnorm, "norm_obs", False):
+            return cls(name=name, model=model, metadata=metadata, path=path)
+        rms = vecnorm.obs_rms
+        keys = getattr(vecnorm, "norm_obs_keys", None) or list(rms)
+        obs_rms = {k: rms[k] for k in keys} if isinstance(rms, dict) else {"observation": rms}
+        return cls(name=name, model=model, metadata=metadata, obs_rms=obs_rms, clip_obs=float(vecnorm.clip_obs),
+                   epsilon=float(vecnorm.epsilon), path=path)
+
     def normalize(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The observation as the model saw it in training (VecNormalize's transformation)."""
         if self.obs_rms is None:
@@ -103,7 +115,7 @@ def load_agent(path: str | Path, device: str = "cpu") -> LoadedAgent:
         model = cls.load(model_path, device=device, custom_objects=custom)
     except Exception as err:  # SB3 raises zipfile, pickle or torch errors on a damaged file
         raise ValueError(f"cannot load the model {str(model_path)!r}: {type(err).__name__}: {err}") from None
-    obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
+    vecnorm = None
     norm_path = directory / NORMALIZE_FILE
     if meta.get("normalize") and not norm_path.is_file():
         raise FileNotFoundError(f"agent directory {str(directory)!r} was trained with normalised observations "
@@ -114,13 +126,7 @@ def load_agent(path: str | Path, device: str = "cpu") -> LoadedAgent:
                 vecnorm = pickle.load(f)
         except Exception as err:
             raise ValueError(f"cannot load {str(norm_path)!r}: {type(err).__name__}: {err}") from None
-        if getattr(vecnorm, "norm_obs", False):
-            rms = vecnorm.obs_rms
-            keys = getattr(vecnorm, "norm_obs_keys", None) or list(rms)
-            obs_rms = {k: rms[k] for k in keys} if isinstance(rms, dict) else {"observation": rms}
-            clip_obs, epsilon = float(vecnorm.clip_obs), float(vecnorm.epsilon)
-    return LoadedAgent(name=directory.name, model=model, metadata=meta, obs_rms=obs_rms, clip_obs=clip_obs,
-                       epsilon=epsilon, path=directory)
+    return LoadedAgent.with_normalizer(directory.name, model, meta, vecnorm, path=directory)
 
 
 def export_agent(run_dir: str | Path, dest: str | Path) -> Path:

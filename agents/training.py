@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 import pickle
 import platform
 import re
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from importlib import metadata as importlib_metadata
@@ -147,14 +145,7 @@ def _jsonable(value: Any) -> Any:
 
 def _save_model(model: Any, path: Path) -> None:
     """``model.save`` to a temporary name beside ``path``, then rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
-    os.close(fd)
-    try:
-        model.save(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, model.save)
 
 
 def _save_pickle(obj: Any, path: Path) -> None:
@@ -169,12 +160,7 @@ def _normalizer(venv: Any) -> VecNormalize | None:
 
 
 def _as_policy(model: Any, venv: Any, name: str) -> LoadedAgent:
-    norm = _normalizer(venv)
-    rms = None
-    if norm is not None and norm.norm_obs:
-        rms = {k: norm.obs_rms[k] for k in (norm.norm_obs_keys or list(norm.obs_rms))}
-    return LoadedAgent(name=name, model=model, metadata={}, obs_rms=rms,
-                       clip_obs=norm.clip_obs if norm else 10.0, epsilon=norm.epsilon if norm else 1e-8)
+    return LoadedAgent.with_normalizer(name, model, {}, _normalizer(venv))
 
 
 def evaluate_policy_on_seeds(policy: Any, env: gym.Env, seeds: list[int]) -> dict[str, Any]:

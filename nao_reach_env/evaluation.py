@@ -12,8 +12,8 @@ import numpy as np
 
 __all__ = ["EpisodeMetrics", "run_episode", "run_episodes", "summarise", "rms_jerk_rad_s3"]
 
-_N_JOINTS = 4
-_OBS_ARM = 11  # q, q-dot, hand position; then 6 numbers per box slot
+from .env import _OBS_ARM  # q, q-dot, hand position; then 6 numbers per box slot
+from .robot_spec import N_JOINTS
 
 
 @dataclass(frozen=True)
@@ -70,11 +70,11 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
     obs, info = env.reset(seed=seed, options=options)
     frames = [env.render()] if frame_every else []
     state, start, done = None, True, False
-    total, steps, hand_path, joint_path = 0.0, 0, 0.0, 0.0
+    total, steps, hand_path = 0.0, 0, 0.0
     pairs: set[str] = set()
     collided = False
     decisions = []
-    joints = [np.array(obs["observation"][:_N_JOINTS], dtype=float)]
+    joints = [np.array(obs["observation"][:N_JOINTS], dtype=float)]
     hands = [tuple(float(v) for v in obs["achieved_goal"])] if record_path else []
     boxes = [tuple(float(v) for v in obs["observation"][_OBS_ARM:])] if record_path else []
     while not done:
@@ -84,9 +84,8 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
         start = False
         next_obs, reward, terminated, truncated, info = env.step(action)
         hand_path += float(np.linalg.norm(next_obs["achieved_goal"] - obs["achieved_goal"]))
-        joint_path += float(np.abs(next_obs["observation"][:4] - obs["observation"][:4]).sum())
         obs = next_obs
-        joints.append(np.array(obs["observation"][:_N_JOINTS], dtype=float))
+        joints.append(np.array(obs["observation"][:N_JOINTS], dtype=float))
         if record_path:
             hands.append(tuple(float(v) for v in obs["achieved_goal"]))
             boxes.append(tuple(float(v) for v in obs["observation"][_OBS_ARM:]))
@@ -102,11 +101,13 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
     success = bool(info["is_success"])
     halves = [h for box in scenario.obstacles for h in box.half_extents_m]
     dt_s = float(getattr(base, "control_dt_s", 0.02))
+    joint_rad = np.array(joints)
+    joint_path = float(np.abs(np.diff(joint_rad, axis=0)).sum())
     metrics = EpisodeMetrics(seed, steps, success, collided, tuple(sorted(pairs)),
                              float(info["distance_m"]), total, hand_path, joint_path, tuple(decisions),
                              tuple(scenario.start_rad), tuple(scenario.goal_m),
                              steps_to_success=steps if success else None,
-                             jerk_rms_rad_s3=rms_jerk_rad_s3(np.array(joints), dt_s),
+                             jerk_rms_rad_s3=rms_jerk_rad_s3(joint_rad, dt_s),
                              obstacle_half_extent_m=float(np.mean(halves)) if halves else math.nan,
                              hand_positions_m=tuple(hands), boxes_m=tuple(boxes))
     return metrics, frames
