@@ -6,7 +6,7 @@ whole-arm clearance constraints (elbow, wrist and hand points and the middles of
 and forearm, margins from the link shapes), and tracks it with normalised velocity actions, one
 knot per control step: it aims at the next knot only once the arm has caught up with the current
 one, never faster than the plan. It replans in receding horizon every ``replan_every`` steps, and
-at once when a box has moved: the next ``replan_knots`` knots, from where the arm is to a knot of
+at once when a box has moved so that the rest of the plan no longer keeps clear of it: the next ``replan_knots`` knots, from where the arm is to a knot of
 the previous plan, warm-started from the previous plan shifted to the current step (the whole
 horizon only if that fails and the previous plan is no longer clear). A plan is only followed if
 it is feasible under the true kinematics and keeps the arm's capsules clear of every box and the
@@ -16,7 +16,8 @@ into an arm that holds still), or holds still and tries a fresh plan every ``ret
 steps, and its state says why.
 
 A first plan tries the straight joint-space lines to a few IK solutions of the target as initial
-guesses, then every way round each box (the planner's multistart over box faces), in tiers of
+guesses, then paths round the boxes through one or two via configurations (``guesses``), then
+every way round each box (the planner's multistart over box faces), in tiers of
 decreasing margins (1.5 cm, 1 cm, then 5 mm for targets close to a box). A move that would not
 fit in the horizon at the planned speed is planned faster.
 """
@@ -36,6 +37,8 @@ from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S,
                                       TORSO_HALF_EXTENTS_M, UPPER_RAD)
 
 from .blas import single_threaded
+from .fastkin import arm_point_positions
+from .guesses import path_knots, problem_clearance_m, via_paths
 from .optimizer import Planner, PlanResult, PlanStatus
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
@@ -53,7 +56,8 @@ class SCPPolicyConfig:
         speed would not reach the goal within arrival_fraction of the horizon moves faster, up to
         this fraction of the speed limits (long moves would otherwise not fit in the horizon).
     replan_every: replan after this many steps (receding horizon); also when a box moved more
-        than ``moved_tolerance_m`` since the plan was made.
+        than ``moved_tolerance_m`` since the plan was made or last checked and the rest of the
+        plan no longer keeps clear of it.
     retry_every: while holding still for want of a safe plan, or retreating, plan afresh this often.
     safety_margin_m: the planned points' clearance beyond their link's radius and the env's
         collision margin (per axis, as the planner's box rows are).
@@ -75,6 +79,10 @@ class SCPPolicyConfig:
     replan_reference_weight: the l1 weight (per rad, the paper's gamma) that keeps a replan near
         the shifted previous plan, its timing included (without it the velocity objective would
         spread what is left of the motion over the whole window at every replan).
+    via_plans, via_samples, via_clearance_m, via_max_knots: when the straight lines fail, up to
+        via_plans plans (per tier) start from paths through one or two via configurations that
+        keep via_clearance_m beyond the planner's rows (searched among via_samples seeded random
+        configurations and the hand beside each box face), with horizons of up to via_max_knots.
     settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
     """
 
@@ -100,6 +108,10 @@ class SCPPolicyConfig:
     torso_safety_margin_m: float = 0.002
     tight_tracking_allowance_m: float = 0.003
     check_samples: int = 4
+    via_plans: int = 3
+    via_samples: int = 400
+    via_clearance_m: float = 0.003
+    via_max_knots: int = 100
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", trust_region="adaptive", max_iterations=30))
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
@@ -118,7 +130,13 @@ class SCPPolicyConfig:
             raise ValueError(f"pull_every={self.pull_every} must be a positive integer")
         if int(self.replan_every) != self.replan_every or self.replan_every < 1:
             raise ValueError(f"replan_every={self.replan_every} must be a positive integer")
-        for name in ("moved_tolerance_m", "safety_margin_m", "collision_margin_m", "target_tolerance_m"):
+        for name in ("via_plans", "via_samples"):
+            if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 0:
+                raise ValueError(f"{name}={getattr(self, name)} must be a non-negative integer")
+        if int(self.via_max_knots) != self.via_max_knots or self.via_max_knots < self.n_knots:
+            raise ValueError(f"via_max_knots={self.via_max_knots} must be an integer >= n_knots={self.n_knots}")
+        for name in ("moved_tolerance_m", "safety_margin_m", "collision_margin_m", "target_tolerance_m",
+                     "via_clearance_m"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name}={getattr(self, name)} must be non-negative")
 
@@ -221,17 +239,19 @@ class SCPPolicy:
         return q, boxes
 
     def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
-                 margins: dict[str, float] | None = None, step: np.ndarray | None = None) -> PlanningProblem:
+                 margins: dict[str, float] | None = None, step: np.ndarray | None = None,
+                 n_knots: int | None = None, torso_from_start: bool = False) -> PlanningProblem:
         c = self.config
         margins = self.margins if margins is None else margins
+        T = c.n_knots if n_knots is None else int(n_knots)
         # The soft pull on every pull_every-th knot (and the last): as strong an incentive to
         # arrive early, with a fifth of the rows.
-        knots = np.arange(1, c.n_knots + 1)
-        pulled = ((knots % c.pull_every == 0) | (knots == c.n_knots))[:, None] & np.ones(3, dtype=bool)
+        knots = np.arange(1, T + 1)
+        pulled = ((knots % c.pull_every == 0) | (knots == T))[:, None] & np.ones(3, dtype=bool)
         return PlanningProblem(
-            theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=c.n_knots, target_m=goal,
+            theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=T, target_m=goal,
             target_tolerance_m=c.target_tolerance_m, max_step_rad=self.max_step_rad if step is None else step,
-            obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(margins),),
+            obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(margins, q if torso_from_start else None),),
             clearances=tuple(Clearance(p, m) for p, m in margins.items()),
             corridors=(KnotBoxes("hand", np.where(pulled, goal - c.target_tolerance_m, -np.inf),
                                  np.where(pulled, goal + c.target_tolerance_m, np.inf),
@@ -248,15 +268,23 @@ class SCPPolicy:
         frac = min(max(c.planned_speed_fraction, need), max(c.max_planned_speed_fraction, c.planned_speed_fraction))
         return frac * per_knot
 
-    def _torso_for(self, margins: dict[str, float]) -> ObstacleBox:
+    def _torso_for(self, margins: dict[str, float], q: np.ndarray | None = None) -> ObstacleBox:
         """The torso as the planner sees it: shrunk by the points' safety margin beyond
         ``torso_safety_margin_m``, so that the torso keeps only that much (the arm may start
         6 mm from it, as in the paper's start, and the capsule check holds it to the collision
-        margin only)."""
+        margin only); and, given the configuration q the plan starts from, shrunk further if q
+        itself would break the planner's torso rows (their per-axis margins are coarser than
+        the capsules), so that every plan starts feasible."""
         radius = {c.link: c.radius_m for c in LINK_CAPSULES}
         safety = margins["hand"] - radius["RWrist"] - self.config.collision_margin_m
         shrink = max(safety - self.config.torso_safety_margin_m, 0.0)
-        return ObstacleBox(self._torso.center_m, np.maximum(self._torso.half_extents_m - shrink, 1e-3))
+        half = np.maximum(self._torso.half_extents_m - shrink, 1e-3)
+        if q is not None:
+            names = tuple(margins)
+            pos = arm_point_positions(np.asarray(q, dtype=float)[None], names)[:, 0]  # (P, 3)
+            beyond = (np.abs(pos - self._torso.center_m) - half).max(axis=-1) - np.array([margins[n] for n in names])
+            half = np.maximum(half - max(-beyond.min(), 0.0) - (1e-3 if beyond.min() < 0 else 0.0), 1e-3)
+        return ObstacleBox(self._torso.center_m, half)
 
     def _guess(self, q: np.ndarray, q_goal: np.ndarray, step: np.ndarray | None = None) -> np.ndarray:
         """The straight joint-space line to q_goal at the step limit, then held there."""
@@ -295,10 +323,45 @@ class SCPPolicy:
         full = np.vstack([q, result.trajectory_rad])
         return full if self._safe(full, boxes, allowance_m) else None
 
+    def _via_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, candidates: np.ndarray,
+                      margins: dict[str, float]) -> list[tuple]:
+        """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``:
+        (problem, initial guess, step limit) each, the horizon lengthened (up to ``via_max_knots``)
+        if the path does not fit at the fastest planned speed. Their torso rows are relaxed to
+        what the start configuration keeps (``_torso_for``), so that the guess starts feasible."""
+        c = self.config
+        if c.via_plans <= 0:
+            return []
+        per_knot = MAX_SPEED_RAD_S * self.control_dt_s
+        found: list[np.ndarray] = []
+        for q_goal in candidates:
+            screen = self._problem(q, goal, boxes, margins, per_knot, torso_from_start=True)
+            paths = via_paths(q, q_goal, lambda th: problem_clearance_m(screen, th, c.via_clearance_m), boxes,
+                              per_knot, n_samples=c.via_samples, max_paths=c.via_plans, seed=len(found))
+            found += paths
+        found.sort(key=lambda p: sum(np.max(np.abs(b - a) / per_knot) for a, b in zip(p[:-1], p[1:])))
+        attempts = []
+        for path in found[: c.via_plans]:
+            length = sum(np.max(np.abs(b - a) / per_knot) for a, b in zip(path[:-1], path[1:]))
+            frac = min(max(c.planned_speed_fraction, length / (c.arrival_fraction * c.n_knots)),
+                       max(c.max_planned_speed_fraction, c.planned_speed_fraction))
+            step = frac * per_knot
+            T = max(c.n_knots, int(np.ceil(length / frac / c.arrival_fraction)))
+            if T > c.via_max_knots:
+                continue
+            guess = path_knots(path, step, T)
+            if guess is not None:
+                attempts.append((self._problem(q, goal, boxes, margins, step, T, torso_from_start=True), guess, step))
+        return attempts
+
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
-        """Plan from scratch, keeping the first safe plan: from the straight lines to a few IK
-        solutions (the nearest first), then every way round each box (face hints) from the nearest."""
-        candidates = hand_ik_solutions(goal, near_rad=q)[: self.config.max_ik_solutions]
+        """Plan from scratch, keeping the first safe plan. In each tier of margins: from the
+        straight lines to a few IK solutions (the nearest first), then from paths round the boxes
+        through via configurations, then every way round each box (face hints) from the nearest."""
+        # IK to a quarter of the target tolerance: near the joint limits the projected IK stops
+        # a fraction of a millimetre short, which the terminal constraint's tolerance absorbs.
+        candidates = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m,
+                                       near_rad=q)[: self.config.max_ik_solutions]
         if len(candidates) == 0:
             st.last_status = "target unreachable"
             return None
@@ -310,14 +373,18 @@ class SCPPolicy:
             tiers.append((self.fallback_margins, c.tracking_allowance_m, False))
         if self.tight_margins is not None:
             tiers.append((self.tight_margins, c.tight_tracking_allowance_m, True))
-        attempts = []
-        for margins, allowance, multistart in tiers:
-            attempts += [(self._problem(q, goal, boxes, margins, step), g, None, margins, allowance, step)
-                         for g, step in zip(guesses, steps)]
-            if multistart:
-                attempts.append((self._problem(q, goal, boxes, margins, steps[0]), guesses[0], "multistart",
-                                 margins, allowance, steps[0]))
-        for problem, guess, how, margins, allowance, step in attempts:
+
+        def attempts():  # lazily: the via paths are only searched for if the lines fail
+            for margins, allowance, multistart in tiers:
+                for g, step in zip(guesses, steps):
+                    yield self._problem(q, goal, boxes, margins, step), g, None, margins, allowance, step
+                for problem, g, step in self._via_attempts(q, goal, boxes, candidates, margins):
+                    yield problem, g, None, margins, allowance, step
+                if multistart:
+                    yield (self._problem(q, goal, boxes, margins, steps[0]), guesses[0], "multistart",
+                           margins, allowance, steps[0])
+
+        for problem, guess, how, margins, allowance, step in attempts():
             st.margins, st.allowance_m, st.max_step_rad = margins, allowance, step
             if how == "multistart":
                 result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True)
@@ -436,6 +503,11 @@ class SCPPolicy:
             full = self._full_plan(q, goal, boxes, st)
             if full is not None:
                 self._adopt(st, full, boxes, goal, "planned after retreating")
+        elif (moved and st.steps_since_plan < c.replan_every and not st.retreating
+              and self._safe(st.plan_rad[st.index:], boxes, st.allowance_m)):
+            # A box moved, but the rest of the plan keeps clear of it where it is now: no need
+            # to replan before the scheduled replan (the check is a millisecond, a replan ten).
+            st.boxes, st.reason = boxes.copy(), "box moved; the plan is still clear"
         elif moved or st.steps_since_plan >= c.replan_every:
             why = " (box moved)" if moved else ""
             full = self._replan_window(q, boxes, st)

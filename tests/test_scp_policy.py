@@ -37,10 +37,11 @@ def test_policy_goes_round_the_box_the_straight_line_hits(seed):
 
 
 def test_safety_fallback_holds_still_when_the_planner_fails():
-    """With one iteration allowed the planner cannot clear the box: the policy must not move."""
+    """With one iteration allowed the planner cannot clear the box from the straight line or the
+    face hints (no via paths, which would start it clear): the policy must not move."""
     env = gym.make("NaoReachBox-v0")
     one = PlannerSettings(model="first_order", max_iterations=1)
-    policy = SCPPolicy(env, SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1))
+    policy = SCPPolicy(env, SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0))
     obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [_blocking_box()]})
     state = None
     for k in range(30):
@@ -53,24 +54,38 @@ def test_safety_fallback_holds_still_when_the_planner_fails():
     env.close()
 
 
-def test_replans_when_a_box_moves():
+def _moving_box_episode(box: dict, motion: dict, steps: int) -> tuple[list[str], dict, object]:
     env = gym.make("NaoReachMovingBox-v0")
-    box = {"center": [0.02, -0.3, -0.2], "half_extents": [0.02, 0.02, 0.02]}
-    options = {"start": Q0, "goal": hand_position(Q1), "obstacles": [box],
-               "motion": [{"velocity_m_s": [0.0, 0.0, 0.05], "amplitude_m": 0.02}]}
     policy = SCPPolicy(env)
-    obs, _ = env.reset(options=options)
+    obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [box], "motion": [motion]})
     state, reasons = None, []
-    for k in range(40):
+    for k in range(steps):
         action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
         reasons.append(state[0].reason)
         obs, _, term, trunc, info = env.step(action)
-        assert not info["collision"]
-        if term:
+        assert not info["collision"], (k, reasons[-5:])
+        if term or trunc:
             break
-    assert any("box moved" in r for r in reasons)
-    assert state[0].n_plans > 2
     env.close()
+    return reasons, info, state[0]
+
+
+def test_a_box_that_moves_clear_of_the_plan_does_not_force_a_replan():
+    box = {"center": [0.02, -0.3, -0.2], "half_extents": [0.02, 0.02, 0.02]}
+    reasons, info, state = _moving_box_episode(box, {"velocity_m_s": [0.0, 0.0, 0.05], "amplitude_m": 0.02}, 40)
+    assert "box moved; the plan is still clear" in reasons
+    assert info["is_success"]
+    assert state.n_plans > 2  # the scheduled receding-horizon replans still happen
+
+
+def test_a_box_that_moves_into_the_plan_makes_the_policy_react():
+    """A box moving across the arm's path (from 7 cm beside its middle): the planned motion
+    becomes unsafe, and the policy replans, retreats or keeps a plan that is still safe."""
+    mid = hand_position(0.5 * (Q0 + Q1))
+    box = {"center": list(mid + [0.07, 0.0, 0.0]), "half_extents": [0.02, 0.02, 0.02]}
+    reasons, info, state = _moving_box_episode(box, {"velocity_m_s": [-0.08, 0.0, 0.0], "amplitude_m": 0.035}, 100)
+    assert any("last plan unsafe" in r or "(box moved)" in r for r in reasons), sorted(set(reasons))
+    assert info["is_success"]
 
 
 def test_batched_observations_and_sb3_evaluate_policy():

@@ -1,0 +1,170 @@
+"""Initial guesses that go round the boxes: joint-space paths through one via configuration.
+
+SCP is a local method: from a straight joint-space line that passes through a box it can stall
+against the box's faces (every way round looks uphill). A guess that already goes round gives it
+a feasible neighbourhood to start from, the way TrajOpt is seeded from a sampling-based path. The
+vias are tried in two families, both checked with the arm's exact capsules:
+
+- *ways round*: the hand put beside each face of each box (over, under, left, right, in front,
+  behind), by inverse kinematics from the midway configuration;
+- *samples*: configurations drawn uniformly within the joint limits (seeded, so deterministic).
+
+A path is kept if its straight segments (start to via to goal, or through two vias when no
+single one will do) keep a clearance function non-negative: :func:`problem_clearance_m` measures
+it as the planner's own obstacle rows do (each constrained point outside each box inflated by
+its margin, along at least one axis), so the guess is feasible for the planner at every sample. Paths come back shortest first (in the per-joint
+step-limit metric, which is the time the path takes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from typing import Callable
+
+from nao_reach_env.geometry import CAPSULE_RADII_M
+from nao_reach_env.ik import solve_hand_ik
+from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
+
+from .fastkin import arm_point_positions
+from .problem import PlanningProblem
+
+__all__ = ["problem_clearance_m", "segment_clearance_m", "face_vias", "via_paths", "path_knots"]
+
+ClearanceFn = Callable[[np.ndarray], np.ndarray]
+
+# Faces as (axis, sign): -x, +x, -y, +y, -z, +z.
+_FACES = [(a, s) for a in range(3) for s in (-1.0, 1.0)]
+
+
+def problem_clearance_m(problem: PlanningProblem, theta: np.ndarray, extra_m: float = 0.0) -> np.ndarray:
+    """How far (m) configurations theta (..., 4) are inside the planner's obstacle-free set.
+
+    For every constrained point and obstacle: the largest over the axes of the point's distance
+    outside the obstacle's box inflated by the point's margin plus ``extra_m`` (the planner's
+    rows ask for one axis to be outside); the least of these over points and obstacles.
+    Positive: feasible with room; +inf without obstacles.
+    """
+    theta = np.asarray(theta, dtype=float)
+    lead = theta.shape[:-1]
+    if not problem.obstacles or not problem.clearances:
+        return np.full(lead, np.inf)
+    names = tuple(c.point for c in problem.clearances)
+    margin = np.array([c.margin_m for c in problem.clearances]) + extra_m  # (P,)
+    pos = arm_point_positions(theta.reshape(-1, 4), names)  # (P, K, 3)
+    out = np.full(pos.shape[1], np.inf)
+    for obs in problem.obstacles:
+        beyond = np.maximum(obs.lower_m - pos, pos - obs.upper_m).max(axis=-1)  # (P, K)
+        out = np.minimum(out, (beyond - margin[:, None]).min(axis=0))
+    return out.reshape(lead)
+
+
+def segment_clearance_m(clearance: ClearanceFn, q_from: np.ndarray, q_to: np.ndarray,
+                        resolution_rad: float = 0.05) -> np.ndarray:
+    """The least of ``clearance`` along straight joint segments q_from -> q_to ((..., 4) each).
+
+    The segments are sampled every ``resolution_rad`` of the largest joint move (the same count
+    for all, the longest's).
+    """
+    q_from, q_to = np.broadcast_arrays(np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float))
+    n = max(int(np.ceil(np.abs(q_to - q_from).max(initial=0.0) / resolution_rad)), 1)
+    a = np.linspace(0.0, 1.0, n + 1)[:, None]
+    samples = q_from[..., None, :] * (1 - a) + q_to[..., None, :] * a  # (..., n + 1, 4)
+    return clearance(samples).min(axis=-1)
+
+
+def face_vias(q_start: np.ndarray, q_goal: np.ndarray, boxes: np.ndarray, offset_m: float) -> np.ndarray:
+    """Configurations (k, 4) that put the hand ``offset_m`` beyond the middle of each box face.
+
+    The IK starts from the configuration midway between start and goal, so each via is a way
+    round on the way, not a detour to another arm posture.
+    """
+    mid = 0.5 * (np.asarray(q_start, dtype=float) + np.asarray(q_goal, dtype=float))
+    seeds = np.vstack([mid, q_start, q_goal])
+    vias = []
+    for box in np.asarray(boxes, dtype=float).reshape(-1, 6):
+        for axis, sign in _FACES:
+            point = box[:3].copy()
+            point[axis] += sign * (box[3 + axis] + CAPSULE_RADII_M.max() + offset_m)
+            q, err = solve_hand_ik(point, seeds=seeds, iterations=40)
+            if err < 0.02:  # the hand may not reach every face; near enough is a way round too
+                vias.append(q)
+    return np.array(vias).reshape(-1, 4)
+
+
+def via_paths(q_start: np.ndarray, q_goal: np.ndarray, clearance: ClearanceFn, boxes: np.ndarray,
+              step_rad: np.ndarray, n_samples: int = 200, max_paths: int = 3,
+              seed: int = 0, chunk: int = 32, n_pairs: int = 12) -> list[np.ndarray]:
+    """Collision-free paths start -> via(s) -> goal, shortest first, at most ``max_paths``.
+
+
+    Paths through one via (3, 4) are searched first; if there is none, paths through two (4, 4):
+    the ``n_pairs`` shortest vias clear from the start joined to those clear to the goal.
+    clearance: maps configurations (..., 4) to a clearance (...), which must be >= 0 along every
+    segment (e.g. :func:`problem_clearance_m`); boxes (n, 6), centres and half extents, for the
+    ways round (:func:`face_vias`). step_rad: per-joint step limits; a path's length is the number of steps
+    it takes. A via closer than 0.2 rad (per joint) to a kept path's is dropped, so the paths are
+    different ways round.
+    """
+    q_start, q_goal = np.asarray(q_start, dtype=float), np.asarray(q_goal, dtype=float)
+    step_rad = np.broadcast_to(np.asarray(step_rad, dtype=float), (4,))
+    rng = np.random.default_rng(seed)
+    vias = np.vstack([face_vias(q_start, q_goal, boxes, 0.02),
+                      LOWER_RAD + rng.random((n_samples, 4)) * (UPPER_RAD - LOWER_RAD)])
+
+    def steps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return (np.abs(b - a) / step_rad).max(axis=-1)
+
+    # A start that is itself short of the clearance (an arm that starts close to the torso)
+    # only needs its first segment not to get closer.
+    start_floor = min(float(clearance(q_start)), 0.0) - 1e-9
+
+    def clear(a: np.ndarray, b: np.ndarray, floor: float = 0.0) -> np.ndarray:
+        a, b = np.broadcast_arrays(a, b)
+        return segment_clearance_m(clearance, a, b) >= floor
+
+    vias = vias[clearance(vias) >= 0.0]
+    vias = vias[np.argsort(steps(q_start, vias) + steps(vias, q_goal), kind="stable")]
+    paths: list[np.ndarray] = []
+    from_start = np.zeros(len(vias), dtype=bool)
+    to_goal = np.zeros(len(vias), dtype=bool)
+    # In chunks, shortest first, stopping once enough paths are found: most of the cost is here.
+    for lo in range(0, len(vias), chunk):
+        part = vias[lo:lo + chunk]
+        from_start[lo:lo + chunk] = clear(q_start, part, start_floor)
+        to_goal[lo:lo + chunk] = clear(part, q_goal)
+        for via in vias[lo:lo + chunk][from_start[lo:lo + chunk] & to_goal[lo:lo + chunk]]:
+            if all(np.abs(via - p[1]).max() > 0.2 for p in paths):
+                paths.append(np.vstack([q_start, via, q_goal]))
+        if len(paths) >= max_paths:
+            return paths[:max_paths]
+    if paths:
+        return paths
+    a_vias, b_vias = vias[from_start], vias[to_goal]
+    a_vias = a_vias[np.argsort(steps(q_start, a_vias) + steps(a_vias, q_goal), kind="stable")][:n_pairs]
+    b_vias = b_vias[np.argsort(steps(q_start, b_vias) + steps(b_vias, q_goal), kind="stable")][:n_pairs]
+    if len(a_vias) == 0 or len(b_vias) == 0:
+        return []
+    a_all, b_all = np.repeat(a_vias, len(b_vias), axis=0), np.tile(b_vias, (len(a_vias), 1))
+    joined = clear(a_all, b_all)
+    length = steps(q_start, a_all) + steps(a_all, b_all) + steps(b_all, q_goal)
+    for i in np.argsort(np.where(joined, length, np.inf), kind="stable"):
+        if not joined[i] or len(paths) >= max_paths:
+            break
+        if all(np.abs(a_all[i] - p[1]).max() > 0.2 for p in paths):
+            paths.append(np.vstack([q_start, a_all[i], b_all[i], q_goal]))
+    return paths
+
+
+def path_knots(path: np.ndarray, step_rad: np.ndarray, n_knots: int) -> np.ndarray | None:
+    """The knots (n_knots, 4) that follow a piecewise-linear joint path at the step limits,
+    then hold at its end; None if the path takes more than ``n_knots`` steps."""
+    knots = []
+    for q_a, q_b in zip(path[:-1], path[1:]):
+        n = max(int(np.ceil(np.max(np.abs(q_b - q_a) / step_rad) - 1e-9)), 1)
+        a = np.arange(1, n + 1)[:, None] / n
+        knots.append(q_a + a * (q_b - q_a))
+    knots = np.vstack(knots)
+    if len(knots) > n_knots:
+        return None
+    return np.vstack([knots, np.repeat(knots[-1:], n_knots - len(knots), axis=0)])
