@@ -445,6 +445,8 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: di
                          f"not on env_id={config.env_id!r}")
     demos = _demo_arrays(data, config.demos_successful_only)
     demos["action"] = demos["action"].clip(-1.0, 1.0)  # what the env applied
+    # The expert's choice is the label (it differs from the action taken if that was perturbed).
+    labels = demos.get("expert_action", demos["action"]).clip(-1.0, 1.0)
     obs = {k: demos[k] for k in ("observation", "achieved_goal", "desired_goal")}
     norm = _normalizer(venv)
     if norm is not None and norm.norm_obs:
@@ -452,7 +454,7 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: di
         for key in norm.obs_rms:
             norm.obs_rms[key].update(obs[key])
         obs = norm.normalize_obs(obs)
-    losses = bc_pretrain(model, obs, demos["action"], epochs=config.bc_epochs,
+    losses = bc_pretrain(model, obs, labels, epochs=config.bc_epochs,
                          learning_rate=config.bc_learning_rate, seed=config.seed) if config.bc_epochs else []
     added = 0
     if hasattr(model, "replay_buffer"):
@@ -464,6 +466,7 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: di
         if config.critic_warmup_steps:
             _warm_up_critic(model, config.critic_warmup_steps)
     return {"path": str(config.demos), "transitions": int(len(demos["action"])),
+            "action_noise_std": data.metadata.get("action_noise_std", 0.0),
             "episodes": int(len(np.unique(demos["episode"]))), "successful_only": config.demos_successful_only,
             "bc_epochs": config.bc_epochs, "bc_loss_first": losses[0] if losses else None,
             "bc_loss_last": losses[-1] if losses else None, "buffer_transitions": added,

@@ -12,7 +12,13 @@ One row per transition, episodes back to back. Arrays (N transitions, D observat
 | ``episode`` | (N,) | int64 | episode index, 0..E-1 |
 | ``is_success``, ``collision`` | (N,) | bool | the step's info flags |
 | ``distance_m`` | (N,) | float64 | hand-target distance after the step |
-| ``metadata`` | () | str | JSON: schema version, env id and kwargs, seeds, policy |
+| ``expert_action`` (optional) | (N, 4) | float32 | the expert's action, when the one taken was perturbed |
+| ``metadata`` | () | str | JSON: schema version, env id and kwargs, seeds, policy, action noise |
+
+Recording with ``action_noise_std > 0`` perturbs the action taken with seeded Gaussian noise while
+``expert_action`` keeps what the expert chose (DART, Laskey et al. 2017): the expert is then seen
+correcting from states a little off its own path, the states a cloned policy drifts into.
+``action`` is always what the env applied, so the transitions stay valid for a replay buffer.
 
 Observations follow the env's Dict layout (see the README); ``load_dataset`` checks the schema.
 """
@@ -39,6 +45,7 @@ _ARRAYS = {
     "action": np.float32, "reward": np.float64, "terminated": np.bool_, "truncated": np.bool_,
     "episode": np.int64, "is_success": np.bool_, "collision": np.bool_, "distance_m": np.float64,
 }
+_OPTIONAL_ARRAYS = {"expert_action": np.float32}
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,22 +63,41 @@ class TransitionDataset:
         """Number of episodes."""
         return int(self.arrays["episode"].max()) + 1 if len(self) else 0
 
+    def expert_actions(self) -> np.ndarray:
+        """The expert's actions: ``expert_action`` if the recorded actions were perturbed, else ``action``."""
+        return self.arrays.get("expert_action", self.arrays["action"])
+
     def observations(self) -> dict[str, np.ndarray]:
         """The observations as the env's Dict (batched)."""
         return {k: self.arrays[k] for k in ("observation", "achieved_goal", "desired_goal")}
 
 
 def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str = "",
-                    env_kwargs: dict | None = None, policy_name: str = "") -> TransitionDataset:
-    """Run ``policy`` (SB3's ``predict``) for one episode per seed and record every transition."""
-    rows: dict[str, list] = {k: [] for k in _ARRAYS}
+                    env_kwargs: dict | None = None, policy_name: str = "",
+                    action_noise_std: float = 0.0) -> TransitionDataset:
+    """Run ``policy`` (SB3's ``predict``) for one episode per seed and record every transition.
+
+    With ``action_noise_std`` > 0 the action taken is the policy's plus Gaussian noise of that
+    standard deviation (clipped to [-1, 1], seeded by the episode's seed) and the policy's own
+    action is recorded as ``expert_action``.
+    """
+    if not (np.isfinite(action_noise_std) and action_noise_std >= 0):
+        raise ValueError(f"action_noise_std={action_noise_std} must be a non-negative number")
+    keys = dict(_ARRAYS, **(_OPTIONAL_ARRAYS if action_noise_std > 0 else {}))
+    rows: dict[str, list] = {k: [] for k in keys}
     seeds = [int(s) for s in seeds]
     for episode, seed in enumerate(seeds):
         obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
         state, start, done = None, True, False
         while not done:
-            action, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
+            expert, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
             start = False
+            action = expert
+            if action_noise_std > 0:
+                noise = rng.normal(0.0, action_noise_std, np.shape(expert))
+                action = np.clip(np.asarray(expert, dtype=np.float64) + noise, -1.0, 1.0).astype(np.float32)
+                rows["expert_action"].append(np.asarray(expert, dtype=np.float32))
             next_obs, reward, terminated, truncated, info = env.step(action)
             for key in ("observation", "achieved_goal", "desired_goal"):
                 rows[key].append(obs[key])
@@ -85,9 +111,9 @@ def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str
             rows["collision"].append(info["collision"])
             rows["distance_m"].append(info["distance_m"])
             obs, done = next_obs, terminated or truncated
-    arrays = {k: np.asarray(v, dtype=_ARRAYS[k]) for k, v in rows.items()}
+    arrays = {k: np.asarray(v, dtype=keys[k]) for k, v in rows.items()}
     metadata = {"schema_version": SCHEMA_VERSION, "env_id": env_id, "env_kwargs": env_kwargs or {},
-                "seeds": seeds, "policy": policy_name}
+                "seeds": seeds, "policy": policy_name, "action_noise_std": float(action_noise_std)}
     return TransitionDataset(arrays, metadata)
 
 
@@ -117,7 +143,7 @@ def load_dataset(path: Path | str) -> TransitionDataset:
     if missing:
         raise ValueError(f"{path} lacks the arrays {sorted(missing)}")
     n = arrays["action"].shape[0]
-    for key, dtype in _ARRAYS.items():
+    for key, dtype in {**_ARRAYS, **{k: v for k, v in _OPTIONAL_ARRAYS.items() if k in arrays}}.items():
         if arrays[key].shape[0] != n or arrays[key].dtype != dtype:
             raise ValueError(f"{path}: {key} has shape {arrays[key].shape} and dtype {arrays[key].dtype}; "
                              f"expected {n} rows of {np.dtype(dtype)}")
@@ -125,7 +151,11 @@ def load_dataset(path: Path | str) -> TransitionDataset:
 
 
 def concatenate_datasets(datasets: list[TransitionDataset]) -> TransitionDataset:
-    """Datasets of the same env and policy back to back (e.g. shards recorded in parallel), episodes renumbered."""
+    """Datasets of the same env and policy back to back (e.g. shards recorded in parallel), episodes renumbered.
+
+    If any shard was recorded with action noise, every shard's ``expert_action`` is kept (its
+    ``action`` where it had none); the metadata's ``action_noise_std`` becomes a list per shard.
+    """
     if not datasets:
         raise ValueError("concatenate_datasets needs at least one dataset")
     first = datasets[0].metadata
@@ -133,13 +163,20 @@ def concatenate_datasets(datasets: list[TransitionDataset]) -> TransitionDataset
         for key in ("env_id", "env_kwargs", "policy"):
             if data.metadata.get(key) != first.get(key):
                 raise ValueError(f"datasets differ in {key}: {first.get(key)!r} and {data.metadata.get(key)!r}")
-    arrays: dict[str, list] = {k: [] for k in _ARRAYS}
+    noisy = any("expert_action" in data.arrays for data in datasets)
+    keys = list(_ARRAYS) + (["expert_action"] if noisy else [])
+    arrays: dict[str, list] = {k: [] for k in keys}
     offset = 0
     for data in datasets:
         for key in _ARRAYS:
             arrays[key].append(data.arrays[key] + offset if key == "episode" else data.arrays[key])
+        if noisy:
+            arrays["expert_action"].append(data.expert_actions())
         offset += data.n_episodes
     seeds = [s for data in datasets for s in data.metadata.get("seeds", [])]
     if len(set(seeds)) != len(seeds):
         raise ValueError("the datasets share scenario seeds; record shards on disjoint seeds")
-    return TransitionDataset({k: np.concatenate(v) for k, v in arrays.items()}, {**first, "seeds": seeds})
+    metadata = {**first, "seeds": seeds}
+    noise = [data.metadata.get("action_noise_std", 0.0) for data in datasets]
+    metadata["action_noise_std"] = noise[0] if len(set(noise)) == 1 else noise
+    return TransitionDataset({k: np.concatenate(v) for k, v in arrays.items()}, metadata)

@@ -1,7 +1,9 @@
 #!/usr/bin/env python
 """Record SCP-policy episodes as expert demonstrations (the .npz schema of nao_reach_env.dataset).
 
-    python scripts/collect_demos.py --episodes N --out PATH.npz [--env ID] [--seed-start S]
+    python scripts/collect_demos.py --episodes N --out PATH.npz [--env ID] [--seed-start S] [--action-noise STD]
+
+Shards recorded in parallel on disjoint seeds are joined by scripts/merge_demos.py.
 """
 
 from __future__ import annotations
@@ -27,15 +29,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="output .npz file")
     parser.add_argument("--env", default="NaoReachBox-v0", help="env id")
     parser.add_argument("--seed-start", type=int, default=DEFAULT_SEED_START, help="first scenario seed")
+    parser.add_argument("--action-noise", type=float, default=0.0,
+                        help="standard deviation of Gaussian noise added to the actions taken (the expert's "
+                             "own actions are recorded as expert_action)")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes={args.episodes} must be at least 1")
+    if not (args.action_noise >= 0 and args.action_noise < float("inf")):
+        parser.error(f"--action-noise={args.action_noise} must be a non-negative number")
     if args.env not in gym.registry:
         parser.error(f"--env={args.env!r} is not a registered env id")
     env = gym.make(args.env)
     policy = SCPPolicy(env)
     data = record_episodes(env, policy, range(args.seed_start, args.seed_start + args.episodes),
-                           env_id=args.env, policy_name="scp_baseline.SCPPolicy (default config)")
+                           env_id=args.env, policy_name="scp_baseline.SCPPolicy (default config)",
+                           action_noise_std=args.action_noise)
     env.close()
     save_dataset(args.out, data)
     successes = int(data.arrays["is_success"].sum())

@@ -278,3 +278,46 @@ def test_her_relabelled_rewards_keep_the_collision_penalty():
     sample = model.replay_buffer.sample(200)
     assert float(sample.rewards.max()) <= -penalty
     env.close()
+
+
+def test_noisy_demos_record_the_expert_action_and_train_on_it(tmp_path, line_demos, monkeypatch):
+    """DART-style recording: the action taken is perturbed, the expert's is kept as the label;
+    shards with and without noise concatenate; training from them clones the expert's labels."""
+    from nao_reach_env.dataset import concatenate_datasets
+
+    env = gym.make("NaoReachBox-v0")
+    seeds = seed_range("demos", 2, offset=91_000)
+    noisy = record_episodes(env, JointSpaceLinePolicy(), seeds, env_id="NaoReachBox-v0", policy_name="line",
+                            action_noise_std=0.3)
+    with pytest.raises(ValueError, match="action_noise_std=-0.1"):
+        record_episodes(env, JointSpaceLinePolicy(), seeds, action_noise_std=-0.1)
+    env.close()
+    taken, expert = noisy.arrays["action"], noisy.arrays["expert_action"]
+    assert noisy.metadata["action_noise_std"] == 0.3
+    assert np.abs(taken - expert).mean() > 0.1  # perturbed
+    assert np.all(np.abs(taken) <= 1.0)
+    # The labels are the expert's own choices in the states visited: the line policy's actions.
+    again, _ = JointSpaceLinePolicy().predict(noisy.observations())
+    np.testing.assert_allclose(expert, again, atol=1e-6)
+    path = save_dataset(tmp_path / "noisy.npz", noisy)
+    loaded = load_dataset(path)
+    np.testing.assert_array_equal(loaded.expert_actions(), expert)
+    both = concatenate_datasets([load_dataset(line_demos), loaded])
+    clean_n = len(load_dataset(line_demos))
+    np.testing.assert_array_equal(both.expert_actions()[:clean_n], both.arrays["action"][:clean_n])
+    np.testing.assert_array_equal(both.expert_actions()[clean_n:], expert)
+    assert both.metadata["action_noise_std"] == [0.0, 0.3]
+    # The pipeline clones the expert's labels, not the perturbed actions (a spy on the real BC).
+    import agents.training as training
+
+    seen = {}
+
+    def spy(model, observations, actions, **kw):
+        seen["labels"] = np.array(actions)
+        return bc_pretrain(model, observations, actions, **kw)
+
+    monkeypatch.setattr(training, "bc_pretrain", spy)
+    out = train(_config(tmp_path, "sac", 150, demos=path, demos_successful_only=False, bc_epochs=5,
+                        critic_warmup_steps=0))
+    np.testing.assert_allclose(seen["labels"], expert.clip(-1, 1))
+    assert read_metadata(out)["demos"]["action_noise_std"] == 0.3
