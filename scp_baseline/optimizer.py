@@ -413,7 +413,8 @@ class Planner:
             wall_s=time.perf_counter() - t_start,
             row_labels=tuple(terms.labels()),
             face_hints=face_hints,
-            between_knots_violation_m=terms.obstacle_violation_between_knots(problem.theta_init_rad, theta),
+            between_knots_violation_m=(terms.obstacle_violation_between_knots(problem.theta_init_rad, theta)
+                                       if s.check_between_knots else float("nan")),
             violation_by_term=terms.violation_by_term(theta),
         )
 

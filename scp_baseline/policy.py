@@ -115,7 +115,7 @@ class SCPPolicyConfig:
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", trust_region="adaptive", max_iterations=30))
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
-        model="first_order", trust_region="adaptive", max_iterations=2))
+        model="first_order", trust_region="adaptive", max_iterations=2, check_between_knots=False))
     weights: ObjectiveWeights = field(default_factory=lambda: ObjectiveWeights(
         l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
 

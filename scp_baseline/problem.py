@@ -311,7 +311,10 @@ class PlannerSettings:
     ``proximal_weight`` (per rad^2) adds w * |theta - theta_bar|^2 to each subproblem (not to the
     merit): a soft trust region that makes the linearised subproblem a strictly convex QP, on
     which OSQP converges far faster than on the bare LP. ``solver_tol`` is the solver's
-    feasibility and gap tolerance (OSQP uses at least 1e-5, then polishes).
+    feasibility and gap tolerance (OSQP uses at least 1e-5, then polishes). With
+    ``check_between_knots`` the result reports the obstacle penetration between the knots
+    (``PlanResult.between_knots_violation_m``, which multistart ranks by); without it that is NaN,
+    for callers that check the path themselves and want the milliseconds.
     """
 
     model: str = "second_order"
@@ -336,6 +339,7 @@ class PlannerSettings:
     proximal_weight: float = 0.0
     solver_tol: float = 1e-6
     solver_max_iter: int = 4000
+    check_between_knots: bool = True
     verbose: bool = False
 
     def __post_init__(self) -> None:

@@ -143,6 +143,15 @@ def test_face_hints_and_multistart_clear_the_paper_obstacle():
         planner.plan(paper_obstacle_problem(), face_hints=("-y", "+z"))
 
 
+def test_the_between_knots_check_can_be_left_to_the_caller():
+    over = dict(face_hints=("+z",))
+    checked = Planner(PlannerSettings(max_iterations=60)).plan(paper_obstacle_problem(), **over)
+    unchecked = Planner(PlannerSettings(max_iterations=60, check_between_knots=False)).plan(
+        paper_obstacle_problem(), **over)
+    assert checked.between_knots_violation_m > 1e-3 and np.isnan(unchecked.between_knots_violation_m)
+    np.testing.assert_allclose(unchecked.trajectory_rad, checked.trajectory_rad)  # nothing else changes
+
+
 def test_obstacle_box_is_cleared_by_face_selection():
     init = PAPER_THETA_INIT_RAD
     final = np.array([0.4, -0.2, -0.5, 0.9])
