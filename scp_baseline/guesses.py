@@ -97,14 +97,13 @@ def via_paths(q_start: np.ndarray, q_goal: np.ndarray, clearance: ClearanceFn, b
               seed: int = 0, chunk: int = 32, n_pairs: int = 12) -> list[np.ndarray]:
     """Collision-free paths start -> via(s) -> goal, shortest first, at most ``max_paths``.
 
-
     Paths through one via (3, 4) are searched first; if there is none, paths through two (4, 4):
     the ``n_pairs`` shortest vias clear from the start joined to those clear to the goal.
     clearance: maps configurations (..., 4) to a clearance (...), which must be >= 0 along every
-    segment (e.g. :func:`problem_clearance_m`); boxes (n, 6), centres and half extents, for the
-    ways round (:func:`face_vias`). step_rad: per-joint step limits; a path's length is the number of steps
-    it takes. A via closer than 0.2 rad (per joint) to a kept path's is dropped, so the paths are
-    different ways round.
+    segment (e.g. :func:`problem_clearance_m`). boxes (n, 6), centres and half extents: for the
+    ways round (:func:`face_vias`). step_rad: per-joint step limits; a path's length is the
+    number of steps it takes. The random vias are drawn with ``seed``. A via closer than 0.2 rad
+    (per joint) to a kept path's first via is dropped, so the paths are different ways round.
     """
     q_start, q_goal = np.asarray(q_start, dtype=float), np.asarray(q_goal, dtype=float)
     step_rad = np.broadcast_to(np.asarray(step_rad, dtype=float), (4,))
@@ -140,9 +139,7 @@ def via_paths(q_start: np.ndarray, q_goal: np.ndarray, clearance: ClearanceFn, b
             return paths[:max_paths]
     if paths:
         return paths
-    a_vias, b_vias = vias[from_start], vias[to_goal]
-    a_vias = a_vias[np.argsort(steps(q_start, a_vias) + steps(a_vias, q_goal), kind="stable")][:n_pairs]
-    b_vias = b_vias[np.argsort(steps(q_start, b_vias) + steps(b_vias, q_goal), kind="stable")][:n_pairs]
+    a_vias, b_vias = vias[from_start][:n_pairs], vias[to_goal][:n_pairs]  # vias are sorted already
     if len(a_vias) == 0 or len(b_vias) == 0:
         return []
     a_all, b_all = np.repeat(a_vias, len(b_vias), axis=0), np.tile(b_vias, (len(a_vias), 1))

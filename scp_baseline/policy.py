@@ -334,11 +334,10 @@ class SCPPolicy:
             return []
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
         found: list[np.ndarray] = []
-        for q_goal in candidates:
-            screen = self._problem(q, goal, boxes, margins, per_knot, torso_from_start=True)
-            paths = via_paths(q, q_goal, lambda th: problem_clearance_m(screen, th, c.via_clearance_m), boxes,
-                              per_knot, n_samples=c.via_samples, max_paths=c.via_plans, seed=len(found))
-            found += paths
+        screen = self._problem(q, goal, boxes, margins, per_knot, torso_from_start=True)
+        for k, q_goal in enumerate(candidates):
+            found += via_paths(q, q_goal, lambda th: problem_clearance_m(screen, th, c.via_clearance_m), boxes,
+                               per_knot, n_samples=c.via_samples, max_paths=c.via_plans, seed=k)
         found.sort(key=lambda p: sum(np.max(np.abs(b - a) / per_knot) for a, b in zip(p[:-1], p[1:])))
         attempts = []
         for path in found[: c.via_plans]:
