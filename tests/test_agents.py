@@ -118,6 +118,8 @@ def test_resume_continues_the_step_count(tmp_path):
     first = json.loads((config.out / "evaluations.json").read_text())
     assert (config.out / "checkpoints" / "rl_model_200_steps.zip").is_file()
     assert (config.out / "checkpoints" / "rl_model_replay_buffer_200_steps.pkl").is_file()
+    assert (config.out / "checkpoints" / "rl_model_vecnormalize_200_steps.pkl").is_file()
+    assert not list((config.out / "checkpoints").glob(".*.tmp"))  # written to temporary names, renamed
     resumed = _config(tmp_path, "sac", 400, checkpoint_every=100, resume=True)
     train(resumed)
     meta = read_metadata(config.out)
