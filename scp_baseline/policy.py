@@ -31,7 +31,7 @@ from typing import Any, Optional
 import numpy as np
 
 from nao_reach_env.controller import SOLVER_GUARD_BAND
-from nao_reach_env.geometry import arm_box_clearance, arm_torso_clearance
+from nao_reach_env.geometry import arm_box_clearance
 from nao_reach_env.ik import hand_ik_solutions
 from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S, N_JOINTS, TORSO_CENTER_M,
                                       TORSO_HALF_EXTENTS_M, UPPER_RAD)
@@ -147,7 +147,8 @@ class PolicyState:
 
     plan_rad: Optional[np.ndarray] = None  # (T + 1, 4): the configuration now, then the knots ahead
     index: int = 0  # knot of plan_rad the arm should be at now
-    boxes: Optional[np.ndarray] = None  # (n, 6) boxes the plan was made for
+    boxes: Optional[np.ndarray] = None  # (n, 6) boxes the whole plan was checked against
+    seen_boxes: Optional[np.ndarray] = None  # boxes its next knots were last checked against, if later
     goal_m: Optional[np.ndarray] = None
     steps_since_plan: int = 0
     reason: str = "no plan yet"
@@ -312,9 +313,13 @@ class SCPPolicy:
         dense = np.vstack([dense, full[-1:]])
         allowance = self.config.tracking_allowance_m if allowance_m is None else allowance_m
         margin = self.config.collision_margin_m + allowance
-        if arm_torso_clearance(dense).min() <= self.config.collision_margin_m:
+        # The boxes and the torso in one call (the capsules are computed once).
+        centers = np.vstack([boxes[:, :3], self._torso.center_m]) if len(boxes) else self._torso.center_m[None]
+        halves = np.vstack([boxes[:, 3:], self._torso.half_extents_m]) if len(boxes) else self._torso.half_extents_m[None]
+        clearance = arm_box_clearance(dense, centers, halves)  # (samples, boxes + torso)
+        if clearance[:, -1].min() <= self.config.collision_margin_m:
             return False
-        return len(boxes) == 0 or bool(arm_box_clearance(dense, boxes[:, :3], boxes[:, 3:]).min() > margin)
+        return len(boxes) == 0 or bool(clearance[:, :-1].min() > margin)
 
     def _accept(self, result: PlanResult, q: np.ndarray, boxes: np.ndarray,
                 allowance_m: Optional[float] = None) -> Optional[np.ndarray]:
@@ -473,7 +478,7 @@ class SCPPolicy:
 
     def _adopt(self, st: PolicyState, full: np.ndarray, boxes: np.ndarray, goal: np.ndarray, why: str) -> None:
         st.retreating = False
-        st.plan_rad, st.index, st.boxes, st.goal_m = full, 0, boxes.copy(), goal.copy()
+        st.plan_rad, st.index, st.boxes, st.seen_boxes, st.goal_m = full, 0, boxes.copy(), None, goal.copy()
         st.steps_since_plan, st.reason, st.holding, st.held_steps = 0, why, False, 0
 
     def _act(self, observation: np.ndarray, goal: np.ndarray, st: PolicyState) -> np.ndarray:
@@ -481,32 +486,36 @@ class SCPPolicy:
         goal = np.asarray(goal, dtype=float)
         c = self.config
         new_goal = st.goal_m is None or not np.allclose(goal, st.goal_m, atol=1e-6)
-        moved = (st.boxes is not None and (len(boxes) != len(st.boxes) or
-                 (len(boxes) and np.abs(boxes - st.boxes).max() > c.moved_tolerance_m)))
+        seen = st.boxes if st.seen_boxes is None else st.seen_boxes
+        moved = (seen is not None and (len(boxes) != len(seen) or
+                 (len(boxes) and np.abs(boxes - seen).max() > c.moved_tolerance_m)))
         if st.goal_m is None or new_goal:
             full = self._full_plan(q, goal, boxes, st)
             if full is not None:
                 self._adopt(st, full, boxes, goal, "planned")
             else:
                 st.reason, st.holding, st.goal_m = f"no safe plan ({st.last_status}): holding still", True, goal.copy()
-                st.boxes = boxes.copy()
+                st.boxes, st.seen_boxes = boxes.copy(), None
         elif st.holding:
             st.held_steps += 1
             if st.held_steps % c.retry_every == 0:
                 full = self._full_plan(q, goal, boxes, st)
                 if full is not None:
                     self._adopt(st, full, boxes, goal, "planned after holding")
-                st.boxes = boxes.copy()
+                st.boxes, st.seen_boxes = boxes.copy(), None
         elif st.retreating and st.retreat_steps > 0 and st.retreat_steps % c.retry_every == 0:
             st.retreat_steps += 1
             full = self._full_plan(q, goal, boxes, st)
             if full is not None:
                 self._adopt(st, full, boxes, goal, "planned after retreating")
         elif (moved and st.steps_since_plan < c.replan_every and not st.retreating
-              and self._safe(st.plan_rad[st.index:], boxes, st.allowance_m)):
-            # A box moved, but the rest of the plan keeps clear of it where it is now: no need
-            # to replan before the scheduled replan (the check is a millisecond, a replan ten).
-            st.boxes, st.reason = boxes.copy(), "box moved; the plan is still clear"
+              and self._safe(st.plan_rad[st.index:st.index + c.replan_knots + 1], boxes, st.allowance_m)):
+            # A box moved, but the plan's next replan_knots knots (more than the arm can follow
+            # before the scheduled replan, which checks the whole plan against the boxes as
+            # they are then) keep clear of it where it is now: no need to replan yet (the check
+            # is a few milliseconds, a replan ten).
+            # The whole plan was checked against st.boxes, the next knots against these.
+            st.seen_boxes, st.reason = boxes.copy(), "box moved; the plan is still clear"
         elif moved or st.steps_since_plan >= c.replan_every:
             why = " (box moved)" if moved else ""
             full = self._replan_window(q, boxes, st)
@@ -518,7 +527,7 @@ class SCPPolicy:
                 rest = st.plan_rad[st.index:] if st.plan_rad is not None else None
                 if rest is not None and len(rest) >= 1 and self._safe(rest, boxes, st.allowance_m):
                     st.reason, st.holding = f"replan failed ({st.last_status}): keeping the last safe plan", False
-                    st.boxes, st.steps_since_plan = boxes.copy(), 0
+                    st.boxes, st.seen_boxes, st.steps_since_plan = boxes.copy(), None, 0
                 elif (full := self._replan(q, goal, boxes, st)) is not None:
                     self._adopt(st, full, boxes, goal, "replanned the whole horizon" + why)
                 elif (full := self._retreat(q, boxes, st)) is not None:
@@ -527,7 +536,7 @@ class SCPPolicy:
                     st.retreating, st.retreat_steps = True, 0
                 else:
                     st.reason, st.holding = f"replan failed ({st.last_status}), last plan unsafe: holding still", True
-                    st.boxes = boxes.copy()
+                    st.boxes, st.seen_boxes = boxes.copy(), None
         st.visited.append(q.copy())
         if st.retreating:
             st.retreat_steps += 1
