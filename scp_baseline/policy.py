@@ -6,7 +6,7 @@ whole-arm clearance constraints (elbow, wrist and hand points and the middles of
 and forearm, margins from the link shapes), and tracks it with normalised velocity actions, one
 knot per control step: it aims at the next knot only once the arm has caught up with the current
 one, never faster than the plan. It replans in receding horizon every ``replan_every`` steps, and
-at once when a box has moved so that the rest of the plan no longer keeps clear of it: the next ``replan_knots`` knots, from where the arm is to a knot of
+at once when a box has moved so that the plan's next knots no longer keep clear of it: the next ``replan_knots`` knots, from where the arm is to a knot of
 the previous plan, warm-started from the previous plan shifted to the current step (the whole
 horizon only if that fails and the previous plan is no longer clear). A plan is only followed if
 it is feasible under the true kinematics and keeps the arm's capsules clear of every box and the
@@ -56,8 +56,8 @@ class SCPPolicyConfig:
         speed would not reach the goal within arrival_fraction of the horizon moves faster, up to
         this fraction of the speed limits (long moves would otherwise not fit in the horizon).
     replan_every: replan after this many steps (receding horizon); also when a box moved more
-        than ``moved_tolerance_m`` since the plan was made or last checked and the rest of the
-        plan no longer keeps clear of it.
+        than ``moved_tolerance_m`` since the plan was made or last checked and the plan's next
+        ``replan_knots`` knots no longer keep clear of it.
     retry_every: while holding still for want of a safe plan, or retreating, plan afresh this often.
     safety_margin_m: the planned points' clearance beyond their link's radius and the env's
         collision margin (per axis, as the planner's box rows are).
