@@ -372,9 +372,14 @@ def train(config: TrainConfig) -> Path:
             demo_info = _learn_from_demos(model, venv, config, env_kwargs)
         bc_time_s = time.perf_counter() - t_start
 
+        # Evaluation is on the task as the comparison poses it: an episode ends at a collision,
+        # even if training let episodes go on after one (terminate_on_collision: false).
+        eval_kwargs = {**env_kwargs, "terminate_on_collision": True}
+
         def write_metadata(directory: Path, mdl: Any, wall_s: float, evaluation: dict) -> None:
             meta = {
                 "algo": config.algo, "env_id": config.env_id.split(":")[-1], "env_kwargs": env_kwargs,
+                "evaluation_env_kwargs": eval_kwargs,
                 "total_timesteps": int(mdl.num_timesteps), "wall_time_s": round(wall_s, 1),
                 "seed": config.seed, "command": config.command, "git_revision": _git_revision(),
                 "packages": _package_versions(), "hyperparams": _jsonable(dict(params)),
@@ -387,7 +392,7 @@ def train(config: TrainConfig) -> Path:
         best_key = (-1.0, 0.0, 0.0)
         if history:
             best_key = max((r["success_rate"], -r["collision_rate"], -r["final_distance_m_mean"]) for r in history)
-        evaluation = SeededEvaluation(config, env_kwargs, history, best_key, wall_offset_s + bc_time_s,
+        evaluation = SeededEvaluation(config, eval_kwargs, history, best_key, wall_offset_s + bc_time_s,
                                       write_metadata)
         checkpoints = _Checkpoints(config, n_envs, evaluation, demo_info)
         remaining = total - model.num_timesteps
@@ -400,7 +405,7 @@ def train(config: TrainConfig) -> Path:
         wall_s = evaluation.wall_time_s()
 
         final_seeds = seed_range("agent_eval", config.final_eval_episodes, FINAL_EVAL_SEED_OFFSET)
-        env = gym.make(config.env_id, **env_kwargs)
+        env = gym.make(config.env_id, **eval_kwargs)
         try:
             final = evaluate_policy_on_seeds(_as_policy(model, venv, "final"), env, final_seeds)
         finally:

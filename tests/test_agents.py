@@ -238,7 +238,7 @@ def test_shipped_model_reproduces_its_recorded_evaluation(model_dir):
     agent = load_agent(model_dir)
     meta = agent.metadata
     assert sum(f.stat().st_size for f in model_dir.iterdir()) < 5_000_000
-    env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
+    env = gym.make(meta["env_id"], **meta.get("evaluation_env_kwargs", meta.get("env_kwargs", {})))
     recorded = meta["final_evaluation"]["per_episode"][:4]
     again = evaluate_policy_on_seeds(agent, env, [r["seed"] for r in recorded])
     _same_episodes(again["per_episode"], recorded)
@@ -323,3 +323,12 @@ def test_noisy_demos_record_the_expert_action_and_train_on_it(tmp_path, line_dem
                         critic_warmup_steps=0))
     np.testing.assert_allclose(seen["labels"], expert.clip(-1, 1))
     assert read_metadata(out)["demos"]["action_noise_std"] == 0.3
+
+
+def test_evaluation_ends_episodes_at_a_collision_even_if_training_does_not(tmp_path):
+    config = _config(tmp_path, "sac", 150)
+    config.hyperparams_file.write_text(SMALL_YAML.replace(
+        "  policy_kwargs:", "  env_kwargs:\n    collision_penalty: 5.0\n    terminate_on_collision: false\n  policy_kwargs:"))
+    meta = read_metadata(train(config))
+    assert meta["env_kwargs"] == {"collision_penalty": 5.0, "terminate_on_collision": False}
+    assert meta["evaluation_env_kwargs"] == {"collision_penalty": 5.0, "terminate_on_collision": True}
