@@ -6,7 +6,7 @@ An agent directory holds:
 |---|---|
 | ``model.zip`` | the SB3 model (``model.save``) |
 | ``vecnormalize.pkl`` | observation-normalisation statistics, when the agent was trained with them |
-| ``metadata.json`` | ``algo``, ``env_id``, ``env_kwargs``, ``total_timesteps``, ``wall_time_s``, ``seed``, ``command``, ``git_revision``, ``packages``, ``hyperparams``, ``final_evaluation`` (``success_rate``, ``collision_rate``, ``episodes``, ``seeds``) |
+| ``metadata.json`` | ``algo``, ``env_id``, ``env_kwargs``, ``evaluation_env_kwargs`` (those of the evaluations: episodes end at a collision), ``total_timesteps``, ``wall_time_s``, ``seed``, ``command``, ``git_revision``, ``packages``, ``hyperparams``, ``final_evaluation`` (``success_rate``, ``collision_rate``, ``episodes``, ``seeds``) |
 """
 
 from __future__ import annotations

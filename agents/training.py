@@ -437,12 +437,13 @@ class _Checkpoints(CheckpointCallback):
         # SB3's files and names, each written to a temporary name and renamed, so that a run cut
         # off mid-write never leaves a truncated checkpoint for --resume to read.
         if self.n_calls % self.save_freq == 0:
-            _save_model(self.model, Path(self._checkpoint_path(extension="zip")))
+            # The model last: --resume finds checkpoints by their model file.
             if self.save_replay_buffer and getattr(self.model, "replay_buffer", None) is not None:
                 atomic_write(self._checkpoint_path("replay_buffer_", extension="pkl"), self.model.save_replay_buffer)
             normalizer = self.model.get_vec_normalize_env()
             if self.save_vecnormalize and normalizer is not None:
                 atomic_write(self._checkpoint_path("vecnormalize_", extension="pkl"), normalizer.save)
+            _save_model(self.model, Path(self._checkpoint_path(extension="zip")))
             atomic_write_json(Path(self.save_path) / f"train_state_{self.num_timesteps}_steps.json",
                               {"timesteps": int(self.num_timesteps), "wall_time_s": self.evaluation.wall_time_s(),
                                "demos": self.demo_info})

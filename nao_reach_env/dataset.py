@@ -177,6 +177,9 @@ def concatenate_datasets(datasets: list[TransitionDataset]) -> TransitionDataset
     if len(set(seeds)) != len(seeds):
         raise ValueError("the datasets share scenario seeds; record shards on disjoint seeds")
     metadata = {**first, "seeds": seeds}
-    noise = [data.metadata.get("action_noise_std", 0.0) for data in datasets]
+    noise: list[float] = []  # one entry per shard (a merged shard brings its own list)
+    for data in datasets:
+        value = data.metadata.get("action_noise_std", 0.0)
+        noise += [float(v) for v in value] if isinstance(value, list) else [float(value)]
     metadata["action_noise_std"] = noise[0] if len(set(noise)) == 1 else noise
     return TransitionDataset({k: np.concatenate(v) for k, v in arrays.items()}, metadata)

@@ -12,15 +12,17 @@ vias are tried in two families, both checked with the arm's exact capsules:
 A path is kept if its straight segments (start to via to goal, or through two vias when no
 single one will do) keep a clearance function non-negative: :func:`problem_clearance_m` measures
 it as the planner's own obstacle rows do (each constrained point outside each box inflated by
-its margin, along at least one axis), so the guess is feasible for the planner at every sample. Paths come back shortest first (in the per-joint
+its margin, along at least one axis), so the guess is feasible for the planner at every sample
+(the first segment only as feasible as the start, if the start itself is short of it). Paths come back shortest first (in the per-joint
 step-limit metric, which is the time the path takes).
 """
 
 from __future__ import annotations
 
-import numpy as np
+import itertools
+from collections.abc import Callable
 
-from typing import Callable
+import numpy as np
 
 from nao_reach_env.geometry import CAPSULE_RADII_M
 from nao_reach_env.ik import solve_hand_ik
@@ -29,7 +31,7 @@ from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 from .fastkin import arm_point_positions
 from .problem import PlanningProblem
 
-__all__ = ["problem_clearance_m", "segment_clearance_m", "face_vias", "via_paths", "path_knots"]
+__all__ = ["face_vias", "path_knots", "problem_clearance_m", "segment_clearance_m", "via_paths"]
 
 ClearanceFn = Callable[[np.ndarray], np.ndarray]
 
@@ -157,7 +159,7 @@ def path_knots(path: np.ndarray, step_rad: np.ndarray, n_knots: int) -> np.ndarr
     """The knots (n_knots, 4) that follow a piecewise-linear joint path at the step limits,
     then hold at its end; None if the path takes more than ``n_knots`` steps."""
     knots = []
-    for q_a, q_b in zip(path[:-1], path[1:]):
+    for q_a, q_b in itertools.pairwise(path):
         n = max(int(np.ceil(np.max(np.abs(q_b - q_a) / step_rad) - 1e-9)), 1)
         a = np.arange(1, n + 1)[:, None] / n
         knots.append(q_a + a * (q_b - q_a))

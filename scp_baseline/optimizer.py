@@ -208,6 +208,9 @@ class Planner:
         """
         from .terms import FACES
 
+        if not self.settings.check_between_knots:
+            raise ValueError("plan_multistart ranks plans by their cut between knots: "
+                             "check_between_knots=False leaves it unmeasured")
         starts: list = [None]
         for j, obs in enumerate(problem.obstacles):
             for f, name in enumerate(FACES):

@@ -6,8 +6,9 @@ whole-arm clearance constraints (elbow, wrist and hand points and the middles of
 and forearm, margins from the link shapes), and tracks it with normalised velocity actions, one
 knot per control step: it aims at the next knot only once the arm has caught up with the current
 one, never faster than the plan. It replans in receding horizon every ``replan_every`` steps, and
-at once when a box has moved so that the plan's next knots no longer keep clear of it: the next ``replan_knots`` knots, from where the arm is to a knot of
-the previous plan, warm-started from the previous plan shifted to the current step (the whole
+at once when a box has moved so that the plan's next knots no longer keep clear of it: the next
+``replan_knots`` knots, from where the arm is to a knot of the previous plan, warm-started from
+the previous plan shifted to the current step (the whole
 horizon only if that fails and the previous plan is no longer clear). A plan is only followed if
 it is feasible under the true kinematics and keeps the arm's capsules clear of every box and the
 torso between the knots too; otherwise the policy keeps the rest of its last plan if that is
@@ -25,6 +26,7 @@ fit in the horizon at the planned speed is planned faster.
 from __future__ import annotations
 
 import time
+from itertools import pairwise
 from dataclasses import dataclass, field, replace
 from typing import Any, Optional
 
@@ -130,6 +132,10 @@ class SCPPolicyConfig:
             raise ValueError(f"pull_every={self.pull_every} must be a positive integer")
         if int(self.replan_every) != self.replan_every or self.replan_every < 1:
             raise ValueError(f"replan_every={self.replan_every} must be a positive integer")
+        if self.replan_knots < self.replan_every:
+            # A moved box is checked against the next replan_knots knots only: the arm must not
+            # get further before the scheduled replan checks the whole plan.
+            raise ValueError(f"replan_knots={self.replan_knots} must be >= replan_every={self.replan_every}")
         for name in ("via_plans", "via_samples"):
             if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 0:
                 raise ValueError(f"{name}={getattr(self, name)} must be a non-negative integer")
@@ -252,7 +258,8 @@ class SCPPolicy:
         return PlanningProblem(
             theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=T, target_m=goal,
             target_tolerance_m=c.target_tolerance_m, max_step_rad=self.max_step_rad if step is None else step,
-            obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(margins, q if torso_from_start else None),),
+            obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes)
+            + (self._torso_for(margins, q if torso_from_start else None),),
             clearances=tuple(Clearance(p, m) for p, m in margins.items()),
             corridors=(KnotBoxes("hand", np.where(pulled, goal - c.target_tolerance_m, -np.inf),
                                  np.where(pulled, goal + c.target_tolerance_m, np.inf),
@@ -275,7 +282,7 @@ class SCPPolicy:
         6 mm from it, as in the paper's start, and the capsule check holds it to the collision
         margin only); and, given the configuration q the plan starts from, shrunk further if q
         itself would break the planner's torso rows (their per-axis margins are coarser than
-        the capsules), so that every plan starts feasible."""
+        the capsules), so that a plan from q starts feasible."""
         radius = {c.link: c.radius_m for c in LINK_CAPSULES}
         safety = margins["hand"] - radius["RWrist"] - self.config.collision_margin_m
         shrink = max(safety - self.config.torso_safety_margin_m, 0.0)
@@ -343,10 +350,10 @@ class SCPPolicy:
         for k, q_goal in enumerate(candidates):
             found += via_paths(q, q_goal, lambda th: problem_clearance_m(screen, th, c.via_clearance_m), boxes,
                                per_knot, n_samples=c.via_samples, max_paths=c.via_plans, seed=k)
-        found.sort(key=lambda p: sum(np.max(np.abs(b - a) / per_knot) for a, b in zip(p[:-1], p[1:])))
+        lengths = [sum(np.max(np.abs(b - a) / per_knot) for a, b in pairwise(p)) for p in found]  # in full steps
         attempts = []
-        for path in found[: c.via_plans]:
-            length = sum(np.max(np.abs(b - a) / per_knot) for a, b in zip(path[:-1], path[1:]))
+        for i in np.argsort(lengths, kind="stable")[: c.via_plans]:
+            path, length = found[i], lengths[i]
             frac = min(max(c.planned_speed_fraction, length / (c.arrival_fraction * c.n_knots)),
                        max(c.max_planned_speed_fraction, c.planned_speed_fraction))
             step = frac * per_knot
@@ -361,7 +368,8 @@ class SCPPolicy:
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
         """Plan from scratch, keeping the first safe plan. In each tier of margins: from the
         straight lines to a few IK solutions (the nearest first), then from paths round the boxes
-        through via configurations, then every way round each box (face hints) from the nearest."""
+        through via configurations; in the first and last tiers then every way round each box
+        (face hints) from the nearest."""
         # IK to a quarter of the target tolerance: near the joint limits the projected IK stops
         # a fraction of a millimetre short, which the terminal constraint's tolerance absorbs.
         candidates = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m,
@@ -509,11 +517,12 @@ class SCPPolicy:
             if full is not None:
                 self._adopt(st, full, boxes, goal, "planned after retreating")
         elif (moved and st.steps_since_plan < c.replan_every and not st.retreating
-              and self._safe(st.plan_rad[st.index:st.index + c.replan_knots + 1], boxes, st.allowance_m)):
-            # A box moved, but the plan's next replan_knots knots (more than the arm can follow
-            # before the scheduled replan, which checks the whole plan against the boxes as
-            # they are then) keep clear of it where it is now: no need to replan yet (the check
-            # is a few milliseconds, a replan ten).
+              and self._safe(np.vstack([q, st.plan_rad[st.index:st.index + c.replan_knots + 1]]), boxes,
+                             st.allowance_m)):
+            # A box moved, but the way from where the arm is along the plan's next replan_knots
+            # knots (at least as far as the arm can follow before the scheduled replan, which
+            # checks the whole plan against the boxes as they are then) keeps clear of it where
+            # it is now: no need to replan yet (the check is a few milliseconds, a replan ten).
             # The whole plan was checked against st.boxes, the next knots against these.
             st.seen_boxes, st.reason = boxes.copy(), "box moved; the plan is still clear"
         elif moved or st.steps_since_plan >= c.replan_every:

@@ -309,6 +309,11 @@ def test_noisy_demos_record_the_expert_action_and_train_on_it(tmp_path, line_dem
     np.testing.assert_array_equal(both.expert_actions()[:clean_n], both.arrays["action"][:clean_n])
     np.testing.assert_array_equal(both.expert_actions()[clean_n:], expert)
     assert both.metadata["action_noise_std"] == [0.0, 0.3]
+    from nao_reach_env.dataset import TransitionDataset
+
+    shifted = TransitionDataset(loaded.arrays, {**loaded.metadata, "seeds": [s + 500 for s in loaded.metadata["seeds"]]})
+    again = concatenate_datasets([both, shifted])  # a merged file merges again: one entry per shard
+    assert again.metadata["action_noise_std"] == [0.0, 0.3, 0.3]
     # The pipeline clones the expert's labels, not the perturbed actions (a spy on the real BC).
     import agents.training as training
 
@@ -325,10 +330,20 @@ def test_noisy_demos_record_the_expert_action_and_train_on_it(tmp_path, line_dem
     assert read_metadata(out)["demos"]["action_noise_std"] == 0.3
 
 
-def test_evaluation_ends_episodes_at_a_collision_even_if_training_does_not(tmp_path):
+def test_evaluation_ends_episodes_at_a_collision_even_if_training_does_not(tmp_path, monkeypatch):
+    made = []
+    real_make = gym.make
+
+    def spy(*args, **kwargs):
+        made.append(kwargs.get("terminate_on_collision"))
+        return real_make(*args, **kwargs)
+
+    monkeypatch.setattr(gym, "make", spy)
     config = _config(tmp_path, "sac", 150)
     config.hyperparams_file.write_text(SMALL_YAML.replace(
         "  policy_kwargs:", "  env_kwargs:\n    collision_penalty: 5.0\n    terminate_on_collision: false\n  policy_kwargs:"))
     meta = read_metadata(train(config))
     assert meta["env_kwargs"] == {"collision_penalty": 5.0, "terminate_on_collision": False}
     assert meta["evaluation_env_kwargs"] == {"collision_penalty": 5.0, "terminate_on_collision": True}
+    # The training env goes on after collisions; the periodic and the final evaluation envs do not.
+    assert made.count(False) >= 1 and made.count(True) >= 2, made

@@ -3,6 +3,8 @@ scenarios they rescue."""
 
 from __future__ import annotations
 
+import itertools
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -53,7 +55,7 @@ def _blocked_scenario(seed: int):
 def test_via_paths_go_round_a_box_the_straight_line_goes_through():
     # Seed 100,055: the straight joint-space line to the goal passes through the box.
     q, q_goal, boxes, problem = _blocked_scenario(100_055)
-    clearance = lambda th: problem_clearance_m(problem, th, 0.003)  # noqa: E731
+    clearance = lambda th: problem_clearance_m(problem, th, 0.003)
     assert segment_clearance_m(clearance, q, q_goal) < -0.01
     paths = via_paths(q, q_goal, clearance, boxes, STEP)
     assert 1 <= len(paths) <= 3
@@ -65,14 +67,15 @@ def test_via_paths_go_round_a_box_the_straight_line_goes_through():
         # every segment is clear in the planner's own metric (the start segment no worse than
         # the start, which begins close to the torso).
         floor = min(problem_clearance_m(problem, q), 0.0) - 1e-9
-        for k, (a, b) in enumerate(zip(path[:-1], path[1:])):
+        for k, (a, b) in enumerate(itertools.pairwise(path)):
             fine = segment_clearance_m(lambda th: problem_clearance_m(problem, th), a, b, resolution_rad=0.01)
             assert fine >= (floor if k == 0 else 0.0), (k, fine)
     # Different ways round, shortest first.
-    lengths = [sum(np.max(np.abs(b - a) / STEP) for a, b in zip(p[:-1], p[1:])) for p in paths]
+    lengths = [sum(np.max(np.abs(b - a) / STEP) for a, b in itertools.pairwise(p)) for p in paths]
     assert lengths == sorted(lengths)
     # Deterministic: the same seed gives the same paths.
     again = via_paths(q, q_goal, clearance, boxes, STEP)
+    assert len(again) == len(paths)
     assert all(np.array_equal(a, b) for a, b in zip(paths, again))
 
 

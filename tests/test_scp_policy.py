@@ -75,7 +75,40 @@ def test_a_box_that_moves_clear_of_the_plan_does_not_force_a_replan():
     reasons, info, state = _moving_box_episode(box, {"velocity_m_s": [0.0, 0.0, 0.05], "amplitude_m": 0.02}, 40)
     assert "box moved; the plan is still clear" in reasons
     assert info["is_success"]
-    assert state.n_plans > 2  # the scheduled receding-horizon replans still happen
+    assert any(r.startswith("replanned") for r in reasons)  # the scheduled receding-horizon replans still happen
+
+
+def test_a_moved_box_is_checked_against_the_next_knots_and_the_whole_plan_at_the_replan():
+    """Unit test of the moved-box branch: a box moved clear of the plan's next knots keeps the
+    plan (and the boxes the whole plan was checked against); one moved onto them forces a
+    replan, which adopts the new boxes."""
+    env = gym.make("NaoReachMovingBox-v0")
+    far = {"center": [0.02, -0.3, -0.2], "half_extents": [0.02, 0.02, 0.02]}
+    obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [far],
+                                "motion": [{"velocity_m_s": [0.0, 0.0, 0.01], "amplitude_m": 0.01}]})
+    env.close()
+    policy = SCPPolicy(env)
+    _, (state,) = policy.predict(obs, None, episode_start=np.array([True]))
+    assert state.reason == "planned"
+    planned_for = state.boxes.copy()
+    slot = slice(2 * 4 + 3, 2 * 4 + 3 + 3)  # the first box's centre in the observation
+    moved_clear = {k: v.copy() for k, v in obs.items()}
+    moved_clear["observation"][slot] += np.array([0.0, 0.0, -0.01], dtype=np.float32)  # further away
+    _, (state,) = policy.predict(moved_clear, (state,))
+    assert state.reason == "box moved; the plan is still clear"
+    np.testing.assert_array_equal(state.boxes, planned_for)  # the whole plan was checked against these
+    np.testing.assert_allclose(state.seen_boxes[0, :3], moved_clear["observation"][slot])
+    onto = {k: v.copy() for k, v in obs.items()}
+    onto["observation"][slot] = hand_position(state.plan_rad[state.index + 3]).astype(np.float32)
+    _, (state,) = policy.predict(onto, (state,))
+    # The box now sits on the plan: the policy replans (here the window replan fails and the
+    # rest of the plan is unsafe, so it goes back the way it came) and adopts the new boxes.
+    assert state.reason.startswith(("replanned", "replan failed")), state.reason
+    assert "last plan unsafe" in state.reason or "(box moved)" in state.reason, state.reason
+    np.testing.assert_allclose(state.boxes[0, :3], onto["observation"][slot])
+    assert state.seen_boxes is None
+    with pytest.raises(ValueError, match="replan_knots=15 must be >= replan_every=20"):
+        SCPPolicyConfig(replan_every=20)
 
 
 def test_a_box_that_moves_into_the_plan_makes_the_policy_react():
