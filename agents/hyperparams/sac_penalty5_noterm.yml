@@ -1,6 +1,9 @@
 # sac_penalty5.yml with episodes that go on after a collision (terminate_on_collision: false): with
 # a dense negative reward, an episode ended by a collision also ends its costs, which makes a
-# collision far from the target cost little more than going on.
+# collision far from the target cost little more than going on. Tried once (seed 9, stopped at
+# 100k steps): 0 % success at every periodic evaluation up to 100k (collisions 4-14 %, the hand
+# ending 0.21-0.25 m from the target), against 20-22 % success (0.08 m) for sac_penalty5.yml at
+# the same steps.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_penalty5_noterm.yml ...
 NaoReachBox-v0: &sac-her
   n_timesteps: !!float 3e5
