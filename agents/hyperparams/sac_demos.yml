@@ -1,7 +1,7 @@
 # SAC fine-tuning a behaviour-cloned actor, with the demonstrations in its replay buffer
 # (scripts/train.py --demos). Otherwise as sac.yml.
-#   python -m rl_zoo3.train --algo sac --env NaoReachBox-v0 --gym-packages nao_reach_env \
-#       --conf-file agents/hyperparams/sac_demos.yml
+#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos.yml --demos DEMOS.npz ...
+# (the Zoo reads the file too, but trains without the demonstrations)
 # HerReplayBuffer relabels goals with the env's compute_reward (dense reward by default;
 # NaoReachBoxSparse-v0 is the same task with the sparse reward). copy_info_dict keeps each
 # transition's info, so relabelled rewards keep the collision penalty and the action cost.
