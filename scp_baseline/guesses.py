@@ -10,8 +10,8 @@ vias are tried in two families, both checked with the arm's exact capsules:
 - *samples*: configurations drawn uniformly within the joint limits (seeded, so deterministic).
 
 A path is kept if its straight segments (start to via to goal, or through two vias when no
-single one will do) keep a clearance function non-negative: :func:`problem_clearance_m` measures
-it as the planner's own obstacle rows do (each constrained point outside each box inflated by
+single one will do) keep a clearance function non-negative: :func:`planner_clearance` measures
+it with the planner's own obstacle rows (each constrained point outside each box inflated by
 its margin, along at least one axis), so the guess is feasible for the planner at every sample
 (the first segment only as feasible as the start, if the start itself is short of it). Paths come back shortest first (in the per-joint
 step-limit metric, which is the time the path takes).
@@ -30,8 +30,9 @@ from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
 from .fastkin import arm_point_positions
 from .problem import PlanningProblem
+from .terms import ObstacleRows, build_terms
 
-__all__ = ["face_vias", "path_knots", "problem_clearance_m", "segment_clearance_m", "via_paths"]
+__all__ = ["face_vias", "path_knots", "path_steps", "planner_clearance", "segment_clearance_m", "via_paths"]
 
 ClearanceFn = Callable[[np.ndarray], np.ndarray]
 
@@ -39,26 +40,33 @@ ClearanceFn = Callable[[np.ndarray], np.ndarray]
 _FACES = [(a, s) for a in range(3) for s in (-1.0, 1.0)]
 
 
-def problem_clearance_m(problem: PlanningProblem, theta: np.ndarray, extra_m: float = 0.0) -> np.ndarray:
-    """How far (m) configurations theta (..., 4) are inside the planner's obstacle-free set.
+def planner_clearance(problem: PlanningProblem, extra_m: float = 0.0) -> ClearanceFn:
+    """A function of configurations theta (..., 4): how far (m) they are inside the planner's
+    obstacle-free set, measured by the problem's own obstacle rows (``terms.ObstacleRows``).
 
-    For every constrained point and obstacle: the largest over the axes of the point's distance
-    outside the obstacle's box inflated by the point's margin plus ``extra_m`` (the planner's
-    rows ask for one axis to be outside); the least of these over points and obstacles.
-    Positive: feasible with room; +inf without obstacles.
+    For every constrained point and obstacle: the largest over the faces of the point's distance
+    outside the obstacle's box inflated by the point's margin (the rows ask for one face to be
+    cleared), less ``extra_m``; the least of these over points and obstacles. Positive: feasible
+    with room; +inf without obstacles. The rows are built once, for every call.
     """
-    theta = np.asarray(theta, dtype=float)
-    lead = theta.shape[:-1]
-    if not problem.obstacles or not problem.clearances:
-        return np.full(lead, np.inf)
-    names = tuple(c.point for c in problem.clearances)
-    margin = np.array([c.margin_m for c in problem.clearances]) + extra_m  # (P,)
-    pos = arm_point_positions(theta.reshape(-1, 4), names)  # (P, K, 3)
-    out = np.full(pos.shape[1], np.inf)
-    for obs in problem.obstacles:
-        beyond = np.maximum(obs.lower_m - pos, pos - obs.upper_m).max(axis=-1)  # (P, K)
-        out = np.minimum(out, (beyond - margin[:, None]).min(axis=0))
-    return out.reshape(lead)
+    rows = [t for t in build_terms(problem).terms if isinstance(t, ObstacleRows)]
+    points = tuple(sorted({r.point for r in rows}))
+    index = {p: i for i, p in enumerate(points)}
+
+    def clearance(theta: np.ndarray) -> np.ndarray:
+        theta = np.asarray(theta, dtype=float)
+        if not rows:
+            return np.full(theta.shape[:-1], np.inf)
+        pos = arm_point_positions(theta.reshape(-1, 4), points)  # (P, K, 3)
+        inside = np.max([r.values(pos[index[r.point]]) for r in rows], axis=0)  # depth past the margin
+        return (-inside - extra_m).reshape(theta.shape[:-1])
+
+    return clearance
+
+
+def path_steps(path: np.ndarray, step_rad: np.ndarray) -> float:
+    """Steps a piecewise-linear joint path (k, 4) takes at the per-joint step limits."""
+    return float(sum(np.max(np.abs(b - a) / step_rad) for a, b in itertools.pairwise(path)))
 
 
 def segment_clearance_m(clearance: ClearanceFn, q_from: np.ndarray, q_to: np.ndarray,
@@ -102,7 +110,7 @@ def via_paths(q_start: np.ndarray, q_goal: np.ndarray, clearance: ClearanceFn, b
     Paths through one via (3, 4) are searched first; if there is none, paths through two (4, 4):
     the ``n_pairs`` shortest vias clear from the start joined to those clear to the goal.
     clearance: maps configurations (..., 4) to a clearance (...), which must be >= 0 along every
-    segment (e.g. :func:`problem_clearance_m`). boxes (n, 6), centres and half extents: for the
+    segment (e.g. :func:`planner_clearance`). boxes (n, 6), centres and half extents: for the
     ways round (:func:`face_vias`). step_rad: per-joint step limits; a path's length is the
     number of steps it takes. The random vias are drawn with ``seed``. A via closer than 0.2 rad
     (per joint) to a kept path's first via is dropped, so the paths are different ways round.

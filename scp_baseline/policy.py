@@ -26,7 +26,6 @@ fit in the horizon at the planned speed is planned faster.
 from __future__ import annotations
 
 import time
-from itertools import pairwise
 from dataclasses import dataclass, field, replace
 from typing import Any, Optional
 
@@ -40,7 +39,7 @@ from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S,
 
 from .blas import single_threaded
 from .fastkin import arm_point_positions
-from .guesses import path_knots, problem_clearance_m, via_paths
+from .guesses import path_knots, path_steps, planner_clearance, via_paths
 from .optimizer import Planner, PlanResult, PlanStatus
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
@@ -270,11 +269,16 @@ class SCPPolicy:
         """The per-knot step limit of a plan from q towards q_goal: the planned speed fraction,
         raised (up to ``max_planned_speed_fraction``) if the straight line at that speed would
         not reach q_goal within ``arrival_fraction`` of the horizon."""
-        c = self.config
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
-        need = np.max(np.abs(q_goal - q) / per_knot) / (c.arrival_fraction * c.n_knots)
-        frac = min(max(c.planned_speed_fraction, need), max(c.max_planned_speed_fraction, c.planned_speed_fraction))
-        return frac * per_knot
+        return self._speed_fraction(np.max(np.abs(q_goal - q) / per_knot)) * per_knot
+
+    def _speed_fraction(self, full_speed_steps: float) -> float:
+        """The fraction of the speed limits to plan a path at that takes ``full_speed_steps``
+        steps at full speed: the planned fraction, or more (up to the maximum) if the path would
+        not end within ``arrival_fraction`` of the horizon."""
+        c = self.config
+        need = full_speed_steps / (c.arrival_fraction * c.n_knots)
+        return min(max(c.planned_speed_fraction, need), max(c.max_planned_speed_fraction, c.planned_speed_fraction))
 
     def _torso_for(self, margins: dict[str, float], q: np.ndarray | None = None) -> ObstacleBox:
         """The torso as the planner sees it: shrunk by the points' safety margin beyond
@@ -346,16 +350,16 @@ class SCPPolicy:
             return []
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
         found: list[np.ndarray] = []
-        screen = self._problem(q, goal, boxes, margins, per_knot, torso_from_start=True)
+        clearance = planner_clearance(self._problem(q, goal, boxes, margins, per_knot, torso_from_start=True),
+                                      c.via_clearance_m)
         for k, q_goal in enumerate(candidates):
-            found += via_paths(q, q_goal, lambda th: problem_clearance_m(screen, th, c.via_clearance_m), boxes,
-                               per_knot, n_samples=c.via_samples, max_paths=c.via_plans, seed=k)
-        lengths = [sum(np.max(np.abs(b - a) / per_knot) for a, b in pairwise(p)) for p in found]  # in full steps
+            found += via_paths(q, q_goal, clearance, boxes, per_knot, n_samples=c.via_samples,
+                               max_paths=c.via_plans, seed=k)
+        lengths = [path_steps(p, per_knot) for p in found]  # at full speed
         attempts = []
         for i in np.argsort(lengths, kind="stable")[: c.via_plans]:
             path, length = found[i], lengths[i]
-            frac = min(max(c.planned_speed_fraction, length / (c.arrival_fraction * c.n_knots)),
-                       max(c.max_planned_speed_fraction, c.planned_speed_fraction))
+            frac = self._speed_fraction(length)
             step = frac * per_knot
             T = max(c.n_knots, int(np.ceil(length / frac / c.arrival_fraction)))
             if T > c.via_max_knots:

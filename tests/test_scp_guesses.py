@@ -15,7 +15,7 @@ from nao_reach_env.ik import hand_ik_solutions
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
 from scp_baseline import Clearance, ObstacleBox, PlanningProblem, SCPPolicy, SCPPolicyConfig
-from scp_baseline.guesses import path_knots, problem_clearance_m, segment_clearance_m, via_paths
+from scp_baseline.guesses import path_knots, path_steps, planner_clearance, segment_clearance_m, via_paths
 from scp_baseline.policy import PolicyState
 
 Q = np.array([0.3, -0.3, 0.2, 0.5])
@@ -31,12 +31,12 @@ def _problem(center, half=0.02, margin=0.01) -> PlanningProblem:
 def test_problem_clearance_is_the_per_axis_distance_outside_the_inflated_box():
     hand = hand_position(Q)
     inside = _problem(hand)
-    assert problem_clearance_m(inside, Q) == pytest.approx(-0.03)  # at the centre: half + margin
+    assert planner_clearance(inside)(Q) == pytest.approx(-0.03)  # at the centre: half + margin
     beside = _problem(hand + np.array([0.0, 0.05, 0.0]))  # 5 cm along y: 3 cm face, 1 cm margin
-    assert problem_clearance_m(beside, Q) == pytest.approx(0.02)
-    assert problem_clearance_m(beside, Q, extra_m=0.005) == pytest.approx(0.015)
+    assert planner_clearance(beside)(Q) == pytest.approx(0.02)
+    assert planner_clearance(beside, extra_m=0.005)(Q) == pytest.approx(0.015)
     # Vectorised over leading axes.
-    assert problem_clearance_m(beside, np.stack([Q, Q])[None]).shape == (1, 2)
+    assert planner_clearance(beside)(np.stack([Q, Q])[None]).shape == (1, 2)
 
 
 def _blocked_scenario(seed: int):
@@ -55,7 +55,7 @@ def _blocked_scenario(seed: int):
 def test_via_paths_go_round_a_box_the_straight_line_goes_through():
     # Seed 100,055: the straight joint-space line to the goal passes through the box.
     q, q_goal, boxes, problem = _blocked_scenario(100_055)
-    clearance = lambda th: problem_clearance_m(problem, th, 0.003)
+    clearance = planner_clearance(problem, 0.003)
     assert segment_clearance_m(clearance, q, q_goal) < -0.01
     paths = via_paths(q, q_goal, clearance, boxes, STEP)
     assert 1 <= len(paths) <= 3
@@ -66,12 +66,13 @@ def test_via_paths_go_round_a_box_the_straight_line_goes_through():
         # Checked five times more finely than the search sampled, without the 3 mm of room:
         # every segment is clear in the planner's own metric (the start segment no worse than
         # the start, which begins close to the torso).
-        floor = min(problem_clearance_m(problem, q), 0.0) - 1e-9
+        exact = planner_clearance(problem)
+        floor = min(exact(q), 0.0) - 1e-9
         for k, (a, b) in enumerate(itertools.pairwise(path)):
-            fine = segment_clearance_m(lambda th: problem_clearance_m(problem, th), a, b, resolution_rad=0.01)
+            fine = segment_clearance_m(exact, a, b, resolution_rad=0.01)
             assert fine >= (floor if k == 0 else 0.0), (k, fine)
     # Different ways round, shortest first.
-    lengths = [sum(np.max(np.abs(b - a) / STEP) for a, b in itertools.pairwise(p)) for p in paths]
+    lengths = [path_steps(p, STEP) for p in paths]
     assert lengths == sorted(lengths)
     # Deterministic: the same seed gives the same paths.
     again = via_paths(q, q_goal, clearance, boxes, STEP)
@@ -89,6 +90,7 @@ def test_path_knots_follow_the_path_at_the_step_limit():
     np.testing.assert_allclose(knots[4], path[1])  # 5 steps to the via
     np.testing.assert_allclose(knots[7:], np.repeat(path[-1:], 13, axis=0))  # 3 more, then held
     assert path_knots(path, step, 7) is None  # 8 steps do not fit in 7 knots
+    assert path_steps(path, step) == pytest.approx(8.0)
 
 
 def test_a_scenario_only_a_path_round_the_box_solves():
