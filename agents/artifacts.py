@@ -6,7 +6,7 @@ An agent directory holds:
 |---|---|
 | ``model.zip`` | the SB3 model (``model.save``) |
 | ``vecnormalize.pkl`` | observation-normalisation statistics, when the agent was trained with them |
-| ``metadata.json`` | ``algo``, ``env_id``, ``env_kwargs``, ``evaluation_env_kwargs`` (those of the evaluations: episodes end at a collision), ``total_timesteps``, ``wall_time_s``, ``seed``, ``command``, ``git_revision``, ``packages``, ``hyperparams``, ``final_evaluation`` (``success_rate``, ``collision_rate``, ``episodes``, ``seeds``) |
+| ``metadata.json`` | ``algo``, ``env_id``, ``env_kwargs``, ``env_wrapper`` (the dotted name of an observation wrapper the agent was trained behind, or null), ``evaluation_env_kwargs`` (those of the evaluations: episodes end at a collision), ``total_timesteps``, ``wall_time_s``, ``seed``, ``command``, ``git_revision``, ``packages``, ``hyperparams``, ``final_evaluation`` (``success_rate``, ``collision_rate``, ``episodes``, ``seeds``) |
 """
 
 from __future__ import annotations
@@ -15,12 +15,12 @@ import json
 import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 __all__ = ["ALGORITHMS", "MODEL_FILE", "NORMALIZE_FILE", "METADATA_FILE", "LoadedAgent", "load_agent", "export_agent",
-           "algorithm_class", "read_metadata"]
+           "algorithm_class", "read_metadata", "wrapper_class"]
 
 MODEL_FILE = "model.zip"
 NORMALIZE_FILE = "vecnormalize.pkl"
@@ -41,6 +41,30 @@ def algorithm_class(algo: str) -> type:
     return classes[name]
 
 
+def wrapper_class(name: Any) -> type | None:
+    """The observation wrapper class a dotted name (the Zoo's ``env_wrapper``) names, or None for None.
+
+    Agents act on raw env observations, so the class must offer a static ``transform_observation``
+    (as ``nao_reach_env.features.ArmFeatures`` does).
+    """
+    if name is None:
+        return None
+    if not isinstance(name, str) or "." not in name:
+        raise ValueError(f"env_wrapper={name!r} must be one dotted class name such as "
+                         f"'nao_reach_env.features.ArmFeatures'")
+    import importlib
+
+    module_name, _, class_name = name.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError):
+        raise ValueError(f"env_wrapper={name!r}: no class {class_name!r} in module {module_name!r}") from None
+    if not callable(getattr(cls, "transform_observation", None)):
+        raise ValueError(f"env_wrapper={name!r} has no static transform_observation, so an agent trained behind "
+                         f"it cannot act on the env's raw observations")
+    return cls
+
+
 def read_metadata(path: str | Path) -> dict[str, Any]:
     """The metadata of an agent directory; a clear error when it is missing or not valid JSON."""
     meta_path = Path(path) / METADATA_FILE
@@ -57,7 +81,11 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
 
 @dataclass
 class LoadedAgent:
-    """A trained SB3 agent as a policy: ``predict`` takes raw env observations (single or batched)."""
+    """A trained SB3 agent as a policy: ``predict`` takes raw env observations (single or batched).
+
+    ``transform`` is the observation wrapper's transformation (``env_wrapper``), applied before
+    the normalisation.
+    """
 
     name: str
     model: Any
@@ -66,21 +94,24 @@ class LoadedAgent:
     clip_obs: float = 10.0
     epsilon: float = 1e-8
     path: Path | None = field(default=None)
+    transform: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None
 
     @classmethod
     def with_normalizer(cls, name: str, model: Any, metadata: dict[str, Any], vecnorm: Any,
-                        path: Path | None = None) -> "LoadedAgent":
+                        path: Path | None = None, transform: Callable | None = None) -> "LoadedAgent":
         """An agent that normalises observations as ``vecnorm`` (a VecNormalize, or None) does."""
         if vecnorm is None or not getattr(vecnorm, "norm_obs", False):
-            return cls(name=name, model=model, metadata=metadata, path=path)
+            return cls(name=name, model=model, metadata=metadata, path=path, transform=transform)
         rms = vecnorm.obs_rms
         keys = getattr(vecnorm, "norm_obs_keys", None) or list(rms)
         obs_rms = {k: rms[k] for k in keys} if isinstance(rms, dict) else {"observation": rms}
         return cls(name=name, model=model, metadata=metadata, obs_rms=obs_rms, clip_obs=float(vecnorm.clip_obs),
-                   epsilon=float(vecnorm.epsilon), path=path)
+                   epsilon=float(vecnorm.epsilon), path=path, transform=transform)
 
     def normalize(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """The observation as the model saw it in training (VecNormalize's transformation)."""
+        """The raw observation as the model saw it in training (the wrapper's, then VecNormalize's)."""
+        if self.transform is not None:
+            observation = self.transform(observation)
         if self.obs_rms is None:
             return observation
         out = dict(observation)
@@ -126,7 +157,9 @@ def load_agent(path: str | Path, device: str = "cpu") -> LoadedAgent:
                 vecnorm = pickle.load(f)
         except Exception as err:
             raise ValueError(f"cannot load {str(norm_path)!r}: {type(err).__name__}: {err}") from None
-    return LoadedAgent.with_normalizer(directory.name, model, meta, vecnorm, path=directory)
+    wrapper = wrapper_class(meta.get("env_wrapper"))
+    return LoadedAgent.with_normalizer(directory.name, model, meta, vecnorm, path=directory,
+                                       transform=wrapper.transform_observation if wrapper else None)
 
 
 def export_agent(run_dir: str | Path, dest: str | Path) -> Path:

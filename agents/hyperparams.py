@@ -50,7 +50,7 @@ class Hyperparams(dict):
     @property
     def run(self) -> dict[str, Any]:
         """What the Zoo handles outside the algorithm's constructor."""
-        keys = ("n_timesteps", "n_envs", "normalize", "env_kwargs", "noise_type", "noise_std")
+        keys = ("n_timesteps", "n_envs", "normalize", "env_kwargs", "env_wrapper", "noise_type", "noise_std")
         return {k: self[k] for k in keys if k in self}
 
     @property

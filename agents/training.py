@@ -41,7 +41,8 @@ from nao_reach_env.evaluation import run_episodes, summarise
 from nao_reach_env.fileio import atomic_write, atomic_write_json
 from nao_reach_env.seeds import TRAINING_MAX, seed_range
 
-from .artifacts import ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, LoadedAgent, algorithm_class
+from .artifacts import (ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, LoadedAgent, algorithm_class,
+                        wrapper_class)
 from .bc import bc_pretrain
 from .hyperparams import load_hyperparams
 
@@ -159,8 +160,8 @@ def _normalizer(venv: Any) -> VecNormalize | None:
     return venv if isinstance(venv, VecNormalize) else None
 
 
-def _as_policy(model: Any, venv: Any, name: str) -> LoadedAgent:
-    return LoadedAgent.with_normalizer(name, model, {}, _normalizer(venv))
+def _as_policy(model: Any, venv: Any, name: str, transform: Any = None) -> LoadedAgent:
+    return LoadedAgent.with_normalizer(name, model, {}, _normalizer(venv), transform=transform)
 
 
 def evaluate_policy_on_seeds(policy: Any, env: gym.Env, seeds: list[int]) -> dict[str, Any]:
@@ -178,9 +179,10 @@ class SeededEvaluation(BaseCallback):
     """Every ``eval_every`` steps: deterministic episodes on fixed held-apart seeds; keep the best model."""
 
     def __init__(self, config: TrainConfig, env_kwargs: dict, history: list[dict], best_key: tuple,
-                 wall_offset_s: float, write_metadata: Any) -> None:
+                 wall_offset_s: float, write_metadata: Any, transform: Any = None) -> None:
         super().__init__()
         self.config = config
+        self.transform = transform
         self.seeds = seed_range("agent_eval", config.eval_episodes, EVAL_SEED_OFFSET)
         self.eval_env = gym.make(config.env_id, **env_kwargs)
         self.history = history
@@ -202,7 +204,7 @@ class SeededEvaluation(BaseCallback):
     def evaluate(self) -> dict:
         """Run the evaluation now and record it."""
         self.last_eval = self.num_timesteps
-        summary = evaluate_policy_on_seeds(_as_policy(self.model, self.training_env, "eval"), self.eval_env,
+        summary = evaluate_policy_on_seeds(_as_policy(self.model, self.training_env, "eval", self.transform), self.eval_env,
                                            self.seeds)
         row = {"timesteps": int(self.num_timesteps), "wall_time_s": round(self.wall_time_s(), 2),
                **{k: summary[k] for k in ("episodes", "success_rate", "collision_rate",
@@ -238,8 +240,9 @@ def _demo_arrays(data: TransitionDataset, successful_only: bool) -> dict[str, np
     return {k: v[keep] for k, v in arrays.items()}
 
 
-def _add_demos_to_buffer(model: Any, demos: dict[str, np.ndarray], env: gym.Env) -> int:
-    """Append demo transitions, episode by episode, with rewards recomputed by the training env."""
+def _add_demos_to_buffer(model: Any, demos: dict[str, np.ndarray], env: gym.Env, transform: Any = None) -> int:
+    """Append demo transitions (raw observations), episode by episode, with rewards recomputed by the
+    training env and observations transformed as the training env's wrapper does."""
     unwrapped = env.unwrapped
     buffer = model.replay_buffer
     n = len(demos["action"])
@@ -249,8 +252,11 @@ def _add_demos_to_buffer(model: Any, demos: dict[str, np.ndarray], env: gym.Env)
         action = demos["action"][i:i + 1]
         info = {"is_success": bool(demos["is_success"][i]), "collision": bool(demos["collision"][i]),
                 "distance_m": float(demos["distance_m"][i]),
-                "action_cost": unwrapped.action_cost * float(action[0] @ action[0]) / action.shape[1]}
+                "action_cost": unwrapped.action_cost * float(action[0] @ action[0]) / action.shape[1],
+                "proximity_cost": unwrapped.proximity_cost(nxt["observation"][0])}
         reward = unwrapped.compute_reward(nxt["achieved_goal"][0], nxt["desired_goal"][0], info)
+        if transform is not None:
+            obs, nxt = transform(obs), transform(nxt)
         terminated, truncated = bool(demos["terminated"][i]), bool(demos["truncated"][i])
         last_of_episode = i == n - 1 or demos["episode"][i + 1] != demos["episode"][i]
         done = terminated or truncated or last_of_episode
@@ -287,12 +293,12 @@ def _latest_checkpoint(directory: Path) -> tuple[int, Path] | None:
     return max(found) if found else None
 
 
-def _make_venv(config: TrainConfig, n_envs: int, env_kwargs: dict) -> Any:
+def _make_venv(config: TrainConfig, n_envs: int, env_kwargs: dict, wrapper: type | None = None) -> Any:
     # Worker processes start with forkserver/spawn, so they import the env's module by name.
     env_id = config.env_id if ":" in config.env_id else f"nao_reach_env:{config.env_id}"
     subproc = config.algo == "ppo" and n_envs > 1
     return make_vec_env(env_id, n_envs=n_envs, seed=config.seed, env_kwargs=env_kwargs,
-                        vec_env_cls=SubprocVecEnv if subproc else DummyVecEnv,
+                        vec_env_cls=SubprocVecEnv if subproc else DummyVecEnv, wrapper_class=wrapper,
                         monitor_kwargs={"info_keywords": ("is_success", "collision")})
 
 
@@ -308,6 +314,9 @@ def train(config: TrainConfig) -> Path:
     total = int(config.timesteps or run.get("n_timesteps", 100_000))
     n_envs = int(config.n_envs or run.get("n_envs", 1))
     env_kwargs = dict(run.get("env_kwargs") or {})
+    env_wrapper = run.get("env_wrapper")
+    wrapper = wrapper_class(env_wrapper)
+    transform = wrapper.transform_observation if wrapper is not None else None
     normalize = run.get("normalize", False)
     norm_kwargs = normalize if isinstance(normalize, dict) else ({} if normalize else None)
     if norm_kwargs is not None and "gamma" in model_kwargs:
@@ -332,7 +341,7 @@ def train(config: TrainConfig) -> Path:
     if config.resume and latest is None:
         raise ValueError(f"resume: no checkpoint in {str(ckpt_dir)!r}")
 
-    venv = _make_venv(config, n_envs, env_kwargs)
+    venv = _make_venv(config, n_envs, env_kwargs, wrapper)
     try:
         if latest is not None:
             steps, path = latest
@@ -369,7 +378,7 @@ def train(config: TrainConfig) -> Path:
 
         t_start = time.perf_counter()
         if latest is None and config.demos is not None:
-            demo_info = _learn_from_demos(model, venv, config, env_kwargs)
+            demo_info = _learn_from_demos(model, venv, config, env_kwargs, transform)
         bc_time_s = time.perf_counter() - t_start
 
         # Evaluation is on the task as the comparison poses it: an episode ends at a collision,
@@ -379,6 +388,7 @@ def train(config: TrainConfig) -> Path:
         def write_metadata(directory: Path, mdl: Any, wall_s: float, evaluation: dict) -> None:
             meta = {
                 "algo": config.algo, "env_id": config.env_id.split(":")[-1], "env_kwargs": env_kwargs,
+                "env_wrapper": env_wrapper,
                 "evaluation_env_kwargs": eval_kwargs,
                 "total_timesteps": int(mdl.num_timesteps), "wall_time_s": round(wall_s, 1),
                 "seed": config.seed, "command": config.command, "git_revision": _git_revision(),
@@ -393,7 +403,7 @@ def train(config: TrainConfig) -> Path:
         if history:
             best_key = max((r["success_rate"], -r["collision_rate"], -r["final_distance_m_mean"]) for r in history)
         evaluation = SeededEvaluation(config, eval_kwargs, history, best_key, wall_offset_s + bc_time_s,
-                                      write_metadata)
+                                      write_metadata, transform)
         checkpoints = _Checkpoints(config, n_envs, evaluation, demo_info)
         remaining = total - model.num_timesteps
         try:
@@ -407,7 +417,7 @@ def train(config: TrainConfig) -> Path:
         final_seeds = seed_range("agent_eval", config.final_eval_episodes, FINAL_EVAL_SEED_OFFSET)
         env = gym.make(config.env_id, **eval_kwargs)
         try:
-            final = evaluate_policy_on_seeds(_as_policy(model, venv, "final"), env, final_seeds)
+            final = evaluate_policy_on_seeds(_as_policy(model, venv, "final", transform), env, final_seeds)
         finally:
             env.close()
         _save_model(model, out / MODEL_FILE)
@@ -450,7 +460,8 @@ class _Checkpoints(CheckpointCallback):
         return True
 
 
-def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: dict) -> dict[str, Any]:
+def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: dict,
+                      transform: Any = None) -> dict[str, Any]:
     """Behaviour cloning of the actor, then (off-policy) demos in the buffer and a critic warm-up."""
     data = load_dataset(config.demos)
     if data.metadata.get("env_id") and data.metadata["env_id"].split(":")[-1] != config.env_id.split(":")[-1]:
@@ -461,6 +472,8 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: di
     # The expert's choice is the label (it differs from the action taken if that was perturbed).
     labels = demos.get("expert_action", demos["action"]).clip(-1.0, 1.0)
     obs = {k: demos[k] for k in ("observation", "achieved_goal", "desired_goal")}
+    if transform is not None:
+        obs = transform(obs)
     norm = _normalizer(venv)
     if norm is not None and norm.norm_obs:
         # Start the statistics from the expert's states, so the cloned actor sees what it was fitted on.
@@ -473,7 +486,7 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: di
     if hasattr(model, "replay_buffer"):
         env = gym.make(config.env_id, **env_kwargs)
         try:
-            added = _add_demos_to_buffer(model, demos, env)
+            added = _add_demos_to_buffer(model, demos, env, transform)
         finally:
             env.close()
         if config.critic_warmup_steps:

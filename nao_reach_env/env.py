@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .controller import ServoLimits, shape_velocity_command
+from .geometry import arm_box_clearance
 from .motion import BoxMotion, box_center_at, motion_from_options, sample_motions
 from .robot_spec import N_JOINTS
 from .scenarios import SamplerConfig, Scenario, sample_scenario, scenario_from_options
@@ -43,6 +44,11 @@ class NaoReachEnv(gym.Env):
         action_cost: weight of the mean squared action in the dense reward.
         terminate_on_collision: end the episode at a collision.
         collision_margin_m: contacts closer than this count as collisions.
+        proximity_penalty: reward shaping, off by default: at each step the arm's capsules come
+            closer than ``proximity_distance_m`` to a box, subtract this times the fraction of
+            that distance they have closed (``proximity_penalty`` when touching). It depends on
+            the arm and the boxes only, not on the goal, so HER's relabelling keeps it.
+        proximity_distance_m: the clearance below which the proximity penalty starts.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -63,6 +69,8 @@ class NaoReachEnv(gym.Env):
         action_cost: float = 0.01,
         terminate_on_collision: bool = True,
         collision_margin_m: float = 0.005,
+        proximity_penalty: float = 0.0,
+        proximity_distance_m: float = 0.02,
         render_width: int = 480,
         render_height: int = 360,
     ) -> None:
@@ -70,10 +78,12 @@ class NaoReachEnv(gym.Env):
             raise ValueError(f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}")
         if reward_type not in ("dense", "sparse"):
             raise ValueError(f"reward_type={reward_type!r} is not 'dense' or 'sparse'")
-        for name, value in (("success_threshold_m", success_threshold_m), ("collision_margin_m", collision_margin_m)):
+        for name, value in (("success_threshold_m", success_threshold_m), ("collision_margin_m", collision_margin_m),
+                            ("proximity_distance_m", proximity_distance_m)):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value} must be positive and finite")
-        for name, value in (("collision_penalty", collision_penalty), ("action_cost", action_cost)):
+        for name, value in (("collision_penalty", collision_penalty), ("action_cost", action_cost),
+                            ("proximity_penalty", proximity_penalty)):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}={value} must be non-negative and finite")
         if int(render_width) != render_width or int(render_height) != render_height or min(render_width, render_height) < 16:
@@ -94,6 +104,8 @@ class NaoReachEnv(gym.Env):
         self.action_cost = float(action_cost)
         self.terminate_on_collision = bool(terminate_on_collision)
         self.collision_margin_m = float(collision_margin_m)
+        self.proximity_penalty = float(proximity_penalty)
+        self.proximity_distance_m = float(proximity_distance_m)
         self.render_size = (int(render_width), int(render_height))
         self.sim = ArmSimulation(control_dt_s=control_dt_s, substeps=substeps, gui=render_mode == "human")
 
@@ -158,14 +170,15 @@ class NaoReachEnv(gym.Env):
         """Reward for (batches of) achieved and desired goals; ``info`` a dict or an array of dicts."""
         if isinstance(info, dict) and np.ndim(achieved_goal) == 1:  # one transition: plain floats
             distance = math.dist(np.asarray(achieved_goal).tolist(), np.asarray(desired_goal).tolist())
-            penalty = self.collision_penalty * float(info.get("collision", 0.0))
+            penalty = (self.collision_penalty * float(info.get("collision", 0.0))
+                       + float(info.get("proximity_cost", 0.0)))
             if self.reward_type == "sparse":
                 return -float(distance >= self.success_threshold_m) - penalty
             return -distance - float(info.get("action_cost", 0.0)) - penalty
         distance = np.linalg.norm(np.asarray(achieved_goal, dtype=np.float64)
                                   - np.asarray(desired_goal, dtype=np.float64), axis=-1)
         collision = _from_info(info, "collision", distance.shape)
-        penalty = self.collision_penalty * collision
+        penalty = self.collision_penalty * collision + _from_info(info, "proximity_cost", distance.shape)
         if self.reward_type == "sparse":
             reward = -(distance >= self.success_threshold_m).astype(np.float64) - penalty
         else:
@@ -241,7 +254,20 @@ class NaoReachEnv(gym.Env):
             "collision_pairs": sorted({f"{c.arm_link}-{c.other}" for c in contacts}) if contacts else [],
             "distance_m": distance,
             "action_cost": action_cost,
+            "proximity_cost": self.proximity_cost(obs["observation"]),
         }
+
+    def proximity_cost(self, observation: np.ndarray) -> float:
+        """The proximity penalty of the arm and boxes an ``observation`` vector describes (0 when off)."""
+        if self.proximity_penalty == 0.0:
+            return 0.0
+        obs = np.asarray(observation, dtype=np.float64)
+        boxes = obs[_OBS_ARM:].reshape(-1, _OBS_PER_BOX)
+        boxes = boxes[(boxes[:, 3:] > 0.0).all(axis=1)]  # unused slots are zeros
+        if len(boxes) == 0:
+            return 0.0
+        clearance = float(arm_box_clearance(obs[:N_JOINTS], boxes[:, :3], boxes[:, 3:]).min())
+        return self.proximity_penalty * min(max(1.0 - clearance / self.proximity_distance_m, 0.0), 1.0)
 
 
 def _from_info(info: Any, key: str, shape: tuple) -> np.ndarray:
