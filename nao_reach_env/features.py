@@ -69,11 +69,12 @@ def arm_features(observation: np.ndarray) -> np.ndarray:
     return np.concatenate([obs, extra], axis=-1).astype(np.float32)
 
 
-class ArmFeatures(gym.ObservationWrapper):
+class ArmFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """Appends ``arm_features`` to the ``observation`` entry of a NaoReach env's dict observation."""
 
     def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.ObservationWrapper.__init__(self, env)
         space = env.observation_space
         if not isinstance(space, spaces.Dict) or "observation" not in space.spaces:
             raise ValueError(f"ArmFeatures needs a NaoReach dict observation space, not {space}")

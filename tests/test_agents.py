@@ -18,6 +18,7 @@ from agents.bc import bc_pretrain, deterministic_actions
 from agents.hyperparams import load_hyperparams, parse_zoo_value
 from agents.training import FINAL_EVAL_SEED_OFFSET, TrainConfig, evaluate_policy_on_seeds, train
 from nao_reach_env.dataset import load_dataset, record_episodes, save_dataset
+from nao_reach_env.features import feature_size
 from nao_reach_env.reference_policies import JointSpaceLinePolicy
 from nao_reach_env.seeds import seed_range
 
@@ -186,9 +187,37 @@ def test_training_from_demos_fills_the_buffer(tmp_path, line_demos):
     assert demos["bc_loss_last"] < demos["bc_loss_first"]
 
 
-def test_rl_zoo3_trains_from_the_shipped_hyperparameters(tmp_path):
+def test_training_behind_the_feature_wrapper_acts_on_raw_observations(tmp_path, line_demos):
+    """env_wrapper in the YAML: the model sees the arm features, the saved agent takes raw observations."""
+    conf = tmp_path / "feat.yml"
+    conf.write_text(SMALL_YAML.replace("  policy_kwargs:", "  env_wrapper: nao_reach_env.features.ArmFeatures\n"
+                                       "  env_kwargs:\n    proximity_penalty: 0.3\n  policy_kwargs:"))
+    config = TrainConfig(algo="sac", out=tmp_path / "feat", timesteps=150, seed=3, hyperparams_file=conf,
+                         eval_every=100, eval_episodes=2, final_eval_episodes=2, progress_bar=False, command="test",
+                         demos=line_demos, demos_successful_only=False, bc_epochs=3, critic_warmup_steps=10)
+    out = train(config)
+    meta = read_metadata(out)
+    assert meta["env_wrapper"] == "nao_reach_env.features.ArmFeatures"
+    assert meta["env_kwargs"] == {"proximity_penalty": 0.3}
+    agent = load_agent(out)
+    n_raw = gym.make("NaoReachBox-v0").observation_space["observation"].shape[0]
+    assert agent.model.observation_space["observation"].shape[0] == n_raw + feature_size(1)
+    # The demos went into the buffer transformed.
+    assert meta["demos"]["buffer_transitions"] == len(load_dataset(line_demos))
+    env = gym.make("NaoReachBox-v0", **meta["evaluation_env_kwargs"])
+    again = evaluate_policy_on_seeds(agent, env, meta["final_evaluation"]["seeds"])
+    _same_episodes(again["per_episode"], meta["final_evaluation"]["per_episode"])
+    env.close()
+    conf.write_text(SMALL_YAML.replace("  policy_kwargs:", "  env_wrapper: nao_reach_env.features.Missing\n"
+                                       "  policy_kwargs:"))
+    with pytest.raises(ValueError, match="env_wrapper='nao_reach_env.features.Missing'"):
+        train(TrainConfig(algo="sac", out=tmp_path / "bad", timesteps=10, hyperparams_file=conf, progress_bar=False))
+
+
+@pytest.mark.parametrize("conf", ["sac.yml", "sac_features.yml"])
+def test_rl_zoo3_trains_from_the_shipped_hyperparameters(tmp_path, conf):
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "NaoReachBox-v0",
-           "--gym-packages", "nao_reach_env", "--conf-file", str(ROOT / "agents" / "hyperparams" / "sac.yml"),
+           "--gym-packages", "nao_reach_env", "--conf-file", str(ROOT / "agents" / "hyperparams" / conf),
            "-n", "200", "-f", str(tmp_path), "--eval-freq", "-1", "--seed", "1",
            "--hyperparams", "learning_starts:100", "buffer_size:1000", "policy_kwargs:dict(net_arch=[16,16])"]
     result = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=480,
