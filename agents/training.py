@@ -204,8 +204,8 @@ class SeededEvaluation(BaseCallback):
     def evaluate(self) -> dict:
         """Run the evaluation now and record it."""
         self.last_eval = self.num_timesteps
-        summary = evaluate_policy_on_seeds(_as_policy(self.model, self.training_env, "eval", self.transform), self.eval_env,
-                                           self.seeds)
+        policy = _as_policy(self.model, self.training_env, "eval", self.transform)
+        summary = evaluate_policy_on_seeds(policy, self.eval_env, self.seeds)
         row = {"timesteps": int(self.num_timesteps), "wall_time_s": round(self.wall_time_s(), 2),
                **{k: summary[k] for k in ("episodes", "success_rate", "collision_rate",
                                            "final_distance_m_mean", "steps_mean")}}

@@ -26,7 +26,7 @@ from gymnasium import spaces
 from .geometry import CAPSULE_RADII_M, capsule_segments
 from .robot_spec import N_JOINTS
 
-__all__ = ["ArmFeatures", "arm_features", "feature_size", "ARM_FEATURE_POINTS"]
+__all__ = ["ARM_FEATURE_POINTS", "ArmFeatures", "arm_features", "feature_size"]
 
 _OBS_ARM = 2 * N_JOINTS + 3  # q, qd, hand position (the env's layout)
 _OBS_PER_BOX = 6
