@@ -49,6 +49,9 @@ class NaoReachEnv(gym.Env):
             that distance they have closed (``proximity_penalty`` when touching). It depends on
             the arm and the boxes only, not on the goal, so HER's relabelling keeps it.
         proximity_distance_m: the clearance below which the proximity penalty starts.
+        success_bonus: dense reward only, off by default: added at a step that ends within
+            ``success_threshold_m`` of the (desired) goal without a collision. Computed from the
+            goals, so HER's relabelled goals get it too.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -71,6 +74,7 @@ class NaoReachEnv(gym.Env):
         collision_margin_m: float = 0.005,
         proximity_penalty: float = 0.0,
         proximity_distance_m: float = 0.02,
+        success_bonus: float = 0.0,
         render_width: int = 480,
         render_height: int = 360,
     ) -> None:
@@ -83,7 +87,7 @@ class NaoReachEnv(gym.Env):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value} must be positive and finite")
         for name, value in (("collision_penalty", collision_penalty), ("action_cost", action_cost),
-                            ("proximity_penalty", proximity_penalty)):
+                            ("proximity_penalty", proximity_penalty), ("success_bonus", success_bonus)):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}={value} must be non-negative and finite")
         if int(render_width) != render_width or int(render_height) != render_height or min(render_width, render_height) < 16:
@@ -106,6 +110,7 @@ class NaoReachEnv(gym.Env):
         self.collision_margin_m = float(collision_margin_m)
         self.proximity_penalty = float(proximity_penalty)
         self.proximity_distance_m = float(proximity_distance_m)
+        self.success_bonus = float(success_bonus)
         self.render_size = (int(render_width), int(render_height))
         self.sim = ArmSimulation(control_dt_s=control_dt_s, substeps=substeps, gui=render_mode == "human")
 
@@ -174,7 +179,9 @@ class NaoReachEnv(gym.Env):
                        + float(info.get("proximity_cost", 0.0)))
             if self.reward_type == "sparse":
                 return -float(distance >= self.success_threshold_m) - penalty
-            return -distance - float(info.get("action_cost", 0.0)) - penalty
+            collided = float(info.get("collision", 0.0))
+            bonus = self.success_bonus * float(distance < self.success_threshold_m) * (1.0 - collided)
+            return -distance - float(info.get("action_cost", 0.0)) - penalty + bonus
         distance = np.linalg.norm(np.asarray(achieved_goal, dtype=np.float64)
                                   - np.asarray(desired_goal, dtype=np.float64), axis=-1)
         collision = _from_info(info, "collision", distance.shape)
@@ -182,7 +189,8 @@ class NaoReachEnv(gym.Env):
         if self.reward_type == "sparse":
             reward = -(distance >= self.success_threshold_m).astype(np.float64) - penalty
         else:
-            reward = -distance - _from_info(info, "action_cost", distance.shape) - penalty
+            bonus = self.success_bonus * (distance < self.success_threshold_m) * (1.0 - collision)
+            reward = -distance - _from_info(info, "action_cost", distance.shape) - penalty + bonus
         return reward if np.ndim(reward) else float(reward)
 
     def render(self) -> np.ndarray | None:

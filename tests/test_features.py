@@ -131,7 +131,40 @@ def test_proximity_penalty_is_the_only_difference_in_the_reward():
     ({"proximity_penalty": -1.0}, "proximity_penalty=-1.0"),
     ({"proximity_penalty": float("nan")}, "proximity_penalty=nan"),
     ({"proximity_distance_m": 0.0}, "proximity_distance_m=0.0"),
+    ({"success_bonus": -0.5}, "success_bonus=-0.5"),
 ])
 def test_bad_proximity_settings_name_the_field(kwargs, message):
     with pytest.raises(ValueError, match=message):
         gym.make("NaoReachBox-v0", **kwargs)
+
+
+def _elbow_reach(env: gym.Env) -> list[tuple[float, dict, dict]]:
+    """An elbow move of 3.4 cm onto the target, past no box."""
+    q0 = np.array([0.2, -0.4, 0.3, 0.6])
+    goal = hand_position(q0 + np.array([0.0, 0.0, 0.0, 0.3]))
+    env.reset(options={"start": q0, "goal": goal,
+                       "obstacles": [{"center": [0.0, -0.35, -0.25], "half_extents": [0.02, 0.02, 0.02]}]})
+    steps = []
+    for _ in range(60):
+        obs, reward, term, _, info = env.step(np.array([0.0, 0.0, 0.0, 0.1]))
+        steps.append((reward, info, obs))
+        if term:
+            break
+    return steps
+
+
+def test_success_bonus_is_paid_at_the_successful_step_and_to_relabelled_goals():
+    plain, bonus = gym.make("NaoReachBox-v0"), gym.make("NaoReachBox-v0", success_bonus=1.5)
+    base, paid = _elbow_reach(plain), _elbow_reach(bonus)
+    assert len(base) == len(paid) and paid[-1][1]["is_success"]
+    for (r0, *_), (r1, *_) in zip(base[:-1], paid[:-1]):
+        assert r1 == r0
+    assert paid[-1][0] == pytest.approx(base[-1][0] + 1.5, abs=1e-12)
+    # Relabelled to the achieved goal every step is a success, barring collisions.
+    infos = np.array([i for _, i, _ in paid])
+    ag = np.array([o["achieved_goal"] for *_, o in paid])
+    relabelled = bonus.unwrapped.compute_reward(ag, ag, infos)
+    np.testing.assert_allclose(relabelled, 1.5 - np.array([i["action_cost"] for i in infos]), atol=1e-12)
+    collided = [{**i, "collision": True} for i in infos]
+    assert np.all(bonus.unwrapped.compute_reward(ag, ag, np.array(collided)) < -bonus.unwrapped.collision_penalty + 1e-9)
+    plain.close(), bonus.close()
