@@ -128,14 +128,29 @@ class LoadedAgent:
                                   deterministic=deterministic)
 
 
-def load_agent(path: str | Path, device: str = "cpu") -> LoadedAgent:
-    """Load an agent directory (see the module docstring) or a bare ``model.zip`` beside its metadata."""
+def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | None = None) -> LoadedAgent:
+    """Load an agent directory (see the module docstring) or a bare ``model.zip`` beside its metadata.
+
+    ``checkpoint_steps``: the training run's checkpoint at that step count instead (its model and
+    normalisation from ``checkpoints/``, the run's metadata for the rest).
+    """
     path = Path(path)
     directory = path.parent if path.suffix == ".zip" else path
     model_path = path if path.suffix == ".zip" else directory / MODEL_FILE
+    norm_path = directory / NORMALIZE_FILE
     if not directory.is_dir():
         raise FileNotFoundError(f"agent path {str(path)!r} does not exist")
     meta = read_metadata(directory)
+    if checkpoint_steps is not None:
+        ckpt = directory / "checkpoints"
+        model_path = ckpt / f"rl_model_{checkpoint_steps}_steps.zip"
+        norm_path = ckpt / f"rl_model_vecnormalize_{checkpoint_steps}_steps.pkl"
+        if not model_path.is_file():
+            have = sorted(int(p.name.split("_")[2]) for p in ckpt.glob("rl_model_*_steps.zip")
+                          if p.name.split("_")[2].isdigit())
+            raise FileNotFoundError(f"checkpoint_steps={checkpoint_steps}: {str(ckpt)!r} has no "
+                                    f"{model_path.name} (checkpoints at {have})")
+        meta = {**meta, "checkpoint_steps": int(checkpoint_steps)}
     if not model_path.is_file():
         raise FileNotFoundError(f"agent directory {str(directory)!r} has no {model_path.name}")
     cls = algorithm_class(meta["algo"])
@@ -147,10 +162,9 @@ def load_agent(path: str | Path, device: str = "cpu") -> LoadedAgent:
     except Exception as err:  # SB3 raises zipfile, pickle or torch errors on a damaged file
         raise ValueError(f"cannot load the model {str(model_path)!r}: {type(err).__name__}: {err}") from None
     vecnorm = None
-    norm_path = directory / NORMALIZE_FILE
     if meta.get("normalize") and not norm_path.is_file():
         raise FileNotFoundError(f"agent directory {str(directory)!r} was trained with normalised observations "
-                                f"but has no {NORMALIZE_FILE}")
+                                f"but has no {norm_path.name}")
     if norm_path.is_file():
         try:
             with norm_path.open("rb") as f:

@@ -135,6 +135,21 @@ def test_resume_continues_the_step_count(tmp_path):
     assert all(r["wall_time_s"] >= saved["wall_time_s"] for r in rows[len(first):])
     model = load_agent(config.out).model
     assert model.num_timesteps == 400
+    # A checkpoint loads as an agent too, and the evaluation script takes it.
+    early = load_agent(config.out, checkpoint_steps=200)
+    assert early.model.num_timesteps == 200 and early.metadata["checkpoint_steps"] == 200
+    with pytest.raises(FileNotFoundError, match=r"checkpoint_steps=150: .*checkpoints at \[100, 200, 300, 400\]"):
+        load_agent(config.out, checkpoint_steps=150)
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import evaluate_agent
+    finally:
+        sys.path.pop(0)
+    out_json = tmp_path / "eval.json"
+    assert evaluate_agent.main([str(config.out), "--checkpoint", "200", "--episodes", "2", "--json", str(out_json)]) == 0
+    report = json.loads(out_json.read_text())
+    assert report["timesteps"] == 200 and report["seeds"] == seed_range("agent_eval", 2, FINAL_EVAL_SEED_OFFSET)
+    assert evaluate_agent.main([str(config.out), "--checkpoint", "150"]) == 2
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
