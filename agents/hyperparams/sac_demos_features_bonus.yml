@@ -1,4 +1,7 @@
 # sac_demos_features.yml plus the success bonus of sac_features_bonus.yml.
+# Tried and stopped: at its first evaluation (20k steps, seed 13) the fine-tuned actor had lost
+# what it was cloned from: 2 % success, 32 % collisions, 0.23 m from the target on the 50
+# periodic seeds, against 16 % / 16 % / 0.078 m for sac_demos_features.yml at 20k.
 # sac_demos_penalty5.yml (SAC fine-tuning a behaviour-cloned actor, the demonstrations in its
 # replay buffer) behind the arm-feature wrapper and with the proximity penalty of sac_features.yml.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_features_bonus.yml --demos DEMOS.npz ...
