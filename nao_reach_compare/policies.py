@@ -180,9 +180,13 @@ def validate_agents(specs: list[PolicySpec], env: gym.Env) -> list[PolicySpec]:
             raise ValueError(f"policy {spec.name!r}: {err}") from None
         model_obs = _space_shapes(agent.model.observation_space)
         env_obs = _space_shapes(env.observation_space)
+        if agent.transform is not None:  # the agent's observation wrapper, applied at predict
+            sample = agent.transform(env.observation_space.sample())
+            env_obs = {k: tuple(np.shape(v)) for k, v in sample.items()}
         if model_obs != env_obs:
             raise ValueError(f"policy {spec.name!r} ({spec.path}) expects observations {model_obs}; "
-                             f"the env gives {env_obs}")
+                             f"the env gives {env_obs}"
+                             + (" after the agent's observation wrapper" if agent.transform is not None else ""))
         if tuple(agent.model.action_space.shape) != tuple(env.action_space.shape):
             raise ValueError(f"policy {spec.name!r} ({spec.path}) acts in shape "
                              f"{agent.model.action_space.shape}; the env takes {env.action_space.shape}")

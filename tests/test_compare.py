@@ -282,3 +282,22 @@ def test_agent_for_another_observation_space_is_rejected(agent_dir: Path) -> Non
             validate_agents(resolve_policies([str(agent_dir)]), env)
     finally:
         env.close()
+
+
+def test_agent_behind_an_observation_wrapper_is_checked_after_it() -> None:
+    """The shipped SAC agents see the arm features: their spaces fit the env once transformed."""
+    import gymnasium as gym
+
+    shipped = Path(__file__).resolve().parent.parent / "models" / "bc_sac_her_box"
+    env = gym.make(ENV_ID)
+    try:
+        (spec,) = validate_agents(resolve_policies([str(shipped)]), env)
+        assert spec.training_timesteps and spec.algo == "sac"
+    finally:
+        env.close()
+    env = gym.make(ENV_ID, n_obstacles=2)
+    try:
+        with pytest.raises(ValueError, match="bc_sac_her_box.*expects observations.*after the agent's observation wrapper"):
+            validate_agents(resolve_policies([str(shipped)]), env)
+    finally:
+        env.close()
