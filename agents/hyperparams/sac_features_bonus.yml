@@ -2,6 +2,8 @@
 # the goal without a collision: without it, runs stalled 2.5-4 cm from the target. As
 # sac_features.yml: SAC+HER behind the arm-feature wrapper, collision penalty 5, a proximity
 # penalty from 3 cm.
+# Tried and stopped at 120k steps (seed 14): the bonus made the arm reckless, 42-54 % collisions
+# at every periodic evaluation (32 % success at 120k), against 2-16 % from 60k on for sac_features.yml.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_features_bonus.yml ...
 NaoReachBox-v0: &sac-her-features-bonus
   n_timesteps: !!float 3e5
