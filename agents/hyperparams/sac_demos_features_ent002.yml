@@ -1,0 +1,31 @@
+# sac_demos_features.yml with a fixed entropy weight of 0.002 instead of 0.01, near what SAC's
+# automatic tuning settles at from scratch (0.0017 at 300k in sac_features.yml): the entropy term
+# at 0.01 is of the order of the reward differences in the last few centimetres.
+# As sac_demos_penalty5.yml (SAC fine-tuning a behaviour-cloned actor, the demonstrations in its
+# replay buffer) behind the arm-feature wrapper and with the proximity penalty of sac_features.yml.
+#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_features_ent002.yml --demos DEMOS.npz ...
+# (the Zoo reads the file too, but trains without the demonstrations)
+NaoReachBox-v0: &sac-her-demos-features-ent002
+  n_timesteps: !!float 3e5
+  policy: 'MultiInputPolicy'
+  buffer_size: 300000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.05
+  learning_rate: !!float 1e-3
+  learning_starts: 1000
+  train_freq: 2
+  gradient_steps: 1
+  # A small, fixed entropy weight keeps the cloned actor near the expert (see sac_demos.yml).
+  ent_coef: 0.002
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  env_wrapper: nao_reach_env.features.ArmFeatures
+  env_kwargs:
+    collision_penalty: 5.0
+    proximity_penalty: 0.3
+    proximity_distance_m: 0.03
+
+NaoReachBoxSparse-v0: *sac-her-demos-features-ent002
