@@ -1,6 +1,8 @@
 # sac_demos_features.yml with a fixed entropy weight of 0.002 instead of 0.01, near what SAC's
 # automatic tuning settles at from scratch (0.0017 at 300k in sac_features.yml): the entropy term
 # at 0.01 is of the order of the reward differences in the last few centimetres.
+# Result (seed 15, 300k): 81.0 % success but 7.5 % collisions on the 200 final seeds, against
+# 77.5 % / 3.0 % with 0.01 (the shipped bc_sac_her_box); see the README.
 # As sac_demos_penalty5.yml (SAC fine-tuning a behaviour-cloned actor, the demonstrations in its
 # replay buffer) behind the arm-feature wrapper and with the proximity penalty of sac_features.yml.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_features_ent002.yml --demos DEMOS.npz ...
