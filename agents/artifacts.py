@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -20,7 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 __all__ = ["ALGORITHMS", "MODEL_FILE", "NORMALIZE_FILE", "METADATA_FILE", "LoadedAgent", "load_agent", "export_agent",
-           "algorithm_class", "read_metadata", "wrapper_class"]
+           "algorithm_class", "checkpoint_steps_of", "read_metadata", "wrapper_class"]
 
 MODEL_FILE = "model.zip"
 NORMALIZE_FILE = "vecnormalize.pkl"
@@ -63,6 +64,12 @@ def wrapper_class(name: Any) -> type | None:
         raise ValueError(f"env_wrapper={name!r} has no static transform_observation, so an agent trained behind "
                          f"it cannot act on the env's raw observations")
     return cls
+
+
+def checkpoint_steps_of(run_dir: str | Path) -> list[int]:
+    """Step counts of the SB3 checkpoints (``checkpoints/rl_model_<N>_steps.zip``) of a training run, sorted."""
+    found = (re.fullmatch(r"rl_model_(\d+)_steps\.zip", p.name) for p in (Path(run_dir) / "checkpoints").glob("*.zip"))
+    return sorted(int(m.group(1)) for m in found if m)
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
@@ -146,10 +153,8 @@ def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | No
         model_path = ckpt / f"rl_model_{checkpoint_steps}_steps.zip"
         norm_path = ckpt / f"rl_model_vecnormalize_{checkpoint_steps}_steps.pkl"
         if not model_path.is_file():
-            have = sorted(int(p.name.split("_")[2]) for p in ckpt.glob("rl_model_*_steps.zip")
-                          if p.name.split("_")[2].isdigit())
             raise FileNotFoundError(f"checkpoint_steps={checkpoint_steps}: {str(ckpt)!r} has no "
-                                    f"{model_path.name} (checkpoints at {have})")
+                                    f"{model_path.name} (checkpoints at {checkpoint_steps_of(directory)})")
         meta = {**meta, "checkpoint_steps": int(checkpoint_steps)}
     if not model_path.is_file():
         raise FileNotFoundError(f"agent directory {str(directory)!r} has no {model_path.name}")

@@ -17,7 +17,6 @@ import copy
 import json
 import pickle
 import platform
-import re
 import subprocess
 import sys
 import time
@@ -42,7 +41,7 @@ from nao_reach_env.fileio import atomic_write, atomic_write_json
 from nao_reach_env.seeds import TRAINING_MAX, seed_range
 
 from .artifacts import (ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, LoadedAgent, algorithm_class,
-                        wrapper_class)
+                        checkpoint_steps_of, wrapper_class)
 from .bc import bc_pretrain
 from .hyperparams import load_hyperparams
 
@@ -285,12 +284,8 @@ def _warm_up_critic(model: Any, gradient_steps: int) -> None:
 
 # ---------------------------------------------------------------------------------------- training
 def _latest_checkpoint(directory: Path) -> tuple[int, Path] | None:
-    found = []
-    for path in directory.glob("rl_model_*_steps.zip"):
-        match = re.fullmatch(r"rl_model_(\d+)_steps\.zip", path.name)
-        if match:
-            found.append((int(match.group(1)), path))
-    return max(found) if found else None
+    steps = checkpoint_steps_of(directory.parent)
+    return (steps[-1], directory / f"rl_model_{steps[-1]}_steps.zip") if steps else None
 
 
 def _make_venv(config: TrainConfig, n_envs: int, env_kwargs: dict, wrapper: type | None = None) -> Any:

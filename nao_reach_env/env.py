@@ -175,11 +175,10 @@ class NaoReachEnv(gym.Env):
         """Reward for (batches of) achieved and desired goals; ``info`` a dict or an array of dicts."""
         if isinstance(info, dict) and np.ndim(achieved_goal) == 1:  # one transition: plain floats
             distance = math.dist(np.asarray(achieved_goal).tolist(), np.asarray(desired_goal).tolist())
-            penalty = (self.collision_penalty * float(info.get("collision", 0.0))
-                       + float(info.get("proximity_cost", 0.0)))
+            collided = float(info.get("collision", 0.0))
+            penalty = self.collision_penalty * collided + float(info.get("proximity_cost", 0.0))
             if self.reward_type == "sparse":
                 return -float(distance >= self.success_threshold_m) - penalty
-            collided = float(info.get("collision", 0.0))
             bonus = self.success_bonus * float(distance < self.success_threshold_m) * (1.0 - collided)
             return -distance - float(info.get("action_cost", 0.0)) - penalty + bonus
         distance = np.linalg.norm(np.asarray(achieved_goal, dtype=np.float64)
