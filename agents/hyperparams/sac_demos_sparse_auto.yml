@@ -1,0 +1,37 @@
+# sac_demos_sparse.yml with the entropy weight tuned from 0.01 instead of fixed at it.
+# SAC fine-tuning a behaviour-cloned actor with the demonstrations in its replay buffer, as in
+# sac_demos_features.yml (arm features, proximity penalty), but on the sparse reward: -1 at every
+# step short of the target, 0 at it.
+# Why sparse: with the dense reward (minus the distance in metres) a step 2.5 cm from the target
+# costs 0.025, which is what the entropy bonus of SAC's target (0.01 x an entropy of ~2.5 nats)
+# pays for staying in the episode, so agents hovered 2-5 cm from the target until time ran out.
+# A step cost of 1 outweighs it. The collision penalty (20) must exceed the whole discounted step
+# cost of an episode, 1 / (1 - gamma) = 20, or ending the episode in the box would pay.
+#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse_auto.yml --demos DEMOS.npz ...
+# (the Zoo reads the file too, but trains without the demonstrations)
+NaoReachBox-v0: &sac-her-demos-sparse-auto
+  n_timesteps: !!float 3e5
+  policy: 'MultiInputPolicy'
+  buffer_size: 300000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.05
+  learning_rate: !!float 1e-3
+  learning_starts: 1000
+  train_freq: 2
+  gradient_steps: 1
+  # The entropy weight starts at 0.01 (a larger start undoes the cloning) and is then tuned to
+  # SAC's default target entropy.
+  ent_coef: auto_0.01
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  env_wrapper: nao_reach_env.features.ArmFeatures
+  env_kwargs:
+    reward_type: sparse
+    collision_penalty: 20.0
+    proximity_penalty: 1.0
+    proximity_distance_m: 0.03
+
+NaoReachBoxSparse-v0: *sac-her-demos-sparse-auto

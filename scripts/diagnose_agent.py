@@ -1,0 +1,61 @@
+#!/usr/bin/env python
+"""Classify a trained agent's failed episodes on the held-apart final seeds (see ``agents.diagnostics``).
+
+    python scripts/diagnose_agent.py DIR [--checkpoint STEPS] [--episodes 200] [--json OUT]
+
+Prints one line per failure (how it ended, where, joints pushed against a limit, the policy's
+entropy and SAC's entropy bonus at the last state) and the counts per kind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+
+import nao_reach_env  # noqa: F401  (registers the envs)
+from agents.artifacts import load_agent
+from agents.diagnostics import diagnose, summarise_failures
+from agents.training import FINAL_EVAL_SEED_OFFSET
+from nao_reach_env.fileio import atomic_write_json
+from nao_reach_env.seeds import seed_range
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Diagnose one agent; exit status 2 on bad input."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("agent", type=Path, help="agent or training-run directory")
+    parser.add_argument("--checkpoint", type=int, help="the run's checkpoint at this step count")
+    parser.add_argument("--episodes", type=int, default=200, help="episodes (final-evaluation seeds)")
+    parser.add_argument("--json", type=Path, help="write the summary and the failures here")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes={args.episodes} must be at least 1")
+    try:
+        agent = load_agent(args.agent, checkpoint_steps=args.checkpoint)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"diagnose_agent.py: error: {err}", file=sys.stderr)
+        return 2
+    meta = agent.metadata
+    env = gym.make(meta["env_id"], **meta.get("evaluation_env_kwargs", meta.get("env_kwargs", {})))
+    try:
+        n, failures = diagnose(agent, env, seed_range("agent_eval", args.episodes, FINAL_EVAL_SEED_OFFSET))
+    finally:
+        env.close()
+    for f in failures:
+        ent = "" if f.entropy_nats is None else f"  entropy {f.entropy_nats:5.2f} nats, bonus {f.entropy_bonus:.4f}"
+        limits = ",".join(f.joints_at_limit) or "-"
+        print(f"seed {f.seed}  {f.kind:<11} {f.steps:3d} steps  distance {f.final_distance_m:.3f} m "
+              f"(min {f.min_distance_m:.3f})  at limit {limits}{ent}")
+    summary = summarise_failures(n, failures)
+    print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in summary.items()))
+    if args.json is not None:
+        atomic_write_json(args.json, {"agent": str(args.agent), **summary,
+                                      "per_failure": [f.as_dict() for f in failures]})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
