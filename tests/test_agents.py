@@ -229,6 +229,37 @@ def test_training_behind_the_feature_wrapper_acts_on_raw_observations(tmp_path, 
         train(TrainConfig(algo="sac", out=tmp_path / "bad", timesteps=10, hyperparams_file=conf, progress_bar=False))
 
 
+YAMLS = sorted((ROOT / "agents" / "hyperparams").glob("*.yml"))
+
+
+@pytest.mark.parametrize("path", YAMLS, ids=[p.name for p in YAMLS])
+def test_every_hyperparameter_file_builds_its_env(path):
+    """Each file's env_kwargs are the env's own arguments and its env_wrapper resolves."""
+    from agents.artifacts import wrapper_class
+
+    algo = path.stem.split("_")[0]
+    env_ids = [e for e in ("NaoReachBox-v0", "NaoReachBoxSparse-v0") if e in path.read_text()]
+    assert env_ids, f"{path.name} has no NaoReachBox entry"
+    for env_id in env_ids:
+        params = load_hyperparams(algo, env_id, path).run
+        env = gym.make(env_id, **params.get("env_kwargs", {}))
+        wrapper = wrapper_class(params.get("env_wrapper"))
+        if wrapper is not None:
+            env = wrapper(env)
+        try:
+            obs, _ = env.reset(seed=1)
+            assert env.observation_space.contains(obs)
+            _, reward, _, _, info = env.step(np.zeros(4, dtype=np.float32))
+            base = env.unwrapped
+            if base.reward_type == "sparse":
+                # -1 short of the target, less the proximity cost (no collision when standing still).
+                assert reward == pytest.approx(-1.0 - info["proximity_cost"])
+            else:
+                assert reward == pytest.approx(-info["distance_m"] - info["proximity_cost"])
+        finally:
+            env.close()
+
+
 @pytest.mark.parametrize("conf", ["sac.yml", "sac_features.yml"])
 def test_rl_zoo3_trains_from_the_shipped_hyperparameters(tmp_path, conf):
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "NaoReachBox-v0",
