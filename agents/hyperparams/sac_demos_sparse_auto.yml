@@ -1,4 +1,5 @@
 # sac_demos_sparse.yml with the entropy weight tuned from 0.01 instead of fixed at it.
+# Stopped at 60k (seed 22): 60 % success, 30 % collisions in the periodic evaluation.
 # SAC fine-tuning a behaviour-cloned actor with the demonstrations in its replay buffer, as in
 # sac_demos_features.yml (arm features, proximity penalty), but on the sparse reward: -1 at every
 # step short of the target, 0 at it.
