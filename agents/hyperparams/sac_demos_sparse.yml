@@ -1,10 +1,12 @@
 # SAC fine-tuning a behaviour-cloned actor with the demonstrations in its replay buffer, as in
 # sac_demos_features.yml (arm features, proximity penalty), but on the sparse reward: -1 at every
 # step short of the target, 0 at it.
-# Why sparse: with the dense reward (minus the distance in metres) a step 2.5 cm from the target
-# costs 0.025, which is what the entropy bonus of SAC's target (0.01 x an entropy of ~2.5 nats)
-# pays for staying in the episode, so agents hovered 2-5 cm from the target until time ran out.
-# A step cost of 1 outweighs it. The collision penalty (20) must exceed the whole discounted step
+# Why sparse: with the dense reward (minus the distance in metres) the last centimetres are worth
+# little. The shipped dense agents' failures are mostly time-outs 3-4 cm from the target
+# (scripts/diagnose_agent.py). For the demo agent, whose entropy weight is fixed at 0.01, the
+# entropy bonus SAC pays for every further step there (about 0.022, 0.01 x ~2.2 nats) is as
+# large as the step's cost; the from-scratch agent's is 100 times smaller and it hovers all the same.
+# A step cost of 1 outweighs both. The collision penalty (20) must exceed the whole discounted step
 # cost of an episode, 1 / (1 - gamma) = 20, or ending the episode in the box would pay.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
