@@ -10,6 +10,10 @@
 # cost of an episode, 1 / (1 - gamma) = 20, or ending the episode in the box would pay.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
+# Stopped at 160k (seed 21): 66-70 % success but 18-24 % collisions in the periodic evaluations from
+# 80k. A penalty of 20 is where ending the episode in the box costs what a time-out does: its best
+# model (80k) hit the box or the torso within the first 2-16 steps in 16 of the first 100 final seeds
+# (18 collisions in all; python scripts/diagnose_agent.py results/train/bc_sac_sparse_stopped160k/best --episodes 100).
 NaoReachBox-v0: &sac-her-demos-sparse
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'
