@@ -139,7 +139,8 @@ def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | No
     """Load an agent directory (see the module docstring) or a bare ``model.zip`` beside its metadata.
 
     ``checkpoint_steps``: the training run's checkpoint at that step count instead (its model and
-    normalisation from ``checkpoints/``, the run's metadata for the rest).
+    normalisation from ``checkpoints/``, the run's metadata for the rest, or, while the run has
+    none yet, that of its ``best/`` model without the final figures).
     """
     path = Path(path)
     directory = path.parent if path.suffix == ".zip" else path
@@ -147,7 +148,14 @@ def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | No
     norm_path = directory / NORMALIZE_FILE
     if not directory.is_dir():
         raise FileNotFoundError(f"agent path {str(path)!r} does not exist")
-    meta = read_metadata(directory)
+    if checkpoint_steps is not None and not (directory / METADATA_FILE).is_file() \
+            and (directory / "best" / METADATA_FILE).is_file():
+        # A run still going (or stopped early) has no final metadata yet; its best model's
+        # describes the same run (algorithm, env, wrapper, normalisation), less what is final.
+        meta = {k: v for k, v in read_metadata(directory / "best").items()
+                if k not in ("final_evaluation", "total_timesteps", "wall_time_s")}
+    else:
+        meta = read_metadata(directory)
     if checkpoint_steps is not None:
         ckpt = directory / "checkpoints"
         model_path = ckpt / f"rl_model_{checkpoint_steps}_steps.zip"

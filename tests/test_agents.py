@@ -150,6 +150,23 @@ def test_resume_continues_the_step_count(tmp_path):
     report = json.loads(out_json.read_text())
     assert report["timesteps"] == 200 and report["seeds"] == seed_range("agent_eval", 2, FINAL_EVAL_SEED_OFFSET)
     assert evaluate_agent.main([str(config.out), "--checkpoint", "150"]) == 2
+    # A run still going has no final metadata: its checkpoints load with the best model's.
+    (config.out / "metadata.json").rename(tmp_path / "final_metadata.json")
+    running = load_agent(config.out, checkpoint_steps=300)
+    assert running.model.num_timesteps == 300 and running.metadata["checkpoint_steps"] == 300
+    assert running.metadata["env_id"] == meta["env_id"] and "final_evaluation" not in running.metadata
+    with pytest.raises(FileNotFoundError, match="no metadata.json"):
+        load_agent(config.out)
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import diagnose_agent
+    finally:
+        sys.path.pop(0)
+    diag_json = tmp_path / "diag.json"
+    assert diagnose_agent.main([str(config.out), "--checkpoint", "300", "--episodes", "3", "--json", str(diag_json)]) == 0
+    diag = json.loads(diag_json.read_text())
+    assert diag["episodes"] == 3 and 1 <= diag["failures"] == len(diag["per_failure"])  # 400 steps: no expert yet
+    assert all(f["entropy_nats"] is not None for f in diag["per_failure"])  # SAC: the entropy is estimated
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
