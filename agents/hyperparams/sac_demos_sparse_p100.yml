@@ -1,4 +1,6 @@
 # sac_demos_sparse_safe.yml with a collision penalty of 100 instead of 50.
+# Stopped at 30k (seed 24): 10 % success, 22 % collisions at 20k; in training 19 % of episodes
+# succeeded, lasting 80 steps on average (the arm was timid).
 # SAC fine-tuning a behaviour-cloned actor with the demonstrations in its replay buffer on the
 # sparse reward, as sac_demos_sparse.yml (see there why sparse), with the entropy weight tuned from
 # 0.01 and collisions made dearer: a collision penalty of 50 and a proximity penalty of 2 from 3 cm.
