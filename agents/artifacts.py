@@ -21,7 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 __all__ = ["ALGORITHMS", "MODEL_FILE", "NORMALIZE_FILE", "METADATA_FILE", "LoadedAgent", "load_agent", "export_agent",
-           "algorithm_class", "checkpoint_steps_of", "read_metadata", "wrapper_class"]
+           "algorithm_class", "checkpoint_steps_of", "evaluation_env", "read_metadata", "wrapper_class"]
 
 MODEL_FILE = "model.zip"
 NORMALIZE_FILE = "vecnormalize.pkl"
@@ -135,6 +135,15 @@ class LoadedAgent:
                                   deterministic=deterministic)
 
 
+def evaluation_env(metadata: dict[str, Any]) -> Any:
+    """A fresh env as the agent's evaluations used it (``env_id`` with ``evaluation_env_kwargs``)."""
+    import gymnasium as gym
+
+    import nao_reach_env  # noqa: F401  (registers the envs)
+
+    return gym.make(metadata["env_id"], **metadata.get("evaluation_env_kwargs", metadata.get("env_kwargs", {})))
+
+
 def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | None = None) -> LoadedAgent:
     """Load an agent directory (see the module docstring) or a bare ``model.zip`` beside its metadata.
 
@@ -148,14 +157,19 @@ def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | No
     norm_path = directory / NORMALIZE_FILE
     if not directory.is_dir():
         raise FileNotFoundError(f"agent path {str(path)!r} does not exist")
-    if checkpoint_steps is not None and not (directory / METADATA_FILE).is_file() \
-            and (directory / "best" / METADATA_FILE).is_file():
+    if (directory / METADATA_FILE).is_file():
+        meta = read_metadata(directory)
+    elif checkpoint_steps is not None and (directory / "best" / METADATA_FILE).is_file():
         # A run still going (or stopped early) has no final metadata yet; its best model's
         # describes the same run (algorithm, env, wrapper, normalisation), less what is final.
         meta = {k: v for k, v in read_metadata(directory / "best").items()
                 if k not in ("final_evaluation", "total_timesteps", "wall_time_s")}
+    elif checkpoint_steps_of(directory):
+        raise FileNotFoundError(f"agent directory {str(directory)!r} has no {METADATA_FILE} (a run still going, or "
+                                f"stopped?): its checkpoints at {checkpoint_steps_of(directory)} load with "
+                                f"checkpoint_steps once best/{METADATA_FILE} exists (after the first evaluation)")
     else:
-        meta = read_metadata(directory)
+        meta = read_metadata(directory)  # raises: no metadata
     if checkpoint_steps is not None:
         ckpt = directory / "checkpoints"
         model_path = ckpt / f"rl_model_{checkpoint_steps}_steps.zip"

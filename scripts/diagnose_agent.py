@@ -4,7 +4,7 @@
     python scripts/diagnose_agent.py DIR [--checkpoint STEPS] [--episodes 200] [--json OUT]
 
 Prints one line per failure (how it ended, where, joints pushed against a limit, the policy's
-entropy and SAC's entropy bonus at the last state) and the counts per kind.
+entropy at the last state and that times SAC's entropy weight) and the counts per kind.
 """
 
 from __future__ import annotations
@@ -13,10 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
-import gymnasium as gym
-
 import nao_reach_env  # noqa: F401  (registers the envs)
-from agents.artifacts import load_agent
+from agents.artifacts import evaluation_env, load_agent
 from agents.diagnostics import diagnose, summarise_failures
 from agents.training import FINAL_EVAL_SEED_OFFSET
 from nao_reach_env.fileio import atomic_write_json
@@ -38,17 +36,16 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as err:
         print(f"diagnose_agent.py: error: {err}", file=sys.stderr)
         return 2
-    meta = agent.metadata
-    env = gym.make(meta["env_id"], **meta.get("evaluation_env_kwargs", meta.get("env_kwargs", {})))
+    env = evaluation_env(agent.metadata)
     try:
         n, failures = diagnose(agent, env, seed_range("agent_eval", args.episodes, FINAL_EVAL_SEED_OFFSET))
     finally:
         env.close()
     for f in failures:
-        ent = "" if f.entropy_nats is None else f"  entropy {f.entropy_nats:5.2f} nats, bonus {f.entropy_bonus:.4f}"
-        limits = ",".join(f.joints_at_limit) or "-"
+        ent = "" if f.entropy_nats is None else f"  entropy {f.entropy_nats:5.2f} nats, x ent_coef {f.entropy_term:.4f}"
+        limits = ",".join(f.joints_pushed_at_limit) or "-"
         print(f"seed {f.seed}  {f.kind:<11} {f.steps:3d} steps  distance {f.final_distance_m:.3f} m "
-              f"(min {f.min_distance_m:.3f})  at limit {limits}{ent}")
+              f"(min {f.min_distance_m:.3f})  pushed at limit {limits}{ent}")
     summary = summarise_failures(n, failures)
     print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in summary.items()))
     if args.json is not None:

@@ -13,10 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
-import gymnasium as gym
-
 import nao_reach_env  # noqa: F401  (registers the envs)
-from agents.artifacts import load_agent
+from agents.artifacts import evaluation_env, load_agent
 from agents.training import FINAL_EVAL_SEED_OFFSET, evaluate_policy_on_seeds
 from nao_reach_compare.stats import wilson_interval
 from nao_reach_env.fileio import atomic_write_json
@@ -39,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"evaluate_agent.py: error: {err}", file=sys.stderr)
         return 2
     meta = agent.metadata
-    env = gym.make(meta["env_id"], **meta.get("evaluation_env_kwargs", meta.get("env_kwargs", {})))
+    env = evaluation_env(meta)
     try:
         summary = evaluate_policy_on_seeds(agent, env, seed_range("agent_eval", args.episodes, FINAL_EVAL_SEED_OFFSET))
     finally:

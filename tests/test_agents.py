@@ -13,17 +13,27 @@ import numpy as np
 import pytest
 
 import nao_reach_env  # noqa: F401
-from agents.artifacts import export_agent, load_agent, read_metadata
+from agents.artifacts import evaluation_env, export_agent, load_agent, read_metadata
 from agents.bc import bc_pretrain, deterministic_actions
 from agents.hyperparams import load_hyperparams, parse_zoo_value
 from agents.training import FINAL_EVAL_SEED_OFFSET, TrainConfig, evaluate_policy_on_seeds, train
 from nao_reach_env.dataset import load_dataset, record_episodes, save_dataset
 from nao_reach_env.features import feature_size
 from nao_reach_env.reference_policies import JointSpaceLinePolicy
+from nao_reach_env.robot_spec import N_JOINTS
 from nao_reach_env.seeds import seed_range
 
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = ROOT / "models"
+
+
+def _script(name: str):
+    """Import one of ``scripts/`` as a module."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        return __import__(name)
+    finally:
+        sys.path.pop(0)
 
 # Small settings of every algorithm, in the Zoo's format, so each run takes seconds.
 SMALL_YAML = """
@@ -140,11 +150,7 @@ def test_resume_continues_the_step_count(tmp_path):
     assert early.model.num_timesteps == 200 and early.metadata["checkpoint_steps"] == 200
     with pytest.raises(FileNotFoundError, match=r"checkpoint_steps=150: .*checkpoints at \[100, 200, 300, 400\]"):
         load_agent(config.out, checkpoint_steps=150)
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        import evaluate_agent
-    finally:
-        sys.path.pop(0)
+    evaluate_agent = _script("evaluate_agent")
     out_json = tmp_path / "eval.json"
     assert evaluate_agent.main([str(config.out), "--checkpoint", "200", "--episodes", "2", "--json", str(out_json)]) == 0
     report = json.loads(out_json.read_text())
@@ -157,16 +163,13 @@ def test_resume_continues_the_step_count(tmp_path):
     assert running.metadata["env_id"] == meta["env_id"] and "final_evaluation" not in running.metadata
     with pytest.raises(FileNotFoundError, match="no metadata.json"):
         load_agent(config.out)
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        import diagnose_agent
-    finally:
-        sys.path.pop(0)
+    diagnose_agent = _script("diagnose_agent")
     diag_json = tmp_path / "diag.json"
     assert diagnose_agent.main([str(config.out), "--checkpoint", "300", "--episodes", "3", "--json", str(diag_json)]) == 0
     diag = json.loads(diag_json.read_text())
-    assert diag["episodes"] == 3 and 1 <= diag["failures"] == len(diag["per_failure"])  # 400 steps: no expert yet
+    assert diag["episodes"] == 3 and 1 <= diag["failures"] == len(diag["per_failure"])  # 300 steps: no expert yet
     assert all(f["entropy_nats"] is not None for f in diag["per_failure"])  # SAC: the entropy is estimated
+    assert diagnose_agent.main([str(config.out), "--checkpoint", "150"]) == 2
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
@@ -254,9 +257,11 @@ def test_every_hyperparameter_file_builds_its_env(path):
     """Each file's env_kwargs are the env's own arguments and its env_wrapper resolves."""
     from agents.artifacts import wrapper_class
 
+    import yaml
+
     algo = path.stem.split("_")[0]
-    env_ids = [e for e in ("NaoReachBox-v0", "NaoReachBoxSparse-v0") if e in path.read_text()]
-    assert env_ids, f"{path.name} has no NaoReachBox entry"
+    env_ids = [e for e in yaml.safe_load(path.read_text()) if e.startswith("NaoReach")]
+    assert env_ids, f"{path.name} has no NaoReach entry"
     for env_id in env_ids:
         params = load_hyperparams(algo, env_id, path).run
         env = gym.make(env_id, **params.get("env_kwargs", {}))
@@ -266,7 +271,7 @@ def test_every_hyperparameter_file_builds_its_env(path):
         try:
             obs, _ = env.reset(seed=1)
             assert env.observation_space.contains(obs)
-            _, reward, _, _, info = env.step(np.zeros(4, dtype=np.float32))
+            _, reward, _, _, info = env.step(np.zeros(N_JOINTS, dtype=np.float32))
             base = env.unwrapped
             if base.reward_type == "sparse":
                 # -1 short of the target, less the proximity cost (no collision when standing still).
@@ -330,7 +335,7 @@ def test_shipped_model_reproduces_its_recorded_evaluation(model_dir):
     agent = load_agent(model_dir)
     meta = agent.metadata
     assert sum(f.stat().st_size for f in model_dir.iterdir()) < 5_000_000
-    env = gym.make(meta["env_id"], **meta.get("evaluation_env_kwargs", meta.get("env_kwargs", {})))
+    env = evaluation_env(meta)
     recorded = meta["final_evaluation"]["per_episode"][:4]
     again = evaluate_policy_on_seeds(agent, env, [r["seed"] for r in recorded])
     _same_episodes(again["per_episode"], recorded)

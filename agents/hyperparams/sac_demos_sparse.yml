@@ -2,12 +2,14 @@
 # sac_demos_features.yml (arm features, proximity penalty), but on the sparse reward: -1 at every
 # step short of the target, 0 at it.
 # Why sparse: with the dense reward (minus the distance in metres) the last centimetres are worth
-# little. The shipped dense agents' failures are mostly time-outs 3-4 cm from the target
-# (scripts/diagnose_agent.py). For the demo agent, whose entropy weight is fixed at 0.01, the
-# entropy bonus SAC pays for every further step there (about 0.022, 0.01 x ~2.2 nats) is as
-# large as the step's cost; the from-scratch agent's is 100 times smaller and it hovers all the same.
-# A step cost of 1 outweighs both. The collision penalty (20) must exceed the whole discounted step
-# cost of an episode, 1 / (1 - gamma) = 20, or ending the episode in the box would pay.
+# little. The dense feature agents' failures are mostly time-outs 3-4 cm from the target
+# (python scripts/diagnose_agent.py results/train/bc_sac_feat, and results/train/sac_feat). For the demo
+# agent, whose entropy weight is fixed at 0.01, the policy's entropy there is a median 2.2 nats, so
+# SAC's target pays about 0.022 per further step, as much as the step's cost; the from-scratch
+# agent's term is 100 times smaller and it hovers all the same.
+# A step cost of 1 outweighs both. The collision penalty must be at least the whole discounted
+# step cost of an episode, 1 / (1 - gamma) = 20, or ending the episode in the box would pay; 20
+# here is that bound.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 # Stopped at 160k (seed 21): 66-70 % success but 18-24 % collisions in the periodic evaluations from

@@ -1,13 +1,6 @@
-# sac_demos_sparse.yml with the entropy weight tuned from 0.01 instead of fixed at it.
+# sac_demos_sparse.yml (SAC fine-tuning a behaviour-cloned actor on the sparse reward; see there
+# why sparse) with the entropy weight tuned from 0.01 instead of fixed at it.
 # Stopped at 60k (seed 22): 60 % success, 30 % collisions in the periodic evaluation.
-# SAC fine-tuning a behaviour-cloned actor with the demonstrations in its replay buffer, as in
-# sac_demos_features.yml (arm features, proximity penalty), but on the sparse reward: -1 at every
-# step short of the target, 0 at it.
-# Why sparse: with the dense reward (minus the distance in metres) a step 2.5 cm from the target
-# costs 0.025, which is what the entropy bonus of SAC's target (0.01 x an entropy of ~2.5 nats)
-# pays for staying in the episode, so agents hovered 2-5 cm from the target until time ran out.
-# A step cost of 1 outweighs it. The collision penalty (20) must exceed the whole discounted step
-# cost of an episode, 1 / (1 - gamma) = 20, or ending the episode in the box would pay.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse_auto.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 NaoReachBox-v0: &sac-her-demos-sparse-auto

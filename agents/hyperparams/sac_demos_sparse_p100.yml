@@ -1,12 +1,9 @@
-# sac_demos_sparse_safe.yml with a collision penalty of 100 instead of 50.
-# Stopped at 30k (seed 24): 10 % success, 22 % collisions at 20k; in training 19 % of episodes
-# succeeded, lasting 80 steps on average (the arm was timid).
-# SAC fine-tuning a behaviour-cloned actor with the demonstrations in its replay buffer on the
-# sparse reward, as sac_demos_sparse.yml (see there why sparse), with the entropy weight tuned from
-# 0.01 and collisions made dearer: a collision penalty of 50 and a proximity penalty of 2 from 3 cm.
-# With 20 and 1 the sparse runs collided in 16-30 % of the periodic evaluations to 60k: where
-# every step costs 1, a shortcut with a 20 % risk of -20 costs as much as 4 more steps, less than
-# the way round.
+# sac_demos_sparse_safe.yml (SAC fine-tuning a behaviour-cloned actor on the sparse reward, the
+# entropy weight tuned from 0.01, a proximity penalty of 2 from 3 cm) with a collision penalty of
+# 100 instead of 50.
+# Stopped at 30k (seed 24): 10 % success and 22 % collisions at the 20k evaluation; in training
+# 19 % of the episodes succeeded and they lasted 80 steps on average (50-55 in the other sparse runs
+# at 30k): slow to reach, and not safer.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse_p100.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 NaoReachBox-v0: &sac-her-demos-sparse-p100
