@@ -7,7 +7,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["env_benchmark", "limits_stress"]
+__all__ = ["env_benchmark", "hold_drift", "limits_stress"]
 
 
 def env_benchmark(steps: int = 5000, repeats: int = 5, seed: int = 0) -> dict:
@@ -92,3 +92,37 @@ def limits_stress(steps: int = 50000, seeds: tuple[int, ...] = (1, 2)) -> dict:
     return {"max_speed_ratio": speed, "max_excursion_rad": excursion, "max_command_ratio": command,
             "with_collision": {"max_speed_ratio": speed_hit, "max_excursion_rad": excursion_hit},
             "steps": steps * len(seeds)}
+
+
+def hold_drift(seeds: tuple[int, ...] = tuple(range(200)), steps: int = 10, threshold_rad_s: float = 0.05,
+               solver_iterations: int | None = None) -> dict:
+    """How well the motors hold the arm still: zero velocity commands from each sampled start.
+
+    After ``steps`` control periods of zero command from the start of each seed's scenario, the
+    fastest joint's speed; a start "drifts" when it exceeds ``threshold_rad_s``.
+    ``solver_iterations`` overrides the simulation's constraint-solver iterations.
+    """
+    import pybullet as p
+
+    import nao_reach_env  # noqa: F401
+    from .robot_spec import N_JOINTS
+
+    env = gym.make("NaoReachBox-v0").unwrapped
+    sim = env.sim
+    if solver_iterations is not None:
+        p.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), physicsClientId=sim.client)
+    speeds = []
+    try:
+        for seed in seeds:
+            env.reset(seed=int(seed))
+            for _ in range(steps):
+                sim.step([0.0] * N_JOINTS, env.collision_margin_m)
+            speeds.append(float(np.max(np.abs(sim.joint_state()[1]))))
+    finally:
+        env.close()
+    speeds_arr = np.array(speeds)
+    drifting = [int(s) for s, v in zip(seeds, speeds_arr) if v > threshold_rad_s]
+    return {"starts": len(speeds), "drifting": len(drifting), "drifting_seeds": drifting,
+            "max_speed_rad_s": float(speeds_arr.max()) if len(speeds) else 0.0,
+            "held_s": steps * env.control_dt_s, "threshold_rad_s": threshold_rad_s,
+            "solver_iterations": int(solver_iterations if solver_iterations is not None else sim.solver_iterations)}

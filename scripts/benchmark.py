@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
                                 "cpus": os.cpu_count()}}
     if args.only in (None, "env"):
-        from nao_reach_env.benchmark import env_benchmark, limits_stress
+        from nao_reach_env.benchmark import env_benchmark, hold_drift, limits_stress
 
         result["env"] = env_benchmark(steps=1000 if args.quick else 5000, repeats=2 if args.quick else 5)
         print(f"env: {result['env']['steps_per_s']:.0f} steps/s with resets, "
@@ -37,6 +37,10 @@ def main(argv: list[str] | None = None) -> int:
         result["env"]["limits"] = limits_stress(steps=2000 if args.quick else 50000)
         print(f"limits: fastest joint {result['env']['limits']['max_speed_ratio']:.4f} x its limit, "
               f"deepest excursion {result['env']['limits']['max_excursion_rad']:.4f} rad")
+        result["env"]["hold"] = hold_drift(seeds=tuple(range(20 if args.quick else 200)))
+        hold = result["env"]["hold"]
+        print(f"hold: {hold['drifting']} of {hold['starts']} starts drift faster than {hold['threshold_rad_s']} rad/s "
+              f"after {hold['held_s']:.1f} s of zero command (fastest {hold['max_speed_rad_s']:.3f} rad/s)")
     if args.only in (None, "planner"):
         from scp_baseline.benchmark import planner_benchmark
 

@@ -9,7 +9,7 @@ import matplotlib.image as mpimg
 import numpy as np
 
 import nao_reach_env  # noqa: F401
-from nao_reach_env.benchmark import env_benchmark, limits_stress
+from nao_reach_env.benchmark import env_benchmark, hold_drift, limits_stress
 from nao_reach_env.demo import run_demo
 from nao_reach_env.evaluation import run_episode, summarise
 from nao_reach_env.kinematics import hand_position
@@ -70,6 +70,18 @@ def test_limits_stress_reports_measured_extremes():
     assert 0.0 < result["max_speed_ratio"] < 1.05
     assert result["max_command_ratio"] <= 0.97 + 1e-12
     assert result["max_excursion_rad"] < 0.01
+
+
+def test_hold_drift_measures_the_motors_holding_still():
+    """At 200 solver iterations the velocity motors hold every start; the report counts what moves."""
+    held = hold_drift(seeds=tuple(range(30)), solver_iterations=200)
+    assert held["starts"] == 30 and held["drifting"] == 0 and held["max_speed_rad_s"] < 0.01
+    # The same starts at the simulation's 50 iterations: some joints creep (see the README's Limits).
+    default = hold_drift(seeds=tuple(range(30)))
+    assert default["solver_iterations"] == 50
+    assert default["drifting"] == len(default["drifting_seeds"])
+    assert all(0 <= s < 30 for s in default["drifting_seeds"])
+    assert default["max_speed_rad_s"] >= held["max_speed_rad_s"]
 
 
 def test_policy_benchmark_reports_decision_times():
