@@ -1,5 +1,7 @@
 # sac_demos_features_ent002.yml (the demo run with a fixed entropy weight of 0.002: 81.0 % success,
 # 7.5 % collisions) with a proximity penalty of 1 instead of 0.3 from 3 cm, against its collisions.
+# Stopped at 180k (seed 25): 0-4 % collisions in every periodic evaluation from 40k, but 44-60 %
+# success from 60k to 180k, behind the sparse demo run (sac_demos_sparse_safe.yml: 48-80 %).
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_features_ent002_prox1.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 NaoReachBox-v0: &sac-her-demos-features-ent002-prox1
