@@ -232,7 +232,7 @@ def test_a_move_too_long_for_the_horizon_at_the_planned_speed_is_planned_faster(
     still; the plan's step limit is now raised so that the move fits."""
     env = gym.make("NaoReachBox-v0")
     policy = SCPPolicy(env)
-    obs, _ = env.reset(seed=100_002)
+    obs, _ = env.reset(seed=100_007)
     _, state = policy.predict(obs)
     st = state[0]
     assert not st.holding, st.reason
