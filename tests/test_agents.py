@@ -219,7 +219,9 @@ def test_training_from_demos_fills_the_buffer(tmp_path, line_demos):
     demos = read_metadata(out)["demos"]
     n = len(load_dataset(line_demos))
     assert demos["transitions"] == n and demos["buffer_transitions"] == n
-    assert demos["bc_loss_last"] < 0.95 * demos["bc_loss_first"]  # an MSE, while BC maximises likelihood
+    # The recorded losses are the deterministic action's mean squared error, while BC maximises the
+    # actions' likelihood: over the first few epochs the error can rise, so 40 epochs are run.
+    assert demos["bc_loss_last"] < 0.95 * demos["bc_loss_first"]
 
 
 def test_training_behind_the_feature_wrapper_acts_on_raw_observations(tmp_path, line_demos):
@@ -331,7 +333,7 @@ def test_models_are_shipped():
 
 
 @pytest.mark.parametrize("model_dir", SHIPPED, ids=[p.name for p in SHIPPED])
-def test_shipped_model_reproduces_its_recorded_evaluation(model_dir):
+def test_shipped_model_matches_its_recorded_evaluation(model_dir):
     agent = load_agent(model_dir)
     meta = agent.metadata
     assert sum(f.stat().st_size for f in model_dir.iterdir()) < 5_000_000
@@ -339,14 +341,15 @@ def test_shipped_model_reproduces_its_recorded_evaluation(model_dir):
     recorded = meta["final_evaluation"]["per_episode"][:20]
     again = evaluate_policy_on_seeds(agent, env, [r["seed"] for r in recorded])["per_episode"]
     env.close()
-    # On the CPU that recorded them the episodes repeat exactly. Another CPU's float kernels
+    # On the CPU that recorded them the episodes repeat exactly (the freshly trained agents' tests
+    # check that, episode by episode). Another CPU's float kernels
     # (MKL's and OpenBLAS's AVX-512 paths against AVX2) round differently, and a few closed-loop
     # episodes then part ways; most must still end as recorded, at the recorded distance.
     assert [r["seed"] for r in again] == [r["seed"] for r in recorded]
     same = sum((a["success"], a["collision"]) == (r["success"], r["collision"]) for a, r in zip(again, recorded))
     assert same >= 16, f"{same} of 20 episodes end as recorded"
     moved_m = np.abs([a["final_distance_m"] - r["final_distance_m"] for a, r in zip(again, recorded)])
-    assert np.median(moved_m) < 1e-3, f"final distances moved by a median {np.median(moved_m):.4f} m"
+    assert np.median(moved_m) < 1e-4, f"final distances moved by a median {np.median(moved_m):.6f} m"
 
 
 def test_demo_shards_concatenate(tmp_path, line_demos):
@@ -428,7 +431,7 @@ def test_noisy_demos_record_the_expert_action_and_train_on_it(tmp_path, line_dem
         return bc_pretrain(model, observations, actions, **kw)
 
     monkeypatch.setattr(training, "bc_pretrain", spy)
-    out = train(_config(tmp_path, "sac", 150, demos=path, demos_successful_only=False, bc_epochs=40,
+    out = train(_config(tmp_path, "sac", 150, demos=path, demos_successful_only=False, bc_epochs=5,
                         critic_warmup_steps=0))
     np.testing.assert_allclose(seen["labels"], expert.clip(-1, 1))
     assert read_metadata(out)["demos"]["action_noise_std"] == 0.3

@@ -175,8 +175,8 @@ def test_window_replan_keeps_the_rest_of_the_plan_and_its_timing():
     env = gym.make("NaoReachBox-v0")
     policy = SCPPolicy(env)
     # A scenario whose fifth-step replan converges on AVX2 and AVX-512 float kernels alike (with
-    # 100_003 it hits the iteration limit on AVX-512; with 100_000 and 100_001 the window's last
-    # knot strays up to 0.16 rad from the shifted plan).
+    # 100_003 it hits the iteration limit on AVX-512; with 100_000 and 100_001 the window strays up
+    # to 0.16 rad from the shifted plan, past the bound of 0.15 below).
     obs, _ = env.reset(seed=100_002)
     action, state = policy.predict(obs)
     old = state[0].plan_rad.copy()

@@ -1,5 +1,6 @@
-# sac_demos_sparse_safe.yml with one gradient step per environment step instead of one per two
-# (train_freq 2, gradient_steps 2): the same 300k environment steps buy twice the updates.
+# sac_demos_sparse_safe.yml with one gradient step per environment step instead of one per two:
+# train_freq 2 with gradient_steps 2 (sac_demos_sparse_safe.yml has gradient_steps 1), so the
+# same 300k environment steps buy twice the updates.
 #   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse_safe_utd1.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 NaoReachBox-v0: &sac-her-demos-sparse-safe-utd1
