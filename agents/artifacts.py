@@ -203,21 +203,36 @@ def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | No
                                        transform=wrapper.transform_observation if wrapper else None)
 
 
-def export_agent(run_dir: str | Path, dest: str | Path) -> Path:
-    """Copy a training run's final agent (model, normalisation, metadata, evaluations) to ``dest``.
+def export_agent(run_dir: str | Path, dest: str | Path, *, best: bool = False,
+                 final_evaluation: dict | None = None) -> Path:
+    """Copy a training run's agent (model, normalisation, metadata, evaluations) to ``dest``.
 
-    Each file is copied to a temporary name and renamed, so ``dest`` never holds a partial agent file.
+    ``best=True`` exports the run's best model (``best/``, chosen by the periodic evaluations on
+    their own seeds) instead of its last one. Its metadata then keeps that periodic evaluation as
+    ``selection_evaluation`` and takes ``final_evaluation`` (an evaluation of it on the final
+    seeds), which is required there. Each file is copied to a temporary name and renamed, so
+    ``dest`` never holds a partial agent file.
     """
     import shutil
 
-    from nao_reach_env.fileio import atomic_write
+    from nao_reach_env.fileio import atomic_write, atomic_write_json
 
     run_dir, dest = Path(run_dir), Path(dest)
-    read_metadata(run_dir)
-    if not (run_dir / MODEL_FILE).is_file():
-        raise FileNotFoundError(f"run directory {str(run_dir)!r} has no {MODEL_FILE}")
+    source = run_dir / "best" if best else run_dir
+    meta = read_metadata(source)
+    if not (source / MODEL_FILE).is_file():
+        raise FileNotFoundError(f"directory {str(source)!r} has no {MODEL_FILE}")
+    if best:
+        if not final_evaluation or "per_episode" not in final_evaluation:
+            raise ValueError(f"final_evaluation={final_evaluation!r}: exporting the best model needs its "
+                             "evaluation on the final seeds, episode by episode")
+        meta = {**meta, "selected": f"best periodic evaluation, at {meta['total_timesteps']} steps",
+                "selection_evaluation": meta["final_evaluation"], "final_evaluation": final_evaluation}
+    elif final_evaluation is not None:
+        raise ValueError("final_evaluation is only taken with best=True; the last model has its own")
     dest.mkdir(parents=True, exist_ok=True)
-    for name in (MODEL_FILE, NORMALIZE_FILE, "evaluations.json", METADATA_FILE):
-        if (run_dir / name).is_file():
-            atomic_write(dest / name, lambda tmp, src=run_dir / name: shutil.copyfile(src, tmp))
+    for name, src in ((MODEL_FILE, source), (NORMALIZE_FILE, source), ("evaluations.json", run_dir)):
+        if (src / name).is_file():
+            atomic_write(dest / name, lambda tmp, f=src / name: shutil.copyfile(f, tmp))
+    atomic_write_json(dest / METADATA_FILE, meta)
     return dest

@@ -302,6 +302,23 @@ def test_export_copies_an_agent(tmp_path):
     assert sorted(p.name for p in dest.iterdir()) == ["evaluations.json", "metadata.json", "model.zip",
                                                        "vecnormalize.pkl"]
     assert load_agent(dest).metadata == read_metadata(out)
+    # The best model goes out with an evaluation on the final seeds, its selection kept beside it.
+    with pytest.raises(ValueError, match="final_evaluation"):
+        export_agent(out, tmp_path / "models" / "best", best=True)
+    assert not (tmp_path / "models" / "best").exists()
+    result = subprocess.run([sys.executable, str(ROOT / "scripts" / "export_agent.py"), str(out),
+                             str(tmp_path / "models" / "best"), "--best", "--episodes", "2"],
+                            cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    best = load_agent(tmp_path / "models" / "best")
+    chosen = read_metadata(out / "best")
+    assert best.metadata["total_timesteps"] == chosen["total_timesteps"]
+    assert best.metadata["selection_evaluation"] == chosen["final_evaluation"]
+    final = best.metadata["final_evaluation"]
+    assert final["seeds"] == seed_range("agent_eval", 2, FINAL_EVAL_SEED_OFFSET)
+    env = evaluation_env(best.metadata)
+    _same_episodes(evaluate_policy_on_seeds(best, env, final["seeds"])["per_episode"], final["per_episode"])
+    env.close()
 
 
 def test_load_agent_rejects_missing_and_corrupt_files(tmp_path):
