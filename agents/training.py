@@ -45,11 +45,17 @@ from .artifacts import (ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, L
 from .bc import bc_pretrain
 from .hyperparams import load_hyperparams
 
-__all__ = ["TrainConfig", "train", "evaluate_policy_on_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
+__all__ = ["TrainConfig", "train", "evaluate_policy_on_seeds", "final_eval_seeds", "EVAL_SEED_OFFSET",
+           "FINAL_EVAL_SEED_OFFSET"]
 
 # Offsets in the "agent_eval" seed range: periodic evaluations, then the final one.
 EVAL_SEED_OFFSET = 0
 FINAL_EVAL_SEED_OFFSET = 50_000
+
+
+def final_eval_seeds(episodes: int) -> list[int]:
+    """The held-apart seeds of the final evaluations (training's, ``evaluate_agent.py``'s, the shipped agents')."""
+    return seed_range("agent_eval", episodes, FINAL_EVAL_SEED_OFFSET)
 _PACKAGES = ("numpy", "torch", "gymnasium", "stable_baselines3", "sb3_contrib", "pybullet", "naoreach")
 
 
@@ -409,7 +415,7 @@ def train(config: TrainConfig) -> Path:
             evaluation.eval_env.close()
         wall_s = evaluation.wall_time_s()
 
-        final_seeds = seed_range("agent_eval", config.final_eval_episodes, FINAL_EVAL_SEED_OFFSET)
+        final_seeds = final_eval_seeds(config.final_eval_episodes)
         env = gym.make(config.env_id, **eval_kwargs)
         try:
             final = evaluate_policy_on_seeds(_as_policy(model, venv, "final", transform), env, final_seeds)

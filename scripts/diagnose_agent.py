@@ -9,36 +9,26 @@ entropy at the last state and that times SAC's entropy weight) and the counts pe
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
 import nao_reach_env  # noqa: F401  (registers the envs)
-from agents.artifacts import evaluation_env, load_agent
+from agents.artifacts import evaluation_env
+from agents.cli import agent_parser, load_agent_from_args
 from agents.diagnostics import diagnose, summarise_failures
-from agents.training import FINAL_EVAL_SEED_OFFSET
+from agents.training import final_eval_seeds
 from nao_reach_env.fileio import atomic_write_json
-from nao_reach_env.seeds import seed_range
 
 
 def main(argv: list[str] | None = None) -> int:
     """Diagnose one agent; exit status 2 on bad input."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("agent", type=Path, help="agent or training-run directory")
-    parser.add_argument("--checkpoint", type=int, help="the run's checkpoint at this step count")
-    parser.add_argument("--episodes", type=int, default=200, help="episodes (final-evaluation seeds)")
-    parser.add_argument("--json", type=Path, help="write the summary and the failures here")
+    parser = agent_parser(__doc__.splitlines()[0], "write the summary and the failures here")
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes={args.episodes} must be at least 1")
-    try:
-        agent = load_agent(args.agent, checkpoint_steps=args.checkpoint)
-    except (FileNotFoundError, ValueError) as err:
-        print(f"diagnose_agent.py: error: {err}", file=sys.stderr)
+    agent = load_agent_from_args(parser, args)
+    if agent is None:
         return 2
     env = evaluation_env(agent.metadata)
     try:
-        n, failures = diagnose(agent, env, seed_range("agent_eval", args.episodes, FINAL_EVAL_SEED_OFFSET))
+        n, failures = diagnose(agent, env, final_eval_seeds(args.episodes))
     finally:
         env.close()
     for f in failures:

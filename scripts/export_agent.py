@@ -15,8 +15,7 @@ from pathlib import Path
 
 import nao_reach_env  # noqa: F401  (registers the envs)
 from agents.artifacts import evaluation_env, export_agent, load_agent
-from agents.training import FINAL_EVAL_SEED_OFFSET, evaluate_policy_on_seeds
-from nao_reach_env.seeds import seed_range
+from agents.training import evaluate_policy_on_seeds, final_eval_seeds
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,8 +34,7 @@ def main(argv: list[str] | None = None) -> int:
             agent = load_agent(args.run / "best")
             env = evaluation_env(agent.metadata)
             try:
-                final = evaluate_policy_on_seeds(agent, env, seed_range("agent_eval", args.episodes,
-                                                                        FINAL_EVAL_SEED_OFFSET))
+                final = evaluate_policy_on_seeds(agent, env, final_eval_seeds(args.episodes))
             finally:
                 env.close()
         dest = export_agent(args.run, args.dest, best=args.best, final_evaluation=final)
