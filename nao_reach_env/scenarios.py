@@ -17,14 +17,14 @@ import numpy as np
 from .geometry import arm_box_clearance, arm_torso_clearance, box_signed_distance
 from .ik import solve_hand_ik
 from .kinematics import ARM_POINTS, hand_position, point_position
+from .paper import (PAPER_SPHERE_CENTER_M, PAPER_SPHERE_RADIUS_M, PAPER_SPHERE_SAFETY,
+                    PAPER_THETA_FINAL_RAD, PAPER_THETA_INIT_RAD)
 from .robot_spec import JOINT_NAMES, LOWER_RAD, TORSO_CENTER_M, TORSO_HALF_EXTENTS_M, UPPER_RAD
 from .simulation import BoxSpec
 
 __all__ = ["Scenario", "SamplerConfig", "sample_scenario", "paper_scenario", "scenario_from_options",
            "PAPER_THETA_INIT_RAD", "PAPER_THETA_FINAL_RAD"]
 
-PAPER_THETA_INIT_RAD = (1.0, 0.1, -0.4, 0.6)
-PAPER_THETA_FINAL_RAD = (-1.0, 0.3, -0.5, 0.7)
 # IK residual above which a target counts as unreachable.
 REACH_TOLERANCE_M = 1e-3
 
@@ -131,8 +131,8 @@ def paper_scenario() -> Scenario:
     then inside the box from 37 % to 80 % of the way, up to 1.6 cm deep. The box reaches
     x = 0.30 m, past the arm's reach in front of the shoulder.
     """
-    radius = 0.08 * 1.2
-    cy, cz = -0.06, 0.10
+    radius = PAPER_SPHERE_RADIUS_M * PAPER_SPHERE_SAFETY
+    _, cy, cz = PAPER_SPHERE_CENTER_M
     x_lo, x_hi = 0.17, 0.30
     center = ((x_lo + x_hi) / 2.0, cy, cz)
     half = ((x_hi - x_lo) / 2.0, radius, radius)

@@ -13,6 +13,19 @@ from typing import Optional
 import numpy as np
 
 from nao_reach_env.kinematics import HAND, point_derivatives, point_position
+from nao_reach_env.paper import (
+    DECIMETRES_PER_METRE,
+    DELTA_PER_M,
+    GAMMA_PER_RAD,
+    PAPER_ITERATIONS,
+    PAPER_N_KNOTS,
+    PAPER_SPHERE_CENTER_M,
+    PAPER_SPHERE_RADIUS_M,
+    PAPER_SPHERE_SAFETY,
+    PAPER_THETA_FINAL_RAD,
+    PAPER_THETA_INIT_RAD,
+    PAPER_TRUST_RADIUS_RAD,
+)
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
 from .fastkin import split_hessian
@@ -35,23 +48,15 @@ __all__ = [
     "stall_sweep",
 ]
 
-PAPER_THETA_INIT_RAD = np.array([1.0, 0.1, -0.4, 0.6])
-PAPER_THETA_FINAL_RAD = np.array([-1.0, 0.3, -0.5, 0.7])
-DECIMETRES_PER_METRE = 10.0
-DELTA_PER_M = 1.5 * DECIMETRES_PER_METRE  # the paper's delta = 1.5 per decimetre
-GAMMA_PER_RAD = 1.1
-PAPER_N_KNOTS = 15
-PAPER_ITERATIONS = 12
-PAPER_TRUST_RADIUS_RAD = 0.075
 
 
 @dataclass(frozen=True)
 class PaperObstacle:
     """A sphere treated in the y-z plane only (a cylinder along x), inflated by ``safety``."""
 
-    center_m: tuple[float, float, float] = (0.11, -0.06, 0.10)
-    radius_m: float = 0.08
-    safety: float = 1.2
+    center_m: tuple[float, float, float] = PAPER_SPHERE_CENTER_M
+    radius_m: float = PAPER_SPHERE_RADIUS_M
+    safety: float = PAPER_SPHERE_SAFETY
 
     @property
     def inflated_radius_m(self) -> float:

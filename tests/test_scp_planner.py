@@ -300,7 +300,7 @@ def test_receding_horizon_with_shifted_warm_starts(model):
     from nao_reach_env.kinematics import ARM_POINTS, point_position
     from nao_reach_env.robot_spec import MAX_SPEED_RAD_S
 
-    theta = PAPER_THETA_INIT_RAD.copy()
+    theta = np.array(PAPER_THETA_INIT_RAD)
     q_goal = np.array([0.3, -0.3, -0.2, 1.0])
     target = hand_position(q_goal)
     box = ObstacleBox(
