@@ -15,9 +15,18 @@ import numpy as np
 from .box import BOX_SIZE, Box, boxes_from_array
 from .robot_spec import N_JOINTS
 
-__all__ = ["ARM_SIZE", "BOX_SIZE", "ObservationLayout", "UnpackedObservation"]
+__all__ = ["ARM_SIZE", "BOX_SIZE", "ObservationLayout", "UnpackedObservation", "WORKSPACE_LOW_M",
+           "WORKSPACE_HIGH_M", "MAX_BOX_HALF_EXTENT_M"]
 
 ARM_SIZE = 2 * N_JOINTS + 3  # q, q-dot, hand position
+
+# The workspace the env accepts, in the torso frame: a cube of +-0.5 m about the shoulder
+# (0, -0.098, 0.1) m, about twice the arm's reach (0.22 m from the shoulder to the hand).
+# Box centres (at every instant, moving boxes included) and targets lie in it; box half extents
+# are at most MAX_BOX_HALF_EXTENT_M. These are the real bounds the observation space declares.
+WORKSPACE_LOW_M = (-0.5, -0.6, -0.4)
+WORKSPACE_HIGH_M = (0.5, 0.4, 0.6)
+MAX_BOX_HALF_EXTENT_M = 0.25
 
 
 @dataclass(frozen=True)
