@@ -4,7 +4,27 @@
 and ``NaoReachMovingBox-v0``.
 """
 
+import os as _os
+import sys as _sys
+
 from gymnasium.envs.registration import register, registry
+
+
+def _import_pybullet_quietly() -> None:
+    """Import pybullet with its build banner sent to stderr, so that stdout carries results only."""
+    if "pybullet" in _sys.modules:
+        return
+    _sys.stdout.flush()
+    saved = _os.dup(1)
+    try:
+        _os.dup2(2, 1)
+        import pybullet  # noqa: F401
+    finally:
+        _os.dup2(saved, 1)
+        _os.close(saved)
+
+
+_import_pybullet_quietly()
 
 from . import kinematics, robot_spec
 from .env import NaoReachEnv, NaoReachMovingEnv

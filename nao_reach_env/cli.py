@@ -1,0 +1,114 @@
+"""What every script shares: the parser's conventions, checks made before any work, progress output.
+
+Every script takes ``--out`` for its outputs and ``--quiet`` to silence itself, shows its defaults
+in ``--help``, and exits with status 2 and one line naming the argument when an argument is bad,
+before any work is done and before any file is touched (`check_output_path`). Long jobs report
+progress (`progress`): a live bar on a terminal, a line every ``interval_s`` seconds otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterable, Iterator, TypeVar
+
+__all__ = ["make_parser", "add_out", "add_quiet", "check_output_path", "positive_int", "non_negative_int",
+           "progress"]
+
+T = TypeVar("T")
+
+
+def make_parser(description: str) -> argparse.ArgumentParser:
+    """An argument parser that shows every default in ``--help``."""
+    return argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+
+
+def add_out(parser: argparse.ArgumentParser, default: str | None, help: str) -> None:
+    """``--out PATH``: where the script writes its outputs."""
+    parser.add_argument("--out", type=Path, default=None if default is None else Path(default), help=help)
+
+
+def add_quiet(parser: argparse.ArgumentParser) -> None:
+    """``--quiet``: print nothing but errors."""
+    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer of at least 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not a positive integer")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse type: an integer of at least 0 (seeds, offsets)."""
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is negative")
+    return value
+
+
+def check_output_path(parser: argparse.ArgumentParser, path: Path | str | None, arg: str = "--out",
+                      directory: bool = False) -> None:
+    """Exit with status 2 unless ``path`` (a file, or a directory if ``directory``) can be written.
+
+    Checks by creating and removing a temporary file where the output will go; the directory
+    itself is not created, so a rejected run leaves nothing behind.
+    """
+    if path is None:
+        return
+    path = Path(path)
+    if directory:
+        if path.exists() and not path.is_dir():
+            parser.error(f"{arg}={path} exists and is not a directory")
+        parent = path
+    else:
+        if path.is_dir():
+            parser.error(f"{arg}={path} is a directory; expected a file path")
+        parent = path.parent
+    # The deepest existing ancestor must be a writable directory.
+    probe = parent
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        parser.error(f"{arg}={path}: {probe} is not a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=probe, prefix=".write-check.")
+        os.close(fd)
+        os.remove(tmp)
+    except OSError as err:
+        parser.error(f"{arg}={path} is not writable ({err.strerror})")
+
+
+def progress(items: Iterable[T], total: int | None = None, desc: str = "", quiet: bool = False,
+             interval_s: float = 30.0) -> Iterator[T]:
+    """Yield ``items``, reporting progress on stderr: a bar on a terminal, else a line per ``interval_s``."""
+    if total is None and hasattr(items, "__len__"):
+        total = len(items)  # type: ignore[arg-type]
+    if quiet:
+        yield from items
+        return
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        yield from tqdm(items, total=total, desc=desc, file=sys.stderr, dynamic_ncols=True)
+        return
+    start = last = time.perf_counter()
+    n = 0
+    for item in items:
+        yield item
+        n += 1
+        now = time.perf_counter()
+        if now - last >= interval_s or (total is not None and n == total):
+            last = now
+            elapsed = now - start
+            of = f"/{total}" if total else ""
+            eta = f", about {elapsed / n * (total - n):.0f} s left" if total and n < total else ""
+            print(f"{desc}: {n}{of} done in {elapsed:.0f} s{eta}", file=sys.stderr, flush=True)
