@@ -126,3 +126,11 @@ def hold_drift(seeds: tuple[int, ...] = tuple(range(200)), steps: int = 10, thre
             "max_speed_rad_s": float(speeds_arr.max()) if len(speeds) else 0.0,
             "held_s": steps * env.control_dt_s, "threshold_rad_s": threshold_rad_s,
             "solver_iterations": int(solver_iterations if solver_iterations is not None else sim.solver_iterations)}
+
+
+def env_suite(quick: bool = False) -> dict:
+    """Every env figure of ``scripts/benchmark.py``: speed, limit fidelity and hold drift (``quick``: a smoke run)."""
+    result = env_benchmark(steps=1000 if quick else 5000, repeats=2 if quick else 5)
+    result["limits"] = limits_stress(steps=2000 if quick else 50000)
+    result["hold"] = hold_drift(seeds=tuple(range(20 if quick else 200)))
+    return result

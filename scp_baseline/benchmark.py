@@ -176,3 +176,13 @@ def policy_benchmark(episodes: int = 20, env_id: str = "NaoReachBox-v0", seed_st
     runs = [run_episode(env, policy, seed=s)[0] for s in range(seed_start, seed_start + episodes)]
     env.close()
     return {"env": env_id, "seed_start": seed_start, **summarise(runs)}
+
+
+def planner_suite(quick: bool = False) -> dict:
+    """Every planner figure of ``scripts/benchmark.py`` (``quick``: a smoke run)."""
+    return planner_benchmark(repeats=3 if quick else 20)
+
+
+def policy_suite(quick: bool = False, episodes: int = 20) -> dict:
+    """Every SCP-policy figure of ``scripts/benchmark.py`` (``quick``: two episodes)."""
+    return policy_benchmark(episodes=2 if quick else episodes)

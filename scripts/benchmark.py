@@ -29,29 +29,27 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
                                 "cpus": os.cpu_count()}}
     if args.only in (None, "env"):
-        from nao_reach_env.benchmark import env_benchmark, hold_drift, limits_stress
+        from nao_reach_env.benchmark import env_suite
 
-        result["env"] = env_benchmark(steps=1000 if args.quick else 5000, repeats=2 if args.quick else 5)
+        result["env"] = env_suite(quick=args.quick)
         print(f"env: {result['env']['steps_per_s']:.0f} steps/s with resets, "
               f"{result['env']['steps_per_s_without_resets']:.0f} without (median)")
-        result["env"]["limits"] = limits_stress(steps=2000 if args.quick else 50000)
         print(f"limits: fastest joint {result['env']['limits']['max_speed_ratio']:.4f} x its limit, "
               f"deepest excursion {result['env']['limits']['max_excursion_rad']:.4f} rad")
-        result["env"]["hold"] = hold_drift(seeds=tuple(range(20 if args.quick else 200)))
         hold = result["env"]["hold"]
         print(f"hold: {hold['drifting']} of {hold['starts']} starts drift faster than {hold['threshold_rad_s']} rad/s "
               f"after {hold['held_s']:.1f} s of zero command (fastest {hold['max_speed_rad_s']:.3f} rad/s)")
     if args.only in (None, "planner"):
-        from scp_baseline.benchmark import planner_benchmark
+        from scp_baseline.benchmark import planner_suite
 
-        result["planner"] = planner_benchmark(repeats=3 if args.quick else 20)
+        result["planner"] = planner_suite(quick=args.quick)
         print(f"planner: paper problem {result['planner']['paper']['median_ms']:.1f} ms, "
               f"T=50 {result['planner']['T50']['median_ms']:.1f} ms, "
               f"naive CVXPY rebuild {result['planner']['naive_rebuild']['median_ms']:.1f} ms (medians)")
     if args.only in (None, "policy"):
-        from scp_baseline.benchmark import policy_benchmark
+        from scp_baseline.benchmark import policy_suite
 
-        result["policy"] = policy_benchmark(episodes=2 if args.quick else args.policy_episodes)
+        result["policy"] = policy_suite(quick=args.quick, episodes=args.policy_episodes)
         print(f"policy: decision {result['policy']['decision_ms_median']:.2f} ms median, "
               f"{result['policy']['decision_ms_p95']:.1f} ms p95; success {result['policy']['success_rate']:.0%}")
     atomic_write_json(args.json, result)
