@@ -1,6 +1,8 @@
-"""The comparison's report, built from the saved results alone: JSON, Markdown, CSV, plots, a rich table.
+"""The comparison's report, built from the saved results alone: JSON, Markdown, CSV, plots, the
+self-contained page (:mod:`.html_report`) and the terminal table.
 
-Every file is written to a temporary name in the output directory and renamed into place.
+The results are checked whole (:func:`validate_results`) before anything is written, and every file
+is written to a temporary name in the output directory and renamed into place.
 """
 
 from __future__ import annotations
@@ -16,11 +18,13 @@ import numpy as np
 
 from nao_reach_env.fileio import atomic_write, atomic_write_json, atomic_write_text
 
+from .html_report import REPORT_HTML, report_html
 from .stats import bootstrap_mean_ci, finite_mean, wilson_interval
 
-__all__ = ["RESULTS_FILE", "COMPARISON_JSON", "COMPARISON_MD", "EPISODES_CSV", "PLOT_FILES", "CSV_COLUMNS",
-           "SCHEMA", "summarise_policy", "build_comparison", "markdown_table", "episodes_csv", "rich_table",
-           "write_results", "load_results", "write_report"]
+__all__ = ["RESULTS_FILE", "COMPARISON_JSON", "COMPARISON_MD", "EPISODES_CSV", "PLOT_FILES", "PLOT_TITLES",
+           "REPORT_HTML", "CSV_COLUMNS", "SCHEMA", "TERMINAL_WIDTH", "summarise_policy", "build_comparison",
+           "markdown_table", "table_rows", "episodes_csv", "rich_table", "render_terminal_table", "validate_results", "write_results",
+           "load_results", "write_report"]
 
 SCHEMA = "naoreach-comparison/1"
 RESULTS_FILE = "results.json"
@@ -33,6 +37,13 @@ PLOT_FILES = {
     "distributions": "distributions.png",
     "showcase": "showcase.png",
 }
+PLOT_TITLES = {
+    "rates": "Success and collision rates (95 % Wilson intervals)",
+    "obstacle_size": "Success against obstacle size",
+    "distributions": "Hand path length and decision time",
+    "showcase": "The hand's path on the showcase scenario",
+}
+TERMINAL_WIDTH = 100  # columns of the table printed by scripts/compare.py
 CSV_COLUMNS = ("policy", "seed", "success", "collision", "collision_pairs", "steps", "steps_to_success",
                "final_distance_m", "total_reward", "hand_path_m", "joint_path_rad", "jerk_rms_rad_s3",
                "obstacle_half_extent_m", "decision_ms_median", "decision_ms_p95", "decision_ms_max")
@@ -151,6 +162,11 @@ def _rows(comparison: dict, ci: bool = True) -> list[list[str]]:
     return rows
 
 
+def table_rows(comparison: dict) -> tuple[tuple[str, ...], list[list[str]]]:
+    """The table's header and rows (one per policy, 95 % intervals in brackets), as text."""
+    return TABLE_COLUMNS, _rows(comparison)
+
+
 def markdown_table(comparison: dict) -> str:
     """``comparison.md``: the table of every policy, 95 % intervals in brackets."""
     lines = [f"# Comparison on {comparison['env_id']}, {comparison['episodes']} scenarios", "",
@@ -163,17 +179,74 @@ def markdown_table(comparison: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def rich_table(comparison: dict) -> Any:
-    """The table as a ``rich.table.Table``: intervals for the rates only (the Markdown has them all)."""
+# The terminal table: (header, cell) per column, the header's words free to wrap; the policy
+# names are never wrapped nor cut.
+def _terminal_rows(comparison: dict) -> list[list[str]]:
+    rows = []
+    for name, p in comparison["policies"].items():
+        rows.append([name, _terminal_rate(p, "success"), _terminal_rate(p, "collision"),
+                     _mean(p, "final_distance_m", ".3f", ci=False), _mean(p, "hand_path_m", ".2f", ci=False),
+                     _mean(p, "jerk_rms_rad_s3", ".0f", ci=False), _mean(p, "steps_to_success", ".1f", ci=False),
+                     f"{_fmt(p['decision_ms_median'], '.2f')} / {_fmt(p['decision_ms_p95'], '.1f')}"])
+    return rows
+
+
+def _terminal_rate(p: dict, key: str) -> str:
+    lo, hi = p[f"{key}_ci95"]
+    return f"{_percent(p[f'{key}_rate'], '.0f')} ({_percent(lo, '.0f')}-{_percent(hi, '.0f')})"
+
+
+TERMINAL_COLUMNS = ("policy", "success %", "collision %", "dist m", "path m", "jerk", "steps", "decision ms")
+TERMINAL_CAPTION = ("success and collision in % with 95 % Wilson intervals; means of the final distance (m), "
+                    "the hand's path (m), the RMS jerk (rad/s^3) and the steps to success; decision time per "
+                    "step: median / p95 (ms)")
+
+
+def _fits(rows: list[list[str]], width: int) -> bool:
+    """Whether the terminal table fits ``width`` columns with every cell on one line."""
+    cells = [TERMINAL_COLUMNS] + [tuple(r) for r in rows]
+    needed = 0
+    for i in range(len(TERMINAL_COLUMNS)):
+        words = max(len(w) for w in TERMINAL_COLUMNS[i].split())
+        needed += max([words] + [len(c[i]) for c in cells[1:]]) + 2
+    return needed <= width
+
+
+def rich_table(comparison: dict, width: int = TERMINAL_WIDTH) -> Any:
+    """The table for a terminal ``width`` columns wide, as a ``rich.table.Table``: rates with their
+    intervals, means without (``comparison.md`` and ``report.html`` have them all).
+
+    Policy names are shown whole, never wrapped nor cut: in the first column when the table then
+    fits ``width`` with every cell on one line; else the rows are numbered and the caption lists
+    the full name of each number.
+    """
+    from rich import box
     from rich.table import Table
 
-    table = Table(title=f"{comparison['env_id']}: {comparison['episodes']} scenarios per policy "
-                        "(rates with 95 % Wilson intervals)")
-    for i, column in enumerate(TABLE_COLUMNS):
-        table.add_column(column, justify="left" if i == 0 else "right")
-    for row in _rows(comparison, ci=False):
+    rows = _terminal_rows(comparison)
+    caption = TERMINAL_CAPTION
+    if not _fits(rows, width):
+        caption = "".join(f"#{i}: {r[0]}\n" for i, r in enumerate(rows, 1)) + caption
+        rows = [[f"#{i}"] + r[1:] for i, r in enumerate(rows, 1)]
+    table = Table(title=f"{comparison['env_id']}: {comparison['episodes']} scenarios per policy",
+                  caption=caption, caption_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 1))
+    for i, column in enumerate(TERMINAL_COLUMNS):
+        if i == 0:
+            table.add_column(column, justify="left", no_wrap=True)
+        else:
+            table.add_column(column, justify="right", overflow="fold")
+    for row in rows:
         table.add_row(*row)
     return table
+
+
+def render_terminal_table(comparison: dict, width: int = TERMINAL_WIDTH) -> str:
+    """:func:`rich_table` rendered as plain text, ``width`` columns wide."""
+    from rich.console import Console
+
+    console = Console(width=width, file=io.StringIO(), color_system=None, force_terminal=False)
+    console.print(rich_table(comparison, width))
+    return console.file.getvalue()
 
 
 def episodes_csv(results: dict) -> str:
@@ -203,19 +276,70 @@ def write_results(out_dir: Path | str, results: dict) -> Path:
     return atomic_write_json(Path(out_dir) / RESULTS_FILE, _clean(results))
 
 
+# Fields every episode record needs for the report.
+EPISODE_FIELDS = tuple(dict.fromkeys(CSV_COLUMNS + ("decision_ms", "goal_m")))
+
+
+def validate_results(results: Any, source: str = RESULTS_FILE) -> dict:
+    """``results`` if it is a complete set of results (see :func:`write_results`); else ValueError
+    naming ``source`` and the first field that is missing or wrong."""
+    if not isinstance(results, dict):
+        raise ValueError(f"{source} holds a {type(results).__name__}, not an object")
+    missing = [k for k in ("env_id", "seeds", "policies", "episodes") if k not in results]
+    if missing:
+        raise ValueError(f"{source} lacks the fields {missing}")
+    for key in ("seeds", "policies", "episodes"):
+        if not isinstance(results[key], list) or not results[key]:
+            raise ValueError(f"{source}: {key}={_short(results[key])} is not a non-empty list")
+    seeds = set()
+    for i, seed in enumerate(results["seeds"]):
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise ValueError(f"{source}: seeds[{i}]={seed!r} is not an integer")
+        seeds.add(seed)
+    names = []
+    for i, spec in enumerate(results["policies"]):
+        if not isinstance(spec, dict) or not all(isinstance(spec.get(k), str) for k in ("name", "kind", "description")):
+            raise ValueError(f"{source}: policies[{i}]={_short(spec)} lacks a name, kind or description")
+        names.append(spec["name"])
+    counts = dict.fromkeys(names, 0)
+    for i, rec in enumerate(results["episodes"]):
+        if not isinstance(rec, dict):
+            raise ValueError(f"{source}: episodes[{i}]={_short(rec)} is not an object")
+        absent = [k for k in EPISODE_FIELDS if k not in rec]
+        if absent:
+            raise ValueError(f"{source}: episodes[{i}] lacks the fields {absent}")
+        if rec["policy"] not in counts:
+            raise ValueError(f"{source}: episodes[{i}].policy={rec['policy']!r} is not among the policies {names}")
+        if rec["seed"] not in seeds:
+            raise ValueError(f"{source}: episodes[{i}].seed={rec['seed']!r} is not among the seeds")
+        if not isinstance(rec["decision_ms"], list) or not rec["decision_ms"]:
+            raise ValueError(f"{source}: episodes[{i}].decision_ms={_short(rec['decision_ms'])} is not a "
+                             "non-empty list")
+        counts[rec["policy"]] += 1
+    empty = [n for n, c in counts.items() if c == 0]
+    if empty:
+        raise ValueError(f"{source}: no episodes of the policies {empty}")
+    return results
+
+
+def _short(x: Any, limit: int = 60) -> str:
+    text = repr(x)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def load_results(out_dir: Path | str) -> dict:
-    """Read ``results.json`` back; ValueError naming the file when it is missing or not valid."""
+    """Read ``results.json`` back and check it whole (:func:`validate_results`); ValueError naming
+    the file when it is missing, unreadable, not valid JSON or incomplete."""
     path = Path(out_dir) / RESULTS_FILE
     if not path.is_file():
         raise ValueError(f"{str(path)!r} does not exist: nothing to rebuild a report from")
     try:
         results = json.loads(path.read_text())
+    except OSError as err:
+        raise ValueError(f"{str(path)!r} cannot be read: {err.strerror}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"{str(path)!r} is not valid JSON: {err}") from None
-    missing = [k for k in ("env_id", "seeds", "policies", "episodes") if k not in results]
-    if missing:
-        raise ValueError(f"{str(path)!r} lacks the fields {missing}")
-    return results
+    return validate_results(results, repr(str(path)))
 
 
 # ------------------------------------------------------------------ plots
@@ -366,20 +490,31 @@ def _plot_showcase(results: dict, path: Path) -> Path:
 
 
 def write_report(out_dir: Path | str, results: dict) -> tuple[dict, list[Path]]:
-    """Write ``comparison.json``, ``comparison.md``, ``episodes.csv`` and the plots; return the comparison
-    and the paths written."""
+    """Write ``comparison.json``, ``comparison.md``, ``episodes.csv``, the plots and ``report.html``
+    into ``out_dir``; return the comparison and the paths written (the page last).
+
+    ``results`` is checked (:func:`validate_results`) and the comparison built before the first
+    file is written.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     out = Path(out_dir)
+    validate_results(results)
     comparison = build_comparison(results)
     written = [
         atomic_write_json(out / COMPARISON_JSON, comparison),
         atomic_write_text(out / COMPARISON_MD, markdown_table(comparison)),
         atomic_write_text(out / EPISODES_CSV, episodes_csv(results)),
-        _plot_rates(comparison, out / PLOT_FILES["rates"]),
-        _plot_obstacle_size(results, out / PLOT_FILES["obstacle_size"]),
-        _plot_distributions(results, out / PLOT_FILES["distributions"]),
-        _plot_showcase(results, out / PLOT_FILES["showcase"]),
     ]
+    plots = {
+        "rates": _plot_rates(comparison, out / PLOT_FILES["rates"]),
+        "obstacle_size": _plot_obstacle_size(results, out / PLOT_FILES["obstacle_size"]),
+        "distributions": _plot_distributions(results, out / PLOT_FILES["distributions"]),
+        "showcase": _plot_showcase(results, out / PLOT_FILES["showcase"]),
+    }
+    written += list(plots.values())
+    page = report_html(results, comparison, {PLOT_TITLES[k]: path.read_bytes() for k, path in plots.items()},
+                       table_rows(comparison))
+    written.append(atomic_write_text(out / REPORT_HTML, page))
     return comparison, written

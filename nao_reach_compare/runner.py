@@ -19,11 +19,14 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, Callable, Iterable, Optional, Sequence
 
+import gymnasium as gym
 import numpy as np
+
+from nao_reach_env.observation import ObservationLayout
 
 from .policies import PolicySpec, build_policy
 
-__all__ = ["EpisodeTask", "EpisodeWorker", "TIMING_FIELDS", "make_tasks", "run_tasks", "without_timing",
+__all__ = ["EpisodeTask", "EpisodeWorker", "JointRecorder", "TIMING_FIELDS", "make_tasks", "run_tasks", "without_timing",
            "check_ray_address", "connect_ray", "RayUnavailableError"]
 
 TIMING_FIELDS = ("decision_ms", "decision_ms_median", "decision_ms_p95", "decision_ms_max")
@@ -39,7 +42,11 @@ class RayUnavailableError(RuntimeError):
 
 @dataclass(frozen=True)
 class EpisodeTask:
-    """One episode of the suite: a policy by name, a scenario seed, and whether to keep its path."""
+    """One episode of the suite: a policy by name, a scenario seed, and whether to keep its path.
+
+    With ``record_path`` the record also holds, per step, the hand position (``hand_positions_m``),
+    the boxes (``boxes_m``) and the joint angles (``joint_rad``, reset included: steps + 1 rows).
+    """
 
     policy: str
     seed: int
@@ -56,7 +63,28 @@ def _finite(x: float) -> Optional[float]:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _record(task: EpisodeTask, metrics: Any) -> dict[str, Any]:
+class JointRecorder(gym.Wrapper):
+    """A pass-through wrapper that keeps the joint angles of every observation in ``joint_rad``
+    (the reset's, then one per step); the episode is the same as on the wrapped env."""
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict]:
+        """Reset the env; ``joint_rad`` restarts with the first angles."""
+        obs, info = self.env.reset(**kwargs)
+        self.joint_rad = [_joints(obs)]
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        """Step the env and keep the angles after the step."""
+        out = self.env.step(action)
+        self.joint_rad.append(_joints(out[0]))
+        return out
+
+
+def _joints(obs: dict[str, np.ndarray]) -> list[float]:
+    return [float(v) for v in obs["observation"][ObservationLayout.q]]
+
+
+def _record(task: EpisodeTask, metrics: Any, joint_rad: Optional[list[list[float]]] = None) -> dict[str, Any]:
     decisions = np.asarray(metrics.decision_ms, dtype=float)
     rec: dict[str, Any] = {
         "policy": task.policy,
@@ -82,6 +110,7 @@ def _record(task: EpisodeTask, metrics: Any) -> dict[str, Any]:
     if task.record_path:
         rec["hand_positions_m"] = [list(p) for p in metrics.hand_positions_m]
         rec["boxes_m"] = [list(b) for b in metrics.boxes_m]
+        rec["joint_rad"] = joint_rad
     return rec
 
 
@@ -123,8 +152,12 @@ class EpisodeWorker:
         policy = self.policy(task.policy)
         if hasattr(policy, "seed_episode"):
             policy.seed_episode(task.seed)
-        metrics, _ = run_episode(self.env, policy, seed=task.seed, record_path=task.record_path)
-        return _record(task, metrics)
+        if not task.record_path:
+            metrics, _ = run_episode(self.env, policy, seed=task.seed)
+            return _record(task, metrics)
+        recorder = JointRecorder(self.env)
+        metrics, _ = run_episode(recorder, policy, seed=task.seed, record_path=True)
+        return _record(task, metrics, recorder.joint_rad)
 
     def close(self) -> None:
         """Close the env."""
