@@ -11,6 +11,8 @@ and policies once and reuses them across its episodes.
 from __future__ import annotations
 
 import math
+import os
+import platform
 import socket
 import subprocess
 import sys
@@ -27,7 +29,7 @@ from nao_reach_env.observation import ObservationLayout
 from .policies import PolicySpec, build_policy
 
 __all__ = ["EpisodeTask", "EpisodeWorker", "JointRecorder", "TIMING_FIELDS", "make_tasks", "run_tasks", "without_timing",
-           "check_ray_address", "connect_ray", "RayUnavailableError"]
+           "check_ray_address", "connect_ray", "RayUnavailableError", "machine_info"]
 
 TIMING_FIELDS = ("decision_ms", "decision_ms_median", "decision_ms_p95", "decision_ms_max")
 RAY_CONNECT_TIMEOUT_S = 5.0
@@ -57,6 +59,42 @@ def make_tasks(specs: Sequence[PolicySpec], seeds: Sequence[int],
                showcase_seed: Optional[int]) -> list[EpisodeTask]:
     """Every (policy, seed) pair, seed-major so that expensive policies spread over the workers."""
     return [EpisodeTask(s.name, int(seed), int(seed) == showcase_seed) for seed in seeds for s in specs]
+
+
+MACHINE_PACKAGES = ("numpy", "pybullet", "gymnasium", "torch", "stable-baselines3", "cvxpy", "clarabel", "ray")
+
+
+def _cpu_model() -> Optional[str]:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
+def machine_info(ray_cluster: bool = False) -> dict[str, Any]:
+    """Where the episodes ran: platform, CPU model, CPU count, Python and the main packages' versions.
+
+    With ``ray_cluster`` (a connected Ray instance), also the cluster's CPU count (``cluster_cpus``).
+    """
+    from importlib.metadata import PackageNotFoundError, version
+
+    packages = {}
+    for name in MACHINE_PACKAGES:
+        try:
+            packages[name] = version(name)
+        except PackageNotFoundError:
+            packages[name] = None
+    info: dict[str, Any] = {"platform": platform.platform(), "cpu_model": _cpu_model(), "cpus": os.cpu_count(),
+                            "python": platform.python_version(), "packages": packages}
+    if ray_cluster:
+        import ray
+
+        info["cluster_cpus"] = int(ray.cluster_resources().get("CPU", 0))
+    return info
 
 
 def _finite(x: float) -> Optional[float]:
