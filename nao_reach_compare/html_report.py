@@ -132,7 +132,7 @@ def _machine_line(run: Mapping[str, Any]) -> str:
     backend = run.get("backend")
     if backend:
         workers = run.get("workers")
-        parts.append(f"backend {backend}" + (f", {workers} workers" if workers else ""))
+        parts.append(f"backend {backend}" + (f", {workers} worker{'s' if workers != 1 else ''}" if workers else ""))
     wall = run.get("wall_time_s")
     if isinstance(wall, (int, float)) and math.isfinite(wall):
         parts.append(f"{wall:.0f} s of episodes")
