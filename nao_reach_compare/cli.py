@@ -208,9 +208,15 @@ def _report_only(parser: argparse.ArgumentParser, args: argparse.Namespace) -> i
 
 def main(argv: Optional[list[str]] = None) -> int:
     """Run the comparison (or rebuild its report); 0 on success, 2 on a bad input, with one line."""
+    try:
+        return _main(list(sys.argv[1:] if argv is None else argv))
+    except SystemExit as stop:  # the parser's exits: --help, or a bad argument (status 2)
+        return stop.code if isinstance(stop.code, int) else 2
+
+
+def _main(argv: list[str]) -> int:
     from nao_reach_env.seeds import seed_range
 
-    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.report_only is not None:

@@ -8,13 +8,14 @@ import json
 import math
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pytest
 
 from nao_reach_compare.cli import main, run_comparison
 from nao_reach_compare.policies import PolicySpec, resolve_policies, validate_agents
-from nao_reach_compare.report import CSV_COLUMNS, PLOT_FILES
+from nao_reach_compare.report import CSV_COLUMNS, PLOT_FILES, REPORT_HTML, TERMINAL_WIDTH, render_terminal_table
 from nao_reach_compare.runner import make_tasks, run_tasks, without_timing
 from nao_reach_compare.stats import bootstrap_mean_ci, wilson_interval
 from nao_reach_env.seeds import seed_range
@@ -98,14 +99,19 @@ def test_bootstrap_mean_ci_on_known_samples() -> None:
 # ------------------------------------------------------------------ end to end
 def test_end_to_end_files_schema_and_intervals(serial_run: Path, agent_dir: Path) -> None:
     names = POLICIES + ["tiny_sac"]
-    expected = {"results.json", "comparison.json", "comparison.md", "episodes.csv", *PLOT_FILES.values()}
+    expected = {"results.json", "comparison.json", "comparison.md", "episodes.csv", REPORT_HTML,
+                *PLOT_FILES.values()}
     assert set(_listing(serial_run)) == expected  # nothing else (no temporary files)
     for plot in PLOT_FILES.values():
         assert (serial_run / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     comparison = json.loads((serial_run / "comparison.json").read_text())
-    for key in ("schema", "env_id", "episodes", "seeds", "showcase_seed", "policies", "intervals"):
+    for key in ("schema", "env_id", "episodes", "seeds", "showcase_seed", "policies", "intervals", "run"):
         assert key in comparison, key
+    machine = comparison["run"]["machine"]
+    assert machine["cpus"] >= 1 and machine["python"] and machine["platform"] and "cpu_model" in machine
+    assert comparison["run"]["backend"] == "serial" and comparison["run"]["workers"] == 1
+    assert comparison["run"]["command"].startswith("python scripts/compare.py --episodes 3 ")
     assert comparison["env_id"] == ENV_ID
     assert comparison["episodes"] == N_EPISODES
     assert comparison["seeds"] == seed_range("comparison", N_EPISODES)
@@ -153,6 +159,7 @@ def test_end_to_end_files_schema_and_intervals(serial_run: Path, agent_dir: Path
     results = json.loads((serial_run / "results.json").read_text())
     showcase = [r for r in results["episodes"] if r["seed"] == comparison["showcase_seed"]]
     assert len(showcase) == len(names) and all(len(r["hand_positions_m"]) == r["steps"] + 1 for r in showcase)
+    assert all(len(r["joint_rad"]) == r["steps"] + 1 for r in showcase)
 
 
 def test_report_only_rebuilds_the_report(serial_run: Path, tmp_path: Path) -> None:
@@ -163,6 +170,88 @@ def test_report_only_rebuilds_the_report(serial_run: Path, tmp_path: Path) -> No
     assert (serial_run / "comparison.md").is_file() and (serial_run / PLOT_FILES["showcase"]).is_file()
     assert (serial_run / "comparison.json").read_text() == before
     assert main(["--report-only", str(tmp_path / "nowhere"), "--quiet"]) != 0
+
+
+def test_report_only_writes_where_out_says(serial_run: Path, tmp_path: Path) -> None:
+    listing = _listing(serial_run)
+    stamps = {name: (serial_run / name).stat().st_mtime_ns for name in listing}
+    out = tmp_path / "elsewhere"
+    assert main(["--report-only", str(serial_run), "--out", str(out), "--quiet"]) == 0
+    assert _listing(out) == listing  # results.json too, so that OUT can be rebuilt in turn
+    assert (out / "comparison.json").read_text() == (serial_run / "comparison.json").read_text()
+    assert json.loads((out / "results.json").read_text()) == json.loads((serial_run / "results.json").read_text())
+    assert {name: (serial_run / name).stat().st_mtime_ns for name in listing} == stamps  # SRC untouched
+
+
+def _broken_copy(serial_run: Path, tmp_path: Path, change: Callable[[dict], None]) -> Path:
+    src = tmp_path / "src"
+    src.mkdir()
+    results = json.loads((serial_run / "results.json").read_text())
+    change(results)
+    (src / "results.json").write_text(json.dumps(results))
+    (src / "comparison.md").write_text("the old report")
+    return src
+
+
+@pytest.mark.parametrize("change, needle", [
+    (lambda r: r.update(episodes=[]), "episodes=[]"),
+    (lambda r: r["episodes"][1].pop("steps"), "episodes[1] lacks the fields ['steps']"),
+    (lambda r: r["episodes"][0].update(policy="nobody"), "episodes[0].policy='nobody'"),
+    (lambda r: r.update(episodes=[e for e in r["episodes"] if e["policy"] != "line"]), "no episodes of the policies ['line']"),
+    (lambda r: r["episodes"][2].update(decision_ms=[]), "episodes[2].decision_ms=[]"),
+    (lambda r: r.pop("seeds"), "lacks the fields ['seeds']"),
+])
+def test_report_only_checks_the_results_before_writing(serial_run: Path, tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture, change: Callable[[dict], None],
+                                                       needle: str) -> None:
+    src = _broken_copy(serial_run, tmp_path, change)
+    before = {p.name: p.read_bytes() for p in src.iterdir()}
+    for args in (["--report-only", str(src)], ["--report-only", str(src), "--out", str(src)]):
+        assert main(args + ["--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err and "--report-only=" in err, err
+        assert {p.name: p.read_bytes() for p in src.iterdir()} == before
+    out = tmp_path / "out"
+    assert main(["--report-only", str(src), "--out", str(out), "--quiet"]) == 2
+    assert not out.exists()
+
+
+def test_report_only_with_unreadable_results(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "results.json").write_text("{truncated")
+    assert main(["--report-only", str(src), "--quiet"]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+    (src / "results.json").write_text("[1, 2]")
+    assert main(["--report-only", str(src), "--quiet"]) == 2
+    assert "not an object" in capsys.readouterr().err
+    assert _listing(src) == ["results.json"]
+
+
+# ------------------------------------------------------------------ terminal output
+def test_terminal_output_fits_100_columns_with_full_names(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "out"
+    assert main(["--episodes", "2", "--policies", "line", "random", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert max(len(ln) for ln in lines) <= TERMINAL_WIDTH
+    for name in ("line", "random"):
+        assert any(ln.split()[:1] == [name] for ln in lines), name
+    assert lines[-1] == f"report: {out / REPORT_HTML}"
+    # Not a terminal: progress as lines on stderr, the last one when every episode is done.
+    assert "episodes: 4/4 done" in captured.err
+
+    comparison = json.loads((out / "comparison.json").read_text())
+    long_names = {"bc_sac_her_moving_box_long_run_3": "line", "x" * 70: "random"}
+    for long_name, like in long_names.items():
+        comparison["policies"][long_name] = comparison["policies"][like]
+    text = render_terminal_table(comparison)
+    assert max(len(ln) for ln in text.splitlines()) <= TERMINAL_WIDTH
+    for name in list(comparison["policies"]):
+        assert name in text  # whole, on one line
+    del comparison["policies"]["x" * 70]
+    text = render_terminal_table(comparison)
+    assert any(ln.split()[:1] == ["bc_sac_her_moving_box_long_run_3"] for ln in text.splitlines())
 
 
 # ------------------------------------------------------------------ identity across backends
@@ -215,7 +304,8 @@ def _fails(args: list[str], out: Path, capsys: pytest.CaptureFixture, *needles: 
     except SystemExit as stop:
         rc = stop.code
     err = capsys.readouterr().err
-    assert rc not in (0, None)
+    assert rc == 2, (rc, err)
+    assert len(err.strip().splitlines()) == 1, err
     for needle in needles:
         assert needle in err, (needle, err)
     assert _listing(out) == ["keep.txt"] and (out / "keep.txt").read_text() == "untouched"
@@ -259,9 +349,54 @@ def test_unregistered_env(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
 
 
 def test_zero_episodes(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
-    _fails(["--episodes", "0", "--out", str(out_dir), "--policies", "line"], out_dir, capsys, "--episodes=0")
+    _fails(["--episodes", "0", "--out", str(out_dir), "--policies", "line"], out_dir, capsys, "--episodes", " 0 ")
     _fails(["--episodes", "-3", "--out", str(out_dir), "--policies", "line"], out_dir, capsys,
-           "--episodes=-3")
+           "--episodes", "-3")
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--episodes", "two"], ("--episodes", "'two'")),
+    (["--episodes", "2", "--workers", "0"], ("--workers", "0")),
+    (["--episodes", "2", "--workers", "many"], ("--workers", "'many'")),
+    (["--episodes", "2", "--showcase-seed", "5"], ("--showcase-seed=5", "not in the suite")),
+    (["--episodes", "2", "--no-such-flag"], ("--no-such-flag",)),
+    ([], ("--episodes",)),
+])
+def test_bad_arguments_exit_2_with_one_line(args: list[str], needles: tuple[str, ...], out_dir: Path,
+                                            capsys: pytest.CaptureFixture) -> None:
+    _fails(args + ["--out", str(out_dir), "--policies", "line"], out_dir, capsys, *needles)
+
+
+def test_bad_output_directory(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    a_file = tmp_path / "a_file"
+    a_file.write_text("untouched")
+    for args in (["--episodes", "2", "--policies", "line", "--out", str(a_file)],
+                 ["--report-only", str(tmp_path), "--out", str(a_file)]):
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"--out={a_file}" in err, err
+        assert a_file.read_text() == "untouched"
+    assert main(["--episodes", "2", "--policies", "line"]) == 2
+    assert "--out" in capsys.readouterr().err
+
+
+def test_report_only_refuses_run_arguments(serial_run: Path, capsys: pytest.CaptureFixture) -> None:
+    stamps = {p.name: p.stat().st_mtime_ns for p in serial_run.iterdir()}
+    assert main(["--report-only", str(serial_run), "--episodes", "3"]) == 2
+    assert "--episodes cannot be given" in capsys.readouterr().err
+    assert {p.name: p.stat().st_mtime_ns for p in serial_run.iterdir()} == stamps
+
+
+def test_ray_uses_every_cpu_of_the_cluster_by_default(tmp_path: Path) -> None:
+    import ray
+
+    out = tmp_path / "out"
+    assert main(["--episodes", "2", "--policies", "line", "--ray-address", "local", "--out", str(out),
+                 "--quiet"]) == 0
+    assert not ray.is_initialized()
+    run = json.loads((out / "comparison.json").read_text())["run"]
+    assert run["backend"] == "ray"
+    assert run["machine"]["cluster_cpus"] >= 1 and run["workers"] == run["machine"]["cluster_cpus"]
 
 
 def test_ray_address_that_does_not_answer(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
