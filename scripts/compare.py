@@ -1,9 +1,12 @@
 #!/usr/bin/env python
 """Compare the SCP planner, the trained agents and the reference policies on one seeded scenario suite.
 
-    python scripts/compare.py --episodes N --out DIR [--env ID] [--policies ...] [--workers K]
-                              [--ray-address ADDR]
-    python scripts/compare.py --report-only DIR
+    python scripts/compare.py --episodes N --out DIR [--env ID] [--policies ...] [--workers K|auto]
+                              [--ray-address ADDR] [--showcase-seed SEED] [--quiet]
+    python scripts/compare.py --report-only SRC [--out DIR]
+
+DIR receives results.json, comparison.json, comparison.md, episodes.csv, the plots and report.html
+(one self-contained page); the last line printed is the page's path.
 
 See ``nao_reach_compare`` (the library) and ``python scripts/compare.py --help``.
 """
