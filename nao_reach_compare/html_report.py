@@ -151,7 +151,7 @@ figcaption{font-size:13px}.ok{color:#1a7f37}.bad{color:#b42318}.meh{color:#8a6d0
 
 # Draws frame k of every animation: both views side by side, boxes grey, torso light grey, the
 # capsules as round-capped strokes (their exact outline when seen along an axis), the hand's trail
-# so far in blue and the target as a green ring.
+# so far in blue and the target as a green ring on top.
 _SCRIPT = """
 const D=JSON.parse(document.getElementById('anim-data').textContent);
 const P=260,GAP=20,TOP=18,slider=document.getElementById('step'),label=document.getElementById('step-label');
@@ -166,11 +166,11 @@ function draw(c,a,k){const g=c.getContext('2d');g.clearRect(0,0,c.width,c.height
   const rect=(b,fill)=>{g.fillStyle=fill;const lo=[b[0]-b[3],b[1]-b[4],b[2]-b[5]],hi=[b[0]+b[3],b[1]+b[4],b[2]+b[5]];
    g.fillRect(X(lo),Y(hi),(hi[i]-lo[i])*s,(hi[j]-lo[j])*s);};
   rect(D.torso,'rgba(0,0,0,0.12)');bx.forEach(b=>rect(b,'rgba(110,110,110,0.55)'));
-  g.strokeStyle='#1a7f37';g.lineWidth=2;g.beginPath();g.arc(X(a.goal),Y(a.goal),5,0,2*Math.PI);g.stroke();
   g.strokeStyle='rgba(31,119,180,0.6)';g.lineWidth=1;g.beginPath();
   for(let t=0;t<=f;t++){const h=a.arm[t][a.arm[t].length-1][1];t?g.lineTo(X(h),Y(h)):g.moveTo(X(h),Y(h));}g.stroke();
   g.lineCap='round';a.arm[f].forEach((seg,n)=>{g.strokeStyle=['#e07b00','#f5a623','#c05000'][n%3];
-   g.lineWidth=2*D.radii[n]*s;g.beginPath();g.moveTo(X(seg[0]),Y(seg[0]));g.lineTo(X(seg[1]),Y(seg[1]));g.stroke();});});
+   g.lineWidth=2*D.radii[n]*s;g.beginPath();g.moveTo(X(seg[0]),Y(seg[0]));g.lineTo(X(seg[1]),Y(seg[1]));g.stroke();});
+  g.strokeStyle='#1a7f37';g.lineWidth=2;g.beginPath();g.arc(X(a.goal),Y(a.goal),5,0,2*Math.PI);g.stroke();});
  c.dataset.frame=f;}
 function show(){document.querySelectorAll('canvas[data-policy]').forEach(c=>draw(c,D.policies[c.dataset.policy],k));
  slider.value=k;label.textContent='step '+k+' of '+last;}
