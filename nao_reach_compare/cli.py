@@ -69,7 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.prog = PROG
     p.formatter_class = _HelpFormatter
     p.add_argument("--episodes", type=positive_int,
-                   help="scenarios in the suite (seeds of the 'comparison' range); required unless --report-only")
+                   help="scenarios in the suite (seeds of the 'comparison' range); required unless "
+                        "--report-only")
     add_out(p, None, "output directory (required; with --report-only, default the SRC directory)")
     p.add_argument("--env", default="NaoReachBox-v0", help="env id (or NaoReachMovingBox-v0)")
     p.add_argument("--policies", nargs="+", metavar="POLICY",
@@ -103,13 +104,19 @@ def _check_env(env_id: str) -> None:
 def _validated_specs(env_id: str, names: Optional[list[str]], models_dir: Path) -> list[PolicySpec]:
     import gymnasium as gym
 
-    specs = resolve_policies(names, models_dir)
+    try:
+        specs = resolve_policies(names, models_dir)
+    except ValueError as err:
+        raise ValueError(f"--policies: {err}") from None
     if not specs:
-        raise ValueError(f"--policies: no policies to compare (none given and no agents in {str(models_dir)!r})")
+        raise ValueError(f"--policies: no policies to compare (none given and no agents in "
+                         f"{str(models_dir)!r})")
     if any(s.kind == "agent" for s in specs):
         env = gym.make(env_id)
         try:
             specs = validate_agents(specs, env)
+        except ValueError as err:
+            raise ValueError(f"--policies: {err}") from None
         finally:
             env.close()
     return specs
@@ -165,7 +172,8 @@ class _EpisodeProgress:
     def __init__(self, total: int, quiet: bool, interval_s: float = PROGRESS_INTERVAL_S) -> None:
         # progress() counts an item when the next one is asked for: one item more than the episodes,
         # the first asked for now, so that the k-th call reports k episodes done.
-        self._ticks = progress(range(total + 1), total=total, desc="episodes", quiet=quiet, interval_s=interval_s)
+        self._ticks = progress(range(total + 1), total=total, desc="episodes", quiet=quiet,
+                               interval_s=interval_s)
         next(self._ticks)
 
     def __call__(self, record: dict) -> None:
@@ -233,13 +241,15 @@ def _main(argv: list[str]) -> int:
         except ValueError as err:
             raise ValueError(f"--episodes={args.episodes}: {err}") from None
         if args.showcase_seed is not None and args.showcase_seed not in seeds:
-            raise ValueError(f"--showcase-seed={args.showcase_seed} is not in the suite {seeds[0]}..{seeds[-1]}")
+            raise ValueError(f"--showcase-seed={args.showcase_seed} is not in the suite "
+                             f"{seeds[0]}..{seeds[-1]}")
         _check_env(args.env)
         specs = _validated_specs(args.env, args.policies, args.models_dir)
         if args.ray_address is None:
             backend, workers = "auto", 1 if args.workers == AUTO else args.workers
         else:
-            started_ray = connect_ray(args.ray_address, num_cpus=None if args.workers == AUTO else args.workers)
+            num_cpus = None if args.workers == AUTO else args.workers
+            started_ray = connect_ray(args.ray_address, num_cpus=num_cpus)
             backend = "ray"
             workers = _cluster_cpus() if args.workers == AUTO else args.workers
     except (ValueError, RayUnavailableError) as err:
@@ -250,7 +260,8 @@ def _main(argv: list[str]) -> int:
         ticker = _EpisodeProgress(len(specs) * len(seeds), args.quiet)
         try:
             results = run_comparison(args.env, specs, seeds, workers=workers, backend=backend,
-                                     showcase_seed=args.showcase_seed, progress=ticker, command=_command(argv))
+                                     showcase_seed=args.showcase_seed, progress=ticker,
+                                     command=_command(argv))
         finally:
             ticker.close()
     finally:

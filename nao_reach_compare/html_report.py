@@ -76,7 +76,8 @@ def animation(record: dict) -> Optional[dict[str, Any]]:
 def _bounds_m(records: Sequence[dict]) -> list[list[float]]:
     """One (x0, x1, y0, y1) per view around everything drawn in any policy's episode, so that every
     animation has the same scale."""
-    points = [np.asarray(TORSO_CENTER_M) - TORSO_HALF_EXTENTS_M, np.asarray(TORSO_CENTER_M) + TORSO_HALF_EXTENTS_M]
+    torso = np.asarray(TORSO_CENTER_M)
+    points = [torso - TORSO_HALF_EXTENTS_M, torso + TORSO_HALF_EXTENTS_M]
     radius = float(CAPSULE_RADII_M.max())
     for r in records:
         start, end = capsule_segments(np.asarray(r["joint_rad"], dtype=float))
@@ -115,7 +116,8 @@ def _png_uri(png: bytes) -> str:
 
 def _json_for_script(data: Any) -> str:
     """JSON that is safe inside ``<script>``: no ``</`` and no HTML comment openers."""
-    return json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/").replace("<!--", "<\\!--")
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False)
+    return text.replace("</", "<\\/").replace("<!--", "<\\!--")
 
 
 def _machine_line(run: Mapping[str, Any]) -> str:
@@ -132,7 +134,8 @@ def _machine_line(run: Mapping[str, Any]) -> str:
     backend = run.get("backend")
     if backend:
         workers = run.get("workers")
-        parts.append(f"backend {backend}" + (f", {workers} worker{'s' if workers != 1 else ''}" if workers else ""))
+        plural = "s" if workers != 1 else ""
+        parts.append(f"backend {backend}" + (f", {workers} worker{plural}" if workers else ""))
     wall = run.get("wall_time_s")
     if isinstance(wall, (int, float)) and math.isfinite(wall):
         parts.append(f"{wall:.0f} s of episodes")
@@ -190,10 +193,12 @@ def report_html(results: dict, comparison: dict, plots: Mapping[str, bytes],
     header, rows = table
     seeds = comparison["seeds"]
     out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-           f"<title>NaoReach comparison: {esc(comparison['env_id'])}, {comparison['episodes']} scenarios</title>",
+           f"<title>NaoReach comparison: {esc(comparison['env_id'])}, {comparison['episodes']} "
+           "scenarios</title>",
            f"<style>{_STYLE}</style></head><body>",
            f"<h1>Comparison on {esc(comparison['env_id'])}, {comparison['episodes']} scenarios</h1>",
-           f"<p>Scenario seeds {seeds[0]}-{seeds[-1]} (the <code>{esc(str(comparison.get('seed_range')))}</code> "
+           f"<p>Scenario seeds {seeds[0]}-{seeds[-1]} (the "
+           f"<code>{esc(str(comparison.get('seed_range')))}</code> "
            "range), the same for every policy. In brackets: 95 % intervals (Wilson for rates, bootstrap "
            "for means).</p>"]
     run = comparison.get("run") or {}
@@ -212,7 +217,8 @@ def report_html(results: dict, comparison: dict, plots: Mapping[str, bytes],
                "the target (green ring) and the hand's path so far (blue). Real time.</p>")
     if data["policies"]:
         out.append('<div class="controls"><button id="play">pause</button> '
-                   '<input id="step" type="range" min="0" max="0" value="0"> <span id="step-label"></span></div>')
+                   '<input id="step" type="range" min="0" max="0" value="0"> '
+                   '<span id="step-label"></span></div>')
     out.append('<div class="anims">')
     width, height = 2 * 260 + 20, 260 + 18 + 2
     for name in names:

@@ -14,7 +14,8 @@ from typing import Any, Mapping, Optional
 
 from .report import SCHEMA, table_rows
 
-__all__ = ["START_MARKER", "END_MARKER", "DEFAULT_JSON", "DEFAULT_README", "readme_table", "replace_block", "main"]
+__all__ = ["START_MARKER", "END_MARKER", "DEFAULT_JSON", "DEFAULT_README", "readme_table", "replace_block",
+           "main"]
 
 START_MARKER = "<!-- results-table:start -->"
 END_MARKER = "<!-- results-table:end -->"
@@ -76,7 +77,8 @@ def readme_table(comparison: Mapping[str, Any]) -> str:
         workers = run.get("workers")
         about.append(f"{wall:.0f} s of episodes ({run.get('backend', '?')} backend"
                      + (f", {workers} worker{'s' if workers != 1 else ''})" if workers else ")"))
-    lines += ["", "In brackets: 95 % intervals (Wilson for rates, bootstrap for means). " + "; ".join(about) + "."]
+    lines += ["", "In brackets: 95 % intervals (Wilson for rates, bootstrap for means). "
+              + "; ".join(about) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -101,8 +103,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     from nao_reach_env.cli import add_out, add_quiet, make_parser
     from nao_reach_env.fileio import atomic_write_text
 
-    parser = make_parser("Rewrite the README's block between the lines " + START_MARKER.replace("%", "%%")
-                         + " and " + END_MARKER.replace("%", "%%") + " with the table of the comparison's JSON.")
+    parser = make_parser(f"Rewrite the README's block between the lines {START_MARKER} and {END_MARKER} "
+                         "with the table of the comparison's JSON.")
     parser.prog = "results_table.py"
     parser.add_argument("--json", type=Path, default=Path(DEFAULT_JSON),
                         help="the comparison's JSON (scripts/compare.py writes it as DIR/comparison.json)")

@@ -28,8 +28,8 @@ from nao_reach_env.observation import ObservationLayout
 
 from .policies import PolicySpec, build_policy
 
-__all__ = ["EpisodeTask", "EpisodeWorker", "JointRecorder", "TIMING_FIELDS", "make_tasks", "run_tasks", "without_timing",
-           "check_ray_address", "connect_ray", "RayUnavailableError", "machine_info"]
+__all__ = ["EpisodeTask", "EpisodeWorker", "JointRecorder", "TIMING_FIELDS", "make_tasks", "run_tasks",
+           "without_timing", "check_ray_address", "connect_ray", "RayUnavailableError", "machine_info"]
 
 TIMING_FIELDS = ("decision_ms", "decision_ms_median", "decision_ms_p95", "decision_ms_max")
 RAY_CONNECT_TIMEOUT_S = 5.0
@@ -61,7 +61,8 @@ def make_tasks(specs: Sequence[PolicySpec], seeds: Sequence[int],
     return [EpisodeTask(s.name, int(seed), int(seed) == showcase_seed) for seed in seeds for s in specs]
 
 
-MACHINE_PACKAGES = ("numpy", "pybullet", "gymnasium", "torch", "stable-baselines3", "cvxpy", "clarabel", "ray")
+MACHINE_PACKAGES = ("numpy", "pybullet", "gymnasium", "torch", "stable-baselines3", "cvxpy", "clarabel",
+                    "ray")
 
 
 def _cpu_model() -> Optional[str]:
@@ -88,8 +89,8 @@ def machine_info(ray_cluster: bool = False) -> dict[str, Any]:
             packages[name] = version(name)
         except PackageNotFoundError:
             packages[name] = None
-    info: dict[str, Any] = {"platform": platform.platform(), "cpu_model": _cpu_model(), "cpus": os.cpu_count(),
-                            "python": platform.python_version(), "packages": packages}
+    info: dict[str, Any] = {"platform": platform.platform(), "cpu_model": _cpu_model(),
+                            "cpus": os.cpu_count(), "python": platform.python_version(), "packages": packages}
     if ray_cluster:
         import ray
 

@@ -58,7 +58,8 @@ def _load(browser: Any, page_path: Path, wait_ms: int = 600) -> dict[str, Any]:
     page.on("console", lambda m: seen["console_errors"].append(m.text) if m.type == "error" else None)
     page.on("pageerror", lambda e: seen["page_errors"].append(str(e)))
     page.on("requestfailed", lambda r: seen["failed"].append(f"{r.url}: {r.failure}"))
-    page.on("request", lambda r: None if r.url == url or r.url.startswith("data:") else seen["external"].append(r.url))
+    page.on("request", lambda r: None if r.url == url or r.url.startswith("data:")
+            else seen["external"].append(r.url))
     page.goto(url, wait_until="load")
     page.wait_for_timeout(wait_ms)
     return {"page": page, **seen}
@@ -73,7 +74,8 @@ def test_page_is_self_contained(report_dir: Path) -> None:
     assert not re.search(r"(https?:)?//[a-z0-9.-]+\.[a-z]{2,}", text, re.I), "an external URL in the page"
     sources = re.findall(r'src="([^"]*)"', text)
     assert len(sources) == len(PLOT_FILES)
-    inlined = {base64.b64decode(s.split(",", 1)[1]) for s in sources if s.startswith("data:image/png;base64,")}
+    prefix = "data:image/png;base64,"
+    inlined = {base64.b64decode(s[len(prefix):]) for s in sources if s.startswith(prefix)}
     assert inlined == {(report_dir / name).read_bytes() for name in PLOT_FILES.values()}
     assert "<link" not in text and "@import" not in text
 
@@ -90,8 +92,9 @@ def test_page_renders_without_errors_and_shows_every_policy(report_dir: Path, br
             canvas = page.locator(f'canvas[data-policy="{name}"]')
             assert canvas.count() == 1 and canvas.is_visible()
             # Something is drawn: pixels that are not transparent.
-            painted = canvas.evaluate("c => { const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
-                                      " let n = 0; for (let i = 3; i < d.length; i += 4) n += d[i] > 0; return n; }")
+            painted = canvas.evaluate(
+                "c => { const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
+                " let n = 0; for (let i = 3; i < d.length; i += 4) n += d[i] > 0; return n; }")
             assert painted > 1000, (name, painted)
         assert page.locator("canvas[data-policy]").count() == len(POLICIES)
         # The plots decoded, and the animation advances on its own.
@@ -103,7 +106,8 @@ def test_page_renders_without_errors_and_shows_every_policy(report_dir: Path, br
         assert later > first
         # The slider shows a chosen step: each canvas clamps it to its own episode.
         page.locator("#step").fill("3")
-        frames = {n: int(page.locator(f'canvas[data-policy="{n}"]').get_attribute("data-frame")) for n in POLICIES}
+        frames = {n: int(page.locator(f'canvas[data-policy="{n}"]').get_attribute("data-frame"))
+                  for n in POLICIES}
         assert frames == {n: 3 for n in POLICIES}
         assert _problems(loaded) == {}
     finally:

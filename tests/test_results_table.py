@@ -27,7 +27,8 @@ AFTER = "\nMore text after the table.\n"
 @pytest.fixture(scope="module")
 def comparison_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """comparison.json of a tiny real comparison (the straight line and random actions, 3 scenarios)."""
-    results = run_comparison("NaoReachBox-v0", resolve_policies(["line", "random"]), seed_range("comparison", 3),
+    results = run_comparison("NaoReachBox-v0", resolve_policies(["line", "random"]),
+                             seed_range("comparison", 3),
                              command="python scripts/compare.py --episodes 3 --policies line random --out X")
     path = tmp_path_factory.mktemp("cmp") / "comparison.json"
     path.write_text(json.dumps(build_comparison(results)))
@@ -44,7 +45,8 @@ def _block(text: str) -> str:
     return text.split(START_MARKER + "\n", 1)[1].split(END_MARKER, 1)[0]
 
 
-def test_rewrites_only_the_block(comparison_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_rewrites_only_the_block(comparison_json: Path, tmp_path: Path,
+                                 capsys: pytest.CaptureFixture) -> None:
     readme = _readme(tmp_path)
     assert main(["--json", str(comparison_json), "--out", str(readme)]) == 0
     text = readme.read_text()
@@ -108,7 +110,8 @@ def test_bad_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     _refused(["--json", str(garbage), "--out", str(readme)], readme, capsys, "garbage.json", "not valid JSON")
     incomplete = tmp_path / "incomplete.json"
     incomplete.write_text(json.dumps({"env_id": "NaoReachBox-v0", "episodes": 3}))
-    _refused(["--json", str(incomplete), "--out", str(readme)], readme, capsys, "incomplete.json", "'policies'")
+    _refused(["--json", str(incomplete), "--out", str(readme)], readme, capsys, "incomplete.json",
+             "'policies'")
     broken = tmp_path / "broken.json"
     broken.write_text(json.dumps({"env_id": "NaoReachBox-v0", "episodes": 3, "policies": {"line": {}}}))
     _refused(["--json", str(broken), "--out", str(readme)], readme, capsys, "broken.json", "policies")
@@ -116,17 +119,19 @@ def test_bad_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
              capsys)
 
 
+def _script(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "results_table.py"), *args],
+                          capture_output=True, text=True, cwd=ROOT, env=ENV)
+
+
 def test_script_is_the_module(comparison_json: Path, tmp_path: Path) -> None:
     readme = _readme(tmp_path)
-    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "results_table.py"), "--json",
-                           str(comparison_json), "--out", str(readme), "--quiet"], capture_output=True, text=True,
-                          cwd=ROOT, env=ENV)
+    done = _script("--json", str(comparison_json), "--out", str(readme), "--quiet")
     assert done.returncode == 0, done.stderr
     assert done.stdout == ""
     assert "| line |" in readme.read_text()
     missing = tmp_path / "plain.md"
     missing.write_text("no markers\n")
-    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "results_table.py"), "--json",
-                           str(comparison_json), "--out", str(missing)], capture_output=True, text=True, cwd=ROOT, env=ENV)
+    done = _script("--json", str(comparison_json), "--out", str(missing))
     assert done.returncode == 2 and "results-table:start" in done.stderr.splitlines()[-1]
     assert missing.read_text() == "no markers\n"
