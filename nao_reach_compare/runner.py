@@ -11,6 +11,8 @@ and policies once and reuses them across its episodes.
 from __future__ import annotations
 
 import math
+import os
+import platform
 import socket
 import subprocess
 import sys
@@ -19,12 +21,15 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, Callable, Iterable, Optional, Sequence
 
+import gymnasium as gym
 import numpy as np
+
+from nao_reach_env.observation import ObservationLayout
 
 from .policies import PolicySpec, build_policy
 
-__all__ = ["EpisodeTask", "EpisodeWorker", "TIMING_FIELDS", "make_tasks", "run_tasks", "without_timing",
-           "check_ray_address", "connect_ray", "RayUnavailableError"]
+__all__ = ["EpisodeTask", "EpisodeWorker", "JointRecorder", "TIMING_FIELDS", "make_tasks", "run_tasks",
+           "without_timing", "check_ray_address", "connect_ray", "RayUnavailableError", "machine_info"]
 
 TIMING_FIELDS = ("decision_ms", "decision_ms_median", "decision_ms_p95", "decision_ms_max")
 RAY_CONNECT_TIMEOUT_S = 5.0
@@ -39,7 +44,11 @@ class RayUnavailableError(RuntimeError):
 
 @dataclass(frozen=True)
 class EpisodeTask:
-    """One episode of the suite: a policy by name, a scenario seed, and whether to keep its path."""
+    """One episode of the suite: a policy by name, a scenario seed, and whether to keep its path.
+
+    With ``record_path`` the record also holds, per step, the hand position (``hand_positions_m``),
+    the boxes (``boxes_m``) and the joint angles (``joint_rad``, reset included: steps + 1 rows).
+    """
 
     policy: str
     seed: int
@@ -52,11 +61,69 @@ def make_tasks(specs: Sequence[PolicySpec], seeds: Sequence[int],
     return [EpisodeTask(s.name, int(seed), int(seed) == showcase_seed) for seed in seeds for s in specs]
 
 
+MACHINE_PACKAGES = ("numpy", "pybullet", "gymnasium", "torch", "stable-baselines3", "cvxpy", "clarabel",
+                    "ray")
+
+
+def _cpu_model() -> Optional[str]:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
+def machine_info(ray_cluster: bool = False) -> dict[str, Any]:
+    """Where the episodes ran: platform, CPU model, CPU count, Python and the main packages' versions.
+
+    With ``ray_cluster`` (a connected Ray instance), also the cluster's CPU count (``cluster_cpus``).
+    """
+    from importlib.metadata import PackageNotFoundError, version
+
+    packages = {}
+    for name in MACHINE_PACKAGES:
+        try:
+            packages[name] = version(name)
+        except PackageNotFoundError:
+            packages[name] = None
+    info: dict[str, Any] = {"platform": platform.platform(), "cpu_model": _cpu_model(),
+                            "cpus": os.cpu_count(), "python": platform.python_version(), "packages": packages}
+    if ray_cluster:
+        import ray
+
+        info["cluster_cpus"] = int(ray.cluster_resources().get("CPU", 0))
+    return info
+
+
 def _finite(x: float) -> Optional[float]:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _record(task: EpisodeTask, metrics: Any) -> dict[str, Any]:
+class JointRecorder(gym.Wrapper):
+    """A pass-through wrapper that keeps the joint angles of every observation in ``joint_rad``
+    (the reset's, then one per step); the episode is the same as on the wrapped env."""
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict]:
+        """Reset the env; ``joint_rad`` restarts with the first angles."""
+        obs, info = self.env.reset(**kwargs)
+        self.joint_rad = [_joints(obs)]
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        """Step the env and keep the angles after the step."""
+        out = self.env.step(action)
+        self.joint_rad.append(_joints(out[0]))
+        return out
+
+
+def _joints(obs: dict[str, np.ndarray]) -> list[float]:
+    return [float(v) for v in obs["observation"][ObservationLayout.q]]
+
+
+def _record(task: EpisodeTask, metrics: Any, joint_rad: Optional[list[list[float]]] = None) -> dict[str, Any]:
     decisions = np.asarray(metrics.decision_ms, dtype=float)
     rec: dict[str, Any] = {
         "policy": task.policy,
@@ -82,6 +149,7 @@ def _record(task: EpisodeTask, metrics: Any) -> dict[str, Any]:
     if task.record_path:
         rec["hand_positions_m"] = [list(p) for p in metrics.hand_positions_m]
         rec["boxes_m"] = [list(b) for b in metrics.boxes_m]
+        rec["joint_rad"] = joint_rad
     return rec
 
 
@@ -123,8 +191,12 @@ class EpisodeWorker:
         policy = self.policy(task.policy)
         if hasattr(policy, "seed_episode"):
             policy.seed_episode(task.seed)
-        metrics, _ = run_episode(self.env, policy, seed=task.seed, record_path=task.record_path)
-        return _record(task, metrics)
+        if not task.record_path:
+            metrics, _ = run_episode(self.env, policy, seed=task.seed)
+            return _record(task, metrics)
+        recorder = JointRecorder(self.env)
+        metrics, _ = run_episode(recorder, policy, seed=task.seed, record_path=True)
+        return _record(task, metrics, recorder.joint_rad)
 
     def close(self) -> None:
         """Close the env."""
