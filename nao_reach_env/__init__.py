@@ -61,5 +61,5 @@ if "NaoReachMovingBox-v0" not in registry:
         id="NaoReachMovingBox-v0",
         entry_point="nao_reach_env.env:NaoReachMovingEnv",
         max_episode_steps=100,
-        kwargs={**_DEFAULTS, "obstacle_speed_range_m_s": (0.02, 0.08), "motion": "mixed", "episode_steps": 100},
+        kwargs={**_DEFAULTS, "obstacle_speed_range_m_s": (0.02, 0.08), "motion": "mixed"},
     )

@@ -1,12 +1,11 @@
-"""NaoReachBox: the Nao right arm brings its hand to a target past box obstacles (Gymnasium).
+"""NaoReachBox-v0 and NaoReachMovingBox-v0: the Nao right arm brings its hand to a target past boxes.
 
 Goal-conditioned observations in the convention of gymnasium-robotics and panda-gym, so SB3's
-HerReplayBuffer works unchanged. See the README for the spaces, the reward and the options.
+HerReplayBuffer works unchanged. `NaoReachEnv`'s docstring is the environment's specification.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 from typing import Any
 
@@ -17,41 +16,218 @@ from gymnasium import spaces
 from .controller import ServoLimits, shape_velocity_command
 from .geometry import arm_box_clearance
 from .motion import BoxMotion, box_center_at, motion_from_options, sample_motions
-from .robot_spec import N_JOINTS
+from .observation import MAX_BOX_HALF_EXTENT_M, WORKSPACE_HIGH_M, WORKSPACE_LOW_M, ObservationLayout
+from .robot_spec import LOWER_RAD, N_JOINTS, UPPER_RAD
 from .scenarios import SamplerConfig, Scenario, sample_scenario, scenario_from_options
 from .simulation import ArmSimulation
 
-__all__ = ["NaoReachEnv", "NaoReachMovingEnv"]
+__all__ = ["NaoReachEnv", "NaoReachMovingEnv", "JOINT_LIMIT_EXCURSION_RAD", "JOINT_SPEED_BOUND_RAD_S",
+           "DEFAULT_EPISODE_STEPS"]
 
-_OBS_ARM = 2 * N_JOINTS + 3  # q, qd, hand position
-_OBS_PER_BOX = 6  # centre, half extents
+# How far past a position limit the observation space lets a joint angle go. PyBullet's joint
+# limits are stiff constraints, not rigid ones: the torque-limited motors alone never drive a
+# joint more than 0.004 rad past a limit, but the arm pushed against a box or the torso (with
+# terminate_on_collision=False) was measured up to 0.055 rad past one (2 x 60,000 steps of
+# bang-bang actions into the boxes and the torso). The space allows about three times that.
+JOINT_LIMIT_EXCURSION_RAD = 0.15
+# PyBullet clamps every joint speed of a multibody at its maxJointVelocity, 100 rad/s by default
+# (the simulation keeps the default): a hard bound. The speeds measured are far inside it: the
+# motors keep within 1.02 x the speed limits (8.3 rad/s at most), impacts reach 1.5 x.
+JOINT_SPEED_BOUND_RAD_S = 100.0
+# The time limit of the registered envs, and of a moving env made without gym.make.
+DEFAULT_EPISODE_STEPS = 100
+
+_RENDER_SIZE_RANGE = (16, 4096)
+_CONTROL_DT_RANGE_S = (1e-3, 0.1)
+_MAX_SUBSTEPS = 50
+_MAX_OBSTACLES = 8
+_MAX_COLLISION_MARGIN_M = 0.05
+
+
+# ---------------------------------------------------------------------- argument checks
+def _real(name: str, value: Any, low: float = -math.inf, high: float = math.inf, *, low_open: bool = False,
+          high_open: bool = False) -> float:
+    """``value`` as a float if it is a real number (not a bool or a string) in the range, else ValueError."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}={value!r} must be a real number, not {type(value).__name__}")
+    v = float(value)
+    below = v <= low if low_open else v < low
+    above = v >= high if high_open else v > high
+    if not math.isfinite(v) or below or above:
+        lo = "(" if low_open else "["
+        hi = ")" if high_open else "]"
+        raise ValueError(f"{name}={value!r} must be a finite number in {lo}{low:g}, {high:g}{hi}")
+    return v
+
+
+def _integer(name: str, value: Any, low: int, high: int) -> int:
+    """``value`` as an int if it is an integer (not a bool, a float or a string) in [low, high]."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name}={value!r} must be an int, not {type(value).__name__}")
+    if not low <= value <= high:
+        raise ValueError(f"{name}={value!r} must be an int in [{low}, {high}]")
+    return int(value)
+
+
+def _real_pair(name: str, value: Any, low: float, high: float, *, low_open: bool = False) -> tuple[float, float]:
+    """A (low, high) pair of real numbers within [low, high] (``low_open``: (low, high]), ordered."""
+    if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ValueError(f"{name}={value!r} must be a pair (low, high) of numbers")
+    lo = _real(f"{name}[0]", value[0], low, high, low_open=low_open)
+    hi = _real(f"{name}[1]", value[1], low, high, low_open=low_open)
+    if lo > hi:
+        raise ValueError(f"{name}={value!r} must have low <= high")
+    return lo, hi
+
+
+def _choice(name: str, value: Any, allowed: tuple) -> Any:
+    if not (value is None and None in allowed) and not (isinstance(value, str) and value in allowed):
+        raise ValueError(f"{name}={value!r} is not one of {list(allowed)}")
+    return value
+
+
+# ---------------------------------------------------------------------- the reward
+def _goal_distance(achieved: Any, desired: Any) -> Any:
+    """Euclidean distance of goal triples: Python floats (x, y, z) or float64 arrays of shape (..., 3).
+
+    Written with one sequence of IEEE operations (differences, squares, two sums, a correctly
+    rounded square root) that numpy and Python carry out alike, so one transition and a batch
+    give bit-identical distances.
+    """
+    dx = achieved[0] - desired[0]
+    dy = achieved[1] - desired[1]
+    dz = achieved[2] - desired[2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 class NaoReachEnv(gym.Env):
-    """The Nao right arm reaching a target past axis-aligned boxes, in PyBullet.
+    r"""The Nao humanoid's right arm reaching a target past axis-aligned boxes, in PyBullet.
 
-    Args:
-        render_mode: None, "rgb_array" (headless) or "human" (PyBullet GUI).
-        n_obstacles: boxes per scenario (the observation has a slot for each).
-        obstacle_half_extent_range_m: range of the sampled boxes' half extents.
-        clearance_m: the sampled start and goal keep the whole arm this far from every box.
-        control_dt_s: control period; ``substeps`` physics steps run inside it.
-        speed_fraction: joints never move faster than this fraction of their speed limit.
-        max_acceleration_rad_s2: largest change of the velocity command per second.
-        success_threshold_m: the episode succeeds when the hand is this close to the target.
-        reward_type: "dense" (minus the distance, minus costs) or "sparse" (0 at success, else -1).
-        collision_penalty: subtracted from the reward at a step with a collision.
-        action_cost: weight of the mean squared action in the dense reward.
-        terminate_on_collision: end the episode at a collision.
-        collision_margin_m: contacts closer than this count as collisions.
-        proximity_penalty: reward shaping, off by default: at each step the arm's capsules come
-            closer than ``proximity_distance_m`` to a box, subtract this times the fraction of
-            that distance they have closed (``proximity_penalty`` when touching). It depends on
-            the arm and the boxes only, not on the goal, so HER's relabelling keeps it.
-        proximity_distance_m: the clearance below which the proximity penalty starts.
-        success_bonus: dense reward only, off by default: added at a step that ends within
-            ``success_threshold_m`` of the (desired) goal without a collision. Computed from the
-            goals, so HER's relabelled goals get it too.
+    ## Description
+    The right arm of the Nao H25 (four revolute joints: RShoulderPitch, RShoulderRoll,
+    RElbowYaw, RElbowRoll; the wrist fixed) is mounted on a fixed torso under gravity. Each
+    episode places the arm at rest at a start configuration and a target point (the green
+    marker) in the torso frame, with box obstacles; the hand must reach the target without
+    touching a box or the torso. A sampled scenario needs avoidance: a box lies across the
+    straight joint-space path from the start to a configuration that reaches the target.
+    Goal-conditioned, in the gymnasium-robotics convention, so SB3's `HerReplayBuffer` works.
+    Frame: +x forward, +y the robot's left, +z up, origin at the torso; SI units throughout.
+
+    ## Action Space
+    `Box(-1, 1, (4,), float32)`: joint velocities as fractions of each joint's speed limit.
+
+    | Num | Action                        | Min | Max | Joint          | Unit                          |
+    |-----|-------------------------------|-----|-----|----------------|-------------------------------|
+    | 0   | shoulder pitch velocity       | -1  | 1   | RShoulderPitch | fraction of 8.26797 rad/s     |
+    | 1   | shoulder roll velocity        | -1  | 1   | RShoulderRoll  | fraction of 7.19407 rad/s     |
+    | 2   | elbow yaw velocity            | -1  | 1   | RElbowYaw      | fraction of 8.26797 rad/s     |
+    | 3   | elbow roll velocity           | -1  | 1   | RElbowRoll     | fraction of 7.19407 rad/s     |
+
+    Each step the action is scaled by ``speed_fraction`` and a 0.97 guard band, its change is
+    bounded by ``max_acceleration_rad_s2``, and near a position limit it is bounded so the joint
+    can brake 0.03 rad inside the limit (`nao_reach_env.controller`); the result drives
+    PyBullet's velocity motors, torque-limited at the published figures, for ``control_dt_s``.
+    Values outside [-1, 1] are clipped. An action that is not 4 finite real numbers (a wrong
+    shape, NaN, infinity, or a complex, bool, object or string array) raises `ValueError`.
+
+    ## Observation Space
+    `Dict` with three float32 entries. ``observation``, of length 11 + 6 ``n_obstacles``
+    (`nao_reach_env.observation.ObservationLayout` packs and unpacks it):
+
+    | Num        | Observation                      | Min                      | Max                      | Unit  |
+    |------------|----------------------------------|--------------------------|--------------------------|-------|
+    | 0-3        | joint angles q (joint order)     | lower limit - 0.15       | upper limit + 0.15       | rad   |
+    | 4-7        | joint speeds q-dot               | -100                     | 100                      | rad/s |
+    | 8-10       | hand position (x, y, z)          | WORKSPACE_LOW_M          | WORKSPACE_HIGH_M         | m     |
+    | 11+6i..+2  | box i centre (x, y, z)           | WORKSPACE_LOW_M          | WORKSPACE_HIGH_M         | m     |
+    | 14+6i..+2  | box i half extents (x, y, z)     | 0                        | MAX_BOX_HALF_EXTENT_M    | m     |
+
+    ``achieved_goal`` is the hand position and ``desired_goal`` the target, each `Box` of shape
+    (3,) within [WORKSPACE_LOW_M, WORKSPACE_HIGH_M] = [(-0.5, -0.6, -0.4), (0.5, 0.4, 0.6)] m
+    (a cube of +-0.5 m about the shoulder; MAX_BOX_HALF_EXTENT_M = 0.25 m). The joint limits
+    (rad) are RShoulderPitch [-2.0857, 2.0857], RShoulderRoll [-1.3265, 0.3142], RElbowYaw
+    [-2.0857, 2.0857], RElbowRoll [0.0349, 1.5446]; a joint goes past one only when pushed
+    (measured up to 0.055 rad against a box; `JOINT_LIMIT_EXCURSION_RAD`). The speed bound is
+    PyBullet's joint speed clamp (`JOINT_SPEED_BOUND_RAD_S`); measured speeds stay within 1.02 x
+    the limits, 1.5 x at an impact. Slots beyond the scenario's boxes are zeros. Nothing
+    privileged is observed (no goal configuration). The observation is always in the space.
+
+    ## Rewards
+    With d the distance between ``achieved_goal`` and ``desired_goal`` (m), c = 1 at a step
+    with a collision (else 0), a the clipped action:
+
+    - dense (default): ``-d - action_cost * mean(a^2) - collision_penalty * c - p + b``;
+    - sparse (``reward_type="sparse"``): ``-1 * (d >= success_threshold_m) - collision_penalty * c - p``;
+    - p, the proximity penalty (off by default): ``proximity_penalty * min(max(1 - clearance /
+      proximity_distance_m, 0), 1)``, the clearance being the exact distance between the arm's
+      collision capsules and the nearest box; it depends on the arm and the boxes, not the goal;
+    - b, the success bonus (dense only, off by default): ``success_bonus`` at a step with
+      d < ``success_threshold_m`` and no collision.
+
+    ``compute_reward(achieved_goal, desired_goal, info)`` computes exactly the reward ``step``
+    returns (bit for bit) for one transition or a batch (goals of shape (..., 3), ``info`` a
+    dict or an array of dicts of the batch's shape; it reads ``collision``, ``action_cost`` and
+    ``proximity_cost`` from the info ``step`` returns, a missing key counting as 0), so relabelled
+    goals keep the penalties when the infos are kept (SB3's ``HerReplayBuffer`` with
+    ``copy_info_dict=True``; by default it passes empty dicts).
+
+    ## Info
+    ``is_success`` (bool), ``collision`` (bool), ``collision_pairs`` (e.g. ``["RWrist-box0"]``),
+    ``distance_m``, ``action_cost`` (the action term), ``proximity_cost`` (p).
+
+    ## Starting State
+    Without options, a scenario drawn from the env's seeded generator: start and goal
+    configurations uniform within the joint limits, the arm clear of the torso at both and along
+    the straight joint-space line between them, the hands at least 8 cm apart; ``n_obstacles``
+    boxes with half extents uniform in ``obstacle_half_extent_range_m``, centred near the hand or
+    wrist 30-70 % along that line, at least one across it, the whole arm ``clearance_m`` clear of
+    every box at both ends. The target is the goal configuration's hand position. The arm starts
+    at rest. ``reset(options=...)``: ``{"scenario": "paper"}`` (the paper's case),
+    ``{"scenario": "random"}`` (as no options), or any of ``{"start": q (rad), "goal": xyz (m),
+    "obstacles": [{"center": xyz, "half_extents": xyz}, ...]}`` (missing parts are sampled). Bad
+    options (or a ``seed`` that is not a non-negative int) raise `ValueError` naming the field and
+    the value, and change nothing: the running episode goes on and the random stream is as it was.
+
+    ## Episode End
+    ### Termination
+    When the hand is within ``success_threshold_m`` of the target without a collision
+    (``info["is_success"]``), or at a collision (closer than ``collision_margin_m`` between an arm
+    link and a box or the torso, at any physics substep) unless ``terminate_on_collision=False``.
+    ### Truncation
+    After 100 steps (2 s) in the registered envs (Gymnasium's `TimeLimit`).
+
+    ## Arguments
+    ``gym.make("NaoReachBox-v0", **kwargs)``; each is checked before any PyBullet client is
+    created, and a bad value raises `ValueError` naming it (bools are not numbers, strings are not
+    numbers, and integers must be ints).
+
+    | Parameter                      | Type           | Default        | Description                                                     |
+    |--------------------------------|----------------|----------------|-----------------------------------------------------------------|
+    | `render_mode`                  | str or None    | `None`         | `"rgb_array"` (headless frames) or `"human"` (the PyBullet GUI)  |
+    | `n_obstacles`                  | int in [1, 8]  | `1`            | boxes per sampled scenario; box slots in the observation         |
+    | `obstacle_half_extent_range_m` | (float, float) | `(0.02, 0.04)` | range of sampled half extents, within (0, 0.25] m               |
+    | `clearance_m`                  | float in [0, 0.1] | `0.02`      | sampled start and goal keep the whole arm this far from boxes    |
+    | `control_dt_s`                 | float in [0.001, 0.1] | `0.02`  | control period (s); ``render_fps`` is its inverse               |
+    | `substeps`                     | int in [1, 50] | `2`            | physics steps per control period                                |
+    | `speed_fraction`               | float in (0, 1] | `1.0`         | joints never commanded faster than this fraction of the limit   |
+    | `max_acceleration_rad_s2`      | float > 0      | `50.0`         | largest change of the velocity command per second               |
+    | `success_threshold_m`          | float > 0      | `0.02`         | success distance                                                |
+    | `reward_type`                  | str            | `"dense"`      | `"dense"` or `"sparse"`                                          |
+    | `collision_penalty`            | float >= 0     | `20.0`         | subtracted at a step with a collision                           |
+    | `action_cost`                  | float >= 0     | `0.01`         | weight of mean(a^2) in the dense reward                          |
+    | `terminate_on_collision`       | bool           | `True`         | end the episode at a collision                                  |
+    | `collision_margin_m`           | float in (0, 0.05] | `0.005`    | contacts closer than this are collisions                        |
+    | `proximity_penalty`            | float >= 0     | `0.0`          | weight of the proximity penalty p (0: off)                      |
+    | `proximity_distance_m`         | float > 0      | `0.02`         | clearance below which p starts                                  |
+    | `success_bonus`                | float >= 0     | `0.0`          | the dense reward's success bonus b (0: off)                      |
+    | `render_width`, `render_height`| int in [16, 4096] | `480`, `360` | ``rgb_array`` frame size                                       |
+
+    ``NaoReachBoxSparse-v0`` is ``reward_type="sparse"``. ``render_mode="human"`` needs a display
+    (`RuntimeError` otherwise). After `close` (idempotent), ``reset``, ``step`` and ``render``
+    raise `RuntimeError`.
+
+    ## Version History
+    * v0: initial release.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -78,58 +254,49 @@ class NaoReachEnv(gym.Env):
         render_width: int = 480,
         render_height: int = 360,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}")
-        if reward_type not in ("dense", "sparse"):
-            raise ValueError(f"reward_type={reward_type!r} is not 'dense' or 'sparse'")
-        for name, value in (("success_threshold_m", success_threshold_m), ("collision_margin_m", collision_margin_m),
-                            ("proximity_distance_m", proximity_distance_m)):
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value} must be positive and finite")
-        for name, value in (("collision_penalty", collision_penalty), ("action_cost", action_cost),
-                            ("proximity_penalty", proximity_penalty), ("success_bonus", success_bonus)):
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}={value} must be non-negative and finite")
-        if int(render_width) != render_width or int(render_height) != render_height or min(render_width, render_height) < 16:
-            raise ValueError(f"render_width={render_width}, render_height={render_height} must be integers >= 16")
+        # Every argument is checked before anything is built.
+        self.render_mode = _choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
+        self.n_obstacles = _integer("n_obstacles", n_obstacles, 1, _MAX_OBSTACLES)
+        half_range = _real_pair("obstacle_half_extent_range_m", obstacle_half_extent_range_m, 0.0,
+                                MAX_BOX_HALF_EXTENT_M, low_open=True)
+        clearance = _real("clearance_m", clearance_m, 0.0, 0.1)
+        self.control_dt_s = _real("control_dt_s", control_dt_s, *_CONTROL_DT_RANGE_S)
+        self.substeps = _integer("substeps", substeps, 1, _MAX_SUBSTEPS)
+        speed = _real("speed_fraction", speed_fraction, 0.0, 1.0, low_open=True)
+        acceleration = _real("max_acceleration_rad_s2", max_acceleration_rad_s2, 0.0, low_open=True)
+        self.success_threshold_m = _real("success_threshold_m", success_threshold_m, 0.0, low_open=True)
+        self.reward_type = _choice("reward_type", reward_type, ("dense", "sparse"))
+        self.collision_penalty = _real("collision_penalty", collision_penalty, 0.0)
+        self.action_cost = _real("action_cost", action_cost, 0.0)
         if not isinstance(terminate_on_collision, (bool, np.bool_)):
             raise ValueError(f"terminate_on_collision={terminate_on_collision!r} must be a bool")
-        self.render_mode = render_mode
-        # Frames come at the control rate.
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / control_dt_s))}
-        self.sampler = SamplerConfig(n_obstacles=n_obstacles, half_extent_range_m=tuple(obstacle_half_extent_range_m),
-                                     clearance_m=clearance_m)
-        self.servo = ServoLimits(speed_fraction=speed_fraction, max_acceleration_rad_s2=max_acceleration_rad_s2)
-        self.n_obstacles = int(n_obstacles)
-        self.control_dt_s = float(control_dt_s)
-        self.success_threshold_m = float(success_threshold_m)
-        self.reward_type = reward_type
-        self.collision_penalty = float(collision_penalty)
-        self.action_cost = float(action_cost)
         self.terminate_on_collision = bool(terminate_on_collision)
-        self.collision_margin_m = float(collision_margin_m)
-        self.proximity_penalty = float(proximity_penalty)
-        self.proximity_distance_m = float(proximity_distance_m)
-        self.success_bonus = float(success_bonus)
-        self.render_size = (int(render_width), int(render_height))
-        self.sim = ArmSimulation(control_dt_s=control_dt_s, substeps=substeps, gui=render_mode == "human")
+        self.collision_margin_m = _real("collision_margin_m", collision_margin_m, 0.0, _MAX_COLLISION_MARGIN_M,
+                                        low_open=True)
+        self.proximity_penalty = _real("proximity_penalty", proximity_penalty, 0.0)
+        self.proximity_distance_m = _real("proximity_distance_m", proximity_distance_m, 0.0, low_open=True)
+        self.success_bonus = _real("success_bonus", success_bonus, 0.0)
+        self.render_size = (_integer("render_width", render_width, *_RENDER_SIZE_RANGE),
+                            _integer("render_height", render_height, *_RENDER_SIZE_RANGE))
 
-        n_obs = _OBS_ARM + _OBS_PER_BOX * self.n_obstacles
-        self._obs_size = n_obs
-        goal_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-        self.observation_space = spaces.Dict({
-            # Angles (rad), speeds (rad/s) and positions (m) all lie well inside +-20.
-            "observation": spaces.Box(-20.0, 20.0, shape=(n_obs,), dtype=np.float32),
-            "achieved_goal": goal_space,
-            "desired_goal": goal_space,
-        })
+        # Frames come at the control rate.
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt_s))}
+        self.sampler = SamplerConfig(n_obstacles=self.n_obstacles, half_extent_range_m=half_range,
+                                     clearance_m=clearance)
+        self.servo = ServoLimits(speed_fraction=speed, max_acceleration_rad_s2=acceleration)
+        self.layout = ObservationLayout(self.n_obstacles)
+        self.observation_space = _observation_space(self.layout)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(N_JOINTS,), dtype=np.float32)
         self.scenario: Scenario | None = None
+        self._closed = False
         self._command = [0.0] * N_JOINTS
         self._q = [0.0] * N_JOINTS
         self._goal = np.zeros(3)
         self._goal32 = np.zeros(3, dtype=np.float32)
-        self._box_block = np.zeros(_OBS_PER_BOX * self.n_obstacles)
+        self._goal_list = [0.0, 0.0, 0.0]
+        self._box_block = np.zeros((self.n_obstacles, 6))
+        self.sim = ArmSimulation(control_dt_s=self.control_dt_s, substeps=self.substeps,
+                                 gui=self.render_mode == "human")
 
     # ------------------------------------------------------------------ API
     @property
@@ -138,14 +305,24 @@ class NaoReachEnv(gym.Env):
         return tuple(self._command)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Start an episode on a sampled scenario, or the one ``options`` describes (see README)."""
+        """Start an episode on a sampled scenario, or the one ``options`` describes (see the class docstring)."""
+        self._check_open("reset")
+        if seed is not None:
+            if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed={seed!r} must be None or a non-negative int")
+            seed = int(seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options={options!r} must be None or a dict, not {type(options).__name__}")
         # A rejected reset leaves everything as it was, the random stream included.
-        saved_rng, saved_seed = copy.deepcopy(self._np_random), self._np_random_seed
+        generator, generator_seed = self._np_random, self._np_random_seed
+        state = None if generator is None else generator.bit_generator.state
         super().reset(seed=seed)
         try:
             scenario = self._scenario_for(options)
-        except ValueError:
-            self._np_random, self._np_random_seed = saved_rng, saved_seed
+        except BaseException:
+            self._np_random, self._np_random_seed = generator, generator_seed
+            if generator is not None:
+                generator.bit_generator.state = state
             raise
         self._apply(scenario)
         obs = self._observation()
@@ -157,43 +334,45 @@ class NaoReachEnv(gym.Env):
 
     def step(self, action: np.ndarray):
         """Apply a normalised joint-velocity action for one control period."""
+        self._check_open("step")
         if self.scenario is None:
             raise RuntimeError("call reset() before step()")
         a = self._check_action(action)
-        self._command = shape_velocity_command(a, self._command, self._q, self.control_dt_s, self.servo)
-        contacts = self.sim.step(self._command, self.collision_margin_m)
-        obs = self._observation()
-        collision = bool(contacts)
-        info = self._info(obs, collision, contacts, self.action_cost * float(a @ a) / N_JOINTS)
-        reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
-        terminated = bool(info["is_success"] or (collision and self.terminate_on_collision))
-        if self.render_mode == "human":
-            self.render()
-        return obs, reward, terminated, False, info
+        return self._step(a)
 
-    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray | float:
-        """Reward for (batches of) achieved and desired goals; ``info`` a dict or an array of dicts."""
-        if isinstance(info, dict) and np.ndim(achieved_goal) == 1:  # one transition: plain floats
-            distance = math.dist(np.asarray(achieved_goal).tolist(), np.asarray(desired_goal).tolist())
-            collided = float(info.get("collision", 0.0))
-            penalty = self.collision_penalty * collided + float(info.get("proximity_cost", 0.0))
-            if self.reward_type == "sparse":
-                return -float(distance >= self.success_threshold_m) - penalty
-            bonus = self.success_bonus * float(distance < self.success_threshold_m) * (1.0 - collided)
-            return -distance - float(info.get("action_cost", 0.0)) - penalty + bonus
-        distance = np.linalg.norm(np.asarray(achieved_goal, dtype=np.float64)
-                                  - np.asarray(desired_goal, dtype=np.float64), axis=-1)
-        collision = _from_info(info, "collision", distance.shape)
-        penalty = self.collision_penalty * collision + _from_info(info, "proximity_cost", distance.shape)
-        if self.reward_type == "sparse":
-            reward = -(distance >= self.success_threshold_m).astype(np.float64) - penalty
-        else:
-            bonus = self.success_bonus * (distance < self.success_threshold_m) * (1.0 - collision)
-            reward = -distance - _from_info(info, "action_cost", distance.shape) - penalty + bonus
-        return reward if np.ndim(reward) else float(reward)
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray | float:
+        """The reward ``step`` gives, for one transition (a float) or a batch (an array).
+
+        ``achieved_goal`` and ``desired_goal``: real arrays of the same shape (..., 3); ``info``: a
+        dict (shared by the whole batch) or an array of dicts of shape (...), whose collision,
+        action_cost and proximity_cost (missing: 0) are real numbers or bools. ``ValueError`` on
+        anything else.
+        """
+        achieved, desired = _goal_array("achieved_goal", achieved_goal), _goal_array("desired_goal", desired_goal)
+        if achieved.shape != desired.shape:
+            raise ValueError(f"achieved_goal has shape {achieved.shape} and desired_goal {desired.shape}; "
+                             "expected the same shape (..., 3)")
+        batch = achieved.shape[:-1]
+        if not batch:  # one transition: Python floats through the same formula
+            if not isinstance(info, dict):
+                raise ValueError(f"info={info!r} must be a dict for one transition")
+            distance = _goal_distance(achieved.tolist(), desired.tolist())
+            collision, action_cost, proximity = _info_numbers(info, "info")
+            reward = float(self._reward(distance, collision, action_cost, proximity))
+            if not math.isfinite(reward):
+                raise ValueError(f"the reward is {reward} for achieved_goal={achieved.tolist()}, "
+                                 f"desired_goal={desired.tolist()}, info={info!r}: NaN or infinity in the input")
+            return reward
+        distance = _goal_distance(np.moveaxis(achieved, -1, 0), np.moveaxis(desired, -1, 0))
+        collision, action_cost, proximity = _info_arrays(info, batch)
+        reward = self._reward(distance, collision, action_cost, proximity)
+        if not np.isfinite(reward).all():
+            raise ValueError("the reward has NaN or infinity: the goals or the info values are not all finite")
+        return reward
 
     def render(self) -> np.ndarray | None:
         """An RGB frame in "rgb_array" mode; the GUI shows the scene in "human" mode."""
+        self._check_open("render")
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' to make()")
             return None
@@ -202,17 +381,60 @@ class NaoReachEnv(gym.Env):
         return None
 
     def close(self) -> None:
-        """Release the PyBullet client."""
-        self.sim.close()
+        """Release the PyBullet client (idempotent)."""
+        self._closed = True
+        sim = getattr(self, "sim", None)
+        if sim is not None:
+            sim.close()
+
+    def proximity_cost(self, observation: Any) -> float:
+        """The proximity penalty of the arm and boxes an ``observation`` vector describes (0 when off)."""
+        obs = np.asarray(observation) if not isinstance(observation, (str, bytes)) else np.asarray(None)
+        if obs.dtype.kind not in "fiu":
+            raise ValueError(f"observation={observation!r} must be real numbers, not dtype {obs.dtype}")
+        if obs.shape != (self.layout.size,):
+            raise ValueError(f"observation has shape {obs.shape}; expected ({self.layout.size},)")
+        if not np.isfinite(obs).all():
+            raise ValueError("observation contains NaN or infinity")
+        return self._proximity_cost(obs)
 
     # ------------------------------------------------------------------ internals
+    def _check_open(self, what: str) -> None:
+        if self._closed:
+            raise RuntimeError(f"{what}() on a closed {type(self).__name__}: it was closed; make a new env")
+
+    def _reward(self, distance: Any, collision: Any, action_cost: Any, proximity: Any) -> Any:
+        """The reward formula: floats for one transition, arrays for a batch, the same operations."""
+        penalty = self.collision_penalty * collision + proximity
+        if self.reward_type == "sparse":
+            return (distance >= self.success_threshold_m) * -1.0 - penalty
+        bonus = self.success_bonus * (distance < self.success_threshold_m) * (1.0 - collision)
+        return -distance - action_cost - penalty + bonus
+
+    def _step(self, a: np.ndarray):
+        self._command = shape_velocity_command(a, self._command, self._q, self.control_dt_s, self.servo)
+        contacts = self.sim.step(self._command, self.collision_margin_m)
+        obs = self._observation()
+        collision = bool(contacts)
+        info = self._info(obs, collision, contacts, self.action_cost * float(a @ a) / N_JOINTS)
+        reward = float(self._reward(info["distance_m"], float(collision), info["action_cost"],
+                                    info["proximity_cost"]))
+        terminated = bool(info["is_success"] or (collision and self.terminate_on_collision))
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, False, info
+
     def _check_action(self, action: Any) -> np.ndarray:
         try:
-            a = np.asarray(action, dtype=np.float64)
+            a = action if isinstance(action, np.ndarray) else np.asarray(action)
         except (TypeError, ValueError):
             raise ValueError(f"action={action!r} is not numeric; expected shape ({N_JOINTS},)") from None
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"action={action!r} is not numeric: dtype {a.dtype} (real numbers only, "
+                             f"not complex, bool, object or strings); expected shape ({N_JOINTS},)")
         if a.shape != (N_JOINTS,):
             raise ValueError(f"action has shape {a.shape}; expected ({N_JOINTS},)")
+        a = a.astype(np.float64)
         if not np.isfinite(a).all():
             raise ValueError(f"action={a.tolist()} contains NaN or infinity")
         return a.clip(-1.0, 1.0)
@@ -225,95 +447,185 @@ class NaoReachEnv(gym.Env):
         if len(scenario.obstacles) > self.n_obstacles:
             raise ValueError(f"options['obstacles'] has {len(scenario.obstacles)} boxes; this env observes at "
                              f"most n_obstacles={self.n_obstacles}")
+        for i, box in enumerate(scenario.obstacles):
+            _check_in_workspace(f"options['obstacles'][{i}]['center']", box.center_m, box.center_m)
+            if max(box.half_extents_m) > MAX_BOX_HALF_EXTENT_M:
+                raise ValueError(f"options['obstacles'][{i}]['half_extents']={list(box.half_extents_m)} exceeds "
+                                 f"MAX_BOX_HALF_EXTENT_M={MAX_BOX_HALF_EXTENT_M} m")
+        _check_in_workspace("options['goal']", scenario.goal_m, scenario.goal_m)
         return scenario
 
     def _apply(self, scenario: Scenario) -> None:
         self.scenario = scenario
         self._goal = np.asarray(scenario.goal_m, dtype=np.float64)
         self._goal32 = self._goal.astype(np.float32)
+        self._goal_list = self._goal32.tolist()
         self.sim.set_obstacles(list(scenario.obstacles))
         self.sim.reset_arm(np.asarray(scenario.start_rad))
         self.sim.set_target(self._goal)
         self._command = [0.0] * N_JOINTS
-        block = np.zeros((self.n_obstacles, _OBS_PER_BOX))
+        block = np.zeros((self.n_obstacles, 6))
         for i, box in enumerate(scenario.obstacles):
             block[i, :3], block[i, 3:] = box.center_m, box.half_extents_m
-        self._box_block = block.ravel()
+        self._box_block = block
 
     def _observation(self) -> dict[str, np.ndarray]:
         q, qd = self.sim.joint_state()
         hand = self.sim.hand_position()
         self._q = q
-        observation = np.empty(self._obs_size, dtype=np.float32)
-        observation[:_OBS_ARM] = q + qd + list(hand)
-        observation[_OBS_ARM:] = self._box_block
         return {
-            "observation": observation,
+            "observation": self.layout.pack(q, qd, hand, self._box_block),
             "achieved_goal": np.array(hand, dtype=np.float32),
             "desired_goal": self._goal32.copy(),
         }
 
     def _info(self, obs: dict, collision: bool, contacts: list, action_cost: float) -> dict[str, Any]:
-        distance = math.dist(obs["achieved_goal"].tolist(), obs["desired_goal"].tolist())
+        distance = float(_goal_distance(obs["achieved_goal"].tolist(), self._goal_list))
         return {
             "is_success": bool(distance < self.success_threshold_m and not collision),
             "collision": collision,
             "collision_pairs": sorted({f"{c.arm_link}-{c.other}" for c in contacts}) if contacts else [],
             "distance_m": distance,
             "action_cost": action_cost,
-            "proximity_cost": self.proximity_cost(obs["observation"]),
+            "proximity_cost": self._proximity_cost(obs["observation"]),
         }
 
-    def proximity_cost(self, observation: np.ndarray) -> float:
-        """The proximity penalty of the arm and boxes an ``observation`` vector describes (0 when off)."""
+    def _proximity_cost(self, observation: np.ndarray) -> float:
         if self.proximity_penalty == 0.0:
             return 0.0
-        obs = np.asarray(observation, dtype=np.float64)
-        boxes = obs[_OBS_ARM:].reshape(-1, _OBS_PER_BOX)
-        boxes = boxes[(boxes[:, 3:] > 0.0).all(axis=1)]  # unused slots are zeros
+        parts = self.layout.unpack(observation)
+        boxes = parts.box_block[(parts.box_block[:, 3:] > 0.0).all(axis=1)]  # unused slots are zeros
         if len(boxes) == 0:
             return 0.0
-        clearance = float(arm_box_clearance(obs[:N_JOINTS], boxes[:, :3], boxes[:, 3:]).min())
+        clearance = float(arm_box_clearance(parts.q_rad, boxes[:, :3], boxes[:, 3:]).min())
         return self.proximity_penalty * min(max(1.0 - clearance / self.proximity_distance_m, 0.0), 1.0)
 
 
-def _from_info(info: Any, key: str, shape: tuple) -> np.ndarray:
-    """A field of an info dict, or of each dict in an array of them, as floats of ``shape``."""
+def _observation_space(layout: ObservationLayout) -> spaces.Dict:
+    """The real bounds of every observed number (see the class docstring's table)."""
+    n = layout.n_boxes
+    low_boxes = np.tile(np.concatenate([WORKSPACE_LOW_M, np.zeros(3)]), n)
+    high_boxes = np.tile(np.concatenate([WORKSPACE_HIGH_M, np.full(3, MAX_BOX_HALF_EXTENT_M)]), n)
+    speed = np.full(N_JOINTS, JOINT_SPEED_BOUND_RAD_S)
+    low = layout.pack(LOWER_RAD - JOINT_LIMIT_EXCURSION_RAD, -speed, WORKSPACE_LOW_M, low_boxes)
+    high = layout.pack(UPPER_RAD + JOINT_LIMIT_EXCURSION_RAD, speed, WORKSPACE_HIGH_M, high_boxes)
+    goal_space = spaces.Box(np.array(WORKSPACE_LOW_M, dtype=np.float32), np.array(WORKSPACE_HIGH_M, dtype=np.float32),
+                            dtype=np.float32)
+    return spaces.Dict({
+        "observation": spaces.Box(low, high, dtype=np.float32),
+        "achieved_goal": goal_space,
+        "desired_goal": goal_space,
+    })
+
+
+def _check_in_workspace(name: str, low_m: Any, high_m: Any) -> None:
+    """ValueError unless the points from ``low_m`` to ``high_m`` lie in the workspace."""
+    for k in range(3):
+        if low_m[k] < WORKSPACE_LOW_M[k] or high_m[k] > WORKSPACE_HIGH_M[k]:
+            raise ValueError(f"{name}: {list(low_m)}..{list(high_m)} leaves the workspace "
+                             f"[{list(WORKSPACE_LOW_M)}, {list(WORKSPACE_HIGH_M)}] m along axis {'xyz'[k]}")
+
+
+def _goal_array(name: str, value: Any) -> np.ndarray:
+    """A goal argument of compute_reward as a float64 array of shape (..., 3), checked."""
+    if isinstance(value, (str, bytes, dict)):
+        raise ValueError(f"{name}={value!r} must be an array of shape (..., 3) of real numbers")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} is not an array of shape (..., 3) of real numbers") from None
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"{name} has dtype {arr.dtype}; expected real numbers of shape (..., 3)")
+    if arr.ndim == 0 or arr.shape[-1] != 3:
+        raise ValueError(f"{name} has shape {arr.shape}; expected (..., 3)")
+    return arr.astype(np.float64, copy=False)
+
+
+def _info_number(info: dict, key: str, where: str) -> float:
+    value = info.get(key, 0.0)  # missing: 0 (SB3's HerReplayBuffer passes {} unless copy_info_dict=True)
+    if isinstance(value, (str, bytes)) or not isinstance(value, (bool, int, float, np.bool_, np.integer,
+                                                                  np.floating)):
+        raise ValueError(f"{where}[{key!r}]={value!r} must be a real number or a bool")
+    return float(value)
+
+
+def _info_numbers(info: dict, where: str) -> tuple[float, float, float]:
+    """collision, action_cost and proximity_cost of one info dict, as floats."""
+    return (_info_number(info, "collision", where), _info_number(info, "action_cost", where),
+            _info_number(info, "proximity_cost", where))
+
+
+def _info_arrays(info: Any, shape: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """collision, action_cost and proximity_cost of a dict (broadcast) or an array of dicts of ``shape``."""
     if isinstance(info, dict):
-        return np.full(shape, float(info.get(key, 0.0)))
-    if info is None:
-        return np.zeros(shape)
-    values = np.array([float(i.get(key, 0.0)) for i in np.ravel(info)], dtype=np.float64)
-    return values.reshape(shape)
-
-
+        return tuple(np.full(shape, v) for v in _info_numbers(info, "info"))
+    if not isinstance(info, (np.ndarray, list, tuple)):
+        raise ValueError(f"info={info!r} must be a dict or an array of dicts of shape {shape}")
+    infos = info if isinstance(info, np.ndarray) else np.array(info, dtype=object)
+    if infos.shape != shape:
+        raise ValueError(f"info has shape {infos.shape}; expected a dict or an array of dicts of shape {shape}")
+    values = np.empty((3, infos.size))
+    for k, entry in enumerate(infos.flat):
+        if not isinstance(entry, dict):
+            raise ValueError(f"info[{k}]={entry!r} is not a dict")
+        values[:, k] = _info_numbers(entry, f"info[{k}]")
+    return tuple(v.reshape(shape) for v in values)
 
 
 class NaoReachMovingEnv(NaoReachEnv):
     """NaoReachBox with boxes that move during the episode (NaoReachMovingBox-v0).
 
-    Each box moves back and forth along a seeded segment at constant speed, or at constant
-    velocity throughout; its current centre is in the observation each step (the layout is the
-    static env's). The segment a box sweeps keeps ``clearance_m`` from the whole arm at the start
-    and at the goal configuration. Extra args: ``obstacle_speed_range_m_s``, ``motion`` ("mixed",
-    "oscillate" or "constant"), ``episode_steps`` (for the motion's extent; the time limit
-    itself is the registration's: give both when changing it). ``reset(options={"motion": [{"velocity_m_s": v,
-    "amplitude_m": a, "phase_m": s0}, ...]})`` fixes the motions of the scenario's boxes.
+    The static env's spaces, reward, episode end and arguments (see `NaoReachEnv`), with the
+    boxes moving. Each box moves at constant speed along a seeded direction, either back and
+    forth over 2-6 cm either side of its sampled centre, or at constant velocity over the whole
+    episode; its current centre is in the observation each step (no velocities). The region a box
+    sweeps keeps ``clearance_m`` from the whole arm at the start and at the goal configuration,
+    and from the torso (speed and extent are halved until it does; a box that cannot move clear
+    stays still), and stays in the workspace.
+
+    Extra arguments:
+
+    | Parameter                  | Type              | Default        | Description                                         |
+    |----------------------------|-------------------|----------------|-----------------------------------------------------|
+    | `obstacle_speed_range_m_s` | (float, float)    | `(0.02, 0.08)` | range of box speeds, within [0, 1] m/s              |
+    | `motion`                   | str               | `"mixed"`      | `"oscillate"`, `"constant"` or `"mixed"` (either)    |
+    | `episode_steps`            | int >= 1 or None  | `None`         | steps a constant-velocity box travels before it turns back; None: the registered time limit (100) |
+
+    ``episode_steps=None`` takes the time limit Gymnasium registered for the env's id (the env
+    reads its ``spec`` at reset), or 100 for an env constructed directly. Gymnasium keeps a
+    ``gym.make(..., max_episode_steps=N)`` override in its `TimeLimit` wrapper, out of the env's
+    sight: past the registered limit a constant-velocity box turns back along the segment it
+    swept (its region stays cleared), unless ``episode_steps=N`` is given too.
+
+    ``reset(options={..., "motion": [{"velocity_m_s": v, "amplitude_m": a, "phase_m": s0}, ...]})``
+    fixes the motions of the scenario's boxes (one dict per box).
+
+    Version history: v0, initial release.
     """
 
     def __init__(self, *args: Any, obstacle_speed_range_m_s: tuple[float, float] = (0.02, 0.08),
-                 motion: str = "mixed", episode_steps: int = 100, **kwargs: Any) -> None:
-        lo, hi = obstacle_speed_range_m_s
-        if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo <= hi):
-            raise ValueError(f"obstacle_speed_range_m_s={obstacle_speed_range_m_s} must satisfy 0 <= low <= high")
-        if motion not in ("mixed", "oscillate", "constant"):
-            raise ValueError(f"motion={motion!r} is not 'mixed', 'oscillate' or 'constant'")
+                 motion: str = "mixed", episode_steps: int | None = None, **kwargs: Any) -> None:
+        self.speed_range_m_s = _real_pair("obstacle_speed_range_m_s", obstacle_speed_range_m_s, 0.0, 1.0)
+        self.motion_mode = _choice("motion", motion, ("mixed", "oscillate", "constant"))
+        self.episode_steps = None if episode_steps is None else _integer("episode_steps", episode_steps, 1, 10**6)
         super().__init__(*args, **kwargs)
-        self.speed_range_m_s = (float(lo), float(hi))
-        self.motion_mode = motion
-        self.episode_s = episode_steps * self.control_dt_s
         self.motions: tuple[BoxMotion, ...] = ()
         self._time_s = 0.0
+
+    @property
+    def episode_s(self) -> float:
+        """The horizon of the boxes' motion (s): ``episode_steps`` control periods, or the time limit's."""
+        steps = self.episode_steps
+        if steps is None:
+            steps = DEFAULT_EPISODE_STEPS
+            spec = self.spec
+            if spec is not None:
+                registered = spec.max_episode_steps
+                if registered is None and spec.id in gym.registry:
+                    registered = gym.registry[spec.id].max_episode_steps
+                if registered is not None and registered > 0:
+                    steps = registered
+        return steps * self.control_dt_s
 
     def _scenario_for(self, options: dict[str, Any] | None) -> Scenario:
         options = dict(options or {})
@@ -326,6 +638,10 @@ class NaoReachMovingEnv(NaoReachEnv):
             ends = np.array([scenario.start_rad, goal_rad])
             motions = sample_motions(self.np_random, scenario.obstacles, ends, self.speed_range_m_s,
                                      self.episode_s, self.sampler.clearance_m, self.motion_mode)
+        for i, (box, m) in enumerate(zip(scenario.obstacles, motions)):
+            reach = m.amplitude_m * np.abs(np.asarray(m.direction))
+            name = f"options['motion'][{i}]" if given is not None else f"the sampled motion of box {i}"
+            _check_in_workspace(name, np.subtract(box.center_m, reach), np.add(box.center_m, reach))
         self._pending_motions = motions
         return scenario
 
@@ -337,18 +653,19 @@ class NaoReachMovingEnv(NaoReachEnv):
 
     def step(self, action: np.ndarray):
         """Move the boxes to where they are at the end of this control period, then step the arm."""
+        self._check_open("step")
         if self.scenario is None:
             raise RuntimeError("call reset() before step()")
-        self._check_action(action)  # reject bad actions before the boxes move
+        a = self._check_action(action)  # reject bad actions before the boxes move
         self._time_s += self.control_dt_s
         self._move_boxes()
-        return super().step(action)
+        return self._step(a)
 
     def _move_boxes(self) -> None:
         boxes = self.scenario.obstacles
         centers = [box_center_at(b, m, self._time_s) for b, m in zip(boxes, self.motions)]
         self.sim.move_obstacles(centers)
-        block = self._box_block.reshape(self.n_obstacles, _OBS_PER_BOX).copy()
+        block = self._box_block.copy()
         for i, c in enumerate(centers):
             block[i, :3] = c
-        self._box_block = block.ravel()
+        self._box_block = block

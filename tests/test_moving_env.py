@@ -9,7 +9,7 @@ import pytest
 import nao_reach_env  # noqa: F401
 from nao_reach_env.geometry import arm_box_clearance
 from nao_reach_env.motion import BoxMotion, _triangle, box_center_at, swept_box
-from nao_reach_env.simulation import BoxSpec
+from nao_reach_env.box import Box
 
 
 def test_triangle_wave_bounces_between_the_ends():
@@ -100,6 +100,6 @@ def test_explicit_motion_and_bad_motion_options():
 
 
 def test_motion_from_a_still_box():
-    box = BoxSpec((0.1, 0.0, 0.0), (0.02, 0.02, 0.02))
+    box = Box((0.1, 0.0, 0.0), (0.02, 0.02, 0.02))
     still = BoxMotion((1.0, 0.0, 0.0), 0.0, 0.0, 0.0)
     np.testing.assert_array_equal(box_center_at(box, still, 3.0), box.center_m)
