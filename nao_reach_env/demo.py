@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-from .evaluation import run_episode
 from .fileio import atomic_write, atomic_write_json
 from .reference_policies import JointSpaceLinePolicy
 
@@ -16,8 +16,21 @@ __all__ = ["run_demo"]
 
 
 def run_demo(out_dir: Path, seed: int = 0, scenario: str | None = None) -> dict:
-    """One episode of the straight joint-space line policy (blind to obstacles); writes scene.png and demo.json."""
+    """One episode of the straight joint-space line policy (blind to obstacles); writes scene.png and demo.json.
+
+    ``ValueError`` (before anything is written) unless ``out_dir`` is a path, ``seed`` a
+    non-negative int and ``scenario`` None, "paper" or "random".
+    """
+    if not isinstance(out_dir, (str, os.PathLike)):
+        raise ValueError(f"out_dir={out_dir!r} must be a path")
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed={seed!r} must be a non-negative int")
+    if not isinstance(scenario, (str, type(None))) or scenario not in (None, "paper", "random"):
+        raise ValueError(f"scenario={scenario!r} must be None, 'paper' or 'random'")
+    seed = int(seed)
     import matplotlib
+
+    from .evaluation import run_episode
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -25,11 +25,12 @@ __all__ = ["NaoReachEnv", "NaoReachMovingEnv", "JOINT_LIMIT_EXCURSION_RAD", "JOI
            "DEFAULT_EPISODE_STEPS"]
 
 # How far past a position limit the observation space lets a joint angle go. PyBullet's joint
-# limits are stiff constraints, not rigid ones: the torque-limited motors alone never drive a
-# joint more than 0.004 rad past a limit, but the arm pushed against a box or the torso (with
-# terminate_on_collision=False) was measured up to 0.055 rad past one (2 x 60,000 steps of
-# bang-bang actions into the boxes and the torso). The space allows about three times that.
-JOINT_LIMIT_EXCURSION_RAD = 0.15
+# limits are stiff constraints, not rigid ones. Measured on 20,000-60,000 steps of bang-bang
+# actions per case (the deepest excursion past any limit): the torque-limited motors alone, 0.004 rad;
+# episodes ended at the first contact (the default), 0.023 rad; with terminate_on_collision=False,
+# the arm pressed against a static box or the torso, 0.16 rad, and pushed by a moving box, 0.40
+# rad. The space allows 0.75 rad.
+JOINT_LIMIT_EXCURSION_RAD = 0.75
 # PyBullet clamps every joint speed of a multibody at its maxJointVelocity, 100 rad/s by default
 # (the simulation keeps the default): a hard bound. The speeds measured are far inside it: the
 # motors keep within 1.02 x the speed limits (8.3 rad/s at most), impacts reach 1.5 x.
@@ -136,7 +137,7 @@ class NaoReachEnv(gym.Env):
 
     | Num        | Observation                      | Min                      | Max                      | Unit  |
     |------------|----------------------------------|--------------------------|--------------------------|-------|
-    | 0-3        | joint angles q (joint order)     | lower limit - 0.15       | upper limit + 0.15       | rad   |
+    | 0-3        | joint angles q (joint order)     | lower limit - 0.75       | upper limit + 0.75       | rad   |
     | 4-7        | joint speeds q-dot               | -100                     | 100                      | rad/s |
     | 8-10       | hand position (x, y, z)          | WORKSPACE_LOW_M          | WORKSPACE_HIGH_M         | m     |
     | 11+6i..+2  | box i centre (x, y, z)           | WORKSPACE_LOW_M          | WORKSPACE_HIGH_M         | m     |
@@ -146,8 +147,10 @@ class NaoReachEnv(gym.Env):
     (3,) within [WORKSPACE_LOW_M, WORKSPACE_HIGH_M] = [(-0.5, -0.6, -0.4), (0.5, 0.4, 0.6)] m
     (a cube of +-0.5 m about the shoulder; MAX_BOX_HALF_EXTENT_M = 0.25 m). The joint limits
     (rad) are RShoulderPitch [-2.0857, 2.0857], RShoulderRoll [-1.3265, 0.3142], RElbowYaw
-    [-2.0857, 2.0857], RElbowRoll [0.0349, 1.5446]; a joint goes past one only when pushed
-    (measured up to 0.055 rad against a box; `JOINT_LIMIT_EXCURSION_RAD`). The speed bound is
+    [-2.0857, 2.0857], RElbowRoll [0.0349, 1.5446]; PyBullet's limits are stiff, not rigid: the
+    motors alone keep within 0.004 rad of them, an arm pressed against a box or pushed by a
+    moving box (``terminate_on_collision=False``) was measured up to 0.40 rad past one
+    (`JOINT_LIMIT_EXCURSION_RAD`). The speed bound is
     PyBullet's joint speed clamp (`JOINT_SPEED_BOUND_RAD_S`); measured speeds stay within 1.02 x
     the limits, 1.5 x at an impact. Slots beyond the scenario's boxes are zeros. Nothing
     privileged is observed (no goal configuration). The observation is always in the space.
