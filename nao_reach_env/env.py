@@ -153,7 +153,9 @@ class NaoReachEnv(gym.Env):
     (`JOINT_LIMIT_EXCURSION_RAD`). The speed bound is
     PyBullet's joint speed clamp (`JOINT_SPEED_BOUND_RAD_S`); measured speeds stay within 1.02 x
     the limits, 1.5 x at an impact. Slots beyond the scenario's boxes are zeros. Nothing
-    privileged is observed (no goal configuration). The observation is always in the space.
+    privileged is observed (no goal configuration). Every bound but the angles' is a hard one
+    (the speed clamp, the arm's reach, the checked scenario); the angles' is measured, with a
+    margin of almost twice the deepest excursion seen.
 
     ## Rewards
     With d the distance between ``achieved_goal`` and ``desired_goal`` (m), c = 1 at a step
@@ -316,6 +318,8 @@ class NaoReachEnv(gym.Env):
             seed = int(seed)
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options={options!r} must be None or a dict, not {type(options).__name__}")
+        if options and not all(isinstance(key, str) for key in options):
+            raise ValueError(f"options has keys {list(options)}; keys are strings")
         # A rejected reset leaves everything as it was, the random stream included.
         generator, generator_seed = self._np_random, self._np_random_seed
         state = None if generator is None else generator.bit_generator.state

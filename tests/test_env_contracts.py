@@ -7,7 +7,6 @@ import math
 import re
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import gymnasium as gym
@@ -23,6 +22,11 @@ from nao_reach_env.features import ArmFeatures, arm_features, feature_size
 from nao_reach_env.observation import MAX_BOX_HALF_EXTENT_M, WORKSPACE_HIGH_M, WORKSPACE_LOW_M, ObservationLayout
 from nao_reach_env.reference_policies import JointSpaceLinePolicy, RandomPolicy
 from nao_reach_env.robot_spec import LOWER_RAD, N_JOINTS, UPPER_RAD
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -334,6 +338,7 @@ def _twin_after(seed: int, steps: int) -> gym.Env:
     ({"options": "paper"}, r"options='paper' must be None or a dict"),
     ({"options": 3}, "options=3"),
     ({"options": (("scenario", "paper"),)}, "options="),
+    ({"options": {1: "paper", "scenario": "paper"}}, "options has keys"),
     ({"seed": -1}, "seed=-1"),
     ({"seed": 1.5}, "seed=1.5"),
     ({"seed": "3"}, "seed='3'"),
