@@ -610,8 +610,10 @@ def test_the_class_docstring_is_the_spec():
 
 
 def test_importing_and_running_the_env_imports_no_heavy_package():
-    code = ("import sys, gymnasium as gym, nao_reach_env\n"
-            "from nao_reach_env import features, reference_policies, demo, observation, box, cli\n"
+    modules = ("benchmark box cli controller dataset demo env features fileio geometry ik kinematics motion "
+               "observation paper reference_policies robot_spec scenarios seeds simulation urdf")
+    code = ("import importlib, sys, gymnasium as gym, nao_reach_env\n"
+            f"for name in {modules!r}.split(): importlib.import_module('nao_reach_env.' + name)\n"
             "env = gym.make('NaoReachBox-v0'); env.reset(seed=0); env.step(env.action_space.sample()); env.close()\n"
             "heavy = ('torch', 'cvxpy', 'matplotlib', 'tqdm', 'stable_baselines3', 'rich', 'ray', 'yaml', 'osqp')\n"
             "print(sorted(m for m in heavy if m in sys.modules))\n")
