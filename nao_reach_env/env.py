@@ -33,7 +33,7 @@ __all__ = ["NaoReachEnv", "NaoReachMovingEnv", "JOINT_LIMIT_EXCURSION_RAD", "JOI
 JOINT_LIMIT_EXCURSION_RAD = 0.75
 # PyBullet clamps every joint speed of a multibody at its maxJointVelocity, 100 rad/s by default
 # (the simulation keeps the default): a hard bound. The speeds measured are far inside it: the
-# motors keep within 1.02 x the speed limits (8.3 rad/s at most), impacts reach 1.5 x.
+# motors keep within 1.02 x the speed limits (8.4 rad/s at most), impacts reached 1.8 x (15 rad/s).
 JOINT_SPEED_BOUND_RAD_S = 100.0
 # The time limit of the registered envs, and of a moving env made without gym.make.
 DEFAULT_EPISODE_STEPS = 100
@@ -150,10 +150,10 @@ class NaoReachEnv(gym.Env):
     [-2.0857, 2.0857], RElbowRoll [0.0349, 1.5446]; PyBullet's limits are stiff, not rigid: the
     motors alone keep within 0.004 rad of them, an arm pressed against a box or pushed by a
     moving box (``terminate_on_collision=False``) was measured up to 0.40 rad past one
-    (`JOINT_LIMIT_EXCURSION_RAD`). The speed bound is
-    PyBullet's joint speed clamp (`JOINT_SPEED_BOUND_RAD_S`); measured speeds stay within 1.02 x
-    the limits, 1.5 x at an impact. Slots beyond the scenario's boxes are zeros. Nothing
-    privileged is observed (no goal configuration). Every bound but the angles' is a hard one
+    (`JOINT_LIMIT_EXCURSION_RAD`). The speed bound is PyBullet's joint speed clamp
+    (`JOINT_SPEED_BOUND_RAD_S`); measured speeds stay within 1.02 x the limits, 1.8 x at an
+    impact. Slots beyond the scenario's boxes are zeros. Nothing privileged is observed (no goal
+    configuration). Every bound but the angles' is a hard one
     (the speed clamp, the arm's reach, the checked scenario); the angles' is measured, with a
     margin of almost twice the deepest excursion seen.
 
