@@ -516,8 +516,8 @@ def _observation_space(layout: ObservationLayout) -> spaces.Dict:
     speed = np.full(N_JOINTS, JOINT_SPEED_BOUND_RAD_S)
     low = layout.pack(LOWER_RAD - JOINT_LIMIT_EXCURSION_RAD, -speed, WORKSPACE_LOW_M, low_boxes)
     high = layout.pack(UPPER_RAD + JOINT_LIMIT_EXCURSION_RAD, speed, WORKSPACE_HIGH_M, high_boxes)
-    goal_space = spaces.Box(np.array(WORKSPACE_LOW_M, dtype=np.float32), np.array(WORKSPACE_HIGH_M, dtype=np.float32),
-                            dtype=np.float32)
+    goal_space = spaces.Box(np.array(WORKSPACE_LOW_M, dtype=np.float32),
+                            np.array(WORKSPACE_HIGH_M, dtype=np.float32), dtype=np.float32)
     return spaces.Dict({
         "observation": spaces.Box(low, high, dtype=np.float32),
         "achieved_goal": goal_space,
@@ -588,17 +588,17 @@ class NaoReachMovingEnv(NaoReachEnv):
     episode; its current centre is in the observation each step (no velocities). The region a box
     sweeps keeps ``clearance_m`` from the whole arm at the start and at the goal configuration,
     and from the torso (speed and extent are halved until it does; a box that cannot move clear
-    stays still), and stays in the workspace.
+    stays still). A motion whose region leaves the workspace is refused (`ValueError` at reset).
 
     Extra arguments:
 
-    | Parameter                  | Type              | Default        | Description                                         |
-    |----------------------------|-------------------|----------------|-----------------------------------------------------|
-    | `obstacle_speed_range_m_s` | (float, float)    | `(0.02, 0.08)` | range of box speeds, within [0, 1] m/s              |
-    | `motion`                   | str               | `"mixed"`      | `"oscillate"`, `"constant"` or `"mixed"` (either)    |
-    | `episode_steps`            | int >= 1 or None  | `None`         | steps a constant-velocity box travels before it turns back; None: the registered time limit (100) |
+    | Parameter                  | Type             | Default        | Description                                     |
+    |----------------------------|------------------|----------------|-------------------------------------------------|
+    | `obstacle_speed_range_m_s` | (float, float)   | `(0.02, 0.08)` | range of box speeds, within [0, 1] m/s          |
+    | `motion`                   | str              | `"mixed"`      | `"oscillate"`, `"constant"` or `"mixed"`         |
+    | `episode_steps`            | int >= 1 or None | `None`         | steps before a constant-velocity box turns back |
 
-    ``episode_steps=None`` takes the time limit Gymnasium registered for the env's id (the env
+    ``episode_steps=None`` (the default) takes the time limit Gymnasium registered for the env's id (the env
     reads its ``spec`` at reset), or 100 for an env constructed directly. Gymnasium keeps a
     ``gym.make(..., max_episode_steps=N)`` override in its `TimeLimit` wrapper, out of the env's
     sight: past the registered limit a constant-velocity box turns back along the segment it

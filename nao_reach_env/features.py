@@ -122,14 +122,15 @@ class ArmFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         gym.ObservationWrapper.__init__(self, env)
         low, high = _feature_bounds(layout.n_boxes)
         self.observation_space = spaces.Dict({**space.spaces, "observation": spaces.Box(
-            np.concatenate([base.low, low]).astype(np.float32), np.concatenate([base.high, high]).astype(np.float32),
-            dtype=np.float32)})
+            np.concatenate([base.low, low]).astype(np.float32),
+            np.concatenate([base.high, high]).astype(np.float32), dtype=np.float32)})
 
     @staticmethod
     def transform_observation(observation: dict[str, Any]) -> dict[str, Any]:
         """The wrapper's transformation of a raw (single or batched) dict observation."""
         if not isinstance(observation, dict) or "observation" not in observation:
-            raise ValueError(f"observation must be a dict with an 'observation' entry, not {type(observation).__name__}")
+            raise ValueError("observation must be a dict with an 'observation' entry, not "
+                             f"{type(observation).__name__}")
         return {**observation, "observation": arm_features(observation["observation"])}
 
     def observation(self, observation: dict[str, Any]) -> dict[str, Any]:

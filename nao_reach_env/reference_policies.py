@@ -45,7 +45,7 @@ def _real_array(name: str, value: Any) -> np.ndarray:
 
 
 def _check_observation(observation: Any, need_vector: bool) -> tuple[np.ndarray | None, np.ndarray]:
-    """The ``observation`` vector(s) (..., 11 + 6 n) and ``desired_goal`` (..., 3) of a (batched) dict observation."""
+    """The ``observation`` vector(s) (..., size) and ``desired_goal`` (..., 3) of a (batched) dict observation."""
     if not isinstance(observation, dict):
         raise ValueError(f"observation must be a dict with 'observation' and 'desired_goal', not "
                          f"{type(observation).__name__}")
