@@ -92,13 +92,14 @@ def _goal_distance(achieved: Any, desired: Any) -> Any:
     """Euclidean distance of goal triples: Python floats (x, y, z) or float64 arrays of shape (..., 3).
 
     Written with one sequence of IEEE operations (differences, squares, two sums, a correctly
-    rounded square root) that numpy and Python carry out alike, so one transition and a batch
-    give bit-identical distances.
+    rounded square root, which IEEE 754 requires of both math.sqrt and numpy's) that numpy and
+    Python carry out alike, so one transition and a batch give bit-identical distances.
     """
     dx = achieved[0] - desired[0]
     dy = achieved[1] - desired[1]
     dz = achieved[2] - desired[2]
-    return np.sqrt(dx * dx + dy * dy + dz * dz)
+    squared = dx * dx + dy * dy + dz * dz
+    return math.sqrt(squared) if type(squared) is float else np.sqrt(squared)
 
 
 class NaoReachEnv(gym.Env):
@@ -487,7 +488,7 @@ class NaoReachEnv(gym.Env):
         }
 
     def _info(self, obs: dict, collision: bool, contacts: list, action_cost: float) -> dict[str, Any]:
-        distance = float(_goal_distance(obs["achieved_goal"].tolist(), self._goal_list))
+        distance = _goal_distance(obs["achieved_goal"].tolist(), self._goal_list)
         return {
             "is_success": bool(distance < self.success_threshold_m and not collision),
             "collision": collision,
@@ -550,6 +551,8 @@ def _goal_array(name: str, value: Any) -> np.ndarray:
 
 def _info_number(info: dict, key: str, where: str) -> float:
     value = info.get(key, 0.0)  # missing: 0 (SB3's HerReplayBuffer passes {} unless copy_info_dict=True)
+    if type(value) in (float, bool, int):
+        return float(value)
     if isinstance(value, (str, bytes)) or not isinstance(value, (bool, int, float, np.bool_, np.integer,
                                                                   np.floating)):
         raise ValueError(f"{where}[{key!r}]={value!r} must be a real number or a bool")
