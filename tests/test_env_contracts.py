@@ -99,8 +99,10 @@ def test_step_reward_is_compute_reward_bit_for_bit():
         env.close()
 
 
-def test_sb3_check_env_passes_on_100_seeds():
-    env = NaoReachEnv()
+@pytest.mark.parametrize("cls, kwargs", [(NaoReachEnv, {}), (NaoReachEnv, {"reward_type": "sparse"}),
+                                         (NaoReachMovingEnv, {})])
+def test_sb3_check_env_passes_on_100_seeds(cls, kwargs):
+    env = cls(**kwargs)
     for seed in range(100):
         env.reset(seed=seed)
         sb3_check_env(env, warn=False)
