@@ -11,17 +11,32 @@ from gymnasium.envs.registration import register, registry
 
 
 def _import_pybullet_quietly() -> None:
-    """Import pybullet with its build banner sent to stderr, so that stdout carries results only."""
+    """Import pybullet with its build banner discarded, so that a script prints only its own lines.
+
+    The banner is written by C code at import; both standard streams point at the null device
+    meanwhile (C's stdio buffers are flushed before they are restored). Import errors still raise.
+    """
     if "pybullet" in _sys.modules:
         return
     _sys.stdout.flush()
-    saved = _os.dup(1)
+    _sys.stderr.flush()
+    saved = [_os.dup(1), _os.dup(2)]
+    devnull = _os.open(_os.devnull, _os.O_WRONLY)
     try:
-        _os.dup2(2, 1)
+        _os.dup2(devnull, 1)
+        _os.dup2(devnull, 2)
         import pybullet  # noqa: F401
     finally:
-        _os.dup2(saved, 1)
-        _os.close(saved)
+        try:
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):
+            pass
+        _os.dup2(saved[0], 1)
+        _os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            _os.close(fd)
 
 
 _import_pybullet_quietly()
