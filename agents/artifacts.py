@@ -141,7 +141,16 @@ def evaluation_env(metadata: dict[str, Any]) -> Any:
 
     import nao_reach_env  # noqa: F401  (registers the envs)
 
-    return gym.make(metadata["env_id"], **metadata.get("evaluation_env_kwargs", metadata.get("env_kwargs", {})))
+    env_id = metadata.get("env_id")
+    if not isinstance(env_id, str) or env_id.split(":")[-1] not in gym.registry:
+        raise ValueError(f"metadata env_id={env_id!r} is not a registered env id")
+    kwargs = metadata.get("evaluation_env_kwargs", metadata.get("env_kwargs")) or {}
+    if not isinstance(kwargs, dict):
+        raise ValueError(f"metadata evaluation_env_kwargs={kwargs!r} must be a mapping")
+    try:
+        return gym.make(env_id, **kwargs)
+    except TypeError as err:  # an env keyword the env does not take
+        raise ValueError(f"metadata evaluation_env_kwargs={kwargs!r} do not suit {env_id!r}: {err}") from None
 
 
 def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | None = None) -> LoadedAgent:
@@ -198,6 +207,9 @@ def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | No
                 vecnorm = pickle.load(f)
         except Exception as err:
             raise ValueError(f"cannot load {str(norm_path)!r}: {type(err).__name__}: {err}") from None
+    if not isinstance(meta.get("env_id"), str) or not meta["env_id"]:
+        raise ValueError(f"{str(directory / METADATA_FILE)!r} has no 'env_id' field (the env the agent was "
+                         f"trained on)")
     wrapper = wrapper_class(meta.get("env_wrapper"))
     return LoadedAgent.with_normalizer(directory.name, model, meta, vecnorm, path=directory,
                                        transform=wrapper.transform_observation if wrapper else None)
@@ -210,12 +222,15 @@ def export_agent(run_dir: str | Path, dest: str | Path, *, best: bool = False,
     ``best=True`` exports the run's best model (``best/``, chosen by the periodic evaluations on
     their own seeds) instead of its last one. Its metadata then keeps that periodic evaluation as
     ``selection_evaluation`` and takes ``final_evaluation`` (an evaluation of it on the final
-    seeds), which is required there. Each file is copied to a temporary name and renamed, so
-    ``dest`` never holds a partial agent file.
+    seeds), which is required there. The source agent is loaded first (a damaged model or
+    normalisation file is a ``ValueError`` and nothing is written); the export is written to a
+    temporary directory beside ``dest`` and renamed into place, replacing an earlier ``dest``.
     """
+    import os
     import shutil
+    import tempfile
 
-    from nao_reach_env.fileio import atomic_write, atomic_write_json
+    from nao_reach_env.fileio import atomic_write_json
 
     run_dir, dest = Path(run_dir), Path(dest)
     source = run_dir / "best" if best else run_dir
@@ -230,9 +245,25 @@ def export_agent(run_dir: str | Path, dest: str | Path, *, best: bool = False,
                 "selection_evaluation": meta["final_evaluation"], "final_evaluation": final_evaluation}
     elif final_evaluation is not None:
         raise ValueError("final_evaluation is only taken with best=True; the last model has its own")
-    dest.mkdir(parents=True, exist_ok=True)
-    for name, src in ((MODEL_FILE, source), (NORMALIZE_FILE, source), ("evaluations.json", run_dir)):
-        if (src / name).is_file():
-            atomic_write(dest / name, lambda tmp, f=src / name: shutil.copyfile(f, tmp))
-    atomic_write_json(dest / METADATA_FILE, meta)
+    if dest.exists() and not dest.is_dir():
+        raise ValueError(f"dest={str(dest)!r} exists and is not a directory")
+    load_agent(source)  # the model (and normalisation) open and load: raises before anything is written
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp"))
+    try:
+        for name, src in ((MODEL_FILE, source), (NORMALIZE_FILE, source), ("evaluations.json", run_dir)):
+            if (src / name).is_file():
+                shutil.copyfile(src / name, tmp / name)
+        atomic_write_json(tmp / METADATA_FILE, meta)
+        os.chmod(tmp, 0o755)
+        if dest.exists():
+            old = Path(tempfile.mkdtemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".old"))
+            os.replace(dest, old / dest.name)
+            os.replace(tmp, dest)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, dest)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
     return dest

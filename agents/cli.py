@@ -3,29 +3,57 @@
 from __future__ import annotations
 
 import argparse
-import sys
+from typing import Any
 
-from .artifacts import LoadedAgent, load_agent
+from nao_reach_env.cli import add_out, add_quiet, check_output_path, make_parser, positive_int
+from nao_reach_env.seeds import RANGE_SIZE
 
-__all__ = ["agent_parser", "load_agent_from_args"]
+from .artifacts import LoadedAgent, evaluation_env, load_agent
+from .training import FINAL_EVAL_SEED_OFFSET
+
+__all__ = ["agent_parser", "check_agent_args", "load_agent_from_args", "evaluation_env_from_args",
+           "MAX_FINAL_EPISODES"]
 
 
-def agent_parser(description: str, json_help: str) -> argparse.ArgumentParser:
-    """A parser with ``agent``, ``--checkpoint``, ``--episodes`` (final-evaluation seeds) and ``--json``."""
-    parser = argparse.ArgumentParser(description=description)
+# The final-evaluation seeds: what is left of the "agent_eval" range after FINAL_EVAL_SEED_OFFSET.
+MAX_FINAL_EPISODES = RANGE_SIZE - FINAL_EVAL_SEED_OFFSET
+
+
+def agent_parser(description: str, out_help: str) -> argparse.ArgumentParser:
+    """A parser with ``agent``, ``--checkpoint``, ``--episodes`` (final-evaluation seeds), ``--out`` and ``--quiet``."""
+    parser = make_parser(description)
     parser.add_argument("agent", help="agent or training-run directory")
-    parser.add_argument("--checkpoint", type=int, help="the run's checkpoint at this step count instead")
-    parser.add_argument("--episodes", type=int, default=200, help="episodes (final-evaluation seeds)")
-    parser.add_argument("--json", help=json_help)
+    parser.add_argument("--checkpoint", type=positive_int, metavar="STEPS",
+                        help="the run's checkpoint at this step count instead of its final agent")
+    parser.add_argument("--episodes", type=positive_int, default=200,
+                        help=f"episodes, on the final-evaluation seeds (at most {MAX_FINAL_EPISODES})")
+    add_out(parser, None, out_help + " (JSON; nothing is written without it)")
+    add_quiet(parser)
     return parser
 
 
-def load_agent_from_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> LoadedAgent | None:
-    """The agent ``args`` name; ``None`` after printing why it cannot be loaded (``--episodes`` below 1 exits)."""
-    if args.episodes < 1:
-        parser.error(f"--episodes={args.episodes} must be at least 1")
+def check_agent_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Exit with status 2 on a bad ``--episodes`` or an unwritable ``--out`` (before any work)."""
+    if args.episodes > MAX_FINAL_EPISODES:
+        parser.error(f"--episodes={args.episodes} must be at most {MAX_FINAL_EPISODES} (the final-evaluation seeds)")
+    check_output_path(parser, args.out)
+
+
+def load_agent_from_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> LoadedAgent:
+    """The agent ``args`` name, after `check_agent_args`; exits with status 2 and one line if it cannot be loaded."""
+    check_agent_args(parser, args)
     try:
         return load_agent(args.agent, checkpoint_steps=args.checkpoint)
     except (FileNotFoundError, ValueError) as err:
-        print(f"{parser.prog}: error: {err}", file=sys.stderr)
-        return None
+        arg = "--checkpoint" if args.checkpoint is not None and "checkpoint_steps=" in str(err) else "agent"
+        value = args.checkpoint if arg == "--checkpoint" else args.agent
+        parser.error(f"{arg}={value}: {err}")
+
+
+def evaluation_env_from_args(parser: argparse.ArgumentParser, agent: LoadedAgent) -> Any:
+    """``evaluation_env(agent.metadata)``; exits with status 2 if the metadata names no usable env."""
+    try:
+        return evaluation_env(agent.metadata)
+    except ValueError as err:
+        parser.error(f"agent={agent.path}: {err}")
+

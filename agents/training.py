@@ -20,10 +20,11 @@ import platform
 import subprocess
 import sys
 import time
+import zipfile
 from dataclasses import asdict, dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterable
 
 import gymnasium as gym
 import numpy as np
@@ -38,15 +39,15 @@ import nao_reach_env  # noqa: F401  (registers the envs)
 from nao_reach_env.dataset import TransitionDataset, load_dataset
 from nao_reach_env.evaluation import run_episodes, summarise
 from nao_reach_env.fileio import atomic_write, atomic_write_json
-from nao_reach_env.seeds import TRAINING_MAX, seed_range
+from nao_reach_env.seeds import RANGE_SIZE, TRAINING_MAX, seed_range
 
 from .artifacts import (ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, LoadedAgent, algorithm_class,
                         checkpoint_steps_of, wrapper_class)
 from .bc import bc_pretrain
 from .hyperparams import load_hyperparams
 
-__all__ = ["TrainConfig", "train", "evaluate_policy_on_seeds", "final_eval_seeds", "EVAL_SEED_OFFSET",
-           "FINAL_EVAL_SEED_OFFSET"]
+__all__ = ["TrainConfig", "TrainConfigError", "TrainingProgress", "train", "check_training", "evaluate_policy_on_seeds",
+           "final_eval_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
 
 # Offsets in the "agent_eval" seed range: periodic evaluations, then the final one.
 EVAL_SEED_OFFSET = 0
@@ -56,6 +57,8 @@ FINAL_EVAL_SEED_OFFSET = 50_000
 def final_eval_seeds(episodes: int) -> list[int]:
     """The held-apart seeds of the final evaluations (training's, ``evaluate_agent.py``'s, the shipped agents')."""
     return seed_range("agent_eval", episodes, FINAL_EVAL_SEED_OFFSET)
+
+
 _PACKAGES = ("numpy", "torch", "gymnasium", "stable_baselines3", "sb3_contrib", "pybullet", "naoreach")
 
 
@@ -80,38 +83,61 @@ class TrainConfig:
     final_eval_episodes: int = 200
     checkpoint_every: int = 50_000
     resume: bool = False
-    progress_bar: bool = True
+    progress: bool = True  # progress on stderr: SB3's bar on a terminal, else a line every progress_interval_s
+    progress_interval_s: float = 30.0
     torch_threads: int = 1
     command: str = field(default_factory=lambda: " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]))
 
     def validate(self) -> None:
-        """Raise ``ValueError`` naming the first bad field."""
+        """Raise `TrainConfigError` naming the first bad field (no file is read or written)."""
+        def bad(name: str, message: str) -> None:
+            raise TrainConfigError(name, message)
+
         if self.algo not in ALGORITHMS:
-            raise ValueError(f"algo={self.algo!r} is not one of {list(ALGORITHMS)}")
-        if self.env_id.split(":")[-1] not in gym.registry:
-            raise ValueError(f"env_id={self.env_id!r} is not a registered env id")
+            bad("algo", f"algo={self.algo!r} is not one of {list(ALGORITHMS)}")
+        if not isinstance(self.env_id, str) or self.env_id.split(":")[-1] not in gym.registry:
+            bad("env_id", f"env_id={self.env_id!r} is not a registered env id")
         if self.timesteps is not None and self.timesteps < 1:
-            raise ValueError(f"timesteps={self.timesteps} must be at least 1")
+            bad("timesteps", f"timesteps={self.timesteps} must be at least 1")
         n_envs = self.n_envs or 1
         if not 0 <= self.seed or self.seed + n_envs > TRAINING_MAX:
-            raise ValueError(f"seed={self.seed} (with {n_envs} envs seeded seed..seed+{n_envs - 1}) must keep "
-                             f"below {TRAINING_MAX}, apart from the evaluation seeds")
+            bad("seed", f"seed={self.seed} (with {n_envs} envs seeded seed..seed+{n_envs - 1}) must be >= 0 and keep "
+                        f"below {TRAINING_MAX}, apart from the evaluation seeds")
         for name in ("eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every", "torch_threads"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name}={getattr(self, name)} must be at least 1")
+                bad(name, f"{name}={getattr(self, name)} must be at least 1")
         if self.n_envs is not None and self.n_envs < 1:
-            raise ValueError(f"n_envs={self.n_envs} must be at least 1")
+            bad("n_envs", f"n_envs={self.n_envs} must be at least 1")
         if self.eval_episodes > FINAL_EVAL_SEED_OFFSET:
-            raise ValueError(f"eval_episodes={self.eval_episodes} must be at most {FINAL_EVAL_SEED_OFFSET}")
-        if self.critic_warmup_steps < 0 or not self.bc_learning_rate > 0:
-            raise ValueError(f"critic_warmup_steps={self.critic_warmup_steps} must be >= 0 and "
-                             f"bc_learning_rate={self.bc_learning_rate} > 0")
+            bad("eval_episodes", f"eval_episodes={self.eval_episodes} must be at most {FINAL_EVAL_SEED_OFFSET}")
+        if self.final_eval_episodes > RANGE_SIZE - FINAL_EVAL_SEED_OFFSET:
+            bad("final_eval_episodes", f"final_eval_episodes={self.final_eval_episodes} must be at most "
+                                       f"{RANGE_SIZE - FINAL_EVAL_SEED_OFFSET}")
+        if self.critic_warmup_steps < 0:
+            bad("critic_warmup_steps", f"critic_warmup_steps={self.critic_warmup_steps} must be >= 0")
+        if not self.bc_learning_rate > 0:
+            bad("bc_learning_rate", f"bc_learning_rate={self.bc_learning_rate} must be > 0")
+        if not (self.progress_interval_s > 0):
+            bad("progress_interval_s", f"progress_interval_s={self.progress_interval_s} must be > 0")
         if self.demos is not None and self.algo != "ppo" and (self.n_envs or 1) > 1:
-            raise ValueError(f"n_envs={self.n_envs}: demonstrations go into an off-policy buffer of one env")
+            bad("n_envs", f"n_envs={self.n_envs}: demonstrations go into an off-policy buffer of one env")
         if self.demos is not None and not Path(self.demos).is_file():
-            raise ValueError(f"demos={str(self.demos)!r} is not a file")
+            bad("demos", f"demos={str(self.demos)!r} is not a file")
         if self.demos is not None and self.bc_epochs < 0:
-            raise ValueError(f"bc_epochs={self.bc_epochs} must be non-negative")
+            bad("bc_epochs", f"bc_epochs={self.bc_epochs} must be non-negative")
+        if self.hyperparams_file is not None and not Path(self.hyperparams_file).is_file():
+            bad("hyperparams_file", f"hyperparams_file={str(self.hyperparams_file)!r} is not a file")
+        out = Path(self.out)
+        if out.exists() and not out.is_dir():
+            bad("out", f"out={str(out)!r} exists and is not a directory")
+
+
+class TrainConfigError(ValueError):
+    """A bad training configuration, found before any work; ``field`` names the `TrainConfig` field."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -169,9 +195,14 @@ def _as_policy(model: Any, venv: Any, name: str, transform: Any = None) -> Loade
     return LoadedAgent.with_normalizer(name, model, {}, _normalizer(venv), transform=transform)
 
 
-def evaluate_policy_on_seeds(policy: Any, env: gym.Env, seeds: list[int]) -> dict[str, Any]:
-    """Deterministic episodes, one per seed: success and collision rates and the rest of ``summarise``."""
-    episodes = run_episodes(env, policy, seeds)
+def evaluate_policy_on_seeds(policy: Any, env: gym.Env, seeds: list[int],
+                             progress: Callable[[list[int]], Iterable[int]] | None = None) -> dict[str, Any]:
+    """Deterministic episodes, one per seed: success and collision rates and the rest of ``summarise``.
+
+    ``progress`` wraps the seeds as they are run (``nao_reach_env.cli.progress``, for instance).
+    """
+    seeds = [int(s) for s in seeds]
+    episodes = run_episodes(env, policy, seeds if progress is None else progress(seeds))
     summary = summarise(episodes)
     summary["seeds"] = [int(s) for s in seeds]
     summary["per_episode"] = [{"seed": int(e.seed), "success": bool(e.success), "collision": bool(e.collision),
@@ -231,6 +262,41 @@ class SeededEvaluation(BaseCallback):
             self.write_metadata(best, self.model, self.wall_time_s(), summary)
         return row
 
+
+class TrainingProgress(BaseCallback):
+    """A line on stderr every ``interval_s`` of wall time: steps done of the total, elapsed time, rate, time left."""
+
+    def __init__(self, total_timesteps: int, interval_s: float = 30.0, stream: Any = None) -> None:
+        super().__init__()
+        self.total = int(total_timesteps)
+        self.interval_s = float(interval_s)
+        self.stream = stream
+        self.lines = 0
+
+    def _on_training_start(self) -> None:
+        self.t0 = self.last = time.perf_counter()
+        self.start_steps = int(self.num_timesteps)
+
+    def _on_step(self) -> bool:
+        now = time.perf_counter()
+        if now - self.last >= self.interval_s:
+            self.last = now
+            self.report(now)
+        return True
+
+    def _on_training_end(self) -> None:
+        self.report(time.perf_counter())
+
+    def report(self, now: float) -> None:
+        """Print one progress line."""
+        elapsed = now - self.t0
+        done = int(self.num_timesteps) - self.start_steps
+        rate = done / elapsed if elapsed > 0 else 0.0
+        left = self.total - int(self.num_timesteps)
+        eta = f", about {left / rate:.0f} s left" if rate > 0 and left > 0 else ""
+        print(f"training: {int(self.num_timesteps)}/{self.total} steps ({100 * self.num_timesteps / self.total:.0f} %) "
+              f"in {elapsed:.0f} s, {rate:.0f} steps/s{eta}", file=self.stream or sys.stderr, flush=True)
+        self.lines += 1
 
 
 # ---------------------------------------------------------------------------------------- demos
@@ -303,21 +369,54 @@ def _make_venv(config: TrainConfig, n_envs: int, env_kwargs: dict, wrapper: type
                         monitor_kwargs={"info_keywords": ("is_success", "collision")})
 
 
-def train(config: TrainConfig) -> Path:
-    """Train (or resume) the agent ``config`` describes; returns the output directory."""
+@dataclass
+class _Plan:
+    """What `check_training` read and checked, for `train` to use."""
+
+    params: Any
+    total: int
+    n_envs: int
+    env_kwargs: dict
+    env_wrapper: Any
+    wrapper: type | None
+    norm_kwargs: dict | None
+    model_kwargs: dict
+    latest: tuple[int, Path] | None
+    demos: TransitionDataset | None
+
+
+def check_training(config: TrainConfig) -> _Plan:
+    """Check everything a run needs before it starts, touching no file: `TrainConfigError` naming the field.
+
+    The config's fields, the hyperparameter file, the demonstrations (readable, of the same env,
+    not empty) and, with ``resume``, a complete checkpoint to resume from.
+    """
     config.validate()
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    config.out = out
-    th.set_num_threads(config.torch_threads)
-    params = load_hyperparams(config.algo, config.env_id, config.hyperparams_file)
+    try:
+        params = load_hyperparams(config.algo, config.env_id, config.hyperparams_file)
+    except (FileNotFoundError, ValueError) as err:
+        raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(config.hyperparams_file)!r}: {err}") from None
     run, model_kwargs = params.run, params.model
-    total = int(config.timesteps or run.get("n_timesteps", 100_000))
-    n_envs = int(config.n_envs or run.get("n_envs", 1))
-    env_kwargs = dict(run.get("env_kwargs") or {})
-    env_wrapper = run.get("env_wrapper")
-    wrapper = wrapper_class(env_wrapper)
-    transform = wrapper.transform_observation if wrapper is not None else None
+    try:
+        total = int(config.timesteps or run.get("n_timesteps", 100_000))
+        n_envs = int(config.n_envs or run.get("n_envs", 1))
+        env_kwargs = dict(run.get("env_kwargs") or {})
+        env_wrapper = run.get("env_wrapper")
+        wrapper = wrapper_class(env_wrapper)
+        if total < 1 or n_envs < 1:
+            raise ValueError(f"n_timesteps={total} and n_envs={n_envs} must be at least 1")
+        if "noise_type" in run and run["noise_type"] != "normal":
+            raise ValueError(f"noise_type={run['noise_type']!r}: only 'normal' is supported")
+        if "noise_type" in run:
+            float(run["noise_std"])
+        gym.make(config.env_id, **env_kwargs).close()  # the env takes the file's env_kwargs
+    except (ValueError, TypeError, KeyError) as err:
+        raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(config.hyperparams_file)!r}: "
+                                                   f"{type(err).__name__}: {err}") from None
+    if config.seed + n_envs > TRAINING_MAX:
+        raise TrainConfigError("seed", f"seed={config.seed} (with {n_envs} envs seeded seed..seed+{n_envs - 1}) "
+                                       f"must keep below {TRAINING_MAX}")
     normalize = run.get("normalize", False)
     norm_kwargs = normalize if isinstance(normalize, dict) else ({} if normalize else None)
     if norm_kwargs is not None and "gamma" in model_kwargs:
@@ -326,11 +425,62 @@ def train(config: TrainConfig) -> Path:
         from stable_baselines3 import HerReplayBuffer
         model_kwargs["replay_buffer_class"] = HerReplayBuffer
     if "noise_type" in run:
-        if run["noise_type"] != "normal":
-            raise ValueError(f"noise_type={run['noise_type']!r}: only 'normal' is supported")
         model_kwargs["action_noise"] = NormalActionNoise(np.zeros(4), float(run["noise_std"]) * np.ones(4))
     if config.demos is not None and config.algo != "ppo":
         model_kwargs["learning_starts"] = 0  # the buffer starts full of demonstrations
+
+    latest = None
+    if config.resume:
+        ckpt_dir = out / "checkpoints"
+        latest = _latest_checkpoint(ckpt_dir)
+        if latest is None:
+            raise TrainConfigError("resume", f"resume: no checkpoint in {str(ckpt_dir)!r}")
+        steps, path = latest
+        norm_path = ckpt_dir / f"rl_model_vecnormalize_{steps}_steps.pkl"
+        buffer_path = ckpt_dir / f"rl_model_replay_buffer_{steps}_steps.pkl"
+        if norm_kwargs is not None and not norm_path.is_file():
+            raise TrainConfigError("resume", f"resume: checkpoint {path.name} has no {norm_path.name} "
+                                             f"(incomplete checkpoint)")
+        if config.algo != "ppo" and not buffer_path.is_file():
+            raise TrainConfigError("resume", f"resume: checkpoint {path.name} has no {buffer_path.name} "
+                                             f"(incomplete checkpoint)")
+        if not zipfile.is_zipfile(path):
+            raise TrainConfigError("resume", f"resume: checkpoint {str(path)!r} is not a readable model file")
+
+    demos = None
+    if config.demos is not None:
+        try:
+            demos = load_dataset(config.demos)
+        except ValueError as err:
+            raise TrainConfigError("demos", f"demos={str(config.demos)!r}: {err}") from None
+        recorded = demos.metadata.get("env_id")
+        if recorded and recorded.split(":")[-1] != config.env_id.split(":")[-1]:
+            raise TrainConfigError("demos", f"demos={str(config.demos)!r} were recorded on {recorded!r}, "
+                                            f"not on env_id={config.env_id!r}")
+        if not len(demos):
+            raise TrainConfigError("demos", f"demos={str(config.demos)!r} holds no transition")
+        try:
+            _demo_arrays(demos, config.demos_successful_only)
+        except ValueError as err:
+            raise TrainConfigError("demos", f"demos={str(config.demos)!r}: {err}") from None
+    return _Plan(params, total, n_envs, env_kwargs, env_wrapper, wrapper, norm_kwargs, model_kwargs, latest, demos)
+
+
+def train(config: TrainConfig) -> Path:
+    """Train (or resume) the agent ``config`` describes; returns the output directory.
+
+    Everything is checked first (`check_training`): a bad config raises `TrainConfigError` before
+    ``config.out`` is created or changed.
+    """
+    plan = check_training(config)
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    config.out = out
+    th.set_num_threads(config.torch_threads)
+    params, model_kwargs = plan.params, plan.model_kwargs
+    total, n_envs, env_kwargs = plan.total, plan.n_envs, plan.env_kwargs
+    env_wrapper, wrapper, norm_kwargs, latest = plan.env_wrapper, plan.wrapper, plan.norm_kwargs, plan.latest
+    transform = wrapper.transform_observation if wrapper is not None else None
 
     cls = algorithm_class(config.algo)
     ckpt_dir = out / "checkpoints"
@@ -338,9 +488,6 @@ def train(config: TrainConfig) -> Path:
     history: list[dict] = []
     wall_offset_s = 0.0
     demo_info: dict[str, Any] | None = None
-    latest = _latest_checkpoint(ckpt_dir) if config.resume else None
-    if config.resume and latest is None:
-        raise ValueError(f"resume: no checkpoint in {str(ckpt_dir)!r}")
 
     venv = _make_venv(config, n_envs, env_kwargs, wrapper)
     try:
@@ -348,10 +495,6 @@ def train(config: TrainConfig) -> Path:
             steps, path = latest
             norm_path = ckpt_dir / f"rl_model_vecnormalize_{steps}_steps.pkl"
             buffer_path = ckpt_dir / f"rl_model_replay_buffer_{steps}_steps.pkl"
-            if norm_kwargs is not None and not norm_path.is_file():
-                raise ValueError(f"resume: checkpoint {path.name} has no {norm_path.name} (incomplete checkpoint)")
-            if config.algo != "ppo" and not buffer_path.is_file():
-                raise ValueError(f"resume: checkpoint {path.name} has no {buffer_path.name} (incomplete checkpoint)")
             if norm_kwargs is not None:
                 venv = VecNormalize.load(str(norm_path), venv)
             model = cls.load(path, env=venv, device="cpu")
@@ -379,7 +522,7 @@ def train(config: TrainConfig) -> Path:
 
         t_start = time.perf_counter()
         if latest is None and config.demos is not None:
-            demo_info = _learn_from_demos(model, venv, config, env_kwargs, transform)
+            demo_info = _learn_from_demos(model, venv, config, env_kwargs, plan.demos, transform)
         bc_time_s = time.perf_counter() - t_start
 
         # Evaluation is on the task as the comparison poses it: an episode ends at a collision,
@@ -407,10 +550,14 @@ def train(config: TrainConfig) -> Path:
                                       write_metadata, transform)
         checkpoints = _Checkpoints(config, n_envs, evaluation, demo_info)
         remaining = total - model.num_timesteps
+        callbacks: list[BaseCallback] = [evaluation, checkpoints]
+        bar = config.progress and sys.stderr.isatty()
+        if config.progress and not bar:
+            callbacks.append(TrainingProgress(total, config.progress_interval_s))
         try:
             if remaining > 0:
-                model.learn(remaining, callback=CallbackList([evaluation, checkpoints]),
-                            reset_num_timesteps=latest is None, progress_bar=config.progress_bar)
+                model.learn(remaining, callback=CallbackList(callbacks),
+                            reset_num_timesteps=latest is None, progress_bar=bar)
         finally:
             evaluation.eval_env.close()
         wall_s = evaluation.wall_time_s()
@@ -461,13 +608,9 @@ class _Checkpoints(CheckpointCallback):
         return True
 
 
-def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: dict,
+def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: dict, data: TransitionDataset,
                       transform: Any = None) -> dict[str, Any]:
     """Behaviour cloning of the actor, then (off-policy) demos in the buffer and a critic warm-up."""
-    data = load_dataset(config.demos)
-    if data.metadata.get("env_id") and data.metadata["env_id"].split(":")[-1] != config.env_id.split(":")[-1]:
-        raise ValueError(f"demos={str(config.demos)!r} were recorded on {data.metadata['env_id']!r}, "
-                         f"not on env_id={config.env_id!r}")
     demos = _demo_arrays(data, config.demos_successful_only)
     demos["action"] = demos["action"].clip(-1.0, 1.0)  # what the env applied
     # The expert's choice is the label (it differs from the action taken if that was perturbed).

@@ -14,22 +14,43 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Iterable, Iterator, TypeVar
+from typing import Any, Callable, Iterable, Iterator, NoReturn, TypeVar
 
-__all__ = ["make_parser", "add_out", "add_quiet", "check_output_path", "positive_int", "non_negative_int",
-           "progress"]
+__all__ = ["Parser", "make_parser", "add_out", "add_quiet", "check_output_path", "check_input_file",
+           "positive_int", "non_negative_int", "positive_float", "non_negative_float", "env_id", "existing_file", "existing_dir",
+           "load_dataset_arg", "echo", "progress"]
 
 T = TypeVar("T")
 
 
-def make_parser(description: str) -> argparse.ArgumentParser:
-    """An argument parser that shows every default in ``--help``."""
-    return argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each argument's default in ``--help``, except where there is none (``None``)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None:
+            return action.help
+        return super()._get_help_string(action)
 
 
-def add_out(parser: argparse.ArgumentParser, default: str | None, help: str) -> None:
-    """``--out PATH``: where the script writes its outputs."""
-    parser.add_argument("--out", type=Path, default=None if default is None else Path(default), help=help)
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line on stderr (``prog: error: ...``) and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:  # type: ignore[override]
+        """Print ``message`` as one line and exit with status 2 (no usage block)."""
+        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())}\n")
+
+
+def make_parser(description: str) -> Parser:
+    """An argument parser that shows every default in ``--help`` and reports a bad argument in one line."""
+    return Parser(description=description, formatter_class=DefaultsHelpFormatter)
+
+
+def add_out(parser: argparse.ArgumentParser, default: str | None, help: str, required: bool = False) -> None:
+    """``--out PATH``: where the script writes its outputs (``required``: no default)."""
+    if required:
+        parser.add_argument("--out", type=Path, required=True, help=help)
+    else:
+        parser.add_argument("--out", type=Path, default=None if default is None else Path(default), help=help)
 
 
 def add_quiet(parser: argparse.ArgumentParser) -> None:
@@ -51,6 +72,74 @@ def non_negative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"{value} is negative")
     return value
+
+
+def non_negative_float(text: str) -> float:
+    """An argparse type: a finite number of at least 0."""
+    value = float(text)
+    if not (0.0 <= value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite non-negative number")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number above 0."""
+    value = float(text)
+    if not (0.0 < value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite positive number")
+    return value
+
+
+def env_id(text: str) -> str:
+    """An argparse type: a registered Gymnasium env id (the NaoReach envs are registered on import)."""
+    import gymnasium as gym
+
+    if text.split(":")[-1] not in gym.registry:
+        names = sorted(k for k in gym.registry if k.startswith("NaoReach"))
+        raise argparse.ArgumentTypeError(f"{text!r} is not a registered env id (NaoReach envs: {', '.join(names)})")
+    return text
+
+
+def existing_file(text: str) -> Path:
+    """An argparse type: the path of an existing file."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text!r} is not an existing file")
+    return path
+
+
+def existing_dir(text: str) -> Path:
+    """An argparse type: the path of an existing directory."""
+    path = Path(text)
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is not an existing directory")
+    return path
+
+
+def check_input_file(parser: argparse.ArgumentParser, path: Path | str, arg: str) -> None:
+    """Exit with status 2 unless ``path`` is an existing, readable file."""
+    path = Path(path)
+    if not path.is_file():
+        parser.error(f"{arg}={path} is not an existing file")
+    if not os.access(path, os.R_OK):
+        parser.error(f"{arg}={path} is not readable")
+
+
+def load_dataset_arg(parser: argparse.ArgumentParser, path: Path | str, arg: str) -> Any:
+    """``nao_reach_env.dataset.load_dataset(path)``; exit with status 2 naming ``arg`` if it cannot be read."""
+    from .dataset import load_dataset
+
+    try:
+        return load_dataset(path)
+    except ValueError as err:
+        parser.error(f"{arg}={path}: {err}")
+
+
+def echo(quiet: bool) -> Callable[..., None]:
+    """``print`` (to stdout, flushed) unless ``quiet``; a no-op then. Errors go to stderr regardless."""
+    if quiet:
+        return lambda *args, **kwargs: None
+    return lambda *args, **kwargs: print(*args, **{"flush": True, **kwargs})
 
 
 def check_output_path(parser: argparse.ArgumentParser, path: Path | str | None, arg: str = "--out",

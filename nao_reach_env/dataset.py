@@ -26,9 +26,11 @@ Observations follow the env's Dict layout (see the README); ``load_dataset`` che
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import gymnasium as gym
 import numpy as np
@@ -74,19 +76,21 @@ class TransitionDataset:
 
 def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str = "",
                     env_kwargs: dict | None = None, policy_name: str = "",
-                    action_noise_std: float = 0.0) -> TransitionDataset:
+                    action_noise_std: float = 0.0,
+                    progress: Callable[[list[int]], Iterable[int]] | None = None) -> TransitionDataset:
     """Run ``policy`` (SB3's ``predict``) for one episode per seed and record every transition.
 
     With ``action_noise_std`` > 0 the action taken is the policy's plus Gaussian noise of that
     standard deviation (clipped to [-1, 1], seeded by the episode's seed) and the policy's own
-    action is recorded as ``expert_action``.
+    action is recorded as ``expert_action``. ``progress`` wraps the list of seeds as they are run
+    (for instance ``lambda s: nao_reach_env.cli.progress(s, desc="episodes")``).
     """
     if not (np.isfinite(action_noise_std) and action_noise_std >= 0):
         raise ValueError(f"action_noise_std={action_noise_std} must be a non-negative number")
     keys = dict(_ARRAYS, **(_OPTIONAL_ARRAYS if action_noise_std > 0 else {}))
     rows: dict[str, list] = {k: [] for k in keys}
     seeds = [int(s) for s in seeds]
-    for episode, seed in enumerate(seeds):
+    for episode, seed in enumerate(seeds if progress is None else progress(seeds)):
         obs, _ = env.reset(seed=seed)
         rng = np.random.default_rng(seed)
         state, start, done = None, True, False
@@ -131,13 +135,18 @@ def save_dataset(path: Path | str, dataset: TransitionDataset) -> Path:
 def load_dataset(path: Path | str) -> TransitionDataset:
     """Read a dataset written by `save_dataset`; ValueError if the file does not follow the schema."""
     path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path} is not an existing file")
     try:
         with np.load(path, allow_pickle=False) as data:
+            if not hasattr(data, "files"):
+                raise ValueError("it holds one array, not an .npz archive")
             arrays = {k: data[k] for k in data.files if k != "metadata"}
             metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else None
-    except (OSError, ValueError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path} is not a readable dataset file: {exc}") from None
-    if metadata is None or metadata.get("schema_version") != SCHEMA_VERSION:
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, UnicodeDecodeError) as exc:
+        # A truncated or damaged archive raises any of these, from numpy, zipfile or zlib.
+        raise ValueError(f"{path} is not a readable dataset file: {type(exc).__name__}: {exc}") from None
+    if not isinstance(metadata, dict) or metadata.get("schema_version") != SCHEMA_VERSION:
         raise ValueError(f"{path}: metadata missing or schema_version is not {SCHEMA_VERSION}")
     missing = set(_ARRAYS) - set(arrays)
     if missing:

@@ -10,10 +10,10 @@ from typing import Any, Iterable
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["EpisodeMetrics", "run_episode", "run_episodes", "summarise", "rms_jerk_rad_s3"]
-
-from .env import _OBS_ARM  # q, q-dot, hand position; then 6 numbers per box slot
+from .observation import ObservationLayout
 from .robot_spec import N_JOINTS
+
+__all__ = ["EpisodeMetrics", "run_episode", "run_episodes", "summarise", "rms_jerk_rad_s3"]
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,7 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
     With ``record_path`` the metrics carry the hand position and the boxes at every step.
     """
     obs, info = env.reset(seed=seed, options=options)
+    box_slots = ObservationLayout.for_size(len(obs["observation"])).boxes
     frames = [env.render()] if frame_every else []
     state, start, done = None, True, False
     total, steps, hand_path = 0.0, 0, 0.0
@@ -76,7 +77,7 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
     decisions = []
     joints = [np.array(obs["observation"][:N_JOINTS], dtype=float)]
     hands = [tuple(float(v) for v in obs["achieved_goal"])] if record_path else []
-    boxes = [tuple(float(v) for v in obs["observation"][_OBS_ARM:])] if record_path else []
+    boxes = [tuple(float(v) for v in obs["observation"][box_slots])] if record_path else []
     while not done:
         t0 = time.perf_counter()
         action, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
@@ -88,7 +89,7 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
         joints.append(np.array(obs["observation"][:N_JOINTS], dtype=float))
         if record_path:
             hands.append(tuple(float(v) for v in obs["achieved_goal"]))
-            boxes.append(tuple(float(v) for v in obs["observation"][_OBS_ARM:]))
+            boxes.append(tuple(float(v) for v in obs["observation"][box_slots]))
         total += float(reward)
         steps += 1
         collided |= info["collision"]
@@ -114,7 +115,7 @@ def run_episode(env: gym.Env, policy: Any, seed: int | None = None, options: dic
 
 
 def run_episodes(env: gym.Env, policy: Any, seeds: Iterable[int]) -> list[EpisodeMetrics]:
-    """One episode per seed."""
+    """One episode per seed (``seeds`` may be a progress-reporting iterator, see ``nao_reach_env.cli.progress``)."""
     return [run_episode(env, policy, seed=s)[0] for s in seeds]
 
 
