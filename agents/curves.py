@@ -11,14 +11,18 @@ __all__ = ["read_curve", "plot_learning_curves"]
 
 
 def read_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Steps, success rates and collision rates of a run's periodic evaluations."""
+    """Steps, success rates and collision rates of a run's periodic evaluations (``ValueError`` if malformed)."""
     path = Path(run_dir) / "evaluations.json"
     if not path.is_file():
         raise FileNotFoundError(f"run directory {str(run_dir)!r} has no evaluations.json")
-    rows = json.loads(path.read_text())
-    return (np.array([r["timesteps"] for r in rows], dtype=np.int64),
-            np.array([r["success_rate"] for r in rows], dtype=np.float64),
-            np.array([r["collision_rate"] for r in rows], dtype=np.float64))
+    try:
+        rows = json.loads(path.read_text())
+        return (np.array([r["timesteps"] for r in rows], dtype=np.int64),
+                np.array([r["success_rate"] for r in rows], dtype=np.float64),
+                np.array([r["collision_rate"] for r in rows], dtype=np.float64))
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{str(path)!r} is not a list of evaluations with timesteps, success_rate and "
+                         f"collision_rate: {type(err).__name__}: {err}") from None
 
 
 def plot_learning_curves(runs: dict[str, str | Path], out_path: str | Path, title: str = "") -> Path:

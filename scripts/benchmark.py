@@ -1,59 +1,84 @@
 #!/usr/bin/env python
-"""Benchmarks: env throughput and planner timings, written to a JSON file.
+"""Benchmarks: env throughput and limits, planner timings and the SCP policy, written to a JSON file.
 
-    python scripts/benchmark.py --json results/benchmark.json [--only env|planner|policy] [--quick]
+    python scripts/benchmark.py [--out results/benchmark.json] [--only env|planner|policy] [--quick]
+                                [--policy-episodes 20] [--quiet]
 
 The env part also runs a stress test of the joint limits (100,000 steps of random and bang-bang
-actions) and reports the largest measured speed and position excursion.
+actions) and reports the largest measured speed and position excursion. Stdout gets every number
+of the result as a flat ``part.key: value`` list; the whole result goes to --out.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import sys
-from pathlib import Path
+import time
+from typing import Any, Iterator
 
-from nao_reach_env.fileio import atomic_write_json
+from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, make_parser,
+                               positive_int)  # first: PyBullet's banner off stdout
+
+from nao_reach_env.fileio import atomic_write_json  # noqa: E402
+
+PARTS = ("env", "planner", "policy")
+
+
+def flatten_numbers(tree: Any, prefix: str = "") -> Iterator[tuple[str, float | int]]:
+    """``(dotted.key, number)`` for every number in nested dicts (lists and strings are skipped)."""
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            yield from flatten_numbers(value, f"{prefix}.{key}" if prefix else str(key))
+    elif isinstance(tree, (int, float)) and not isinstance(tree, bool):
+        yield prefix, tree
+
+
+def _format(value: float | int) -> str:
+    return str(value) if isinstance(value, int) else f"{value:.6g}"
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", type=Path, required=True, help="output JSON file")
-    parser.add_argument("--only", choices=("env", "planner", "policy"), help="run one part only")
-    parser.add_argument("--policy-episodes", type=int, default=20, help="episodes of the SCP policy")
+    """Run the benchmarks; exit status 2 and one line on bad input."""
+    parser = make_parser(__doc__.splitlines()[0])
+    add_out(parser, "results/benchmark.json", "output JSON file")
+    parser.add_argument("--only", choices=PARTS, help="run one part only")
+    parser.add_argument("--policy-episodes", type=positive_int, default=20,
+                        help="episodes of the SCP policy (--quick runs 2)")
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run, not for reporting)")
+    add_quiet(parser)
     args = parser.parse_args(argv)
+    check_output_path(parser, args.out)
+    say = echo(args.quiet)
 
-    result: dict = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
-                                "cpus": os.cpu_count()}}
-    if args.only in (None, "env"):
-        from nao_reach_env.benchmark import env_suite
+    def suite(part: str) -> dict:
+        if part == "env":
+            from nao_reach_env.benchmark import env_suite
 
-        result["env"] = env_suite(quick=args.quick)
-        print(f"env: {result['env']['steps_per_s']:.0f} steps/s with resets, "
-              f"{result['env']['steps_per_s_without_resets']:.0f} without (median)")
-        print(f"limits: fastest joint {result['env']['limits']['max_speed_ratio']:.4f} x its limit, "
-              f"deepest excursion {result['env']['limits']['max_excursion_rad']:.4f} rad")
-        hold = result["env"]["hold"]
-        print(f"hold: {hold['drifting']} of {hold['starts']} starts drift faster than {hold['threshold_rad_s']} rad/s "
-              f"after {hold['held_s']:.1f} s of zero command (fastest {hold['max_speed_rad_s']:.3f} rad/s)")
-    if args.only in (None, "planner"):
-        from scp_baseline.benchmark import planner_suite
+            return env_suite(quick=args.quick)
+        if part == "planner":
+            from scp_baseline.benchmark import planner_suite
 
-        result["planner"] = planner_suite(quick=args.quick)
-        print(f"planner: paper problem {result['planner']['paper']['median_ms']:.1f} ms, "
-              f"T=50 {result['planner']['T50']['median_ms']:.1f} ms, "
-              f"naive CVXPY rebuild {result['planner']['naive_rebuild']['median_ms']:.1f} ms (medians)")
-    if args.only in (None, "policy"):
+            return planner_suite(quick=args.quick)
         from scp_baseline.benchmark import policy_suite
 
-        result["policy"] = policy_suite(quick=args.quick, episodes=args.policy_episodes)
-        print(f"policy: decision {result['policy']['decision_ms_median']:.2f} ms median, "
-              f"{result['policy']['decision_ms_p95']:.1f} ms p95; success {result['policy']['success_rate']:.0%}")
-    atomic_write_json(args.json, result)
-    print(f"wrote {args.json}")
+        return policy_suite(quick=args.quick, episodes=args.policy_episodes)
+
+    result: dict = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
+                                "cpus": os.cpu_count()}, "quick": args.quick}
+    parts = [args.only] if args.only else list(PARTS)
+    for i, part in enumerate(parts, 1):
+        if not args.quiet:
+            print(f"benchmark {i}/{len(parts)}: {part}...", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        result[part] = suite(part)
+        if not args.quiet:
+            print(f"benchmark {i}/{len(parts)}: {part} done in {time.perf_counter() - t0:.0f} s",
+                  file=sys.stderr, flush=True)
+        for key, value in flatten_numbers(result[part], part):
+            say(f"{key}: {_format(value)}")
+    atomic_write_json(args.out, result)
+    say(f"wrote {args.out}")
     return 0
 
 

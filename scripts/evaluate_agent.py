@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Evaluate a trained agent (or one of its run's checkpoints) on the held-apart final seeds.
 
-    python scripts/evaluate_agent.py DIR [--checkpoint STEPS] [--episodes 200] [--json OUT]
+    python scripts/evaluate_agent.py DIR [--checkpoint STEPS] [--episodes 200] [--out FILE.json] [--quiet]
 
 The seeds and the env are those of the training's final evaluation (``metadata.json``:
 ``evaluation_env_kwargs``), so a checkpoint's figures compare with the final agent's.
@@ -11,35 +11,36 @@ from __future__ import annotations
 
 import sys
 
-import nao_reach_env  # noqa: F401  (registers the envs)
-from agents.artifacts import evaluation_env
-from agents.cli import agent_parser, load_agent_from_args
-from agents.training import evaluate_policy_on_seeds, final_eval_seeds
-from nao_reach_compare.stats import wilson_interval
-from nao_reach_env.fileio import atomic_write_json
+from nao_reach_env.cli import echo, progress  # first: registers the envs, PyBullet's banner off stdout
+
+from agents.cli import agent_parser, evaluation_env_from_args, load_agent_from_args  # noqa: E402
+from agents.training import evaluate_policy_on_seeds, final_eval_seeds  # noqa: E402
+from nao_reach_compare.stats import wilson_interval  # noqa: E402
+from nao_reach_env.fileio import atomic_write_json  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Evaluate one agent; exit status 2 on bad input."""
+    """Evaluate one agent; exit status 2 and one line on bad input."""
     parser = agent_parser(__doc__.splitlines()[0], "write the summary, episode by episode, here")
     args = parser.parse_args(argv)
     agent = load_agent_from_args(parser, args)
-    if agent is None:
-        return 2
     meta = agent.metadata
-    env = evaluation_env(meta)
+    env = evaluation_env_from_args(parser, agent)
     try:
-        summary = evaluate_policy_on_seeds(agent, env, final_eval_seeds(args.episodes))
+        summary = evaluate_policy_on_seeds(agent, env, final_eval_seeds(args.episodes),
+                                           progress=lambda s: progress(s, desc="episodes", quiet=args.quiet))
     finally:
         env.close()
     n = summary["episodes"]
     lo, hi = wilson_interval(round(summary["success_rate"] * n), n)
     steps = meta.get("checkpoint_steps", meta.get("total_timesteps"))
-    print(f"{args.agent} at {steps} steps: success {summary['success_rate']:.1%} (95 % CI {lo:.1%}-{hi:.1%}), "
-          f"collisions {summary['collision_rate']:.1%}, final distance {summary['final_distance_m_mean']:.3f} m, "
-          f"{n} episodes")
-    if args.json is not None:
-        atomic_write_json(args.json, {"agent": str(args.agent), "timesteps": steps, **summary})
+    say = echo(args.quiet)
+    say(f"{args.agent} at {steps} steps: success {summary['success_rate']:.1%} (95 % CI {lo:.1%}-{hi:.1%}), "
+        f"collisions {summary['collision_rate']:.1%}, final distance {summary['final_distance_m_mean']:.3f} m, "
+        f"{n} episodes")
+    if args.out is not None:
+        atomic_write_json(args.out, {"agent": str(args.agent), "timesteps": steps, **summary})
+        say(f"wrote {args.out}")
     return 0
 
 

@@ -1,50 +1,66 @@
 #!/usr/bin/env python
 """Export a training run's agent, its last model or its best one, as a self-contained agent directory.
 
-    python scripts/export_agent.py RUN_DIR DEST [--best] [--episodes 200]
+    python scripts/export_agent.py RUN_DIR --out DEST [--best] [--episodes 200] [--quiet]
 
-With ``--best`` the run's best model (chosen by the periodic evaluations, on their own seeds) is
-evaluated on the final seeds first, and that evaluation becomes its ``final_evaluation``.
+The agent is loaded first (a damaged model or normalisation file stops the export with nothing
+written), then copied to a temporary directory beside DEST and renamed into place. With ``--best``
+the run's best model (chosen by the periodic evaluations, on their own seeds) is evaluated on the
+final seeds first, and that evaluation becomes its ``final_evaluation``.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
-import nao_reach_env  # noqa: F401  (registers the envs)
-from agents.artifacts import evaluation_env, export_agent, load_agent
-from agents.training import evaluate_policy_on_seeds, final_eval_seeds
+from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, existing_dir, make_parser, positive_int,
+                               progress)  # first: registers the envs, PyBullet's banner off stdout
+
+from agents.artifacts import export_agent, load_agent  # noqa: E402
+from agents.cli import MAX_FINAL_EPISODES, evaluation_env_from_args  # noqa: E402
+from agents.training import evaluate_policy_on_seeds, final_eval_seeds  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Export one agent; exit status 2 on bad input."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run", type=Path, help="training-run directory")
-    parser.add_argument("dest", type=Path, help="agent directory to write (for instance models/NAME)")
+    """Export one agent; exit status 2 and one line on bad input."""
+    parser = make_parser(__doc__.splitlines()[0])
+    parser.add_argument("run", type=existing_dir, help="training-run directory")
+    add_out(parser, None, "agent directory to write (for instance models/NAME); replaced if it exists",
+            required=True)
     parser.add_argument("--best", action="store_true", help="export the best periodic evaluation's model")
-    parser.add_argument("--episodes", type=int, default=200, help="final-seed episodes to evaluate it on (--best)")
+    parser.add_argument("--episodes", type=positive_int, default=200,
+                        help=f"final-seed episodes to evaluate it on (--best; at most {MAX_FINAL_EPISODES})")
+    add_quiet(parser)
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes={args.episodes} must be at least 1")
+    if args.episodes > MAX_FINAL_EPISODES:
+        parser.error(f"--episodes={args.episodes} must be at most {MAX_FINAL_EPISODES}")
+    check_output_path(parser, args.out, directory=True)
+    if args.out.resolve() in (args.run.resolve(), (args.run / "best").resolve()):
+        parser.error(f"--out={args.out} is the run's own directory")
+    source = args.run / "best" if args.best else args.run
     try:
-        final = None
-        if args.best:
-            agent = load_agent(args.run / "best")
-            env = evaluation_env(agent.metadata)
-            try:
-                final = evaluate_policy_on_seeds(agent, env, final_eval_seeds(args.episodes))
-            finally:
-                env.close()
-        dest = export_agent(args.run, args.dest, best=args.best, final_evaluation=final)
+        agent = load_agent(source)  # checks that the model (and normalisation) open and load
     except (FileNotFoundError, ValueError) as err:
-        print(f"export_agent.py: error: {err}", file=sys.stderr)
-        return 2
+        parser.error(f"run={args.run}: {err}")
+    missing = [k for k in ("total_timesteps", "final_evaluation") if k not in agent.metadata]
+    if missing:
+        parser.error(f"run={args.run}: {source / 'metadata.json'} has no {', '.join(missing)} (a run still going?)")
+    final = None
+    if args.best:
+        env = evaluation_env_from_args(parser, agent)
+        try:
+            final = evaluate_policy_on_seeds(agent, env, final_eval_seeds(args.episodes),
+                                             progress=lambda s: progress(s, desc="episodes", quiet=args.quiet))
+        finally:
+            env.close()
+    try:
+        dest = export_agent(args.run, args.out, best=args.best, final_evaluation=final)
+    except (FileNotFoundError, ValueError) as err:
+        parser.error(f"run={args.run}: {err}")
     meta = load_agent(dest).metadata
     ev = meta["final_evaluation"]
-    print(f"wrote {dest}: {meta['total_timesteps']} steps, success {ev['success_rate']:.1%}, "
-          f"collisions {ev['collision_rate']:.1%} on {ev['episodes']} final seeds")
+    echo(args.quiet)(f"wrote {dest}: {meta['total_timesteps']} steps, success {ev['success_rate']:.1%}, "
+                     f"collisions {ev['collision_rate']:.1%} on {ev['episodes']} final seeds")
     return 0
 
 

@@ -1,31 +1,38 @@
 #!/usr/bin/env python
 """Concatenate demonstration files recorded in parallel (same env and policy) into one.
 
-    python scripts/merge_demos.py --out PATH.npz IN1.npz IN2.npz ...
+    python scripts/merge_demos.py --out PATH.npz IN1.npz IN2.npz ... [--quiet]
+
+Every input is read and checked (schema, same env and policy, disjoint seeds) before the output
+is written.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
-from nao_reach_env.dataset import concatenate_datasets, load_dataset, save_dataset
+from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, load_dataset_arg, make_parser,
+                               progress)  # first: PyBullet's banner off stdout
+
+from nao_reach_env.dataset import concatenate_datasets, save_dataset  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Merge the input datasets; exit status 2 on a bad or mismatched input."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("inputs", type=Path, nargs="+", help="demonstration files (.npz)")
-    parser.add_argument("--out", type=Path, required=True, help="output .npz file")
+    """Merge the input datasets; exit status 2 and one line on a bad or mismatched input."""
+    parser = make_parser(__doc__.splitlines()[0])
+    parser.add_argument("inputs", nargs="+", help="demonstration files (.npz)")
+    add_out(parser, None, "output .npz file", required=True)
+    add_quiet(parser)
     args = parser.parse_args(argv)
+    check_output_path(parser, args.out)
+    datasets = [load_dataset_arg(parser, p, "inputs")
+                for p in progress(args.inputs, desc="reading", quiet=args.quiet)]
     try:
-        merged = concatenate_datasets([load_dataset(p) for p in args.inputs])
-    except (ValueError, FileNotFoundError) as err:
-        print(f"merge_demos.py: error: {err}", file=sys.stderr)
-        return 2
+        merged = concatenate_datasets(datasets)
+    except ValueError as err:
+        parser.error(f"inputs={' '.join(args.inputs)}: {err}")
     save_dataset(args.out, merged)
-    print(f"wrote {args.out}: {len(merged)} transitions, {merged.n_episodes} episodes")
+    echo(args.quiet)(f"wrote {args.out}: {len(merged)} transitions, {merged.n_episodes} episodes")
     return 0
 
 

@@ -1,61 +1,75 @@
 #!/usr/bin/env python
 """Run the SCP policy on seeded scenarios and print a table of its results.
 
-    python scripts/run_scp.py --episodes N [--env NaoReachMovingBox-v0] [--seed-start S]
-                              [--json FILE] [--render] [--video PATH.gif]
+    python scripts/run_scp.py [--episodes N] [--env NaoReachMovingBox-v0] [--seed-start S]
+                              [--out FILE.json] [--render] [--video PATH.gif] [--quiet]
 """
 
 from __future__ import annotations
 
-import argparse
+import os
 import sys
 from pathlib import Path
 
-import gymnasium as gym
-import numpy as np
+from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, env_id, make_parser, non_negative_int,
+                               positive_int, progress)  # first: registers the envs, PyBullet's banner off stdout
 
-import nao_reach_env  # noqa: F401  (registers the envs)
-from nao_reach_env.evaluation import run_episode, summarise
-from nao_reach_env.fileio import atomic_write, atomic_write_json
-from nao_reach_env.seeds import SEED_STARTS
-from scp_baseline import SCPPolicy
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+from nao_reach_env.evaluation import run_episode, summarise  # noqa: E402
+from nao_reach_env.fileio import atomic_write, atomic_write_json  # noqa: E402
+from nao_reach_env.seeds import SEED_STARTS  # noqa: E402
+from scp_baseline import SCPPolicy  # noqa: E402
 
 # Scenario seeds of this script's default suite (apart from the seeds training uses).
 DEFAULT_SEED_START = SEED_STARTS["scp_runs"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
-    parser.add_argument("--env", default="NaoReachBox-v0", help="env id (NaoReachBox-v0 or NaoReachMovingBox-v0)")
-    parser.add_argument("--seed-start", type=int, default=DEFAULT_SEED_START, help="first scenario seed")
-    parser.add_argument("--json", type=Path, help="write the summary and every episode to this JSON file")
+    """Run the policy; exit status 2 and one line on bad input."""
+    parser = make_parser(__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=positive_int, default=10, help="number of seeded episodes")
+    parser.add_argument("--env", type=env_id, default="NaoReachBox-v0",
+                        help="env id (NaoReachBox-v0 or NaoReachMovingBox-v0)")
+    parser.add_argument("--seed-start", type=non_negative_int, default=DEFAULT_SEED_START, help="first scenario seed")
+    add_out(parser, None, "write the summary and every episode to this JSON file")
     parser.add_argument("--render", action="store_true", help="show the PyBullet GUI (needs a display)")
     parser.add_argument("--video", type=Path, help="save the first episode as an animated GIF")
+    add_quiet(parser)
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes={args.episodes} must be at least 1")
-    if args.env not in gym.registry:
-        parser.error(f"--env={args.env!r} is not a registered env id")
+    if args.render and args.video is not None:
+        parser.error(f"--video={args.video} cannot be recorded with --render (the GUI renders no frames)")
+    if args.render and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        parser.error("--render=True needs a display (DISPLAY is not set)")
+    check_output_path(parser, args.out)
+    check_output_path(parser, args.video, arg="--video")
+    say = echo(args.quiet)
 
     render_mode = "human" if args.render else ("rgb_array" if args.video else None)
     env = gym.make(args.env, render_mode=render_mode)
     policy = SCPPolicy(env)
     episodes = []
-    for i, seed in enumerate(range(args.seed_start, args.seed_start + args.episodes)):
-        metrics, frames = run_episode(env, policy, seed=seed, frame_every=1 if (args.video and i == 0) else 0)
-        episodes.append(metrics)
-        outcome = "success" if metrics.success else ("collision" if metrics.collision else "no success")
-        print(f"seed {seed}: {outcome} in {metrics.steps} steps, final distance {metrics.final_distance_m:.3f} m")
-        if frames:
-            _write_gif(args.video, frames, fps=int(round(1.0 / env.unwrapped.control_dt_s)))
-    env.close()
+    seeds = range(args.seed_start, args.seed_start + args.episodes)
+    try:
+        for i, seed in enumerate(progress(seeds, desc="episodes", quiet=args.quiet)):
+            metrics, frames = run_episode(env, policy, seed=seed,
+                                          frame_every=1 if (args.video and i == 0) else 0)
+            episodes.append(metrics)
+            outcome = "success" if metrics.success else ("collision" if metrics.collision else "no success")
+            say(f"seed {seed}: {outcome} in {metrics.steps} steps, final distance {metrics.final_distance_m:.3f} m")
+            if frames:
+                _write_gif(args.video, frames, fps=int(round(1.0 / env.unwrapped.control_dt_s)))
+                say(f"wrote {args.video}")
+    finally:
+        env.close()
     summary = summarise(episodes)
-    _print_table(args.env, summary)
-    if args.json:
-        atomic_write_json(args.json, {"env": args.env, "seeds": [e.seed for e in episodes], "summary": summary,
-                                      "episodes": [e.__dict__ for e in episodes]})
-        print(f"wrote {args.json}")
+    if not args.quiet:
+        _print_table(args.env, summary)
+    if args.out is not None:
+        atomic_write_json(args.out, {"env": args.env, "seeds": [e.seed for e in episodes], "summary": summary,
+                                     "episodes": [e.__dict__ for e in episodes]})
+        say(f"wrote {args.out}")
     return 0
 
 
@@ -65,7 +79,6 @@ def _write_gif(path: Path, frames: list[np.ndarray], fps: int) -> None:
     images = [Image.fromarray(f) for f in frames]
     atomic_write(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
                                                   duration=int(1000 / fps), loop=0))
-    print(f"wrote {path}")
 
 
 def _print_table(env_id: str, s: dict) -> None:
