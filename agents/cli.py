@@ -19,9 +19,9 @@ __all__ = ["agent_parser", "check_agent_args", "load_agent_from_args", "evaluati
 MAX_FINAL_EPISODES = RANGE_SIZE - FINAL_EVAL_SEED_OFFSET
 
 
-def agent_parser(description: str, out_help: str) -> argparse.ArgumentParser:
+def agent_parser(description: str, out_help: str, prog: str | None = None) -> argparse.ArgumentParser:
     """A parser with ``agent``, ``--checkpoint``, ``--episodes`` (final-evaluation seeds), ``--out`` and ``--quiet``."""
-    parser = make_parser(description)
+    parser = make_parser(description, prog)
     parser.add_argument("agent", help="agent or training-run directory")
     parser.add_argument("--checkpoint", type=positive_int, metavar="STEPS",
                         help="the run's checkpoint at this step count instead of its final agent")

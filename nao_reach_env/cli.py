@@ -40,9 +40,13 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())}\n")
 
 
-def make_parser(description: str) -> Parser:
-    """An argument parser that shows every default in ``--help`` and reports a bad argument in one line."""
-    return Parser(description=description, formatter_class=DefaultsHelpFormatter)
+def make_parser(description: str, prog: str | None = None) -> Parser:
+    """An argument parser that shows every default in ``--help`` and reports a bad argument in one line.
+
+    ``prog``: the name errors start with (a script passes ``Path(__file__).name``, so that its
+    ``main(argv)`` called from elsewhere still names itself).
+    """
+    return Parser(prog=prog, description=description, formatter_class=DefaultsHelpFormatter)
 
 
 def add_out(parser: argparse.ArgumentParser, default: str | None, help: str, required: bool = False) -> None:
@@ -177,8 +181,12 @@ def check_output_path(parser: argparse.ArgumentParser, path: Path | str | None, 
 
 
 def progress(items: Iterable[T], total: int | None = None, desc: str = "", quiet: bool = False,
-             interval_s: float = 30.0) -> Iterator[T]:
-    """Yield ``items``, reporting progress on stderr: a bar on a terminal, else a line per ``interval_s``."""
+             interval_s: float = 30.0, final_line: bool = True) -> Iterator[T]:
+    """Yield ``items``, reporting progress on stderr: a bar on a terminal, else a line per ``interval_s``.
+
+    Off a terminal a last line reports the total time, unless ``final_line`` is False (for a job
+    whose inputs are still checked after the loop, so that an error stays the only line).
+    """
     if total is None and hasattr(items, "__len__"):
         total = len(items)  # type: ignore[arg-type]
     if quiet:
@@ -195,7 +203,7 @@ def progress(items: Iterable[T], total: int | None = None, desc: str = "", quiet
         yield item
         n += 1
         now = time.perf_counter()
-        if now - last >= interval_s or (total is not None and n == total):
+        if now - last >= interval_s or (final_line and total is not None and n == total):
             last = now
             elapsed = now - start
             of = f"/{total}" if total else ""

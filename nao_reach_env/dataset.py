@@ -138,9 +138,10 @@ def load_dataset(path: Path | str) -> TransitionDataset:
     if not path.is_file():
         raise ValueError(f"{path} is not an existing file")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            if not hasattr(data, "files"):
-                raise ValueError("it holds one array, not an .npz archive")
+        loaded = np.load(path, allow_pickle=False)
+        if not hasattr(loaded, "files"):
+            raise ValueError("it holds one array, not an .npz archive")
+        with loaded as data:
             arrays = {k: data[k] for k in data.files if k != "metadata"}
             metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else None
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, UnicodeDecodeError) as exc:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import platform
 import sys
+from pathlib import Path
 import time
 from typing import Any, Iterator
 
@@ -40,7 +41,7 @@ def _format(value: float | int) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmarks; exit status 2 and one line on bad input."""
-    parser = make_parser(__doc__.splitlines()[0])
+    parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     add_out(parser, "results/benchmark.json", "output JSON file")
     parser.add_argument("--only", choices=PARTS, help="run one part only")
     parser.add_argument("--policy-episodes", type=positive_int, default=20,

@@ -10,6 +10,7 @@ Shards recorded in parallel on disjoint seeds are joined by scripts/merge_demos.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, env_id, make_parser, non_negative_float,
                                non_negative_int, positive_int, progress)  # first: PyBullet's banner off stdout
@@ -26,7 +27,7 @@ DEFAULT_SEED_START = SEED_STARTS["demos"]
 
 def main(argv: list[str] | None = None) -> int:
     """Record the demonstrations; exit status 2 and one line on bad input."""
-    parser = make_parser(__doc__.splitlines()[0])
+    parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     parser.add_argument("--episodes", type=positive_int, required=True, help="number of episodes")
     add_out(parser, None, "output .npz file", required=True)
     parser.add_argument("--env", type=env_id, default="NaoReachBox-v0", help="env id")

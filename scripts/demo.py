@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, make_parser,
                                non_negative_int)  # first: PyBullet's banner off stdout
@@ -16,7 +17,7 @@ from nao_reach_env.demo import run_demo  # noqa: E402
 
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; exit status 2 and one line on bad input."""
-    parser = make_parser(__doc__.splitlines()[0])
+    parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     add_out(parser, "results/demo", "output directory (scene.png, demo.json)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="scenario seed")
     parser.add_argument("--scenario", choices=("paper",), help="the paper's scenario instead of a sampled one")

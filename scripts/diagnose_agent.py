@@ -10,6 +10,7 @@ entropy at the last state and that times SAC's entropy weight) and the counts pe
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from nao_reach_env.cli import echo, positive_float, progress  # first: registers the envs, banner off stdout
 
@@ -21,7 +22,7 @@ from nao_reach_env.fileio import atomic_write_json  # noqa: E402
 
 def main(argv: list[str] | None = None) -> int:
     """Diagnose one agent; exit status 2 and one line on bad input."""
-    parser = agent_parser(__doc__.splitlines()[0], "write the summary and the failures here")
+    parser = agent_parser(__doc__.splitlines()[0], "write the summary and the failures here", Path(__file__).name)
     parser.add_argument("--near", type=positive_float, default=0.06, metavar="METRES",
                         help="a time-out this close to the target counts as a near miss")
     args = parser.parse_args(argv)

@@ -10,6 +10,7 @@ The seeds and the env are those of the training's final evaluation (``metadata.j
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from nao_reach_env.cli import echo, progress  # first: registers the envs, PyBullet's banner off stdout
 
@@ -21,7 +22,7 @@ from nao_reach_env.fileio import atomic_write_json  # noqa: E402
 
 def main(argv: list[str] | None = None) -> int:
     """Evaluate one agent; exit status 2 and one line on bad input."""
-    parser = agent_parser(__doc__.splitlines()[0], "write the summary, episode by episode, here")
+    parser = agent_parser(__doc__.splitlines()[0], "write the summary, episode by episode, here", Path(__file__).name)
     args = parser.parse_args(argv)
     agent = load_agent_from_args(parser, args)
     meta = agent.metadata

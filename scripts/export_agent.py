@@ -12,6 +12,7 @@ final seeds first, and that evaluation becomes its ``final_evaluation``.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, existing_dir, make_parser, positive_int,
                                progress)  # first: registers the envs, PyBullet's banner off stdout
@@ -23,7 +24,7 @@ from agents.training import evaluate_policy_on_seeds, final_eval_seeds  # noqa: 
 
 def main(argv: list[str] | None = None) -> int:
     """Export one agent; exit status 2 and one line on bad input."""
-    parser = make_parser(__doc__.splitlines()[0])
+    parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     parser.add_argument("run", type=existing_dir, help="training-run directory")
     add_out(parser, None, "agent directory to write (for instance models/NAME); replaced if it exists",
             required=True)

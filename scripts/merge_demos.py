@@ -10,6 +10,7 @@ is written.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, load_dataset_arg, make_parser,
                                progress)  # first: PyBullet's banner off stdout
@@ -19,14 +20,14 @@ from nao_reach_env.dataset import concatenate_datasets, save_dataset  # noqa: E4
 
 def main(argv: list[str] | None = None) -> int:
     """Merge the input datasets; exit status 2 and one line on a bad or mismatched input."""
-    parser = make_parser(__doc__.splitlines()[0])
+    parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     parser.add_argument("inputs", nargs="+", help="demonstration files (.npz)")
     add_out(parser, None, "output .npz file", required=True)
     add_quiet(parser)
     args = parser.parse_args(argv)
     check_output_path(parser, args.out)
     datasets = [load_dataset_arg(parser, p, "inputs")
-                for p in progress(args.inputs, desc="reading", quiet=args.quiet)]
+                for p in progress(args.inputs, desc="reading", quiet=args.quiet, final_line=False)]
     try:
         merged = concatenate_datasets(datasets)
     except ValueError as err:

@@ -16,7 +16,7 @@ from agents.curves import plot_learning_curves, read_curve  # noqa: E402
 
 def main(argv: list[str] | None = None) -> int:
     """Plot the runs' learning curves; exit status 2 and one line on a missing or bad run."""
-    parser = make_parser(__doc__.splitlines()[0])
+    parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     parser.add_argument("--run", action="append", required=True, metavar="LABEL=DIR", help="a training run")
     add_out(parser, "results/learning_curves.png", "output PNG")
     parser.add_argument("--title", default="", help="figure title")

@@ -25,7 +25,7 @@ from scp_baseline.reproduction import reproduce_paper  # noqa: E402
 
 def main(argv: list[str] | None = None) -> int:
     """Run the reproduction; exit status 2 and one line on bad input."""
-    parser = make_parser(__doc__.splitlines()[0])
+    parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     add_out(parser, "results/paper", "output directory")
     parser.add_argument("--points", type=positive_int, default=200, help="expansion points for Fig. 1")
     parser.add_argument("--samples", type=positive_int, default=200, help="samples per expansion point for Fig. 1")

@@ -28,7 +28,7 @@ DEFAULT_SEED_START = SEED_STARTS["scp_runs"]
 
 def main(argv: list[str] | None = None) -> int:
     """Run the policy; exit status 2 and one line on bad input."""
-    parser = make_parser(__doc__.splitlines()[0])
+    parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     parser.add_argument("--episodes", type=positive_int, default=10, help="number of seeded episodes")
     parser.add_argument("--env", type=env_id, default="NaoReachBox-v0",
                         help="env id (NaoReachBox-v0 or NaoReachMovingBox-v0)")

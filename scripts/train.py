@@ -31,7 +31,7 @@ _FLAGS = {"algo": "--algo", "out": "--out", "env_id": "--env", "timesteps": "--t
 
 def main(argv: list[str] | None = None) -> int:
     """Train one agent from the command line; exit status 2 and one line on bad input."""
-    parser = make_parser(__doc__.splitlines()[0])
+    parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     parser.add_argument("--algo", required=True, choices=ALGORITHMS, help="algorithm")
     add_out(parser, None, "output directory (created after every argument is checked)", required=True)
     parser.add_argument("--env", type=env_id, default="NaoReachBox-v0", help="env id")
