@@ -54,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in --out")
     parser.add_argument("--progress-interval", type=positive_float, default=30.0,
                         help="seconds between progress lines when stderr is not a terminal")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar or lines (the result is still printed; --quiet silences both)")
     add_quiet(parser)
     args = parser.parse_args(argv)
     if args.all_demos and args.demos is None:
@@ -66,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         demos_successful_only=not args.all_demos, bc_epochs=args.bc_epochs,
         critic_warmup_steps=args.critic_warmup, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
         final_eval_episodes=args.final_eval_episodes, checkpoint_every=args.checkpoint_every,
-        resume=args.resume, progress=not args.quiet, progress_interval_s=args.progress_interval)
+        resume=args.resume, progress=not (args.quiet or args.no_progress), progress_interval_s=args.progress_interval)
     try:
         out = train(config)
     except TrainConfigError as err:

@@ -73,7 +73,7 @@ def _config(tmp_path: Path, algo: str, steps: int, **kw) -> TrainConfig:
     return TrainConfig(algo=algo, out=tmp_path / algo, timesteps=steps, seed=3,
                        hyperparams_file=_conf(tmp_path, algo), eval_every=kw.pop("eval_every", 100),
                        eval_episodes=2, final_eval_episodes=2, checkpoint_every=kw.pop("checkpoint_every", 10_000),
-                       progress_bar=False, command="test", **kw)
+                       progress=False, command="test", **kw)
 
 
 @pytest.fixture(scope="module")
@@ -152,10 +152,11 @@ def test_resume_continues_the_step_count(tmp_path):
         load_agent(config.out, checkpoint_steps=150)
     evaluate_agent = _script("evaluate_agent")
     out_json = tmp_path / "eval.json"
-    assert evaluate_agent.main([str(config.out), "--checkpoint", "200", "--episodes", "2", "--json", str(out_json)]) == 0
+    assert evaluate_agent.main([str(config.out), "--checkpoint", "200", "--episodes", "2", "--out", str(out_json)]) == 0
     report = json.loads(out_json.read_text())
     assert report["timesteps"] == 200 and report["seeds"] == seed_range("agent_eval", 2, FINAL_EVAL_SEED_OFFSET)
-    assert evaluate_agent.main([str(config.out), "--checkpoint", "150"]) == 2
+    with pytest.raises(SystemExit, match="2"):
+        evaluate_agent.main([str(config.out), "--checkpoint", "150"])
     # A run still going has no final metadata: its checkpoints load with the best model's.
     (config.out / "metadata.json").rename(tmp_path / "final_metadata.json")
     running = load_agent(config.out, checkpoint_steps=300)
@@ -165,11 +166,12 @@ def test_resume_continues_the_step_count(tmp_path):
         load_agent(config.out)
     diagnose_agent = _script("diagnose_agent")
     diag_json = tmp_path / "diag.json"
-    assert diagnose_agent.main([str(config.out), "--checkpoint", "300", "--episodes", "3", "--json", str(diag_json)]) == 0
+    assert diagnose_agent.main([str(config.out), "--checkpoint", "300", "--episodes", "3", "--out", str(diag_json)]) == 0
     diag = json.loads(diag_json.read_text())
     assert diag["episodes"] == 3 and 1 <= diag["failures"] == len(diag["per_failure"])  # 300 steps: no expert yet
     assert all(f["entropy_nats"] is not None for f in diag["per_failure"])  # SAC: the entropy is estimated
-    assert diagnose_agent.main([str(config.out), "--checkpoint", "150"]) == 2
+    with pytest.raises(SystemExit, match="2"):
+        diagnose_agent.main([str(config.out), "--checkpoint", "150"])
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
@@ -184,7 +186,7 @@ def test_bad_config_names_the_field(tmp_path, field, value, message):
     setattr(config, field, value)
     with pytest.raises(ValueError, match=message):
         train(config)
-    assert not (tmp_path / "sac" / "model.zip").exists()
+    assert not (tmp_path / "sac").exists()  # checked before the output directory is created
 
 
 def test_zoo_strings_parse_without_eval():
@@ -230,7 +232,7 @@ def test_training_behind_the_feature_wrapper_acts_on_raw_observations(tmp_path, 
     conf.write_text(SMALL_YAML.replace("  policy_kwargs:", "  env_wrapper: nao_reach_env.features.ArmFeatures\n"
                                        "  env_kwargs:\n    proximity_penalty: 0.3\n  policy_kwargs:"))
     config = TrainConfig(algo="sac", out=tmp_path / "feat", timesteps=150, seed=3, hyperparams_file=conf,
-                         eval_every=100, eval_episodes=2, final_eval_episodes=2, progress_bar=False, command="test",
+                         eval_every=100, eval_episodes=2, final_eval_episodes=2, progress=False, command="test",
                          demos=line_demos, demos_successful_only=False, bc_epochs=3, critic_warmup_steps=10)
     out = train(config)
     meta = read_metadata(out)
@@ -248,7 +250,7 @@ def test_training_behind_the_feature_wrapper_acts_on_raw_observations(tmp_path, 
     conf.write_text(SMALL_YAML.replace("  policy_kwargs:", "  env_wrapper: nao_reach_env.features.Missing\n"
                                        "  policy_kwargs:"))
     with pytest.raises(ValueError, match="env_wrapper='nao_reach_env.features.Missing'"):
-        train(TrainConfig(algo="sac", out=tmp_path / "bad", timesteps=10, hyperparams_file=conf, progress_bar=False))
+        train(TrainConfig(algo="sac", out=tmp_path / "bad", timesteps=10, hyperparams_file=conf, progress=False))
 
 
 YAMLS = sorted((ROOT / "agents" / "hyperparams").glob("*.yml"))
@@ -307,7 +309,7 @@ def test_export_copies_an_agent(tmp_path):
         export_agent(out, tmp_path / "models" / "best", best=True)
     assert not (tmp_path / "models" / "best").exists()
     result = subprocess.run([sys.executable, str(ROOT / "scripts" / "export_agent.py"), str(out),
-                             str(tmp_path / "models" / "best"), "--best", "--episodes", "2"],
+                             "--out", str(tmp_path / "models" / "best"), "--best", "--episodes", "2"],
                             cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
     best = load_agent(tmp_path / "models" / "best")

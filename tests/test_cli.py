@@ -363,6 +363,10 @@ def test_training_prints_progress_lines_unless_quiet(capsys, tmp_path):
     captured = capsys.readouterr()
     assert "training:" not in captured.err and captured.out == ""
     assert (tmp_path / "quiet" / "model.zip").is_file()
+    # --no-progress (in the shipped agents' recorded commands) drops the progress, keeps the result.
+    assert train.main(argv + ["--out", str(tmp_path / "plain"), "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    assert "training:" not in captured.err and "saved" in captured.out
 
 
 def test_agent_scripts_refuse_bad_input(capsys, tmp_path, under_a_file):
