@@ -36,6 +36,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
 import nao_reach_env  # noqa: F401  (registers the envs)
+from nao_reach_env.cli import progress
 from nao_reach_env.dataset import TransitionDataset, load_dataset
 from nao_reach_env.evaluation import run_episodes, summarise
 from nao_reach_env.fileio import atomic_write, atomic_write_json
@@ -261,6 +262,12 @@ class SeededEvaluation(BaseCallback):
                 _save_pickle(norm, best / NORMALIZE_FILE)
             self.write_metadata(best, self.model, self.wall_time_s(), summary)
         return row
+
+
+def _say(config: TrainConfig, message: str) -> None:
+    """A progress message on stderr, unless the config turns progress off."""
+    if config.progress:
+        print(message, file=sys.stderr, flush=True)
 
 
 class TrainingProgress(BaseCallback):
@@ -522,7 +529,10 @@ def train(config: TrainConfig) -> Path:
 
         t_start = time.perf_counter()
         if latest is None and config.demos is not None:
+            _say(config, f"learning from {len(plan.demos)} demonstration transitions ({config.bc_epochs} "
+                         f"behaviour-cloning epochs, {config.critic_warmup_steps} critic warm-up steps)...")
             demo_info = _learn_from_demos(model, venv, config, env_kwargs, plan.demos, transform)
+            _say(config, f"learned from the demonstrations in {time.perf_counter() - t_start:.0f} s")
         bc_time_s = time.perf_counter() - t_start
 
         # Evaluation is on the task as the comparison poses it: an episode ends at a collision,
@@ -565,7 +575,10 @@ def train(config: TrainConfig) -> Path:
         final_seeds = final_eval_seeds(config.final_eval_episodes)
         env = gym.make(config.env_id, **eval_kwargs)
         try:
-            final = evaluate_policy_on_seeds(_as_policy(model, venv, "final", transform), env, final_seeds)
+            final = evaluate_policy_on_seeds(
+                _as_policy(model, venv, "final", transform), env, final_seeds,
+                progress=lambda seeds: progress(seeds, desc="final evaluation", quiet=not config.progress,
+                                                interval_s=config.progress_interval_s))
         finally:
             env.close()
         _save_model(model, out / MODEL_FILE)

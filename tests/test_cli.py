@@ -358,6 +358,7 @@ def test_training_prints_progress_lines_unless_quiet(capsys, tmp_path):
     captured = capsys.readouterr()
     lines = [line for line in captured.err.splitlines() if line.startswith("training: ")]
     assert len(lines) >= 2 and lines[-1].startswith("training: 120/120 steps (100 %)") and "steps/s" in lines[-1]
+    assert "final evaluation: 1/1 done" in captured.err
     assert "saved" in captured.out
     assert train.main(argv + ["--out", str(tmp_path / "quiet"), "--quiet"]) == 0
     captured = capsys.readouterr()
