@@ -47,8 +47,8 @@ from .artifacts import (ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, L
 from .bc import bc_pretrain
 from .hyperparams import load_hyperparams
 
-__all__ = ["TrainConfig", "TrainConfigError", "TrainingProgress", "train", "check_training", "evaluate_policy_on_seeds",
-           "final_eval_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
+__all__ = ["TrainConfig", "TrainConfigError", "TrainingPlan", "TrainingProgress", "train", "check_training",
+           "evaluate_policy_on_seeds", "final_eval_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
 
 # Offsets in the "agent_eval" seed range: periodic evaluations, then the final one.
 EVAL_SEED_OFFSET = 0
@@ -278,7 +278,6 @@ class TrainingProgress(BaseCallback):
         self.total = int(total_timesteps)
         self.interval_s = float(interval_s)
         self.stream = stream
-        self.lines = 0
 
     def _on_training_start(self) -> None:
         self.t0 = self.last = time.perf_counter()
@@ -303,7 +302,6 @@ class TrainingProgress(BaseCallback):
         eta = f", about {left / rate:.0f} s left" if rate > 0 and left > 0 else ""
         print(f"training: {int(self.num_timesteps)}/{self.total} steps ({100 * self.num_timesteps / self.total:.0f} %) "
               f"in {elapsed:.0f} s, {rate:.0f} steps/s{eta}", file=self.stream or sys.stderr, flush=True)
-        self.lines += 1
 
 
 # ---------------------------------------------------------------------------------------- demos
@@ -377,8 +375,8 @@ def _make_venv(config: TrainConfig, n_envs: int, env_kwargs: dict, wrapper: type
 
 
 @dataclass
-class _Plan:
-    """What `check_training` read and checked, for `train` to use."""
+class TrainingPlan:
+    """What `check_training` read and checked (hyperparameters, demonstrations, checkpoint), for `train` to use."""
 
     params: Any
     total: int
@@ -392,7 +390,7 @@ class _Plan:
     demos: TransitionDataset | None
 
 
-def check_training(config: TrainConfig) -> _Plan:
+def check_training(config: TrainConfig) -> TrainingPlan:
     """Check everything a run needs before it starts, touching no file: `TrainConfigError` naming the field.
 
     The config's fields, the hyperparameter file, the demonstrations (readable, of the same env,
@@ -470,7 +468,7 @@ def check_training(config: TrainConfig) -> _Plan:
             _demo_arrays(demos, config.demos_successful_only)
         except ValueError as err:
             raise TrainConfigError("demos", f"demos={str(config.demos)!r}: {err}") from None
-    return _Plan(params, total, n_envs, env_kwargs, env_wrapper, wrapper, norm_kwargs, model_kwargs, latest, demos)
+    return TrainingPlan(params, total, n_envs, env_kwargs, env_wrapper, wrapper, norm_kwargs, model_kwargs, latest, demos)
 
 
 def train(config: TrainConfig) -> Path:

@@ -2,8 +2,12 @@
 
 Every script takes ``--out`` for its outputs and ``--quiet`` to silence itself, shows its defaults
 in ``--help``, and exits with status 2 and one line naming the argument when an argument is bad,
-before any work is done and before any file is touched (`check_output_path`). Long jobs report
-progress (`progress`): a live bar on a terminal, a line every ``interval_s`` seconds otherwise.
+before any work is done and before any file is touched (`check_output_path`). `make_parser`'s
+parser prints every error as that one line (``prog: error: ...``); the argument types here
+(`positive_int`, `non_negative_int`, `positive_float`, `non_negative_float`, `env_id`,
+`existing_file`, `existing_dir`) name the argument and the value in it. Results go to stdout
+(`echo`, silent under ``--quiet``), everything else to stderr. Long jobs report progress
+(`progress`): a live bar on a terminal, a line every ``interval_s`` seconds otherwise.
 """
 
 from __future__ import annotations
@@ -16,9 +20,9 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, NoReturn, TypeVar
 
-__all__ = ["Parser", "make_parser", "add_out", "add_quiet", "check_output_path", "check_input_file",
-           "positive_int", "non_negative_int", "positive_float", "non_negative_float", "env_id", "existing_file", "existing_dir",
-           "load_dataset_arg", "echo", "progress"]
+__all__ = ["Parser", "DefaultsHelpFormatter", "make_parser", "add_out", "add_quiet", "check_output_path",
+           "positive_int", "non_negative_int", "positive_float", "non_negative_float", "env_id",
+           "existing_file", "existing_dir", "load_dataset_arg", "echo", "progress"]
 
 T = TypeVar("T")
 
@@ -118,15 +122,6 @@ def existing_dir(text: str) -> Path:
     if not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is not an existing directory")
     return path
-
-
-def check_input_file(parser: argparse.ArgumentParser, path: Path | str, arg: str) -> None:
-    """Exit with status 2 unless ``path`` is an existing, readable file."""
-    path = Path(path)
-    if not path.is_file():
-        parser.error(f"{arg}={path} is not an existing file")
-    if not os.access(path, os.R_OK):
-        parser.error(f"{arg}={path} is not readable")
 
 
 def load_dataset_arg(parser: argparse.ArgumentParser, path: Path | str, arg: str) -> Any:
