@@ -137,11 +137,10 @@ def load_dataset(path: Path | str) -> TransitionDataset:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path} is not an existing file")
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{path} is not an .npz archive (not a zip file: truncated, or another format)")
     try:
-        loaded = np.load(path, allow_pickle=False)
-        if not hasattr(loaded, "files"):
-            raise ValueError("it holds one array, not an .npz archive")
-        with loaded as data:
+        with np.load(path, allow_pickle=False) as data:  # a zip file: numpy's NpzFile
             arrays = {k: data[k] for k in data.files if k != "metadata"}
             metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else None
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, UnicodeDecodeError) as exc:
@@ -152,6 +151,9 @@ def load_dataset(path: Path | str) -> TransitionDataset:
     missing = set(_ARRAYS) - set(arrays)
     if missing:
         raise ValueError(f"{path} lacks the arrays {sorted(missing)}")
+    scalars = sorted(k for k in arrays if arrays[k].ndim == 0)
+    if scalars:
+        raise ValueError(f"{path}: {scalars} hold a single value; expected one row per transition")
     n = arrays["action"].shape[0]
     for key, dtype in {**_ARRAYS, **{k: v for k, v in _OPTIONAL_ARRAYS.items() if k in arrays}}.items():
         if arrays[key].shape[0] != n or arrays[key].dtype != dtype:

@@ -252,6 +252,11 @@ def test_load_dataset_names_the_file_of_any_damaged_archive(tmp_path, demos, tru
         load_dataset(tmp_path / "array.npy")
     with pytest.raises(ValueError, match="absent.npz"):
         load_dataset(tmp_path / "absent.npz")
+    data = load_dataset(demos)
+    np.savez(tmp_path / "scalar.npz", **{**data.arrays, "action": np.float32(0.0)},
+             metadata=np.array(json.dumps(data.metadata)))
+    with pytest.raises(ValueError, match=r"scalar.npz: \['action'\] hold a single value"):
+        load_dataset(tmp_path / "scalar.npz")
 
 
 def test_plot_curves_refuses_bad_input(capsys, tmp_path, under_a_file):
