@@ -28,10 +28,10 @@ T = TypeVar("T")
 
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows each argument's default in ``--help``, except where there is none (``None``)."""
+    """Shows each argument's default in ``--help``, except where there is none (``None``) and for on/off flags."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
-        if action.default is None:
+        if action.default is None or (action.nargs == 0 and action.default is False):
             return action.help
         return super()._get_help_string(action)
 

@@ -103,7 +103,9 @@ def test_parser_errors_are_one_line_and_defaults_show(capsys):
     parser = cli.make_parser("demo")
     parser.add_argument("--count", type=cli.positive_int, default=3, help="how many")
     parser.add_argument("--seed", type=cli.non_negative_int, help="a seed")
-    assert "(default: 3)" in parser.format_help() and "(default: None)" not in parser.format_help()
+    parser.add_argument("--flag", action="store_true", help="a switch")
+    text = parser.format_help()
+    assert "(default: 3)" in text and "(default: None)" not in text and "(default: False)" not in text
     with pytest.raises(SystemExit) as exit_info:
         parser.parse_args(["--count", "0"])
     err = capsys.readouterr().err
@@ -439,3 +441,25 @@ def test_export_agent_replaces_an_earlier_export(capsys, tmp_path):
     assert (dest / "model.zip").read_bytes() == (SHIPPED / "model.zip").read_bytes()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exported"]
     assert capsys.readouterr().out == ""
+
+
+def test_merge_demos_and_plot_curves_write_their_outputs(capsys, tmp_path, demos):
+    data = load_dataset(demos)
+    other = save_dataset(tmp_path / "other.npz", type(data)(data.arrays, {**data.metadata, "seeds": [13, 14]}))
+    out = tmp_path / "merged.npz"
+    assert _script("merge_demos").main(["--out", str(out), str(demos), str(other)]) == 0
+    merged = load_dataset(out)
+    assert len(merged) == 2 * len(data) and merged.metadata["seeds"] == [3, 4, 13, 14]
+    assert f"wrote {out}" in capsys.readouterr().out
+    png = tmp_path / "curves" / "c.png"
+    assert _script("plot_curves").main(["--run", f"sac={SHIPPED}", "--out", str(png), "--quiet"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and capsys.readouterr().out == ""
+
+
+def test_run_scp_writes_its_summary(capsys, tmp_path):
+    out = tmp_path / "scp.json"
+    assert _script("run_scp").main(["--episodes", "1", "--seed-start", "100003", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    saved = json.loads(out.read_text())
+    assert saved["seeds"] == [100003] and saved["summary"]["episodes"] == 1
+    assert "seed 100003:" in captured.out and "episodes: 1/1 done" in captured.err
