@@ -74,8 +74,13 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> 
     key = env_id.split(":")[-1]
     if key not in table and "default" not in table:
         raise ValueError(f"{str(path)!r} has no entry for env {key!r} (has {sorted(table)})")
-    raw = dict(table.get(key, table.get("default")))
-    params = Hyperparams({k: parse_zoo_value(k, v) for k, v in raw.items()})
+    entry = table.get(key, table.get("default"))
+    if not isinstance(entry, dict):
+        raise ValueError(f"{str(path)!r}: the entry for {key!r} must map settings to values, not {entry!r}")
+    params = Hyperparams({str(k): parse_zoo_value(str(k), v) for k, v in entry.items()})
     if "n_timesteps" in params:
-        params["n_timesteps"] = int(float(params["n_timesteps"]))
+        try:
+            params["n_timesteps"] = int(float(params["n_timesteps"]))
+        except (TypeError, ValueError):
+            raise ValueError(f"{str(path)!r}: n_timesteps={params['n_timesteps']!r} is not a number") from None
     return params

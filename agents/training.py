@@ -45,7 +45,7 @@ from nao_reach_env.seeds import RANGE_SIZE, TRAINING_MAX, seed_range
 from .artifacts import (ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, LoadedAgent, algorithm_class,
                         checkpoint_steps_of, wrapper_class)
 from .bc import bc_pretrain
-from .hyperparams import load_hyperparams
+from .hyperparams import HYPERPARAMS_DIR, load_hyperparams
 
 __all__ = ["TrainConfig", "TrainConfigError", "TrainingPlan", "TrainingProgress", "train", "check_training",
            "evaluate_policy_on_seeds", "final_eval_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
@@ -398,10 +398,11 @@ def check_training(config: TrainConfig) -> TrainingPlan:
     """
     config.validate()
     out = Path(config.out)
+    conf = Path(config.hyperparams_file) if config.hyperparams_file is not None else HYPERPARAMS_DIR / f"{config.algo}.yml"
     try:
-        params = load_hyperparams(config.algo, config.env_id, config.hyperparams_file)
+        params = load_hyperparams(config.algo, config.env_id, conf)
     except (FileNotFoundError, ValueError) as err:
-        raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(config.hyperparams_file)!r}: {err}") from None
+        raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(conf)!r}: {err}") from None
     run, model_kwargs = params.run, params.model
     try:
         total = int(config.timesteps or run.get("n_timesteps", 100_000))
@@ -417,7 +418,7 @@ def check_training(config: TrainConfig) -> TrainingPlan:
             float(run["noise_std"])
         gym.make(config.env_id, **env_kwargs).close()  # the env takes the file's env_kwargs
     except (ValueError, TypeError, KeyError) as err:
-        raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(config.hyperparams_file)!r}: "
+        raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(conf)!r}: "
                                                    f"{type(err).__name__}: {err}") from None
     if config.seed + n_envs > TRAINING_MAX:
         raise TrainConfigError("seed", f"seed={config.seed} (with {n_envs} envs seeded seed..seed+{n_envs - 1}) "

@@ -303,6 +303,12 @@ def test_train_validates_every_input_before_creating_its_output(capsys, tmp_path
     base = ["--algo", "sac", "--out", str(out), "--timesteps", "10"]
     bad_yaml = tmp_path / "bad.yml"
     bad_yaml.write_text("NaoReachBox-v0: [unclosed\n  : :")
+    not_a_mapping = tmp_path / "list.yml"
+    not_a_mapping.write_text("NaoReachBox-v0: [1, 2]\n")
+    bad_steps = tmp_path / "steps.yml"
+    bad_steps.write_text("NaoReachBox-v0:\n  policy: MultiInputPolicy\n  n_timesteps: lots\n")
+    bad_kwargs = tmp_path / "kwargs.yml"
+    bad_kwargs.write_text("NaoReachBox-v0:\n  policy: MultiInputPolicy\n  env_kwargs:\n    no_such_option: 1\n")
     no_entry = tmp_path / "other.yml"
     no_entry.write_text("SomeOtherEnv-v0:\n  policy: MultiInputPolicy\n")
     cases = [
@@ -310,6 +316,9 @@ def test_train_validates_every_input_before_creating_its_output(capsys, tmp_path
         (["--demos", str(tmp_path / "absent.npz")], ("--demos", "absent.npz")),
         (["--conf-file", str(bad_yaml)], ("--conf-file", "bad.yml")),
         (["--conf-file", str(no_entry)], ("--conf-file", "other.yml")),
+        (["--conf-file", str(not_a_mapping)], ("--conf-file", "list.yml")),
+        (["--conf-file", str(bad_steps)], ("--conf-file", "n_timesteps='lots'")),
+        (["--conf-file", str(bad_kwargs)], ("--conf-file", "no_such_option")),
         (["--conf-file", str(tmp_path / "absent.yml")], ("--conf-file", "absent.yml")),
         (["--resume"], ("--resume", "no checkpoint")),
         (["--seed", "-1"], ("--seed", "-1")),
