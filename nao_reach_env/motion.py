@@ -15,7 +15,7 @@ import numpy as np
 
 from .geometry import arm_box_clearance, box_signed_distance
 from .robot_spec import TORSO_CENTER_M, TORSO_HALF_EXTENTS_M
-from .simulation import BoxSpec
+from .box import Box
 
 __all__ = ["BoxMotion", "box_center_at", "swept_box", "sample_motions", "motion_from_options"]
 
@@ -44,25 +44,25 @@ def _triangle(s0: float, distance: float, amplitude: float) -> float:
     return (u if u <= 2.0 * amplitude else period - u) - amplitude
 
 
-def box_center_at(box: BoxSpec, motion: BoxMotion, time_s: float) -> np.ndarray:
+def box_center_at(box: Box, motion: BoxMotion, time_s: float) -> np.ndarray:
     """Centre (m) of ``box`` moving by ``motion`` at ``time_s``."""
     s = _triangle(motion.phase_m, motion.speed_m_s * time_s, motion.amplitude_m)
     return np.asarray(box.center_m) + s * np.asarray(motion.direction)
 
 
-def swept_box(box: BoxSpec, motion: BoxMotion) -> tuple[np.ndarray, np.ndarray]:
+def swept_box(box: Box, motion: BoxMotion) -> tuple[np.ndarray, np.ndarray]:
     """Centre and half extents of the axis-aligned box that holds the box over its whole motion."""
     reach = motion.amplitude_m * np.abs(np.asarray(motion.direction))
     return np.asarray(box.center_m), np.asarray(box.half_extents_m) + reach
 
 
-def _clear(box: BoxSpec, motion: BoxMotion, ends_rad: np.ndarray, clearance_m: float) -> bool:
+def _clear(box: Box, motion: BoxMotion, ends_rad: np.ndarray, clearance_m: float) -> bool:
     c, h = swept_box(box, motion)
     torso = box_signed_distance(np.asarray(TORSO_CENTER_M), c, h + np.asarray(TORSO_HALF_EXTENTS_M))
     return bool(arm_box_clearance(ends_rad, c, h).min() >= clearance_m and torso >= clearance_m)
 
 
-def sample_motions(rng: np.random.Generator, boxes: tuple[BoxSpec, ...], ends_rad: np.ndarray,
+def sample_motions(rng: np.random.Generator, boxes: tuple[Box, ...], ends_rad: np.ndarray,
                    speed_range_m_s: tuple[float, float], episode_s: float, clearance_m: float,
                    mode: str = "mixed") -> tuple[BoxMotion, ...]:
     """A motion for each box whose swept volume keeps ``clearance_m`` from the arm at both ends.
@@ -96,7 +96,7 @@ def sample_motions(rng: np.random.Generator, boxes: tuple[BoxSpec, ...], ends_ra
     return tuple(motions)
 
 
-def motion_from_options(value, boxes: tuple[BoxSpec, ...], start_rad: np.ndarray) -> tuple[BoxMotion, ...]:
+def motion_from_options(value, boxes: tuple[Box, ...], start_rad: np.ndarray) -> tuple[BoxMotion, ...]:
     """Motions given in ``reset(options={"motion": [...]})``, validated; ValueError names the field."""
     if not isinstance(value, (list, tuple)) or len(value) != len(boxes):
         raise ValueError(f"options['motion'] must be a list of {len(boxes)} dicts (one per box), got {value!r}")

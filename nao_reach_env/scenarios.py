@@ -20,7 +20,7 @@ from .kinematics import ARM_POINTS, hand_position, point_position
 from .paper import (PAPER_SPHERE_CENTER_M, PAPER_SPHERE_RADIUS_M, PAPER_SPHERE_SAFETY,
                     PAPER_THETA_FINAL_RAD, PAPER_THETA_INIT_RAD)
 from .robot_spec import JOINT_NAMES, LOWER_RAD, TORSO_CENTER_M, TORSO_HALF_EXTENTS_M, UPPER_RAD
-from .simulation import BoxSpec
+from .box import Box
 
 __all__ = ["Scenario", "SamplerConfig", "sample_scenario", "paper_scenario", "scenario_from_options",
            "PAPER_THETA_INIT_RAD", "PAPER_THETA_FINAL_RAD"]
@@ -35,7 +35,7 @@ class Scenario:
 
     start_rad: tuple[float, ...]
     goal_m: tuple[float, float, float]
-    obstacles: tuple[BoxSpec, ...]
+    obstacles: tuple[Box, ...]
     name: str = "sampled"
     # The configuration the target was made from, when known (never observed by a policy).
     goal_rad: tuple[float, ...] | None = field(default=None, compare=False)
@@ -113,7 +113,7 @@ def _place_boxes(rng, q0, q1, path, config, torso_c, torso_h, lo, hi, tries: int
     if not ok.any():
         return None
     k = int(np.argmax(ok))
-    obstacles = tuple(BoxSpec(tuple(map(float, c)), tuple(map(float, h))) for c, h in zip(centers[k], halves[k]))
+    obstacles = tuple(Box(tuple(map(float, c)), tuple(map(float, h))) for c, h in zip(centers[k], halves[k]))
     return Scenario(tuple(map(float, q0)), tuple(map(float, hand_position(q1))), obstacles, "sampled",
                     tuple(map(float, q1)))
 
@@ -137,7 +137,7 @@ def paper_scenario() -> Scenario:
     center = ((x_lo + x_hi) / 2.0, cy, cz)
     half = ((x_hi - x_lo) / 2.0, radius, radius)
     goal = tuple(map(float, hand_position(np.array(PAPER_THETA_FINAL_RAD))))
-    return Scenario(PAPER_THETA_INIT_RAD, goal, (BoxSpec(center, half),), "paper", PAPER_THETA_FINAL_RAD)
+    return Scenario(PAPER_THETA_INIT_RAD, goal, (Box(center, half),), "paper", PAPER_THETA_FINAL_RAD)
 
 
 def _vector(value, name: str, size: int) -> np.ndarray:
@@ -223,7 +223,7 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
                     None if goal_rad is None else tuple(map(float, goal_rad)))
 
 
-def _boxes_from_options(boxes: Any) -> tuple[BoxSpec, ...]:
+def _boxes_from_options(boxes: Any) -> tuple[Box, ...]:
     if not isinstance(boxes, (list, tuple)):
         raise ValueError(f"options['obstacles']={boxes!r} must be a list of dicts with center and half_extents")
     obstacles = []
@@ -234,12 +234,12 @@ def _boxes_from_options(boxes: Any) -> tuple[BoxSpec, ...]:
         h = _vector(box["half_extents"], f"options['obstacles'][{i}]['half_extents']", 3)
         if np.any(h <= 0):
             raise ValueError(f"options['obstacles'][{i}]['half_extents']={h.tolist()} must all be positive")
-        obstacles.append(BoxSpec(tuple(map(float, c)), tuple(map(float, h))))
+        obstacles.append(Box(tuple(map(float, c)), tuple(map(float, h))))
     return tuple(obstacles)
 
 
 def _boxes_across(rng: np.random.Generator, q0: np.ndarray, q1, config: SamplerConfig,
-                  tries: int = 16) -> tuple[BoxSpec, ...] | None:
+                  tries: int = 16) -> tuple[Box, ...] | None:
     """Boxes across the straight path from q0 to q1 (clear of both ends), or None."""
     q1 = np.asarray(q1)
     torso_c, torso_h = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)

@@ -1,9 +1,18 @@
 """The PyBullet scene: the arm on its fixed torso, box obstacles and a target marker.
 
 `ArmSimulation` alone owns the PyBullet client; every call passes its ``physicsClientId``.
-The arm is driven by PyBullet's velocity motors with the joints' published torque limits, under
-gravity. Contacts are read after every physics substep: between any arm link and a box, and
-between the arm and the torso (self-collision restricted to those pairs).
+
+The joints are position-controlled servos, as on the real Nao: each control period the velocity
+command is integrated into a position target, which PyBullet's position motors track with the
+joints' published torque limits and a speed cap (``maxVelocity``), under gravity. A zero command
+therefore holds the arm where it is (a velocity motor only damps motion, so a torque-limited
+joint creeps under the constraint solver's residual).
+
+Collisions are measured with PyBullet's closest-point queries after every physics substep:
+between every arm link and each box, and between each arm link and the torso, up to the caller's
+margin. The boxes' and the torso's collision margins are set to zero so that these distances are
+the exact capsule-box distances (`geometry.arm_box_clearance`), not those of boxes with rounded
+edges.
 """
 
 from __future__ import annotations
@@ -11,27 +20,23 @@ from __future__ import annotations
 import os
 import sys
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 import pybullet as p
 
-from .robot_spec import HAND_OFFSET_M, JOINTS, MAX_TORQUE_NM, N_JOINTS, WRIST_ORIGIN_M
+from .box import Box
+from .robot_spec import HAND_OFFSET_M, JOINTS, MAX_SPEED_RAD_S, MAX_TORQUE_NM, N_JOINTS, WRIST_ORIGIN_M
 from .urdf import URDF_PATH
 
-__all__ = ["Contact", "ArmSimulation", "BoxSpec"]
+__all__ = ["Contact", "ArmSimulation", "CONTROL_MODES"]
 
-
-@dataclass(frozen=True)
-class BoxSpec:
-    """An axis-aligned box in the torso frame."""
-
-    center_m: tuple[float, float, float]
-    half_extents_m: tuple[float, float, float]
+CONTROL_MODES = ("position", "velocity")
 
 
 @dataclass(frozen=True)
 class Contact:
-    """A contact (or near contact) between an arm link and another body, from PyBullet."""
+    """An arm link closer than the margin to another body, with the distance PyBullet measured."""
 
     arm_link: str
     other: str  # "torso" or "box<i>"
@@ -42,6 +47,10 @@ _OBSTACLE_RGBA = (0.85, 0.2, 0.2, 0.75)
 # Box shapes created before the world is rebuilt (PyBullet keeps every shape a body used).
 _MAX_SHAPES = 1000
 _TARGET_RGBA = (0.1, 0.75, 0.2, 0.9)
+# The position servo's target stays within this angle of the measured joint angle, so a blocked
+# joint does not wind its target up and jump when it is freed.
+_TARGET_WINDOW_RAD = 0.05
+_SPEEDS = [float(v) for v in MAX_SPEED_RAD_S]
 
 
 class ArmSimulation:
@@ -52,18 +61,36 @@ class ArmSimulation:
         substeps: physics steps per control period.
         gui: open the PyBullet GUI instead of a headless (DIRECT) client.
         solver_iterations: PyBullet constraint-solver iterations per physics step.
+        control: "position" (servos tracking the integrated velocity command, the default) or
+            "velocity" (PyBullet velocity motors, kept for comparison).
+        exact_solver: use PyBullet's Dantzig LCP solver instead of projected Gauss-Seidel.
+        position_gain, velocity_gain: the position servos' gains (PyBullet's ``positionGain`` and
+            ``velocityGain``: the fraction of the position error, and of the speed error, the
+            motor constraint removes per physics step).
     """
 
-    def __init__(self, control_dt_s: float = 0.02, substeps: int = 4, gui: bool = False,
-                 solver_iterations: int = 50) -> None:
+    def __init__(self, control_dt_s: float = 0.02, substeps: int = 2, gui: bool = False,
+                 solver_iterations: int = 50, control: str = "position", exact_solver: bool = False,
+                 position_gain: float = 1.0, velocity_gain: float = 1.0) -> None:
         if control_dt_s <= 0 or not np.isfinite(control_dt_s):
             raise ValueError(f"control_dt_s={control_dt_s} must be positive and finite")
         if int(substeps) != substeps or substeps < 1:
             raise ValueError(f"substeps={substeps} must be a positive integer")
+        if int(solver_iterations) != solver_iterations or solver_iterations < 1:
+            raise ValueError(f"solver_iterations={solver_iterations} must be a positive integer")
+        if control not in CONTROL_MODES:
+            raise ValueError(f"control={control!r} is not one of {CONTROL_MODES}")
         self.control_dt_s = float(control_dt_s)
         self.substeps = int(substeps)
         self.physics_dt_s = self.control_dt_s / self.substeps
         self.gui = gui
+        self.control = control
+        for name, value in (("position_gain", position_gain), ("velocity_gain", velocity_gain)):
+            if not (np.isfinite(value) and 0.0 < value <= 1.0):
+                raise ValueError(f"{name}={value} must be in (0, 1]")
+        self.position_gain = float(position_gain)
+        self.velocity_gain = float(velocity_gain)
+        self.exact_solver = bool(exact_solver)
         if gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             raise RuntimeError("render_mode='human' opens the PyBullet GUI, which needs a display (DISPLAY is "
                                "not set); use render_mode='rgb_array' to render headless")
@@ -71,7 +98,7 @@ class ArmSimulation:
         if self._client < 0:
             raise RuntimeError("could not connect to PyBullet")
         self.solver_iterations = int(solver_iterations)
-        self._forces = list(MAX_TORQUE_NM)
+        self._forces = [float(f) for f in MAX_TORQUE_NM]
         try:
             self._build_world()
         except Exception:
@@ -83,8 +110,10 @@ class ArmSimulation:
         c = self._client
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
         p.setTimeStep(self.physics_dt_s, physicsClientId=c)
-        p.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, deterministicOverlappingPairs=1,
-                                    physicsClientId=c)
+        params = {"numSolverIterations": self.solver_iterations, "deterministicOverlappingPairs": 1}
+        if self.exact_solver:
+            params["constraintSolverType"] = p.CONSTRAINT_SOLVER_LCP_DANTZIG
+        p.setPhysicsEngineParameter(**params, physicsClientId=c)
         flags = p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_SELF_COLLISION
         self.robot = p.loadURDF(str(URDF_PATH), [0.0, 0.0, 0.0], useFixedBase=True, flags=flags,
                                 physicsClientId=c)
@@ -102,19 +131,20 @@ class ArmSimulation:
                 keep = a == -1 and b in arm_links
                 if not keep:
                     p.setCollisionFilterPair(self.robot, self.robot, a, b, 0, physicsClientId=c)
-        # Motors: velocity control with the published torque limits; disable default damping.
+        # The torso box without Bullet's rounding margin: distances to it are exact.
+        p.changeDynamics(self.robot, -1, collisionMargin=0.0, physicsClientId=c)
         for i in range(len(names)):
             p.changeDynamics(self.robot, i, linearDamping=0.0, angularDamping=0.0, physicsClientId=c)
         self._obstacles: list[int] = []
-        self._obstacle_shapes: list[tuple[int, int]] = []
         self._obstacle_half_extents: list[tuple[float, ...]] = []
         self._body_names: dict[int, str] = {self.robot: "torso"}
         visual = p.createVisualShape(p.GEOM_SPHERE, radius=0.015, rgbaColor=_TARGET_RGBA, physicsClientId=c)
         self.target_marker = p.createMultiBody(0.0, -1, visual, basePosition=[0.0, 0.0, -1.0],
                                                physicsClientId=c)
-        self.obstacles: list[BoxSpec] = []
+        self.obstacles: list[Box] = []
         self._shapes_created = 0
-
+        self._target_rad = [0.0] * N_JOINTS
+        self._torso_pairs = [(link, self.link_names[link]) for link in arm_links]
 
     # ----------------------------------------------------------------- state
     @property
@@ -122,14 +152,14 @@ class ArmSimulation:
         """The PyBullet client id (owned by this object)."""
         return self._client
 
-    def reset_arm(self, q_rad: np.ndarray) -> None:
-        """Place the arm at ``q_rad`` at rest."""
+    def reset_arm(self, q_rad: Sequence[float]) -> None:
+        """Place the arm at ``q_rad`` at rest, its servos holding that configuration."""
         c = self._client
-        for i, qi in zip(self.joint_indices, np.asarray(q_rad, dtype=float)):
-            p.resetJointState(self.robot, i, float(qi), 0.0, physicsClientId=c)
-        p.setJointMotorControlArray(self.robot, self.joint_indices, p.VELOCITY_CONTROL,
-                                    targetVelocities=[0.0] * N_JOINTS, forces=self._forces,
-                                    physicsClientId=c)
+        q = [float(v) for v in np.asarray(q_rad, dtype=float)]
+        for i, qi in zip(self.joint_indices, q):
+            p.resetJointState(self.robot, i, qi, 0.0, physicsClientId=c)
+        self._target_rad = list(q)
+        self._drive([0.0] * N_JOINTS)
 
     def joint_state(self) -> tuple[list[float], list[float]]:
         """Joint angles (rad) and velocities (rad/s)."""
@@ -141,10 +171,14 @@ class ArmSimulation:
         return p.getLinkState(self.robot, self.hand_link, computeForwardKinematics=1,
                               physicsClientId=self._client)[4]
 
-    def set_obstacles(self, boxes: list[BoxSpec]) -> None:
+    def set_obstacles(self, boxes: Sequence[Box]) -> None:
         """Replace the obstacle boxes (static bodies); reuse bodies whose size is unchanged."""
         c = self._client
-        sizes = [tuple(float(v) for v in b.half_extents_m) for b in boxes]
+        boxes = [b if isinstance(b, Box) else Box(b.center_m, b.half_extents_m) for b in boxes]
+        for i, b in enumerate(boxes):
+            if not b.is_finite:
+                raise ValueError(f"boxes[{i}].half_extents_m={list(b.half_extents_m)} must be finite in the scene")
+        sizes = [b.half_extents_m for b in boxes]
         if sizes != self._obstacle_half_extents and self._shapes_created + len(sizes) > _MAX_SHAPES:
             # PyBullet never frees a collision shape once a body used it: rebuild the world
             # before the shapes pile up (the arm's state is set again by the caller's reset).
@@ -154,68 +188,97 @@ class ArmSimulation:
             # PyBullet keeps a removed body's shapes registered (removeCollisionShape refuses them).
             for body in self._obstacles:
                 p.removeBody(body, physicsClientId=c)
-            self._obstacles, self._obstacle_shapes = [], []
+            self._obstacles = []
             self._body_names = {self.robot: "torso"}
             for i, half in enumerate(sizes):
                 col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
                 vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=_OBSTACLE_RGBA,
                                           physicsClientId=c)
-                body = p.createMultiBody(0.0, col, vis, basePosition=list(boxes[i].center_m), physicsClientId=c)
+                # A static rigid body (maximal coordinates): cheaper to create than a multibody.
+                body = p.createMultiBody(0.0, col, vis, basePosition=list(boxes[i].center_m),
+                                         useMaximalCoordinates=True, physicsClientId=c)
+                p.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=c)
                 self._obstacles.append(body)
                 self._shapes_created += 1
-                self._obstacle_shapes.append((col, vis))
                 self._body_names[body] = f"box{i}"
             self._obstacle_half_extents = sizes
         self.move_obstacles([b.center_m for b in boxes])
-        self.obstacles = list(boxes)
 
-    def move_obstacles(self, centers_m: list) -> None:
+    def move_obstacles(self, centers_m: Sequence[Sequence[float]]) -> None:
         """Move the obstacle boxes to new centres (same count and sizes)."""
         c = self._client
-        for body, center in zip(self._obstacles, centers_m):
-            p.resetBasePositionAndOrientation(body, [float(v) for v in center], [0, 0, 0, 1], physicsClientId=c)
-        self.obstacles = [BoxSpec(tuple(float(v) for v in center), half)
-                          for center, half in zip(centers_m, self._obstacle_half_extents)]
+        if len(centers_m) != len(self._obstacles):
+            raise ValueError(f"centers_m has {len(centers_m)} centres; the scene has {len(self._obstacles)} boxes")
+        moved = []
+        for body, center, half in zip(self._obstacles, centers_m, self._obstacle_half_extents):
+            xyz = [float(v) for v in center]
+            p.resetBasePositionAndOrientation(body, xyz, [0, 0, 0, 1], physicsClientId=c)
+            moved.append(Box(tuple(xyz), half))
+        self.obstacles = moved
 
-    def set_target(self, target_m: np.ndarray) -> None:
+    def set_target(self, target_m: Sequence[float]) -> None:
         """Move the (visual-only) target marker."""
         p.resetBasePositionAndOrientation(self.target_marker, [float(v) for v in target_m], [0, 0, 0, 1],
                                           physicsClientId=self._client)
 
     # ----------------------------------------------------------------- dynamics
-    def step(self, velocity_rad_s: list[float], margin_m: float) -> list[Contact]:
-        """Drive the joints' velocity motors at ``velocity_rad_s`` for one control period.
-
-        Returns the contacts closer than ``margin_m`` at any substep's state, the final one included.
-        """
+    def _drive(self, velocity_rad_s: Sequence[float]) -> None:
+        """Hand one control period's command to the motors."""
         c = self._client
-        p.setJointMotorControlArray(self.robot, self.joint_indices, p.VELOCITY_CONTROL,
-                                    targetVelocities=velocity_rad_s, forces=self._forces, physicsClientId=c)
-        contacts: list[Contact] = []
+        if self.control == "velocity":
+            p.setJointMotorControlArray(self.robot, self.joint_indices, p.VELOCITY_CONTROL,
+                                        targetVelocities=list(velocity_rad_s), forces=self._forces,
+                                        physicsClientId=c)
+            return
+        dt = self.control_dt_s
+        states = p.getJointStates(self.robot, self.joint_indices, physicsClientId=c)
+        for i, (v, s, force, speed) in enumerate(zip(velocity_rad_s, states, self._forces, _SPEEDS)):
+            q = s[0]
+            target = self._target_rad[i] + v * dt
+            target = min(max(target, q - _TARGET_WINDOW_RAD), q + _TARGET_WINDOW_RAD)
+            self._target_rad[i] = target
+            p.setJointMotorControl2(self.robot, i, p.POSITION_CONTROL, targetPosition=target,
+                                    targetVelocity=float(v), force=force, maxVelocity=speed,
+                                    positionGain=self.position_gain, velocityGain=self.velocity_gain,
+                                    physicsClientId=c)
+
+    def step(self, velocity_rad_s: Sequence[float], margin_m: float) -> list[Contact]:
+        """Drive the joints at ``velocity_rad_s`` for one control period.
+
+        Returns the arm's links closer than ``margin_m`` to a box or the torso after any substep
+        (the final state included), one entry per link and body at the closest substep.
+        """
+        self._drive(velocity_rad_s)
+        c = self._client
+        found: dict[tuple[str, str], float] = {}
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=c)
-            # The manifolds hold the contacts of this substep's start state.
-            contacts += self._read_contacts(margin_m)
-        contacts += self.contacts(margin_m)  # the final state
-        return contacts
+            self._closest(margin_m, found)
+        return [Contact(link, other, d) for (link, other), d in found.items()]
 
     def contacts(self, margin_m: float) -> list[Contact]:
-        """Run collision detection on the current state and return contacts closer than ``margin_m``."""
-        p.performCollisionDetection(physicsClientId=self._client)
-        return self._read_contacts(margin_m)
+        """The arm's links closer than ``margin_m`` to a box or the torso in the current state."""
+        found: dict[tuple[str, str], float] = {}
+        self._closest(margin_m, found)
+        return [Contact(link, other, d) for (link, other), d in found.items()]
 
-    def _read_contacts(self, margin_m: float) -> list[Contact]:
-        found = []
-        for cp in p.getContactPoints(bodyA=self.robot, physicsClientId=self._client):
-            if cp[8] > margin_m:
-                continue
-            body_b, link_a, link_b = cp[2], cp[3], cp[4]
-            if body_b == self.robot:  # self-collision: one side is the torso (base, -1)
-                arm = link_b if link_a == -1 else link_a
-                found.append(Contact(self.link_names[arm], "torso", float(cp[8])))
-            elif body_b in self._body_names:
-                found.append(Contact(self.link_names[link_a], self._body_names[body_b], float(cp[8])))
-        return found
+    def _closest(self, margin_m: float, found: dict[tuple[str, str], float]) -> None:
+        """Add to ``found`` each (arm link, body) pair closer than ``margin_m`` now, keeping the least distance."""
+        c, robot, names = self._client, self.robot, self.link_names
+        for body in self._obstacles:
+            for cp in p.getClosestPoints(robot, body, margin_m, physicsClientId=c):
+                link, d = cp[3], cp[8]
+                if link >= 0 and d < margin_m:
+                    key = (names[link], self._body_names[body])
+                    if d < found.get(key, np.inf):
+                        found[key] = d
+        for link, name in self._torso_pairs:
+            for cp in p.getClosestPoints(robot, robot, margin_m, linkIndexA=-1, linkIndexB=link, physicsClientId=c):
+                d = cp[8]
+                if d < margin_m:
+                    key = (name, "torso")
+                    if d < found.get(key, np.inf):
+                        found[key] = d
 
     # ----------------------------------------------------------------- rendering
     def render(self, width: int = 480, height: int = 360, target_m: np.ndarray | None = None) -> np.ndarray:
