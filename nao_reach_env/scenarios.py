@@ -19,6 +19,7 @@ from .ik import solve_hand_ik
 from .kinematics import ARM_POINTS, hand_position, point_position
 from .paper import (PAPER_SPHERE_CENTER_M, PAPER_SPHERE_RADIUS_M, PAPER_SPHERE_SAFETY,
                     PAPER_THETA_FINAL_RAD, PAPER_THETA_INIT_RAD)
+from .observation import MAX_BOX_HALF_EXTENT_M, WORKSPACE_HIGH_M, WORKSPACE_LOW_M
 from .robot_spec import JOINT_NAMES, LOWER_RAD, TORSO_CENTER_M, TORSO_HALF_EXTENTS_M, UPPER_RAD
 from .box import Box
 
@@ -62,6 +63,9 @@ class SamplerConfig:
         lo, hi = self.half_extent_range_m
         if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
             raise ValueError(f"half_extent_range_m={self.half_extent_range_m} must satisfy 0 < low <= high")
+        if hi > MAX_BOX_HALF_EXTENT_M:
+            raise ValueError(f"half_extent_range_m={self.half_extent_range_m} exceeds the largest half extent "
+                             f"{MAX_BOX_HALF_EXTENT_M} m")
         if not (np.isfinite(self.clearance_m) and self.clearance_m >= 0):
             raise ValueError(f"clearance_m={self.clearance_m} must be non-negative")
 
@@ -71,31 +75,40 @@ def _lerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def sample_scenario(rng: np.random.Generator, config: SamplerConfig = SamplerConfig()) -> Scenario:
-    """Draw a scenario from ``rng`` (rejection sampling; deterministic for a seeded generator)."""
+    """Draw a scenario from ``rng`` (rejection sampling; deterministic for a seeded generator).
+
+    Start/goal pairs are drawn and screened in batches (torso clearance at both ends, goal
+    distance); for the survivors in turn, the straight path must not cross the torso, then boxes
+    are placed across it.
+    """
     torso_c, torso_h = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)
     lo, hi = config.half_extent_range_m
-    path_t = np.linspace(0.0, 1.0, 21)
     batch = 32
     for _ in range(max(1, config.max_tries // batch)):
-        # Start/goal pairs, screened in a batch: torso clearance at both ends, goal distance.
         ends = rng.uniform(LOWER_RAD, UPPER_RAD, size=(batch, 2, 4))
         ok = arm_torso_clearance(ends).min(axis=-1) >= config.torso_clearance_m
         hands = hand_position(ends)
         ok &= np.linalg.norm(hands[:, 1] - hands[:, 0], axis=-1) >= config.min_goal_distance_m
         for q0, q1 in ends[ok]:
-            path = _lerp(q0, q1, path_t)
-            if arm_torso_clearance(path).min() < 0.0:  # the straight path must not cross the torso
+            if arm_torso_clearance(_lerp(q0, q1, _PATH_T)).min() < 0.0:  # the path must not cross the torso
                 continue
-            scenario = _place_boxes(rng, q0, q1, path, config, torso_c, torso_h, lo, hi)
+            scenario = _place_boxes(rng, q0, q1, config, torso_c, torso_h, lo, hi)
             if scenario is not None:
                 return scenario
     raise RuntimeError(f"no scenario found in {config.max_tries} tries; relax the sampler options {config}")
 
 
-def _place_boxes(rng, q0, q1, path, config, torso_c, torso_h, lo, hi, tries: int = 4) -> Scenario | None:
+_PATH_T = np.linspace(0.0, 1.0, 21)
+_WS_LOW, _WS_HIGH = np.asarray(WORKSPACE_LOW_M), np.asarray(WORKSPACE_HIGH_M)
+
+
+def _place_boxes(rng, q0, q1, config, torso_c, torso_h, lo, hi, tries: int = 4) -> Scenario | None:
     """Boxes across the straight path from q0 to q1, clear of the arm at both ends, or None.
 
-    Draws ``tries`` sets of boxes at once and keeps the first set that passes every check.
+    Each box is centred within half its size of the hand or wrist point at a configuration
+    between 30 % and 70 % of the way, so that point lies inside it: the straight path runs
+    through every box. Draws ``tries`` sets of boxes at once and keeps the first set that keeps
+    ``clearance_m`` from the arm at both ends and from the torso, inside the workspace.
     """
     n = config.n_obstacles
     t = rng.uniform(0.3, 0.7, size=(tries, n))
@@ -108,8 +121,8 @@ def _place_boxes(rng, q0, q1, path, config, torso_c, torso_h, lo, hi, tries: int
     flat_c, flat_h = centers.reshape(-1, 3), halves.reshape(-1, 3)
     end_clear = arm_box_clearance(np.stack([q0, q1]), flat_c, flat_h).min(axis=0).reshape(tries, n)
     torso_clear = box_signed_distance(torso_c, flat_c, flat_h + torso_h).reshape(tries, n)
-    path_hit = (arm_box_clearance(path, flat_c, flat_h).min(axis=0) < 0.0).reshape(tries, n)
-    ok = (end_clear >= config.clearance_m).all(-1) & (torso_clear >= config.clearance_m).all(-1) & path_hit.any(-1)
+    inside = ((centers >= _WS_LOW) & (centers <= _WS_HIGH)).all(-1)
+    ok = ((end_clear >= config.clearance_m) & (torso_clear >= config.clearance_m) & inside).all(-1)
     if not ok.any():
         return None
     k = int(np.argmax(ok))
@@ -157,7 +170,10 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
     """The scenario a `reset(options=...)` asks for, validated; raises ValueError naming the field.
 
     A start closer than ``collision_margin_m`` to the torso or a box (a collision at once) is
-    rejected, and so is a box that overlaps the torso.
+    rejected, and so are a box that overlaps the torso, a target inside the torso or a box, box
+    centres and targets outside `WORKSPACE_LOW_M`..`WORKSPACE_HIGH_M` and half extents above
+    `MAX_BOX_HALF_EXTENT_M`. Given parts are checked before anything is drawn from ``rng``; only
+    when sampled parts never fit the given ones (32 draws) is the error raised after drawing.
 
     Keys: ``"scenario"`` ("paper" or "random"), or any of ``"start"`` (rad), ``"goal"`` (m),
     ``"obstacles"`` (a list of {"center": xyz, "half_extents": xyz}); missing parts are sampled.
@@ -173,6 +189,8 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
         if len(options) > 1:
             raise ValueError("options['scenario'] cannot be combined with start, goal or obstacles")
         return paper_scenario() if name == "paper" else sample_scenario(rng, config)
+    # Every given part is validated, alone and against the other given parts, before anything
+    # is drawn from ``rng``: a rejected option consumes none of the random stream.
     start_given = goal_given = obstacles_given = None
     if "start" in options:
         start_given = _vector(options["start"], "options['start']", 4)
@@ -187,6 +205,10 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
                              f"(inside the torso or within the collision margin {collision_margin_m} m)")
     if "goal" in options:
         goal = _vector(options["goal"], "options['goal']", 3)
+        _check_in_workspace(goal, "options['goal']")
+        if box_signed_distance(goal, _TORSO_C, _TORSO_H) < 0.0:
+            raise ValueError(f"options['goal']={goal.tolist()} lies inside the torso (centre {list(TORSO_CENTER_M)}, "
+                             f"half extents {list(TORSO_HALF_EXTENTS_M)})")
         goal_rad, residual = solve_hand_ik(goal)
         if residual > REACH_TOLERANCE_M:
             raise ValueError(f"options['goal']={goal.tolist()} is unreachable: the hand gets no closer "
@@ -194,33 +216,57 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
         goal_given = (goal, goal_rad)
     if "obstacles" in options:
         obstacles_given = _boxes_from_options(options["obstacles"])
+        for i, box in enumerate(obstacles_given):
+            if start_given is not None:
+                _check_clear_of_start(box, i, start_given, collision_margin_m)
+            if goal_given is not None:
+                _check_goal_outside(goal_given[0], box, i)
     # Parts left out are sampled: start and goal from a sampled scenario, boxes across the
-    # straight path between the start and the goal configuration, as the sampler places them.
+    # straight path between the start and the goal configuration, as the sampler places them;
+    # sampled parts are drawn again until they fit the given ones.
     for _ in range(32):
         base = None if (start_given is not None and goal_given is not None) else sample_scenario(rng, config)
         start = start_given if start_given is not None else np.asarray(base.start_rad)
         goal, goal_rad = goal_given if goal_given is not None else (np.asarray(base.goal_m), base.goal_rad)
         obstacles = obstacles_given if obstacles_given is not None else _boxes_across(rng, start, goal_rad, config)
-        if obstacles is not None:
-            break
+        if obstacles is None:
+            continue
+        try:
+            for i, box in enumerate(obstacles):
+                _check_clear_of_start(box, i, start, collision_margin_m)
+                _check_goal_outside(goal, box, i)
+        except ValueError:
+            continue
+        break
     else:
-        raise ValueError("options['obstacles'] is missing and no box fits across the path between the start and "
-                         "the goal with the sampler's clearance; give options['obstacles']")
-    torso_c, torso_h = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)
-    for i, box in enumerate(obstacles):
-        c, h = np.asarray(box.center_m), np.asarray(box.half_extents_m)
-        clearance = float(arm_box_clearance(start, c, h)[0])
-        if clearance <= collision_margin_m:
-            raise ValueError(f"options['obstacles'][{i}] (center {list(box.center_m)}, half_extents "
-                             f"{list(box.half_extents_m)}) is {clearance:.4f} m from the arm at the start "
-                             f"configuration: it overlaps it or lies within the collision margin {collision_margin_m} m")
-        if box_signed_distance(torso_c, c, h + torso_h) < 0.0:
-            raise ValueError(f"options['obstacles'][{i}] (center {list(box.center_m)}, half_extents "
-                             f"{list(box.half_extents_m)}) overlaps the torso")
-        if box_signed_distance(goal, np.asarray(box.center_m), np.asarray(box.half_extents_m)) < 0.0:
-            raise ValueError(f"options['goal']={goal.tolist()} lies inside options['obstacles'][{i}]")
+        raise ValueError(f"options {sorted(options)} leave parts to sample, and none of 32 draws fits the given "
+                         f"parts with the sampler's clearance {config.clearance_m} m and the collision margin "
+                         f"{collision_margin_m} m; give the missing parts")
     return Scenario(tuple(map(float, start)), tuple(map(float, goal)), obstacles, "custom",
                     None if goal_rad is None else tuple(map(float, goal_rad)))
+
+
+_TORSO_C, _TORSO_H = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)
+
+
+def _check_in_workspace(point: np.ndarray, name: str) -> None:
+    """ValueError naming ``name`` unless ``point`` lies within WORKSPACE_LOW_M..WORKSPACE_HIGH_M."""
+    if np.any(point < _WS_LOW) or np.any(point > _WS_HIGH):
+        raise ValueError(f"{name}={np.asarray(point).tolist()} lies outside the workspace "
+                         f"{list(WORKSPACE_LOW_M)}..{list(WORKSPACE_HIGH_M)} m")
+
+
+def _check_clear_of_start(box: Box, i: int, start: np.ndarray, margin_m: float) -> None:
+    clearance = float(arm_box_clearance(start, box.center, box.half_extents)[0])
+    if clearance <= margin_m:
+        raise ValueError(f"options['obstacles'][{i}] (center {list(box.center_m)}, half_extents "
+                         f"{list(box.half_extents_m)}) is {clearance:.4f} m from the arm at the start "
+                         f"configuration: it overlaps it or lies within the collision margin {margin_m} m")
+
+
+def _check_goal_outside(goal: np.ndarray, box: Box, i: int) -> None:
+    if box_signed_distance(goal, box.center, box.half_extents) < 0.0:
+        raise ValueError(f"options['goal']={np.asarray(goal).tolist()} lies inside options['obstacles'][{i}]")
 
 
 def _boxes_from_options(boxes: Any) -> tuple[Box, ...]:
@@ -234,7 +280,15 @@ def _boxes_from_options(boxes: Any) -> tuple[Box, ...]:
         h = _vector(box["half_extents"], f"options['obstacles'][{i}]['half_extents']", 3)
         if np.any(h <= 0):
             raise ValueError(f"options['obstacles'][{i}]['half_extents']={h.tolist()} must all be positive")
-        obstacles.append(Box(tuple(map(float, c)), tuple(map(float, h))))
+        if np.any(h > MAX_BOX_HALF_EXTENT_M):
+            raise ValueError(f"options['obstacles'][{i}]['half_extents']={h.tolist()} exceeds the largest half "
+                             f"extent {MAX_BOX_HALF_EXTENT_M} m")
+        _check_in_workspace(c, f"options['obstacles'][{i}]['center']")
+        box_ = Box(tuple(map(float, c)), tuple(map(float, h)))
+        if box_signed_distance(_TORSO_C, box_.center, box_.half_extents + _TORSO_H) < 0.0:
+            raise ValueError(f"options['obstacles'][{i}] (center {list(box_.center_m)}, half_extents "
+                             f"{list(box_.half_extents_m)}) overlaps the torso")
+        obstacles.append(box_)
     return tuple(obstacles)
 
 
@@ -243,9 +297,8 @@ def _boxes_across(rng: np.random.Generator, q0: np.ndarray, q1, config: SamplerC
     """Boxes across the straight path from q0 to q1 (clear of both ends), or None."""
     q1 = np.asarray(q1)
     torso_c, torso_h = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)
-    path = _lerp(q0, q1, np.linspace(0.0, 1.0, 21))
     for _ in range(tries):
-        found = _place_boxes(rng, q0, q1, path, config, torso_c, torso_h, *config.half_extent_range_m)
+        found = _place_boxes(rng, q0, q1, config, torso_c, torso_h, *config.half_extent_range_m)
         if found is not None:
             return found.obstacles
     return None

@@ -51,6 +51,11 @@ _TARGET_RGBA = (0.1, 0.75, 0.2, 0.9)
 # joint does not wind its target up and jump when it is freed.
 _TARGET_WINDOW_RAD = 0.05
 _SPEEDS = [float(v) for v in MAX_SPEED_RAD_S]
+# A position servo's speed cap: its command plus _CATCH_UP_RAD_S, and at least _HOLD_CAP_RAD_S
+# (a lower cap lets gravity win: the servo falls behind and its target window drags along),
+# never above the published limit. So a fast command (a fraction of the limit) is not overshot.
+_CATCH_UP_RAD_S = 0.05
+_HOLD_CAP_RAD_S = 1.0
 
 
 class ArmSimulation:
@@ -71,7 +76,7 @@ class ArmSimulation:
 
     def __init__(self, control_dt_s: float = 0.02, substeps: int = 2, gui: bool = False,
                  solver_iterations: int = 50, control: str = "position", exact_solver: bool = False,
-                 position_gain: float = 1.0, velocity_gain: float = 1.0) -> None:
+                 position_gain: float = 0.3, velocity_gain: float = 1.0) -> None:
         if control_dt_s <= 0 or not np.isfinite(control_dt_s):
             raise ValueError(f"control_dt_s={control_dt_s} must be positive and finite")
         if int(substeps) != substeps or substeps < 1:
@@ -238,7 +243,8 @@ class ArmSimulation:
             target = min(max(target, q - _TARGET_WINDOW_RAD), q + _TARGET_WINDOW_RAD)
             self._target_rad[i] = target
             p.setJointMotorControl2(self.robot, i, p.POSITION_CONTROL, targetPosition=target,
-                                    targetVelocity=float(v), force=force, maxVelocity=speed,
+                                    targetVelocity=float(v), force=force,
+                                    maxVelocity=min(speed, max(abs(v) + _CATCH_UP_RAD_S, _HOLD_CAP_RAD_S)),
                                     positionGain=self.position_gain, velocityGain=self.velocity_gain,
                                     physicsClientId=c)
 
