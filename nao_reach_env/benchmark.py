@@ -105,17 +105,20 @@ def limits_stress(steps: int = 100_000, seeds: tuple[int, ...] = (1, 2), sim_opt
     joint at +-1, random signs) and alternating ones (every joint flipping between +-1 each step),
     resetting every ``episode_steps`` steps, collisions not terminating; steps with a collision
     are counted apart (an impact is not the motors' doing). Also the largest commanded speed
-    fraction. ``steps`` per seed.
+    fraction, and the largest mean speed over a control period (the change of angle over the
+    period, over the limit). ``steps`` per seed.
     """
     from .robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
 
     speed, excursion, speed_hit, excursion_hit, command = 0.0, -np.inf, 0.0, -np.inf, 0.0
+    mean_speed = 0.0
     n_free = n_hit = 0
     inv_speed = 1.0 / MAX_SPEED_RAD_S
     for seed in seeds:
         env = _make(sim_options, terminate_on_collision=False)
         rng = np.random.default_rng(seed)
-        env.reset(seed=seed)
+        obs, _ = env.reset(seed=seed)
+        q_prev = obs["observation"][:4].astype(float)
         sign = np.ones(4)
         for k in range(steps):
             kind = (k // block) % 3
@@ -132,11 +135,15 @@ def limits_stress(steps: int = 100_000, seeds: tuple[int, ...] = (1, 2), sim_opt
                 n_hit += 1
             else:
                 speed, excursion = max(speed, ratio), max(excursion, past)
+                mean_speed = max(mean_speed, float(np.max(np.abs(q - q_prev) * inv_speed)) / env.control_dt_s)
                 n_free += 1
+            q_prev = q
             if k % episode_steps == episode_steps - 1:
-                env.reset()
+                obs, _ = env.reset()
+                q_prev = obs["observation"][:4].astype(float)
         env.close()
     return {"max_speed_ratio": speed, "max_excursion_rad": excursion, "max_command_ratio": command,
+            "max_mean_speed_ratio": mean_speed,
             "with_collision": {"max_speed_ratio": speed_hit, "max_excursion_rad": excursion_hit, "steps": n_hit},
             "steps": steps * len(seeds), "steps_without_collision": n_free,
             "speed_ratio_bound": SPEED_RATIO_BOUND, "excursion_bound_rad": EXCURSION_BOUND_RAD}

@@ -1,12 +1,13 @@
-"""From a normalised action to the joint velocity command sent to PyBullet's motors.
+"""From a normalised action to the joint velocity command sent to the servos.
 
-The arm's joints are velocity-controlled servos with the published torque limits. A command that
-asks a torque-limited joint to change speed instantly saturates its motor, and the reaction of
-one saturated joint on the others can then drive them past their speed limits. The command is
-therefore shaped before it reaches the motors:
+The arm's joints are torque-limited position servos that track the integrated velocity command
+(`simulation.ArmSimulation`). A command that asks a torque-limited joint to change speed
+instantly saturates its motor, and the reaction of one saturated joint on the others can then
+drive them past their speed limits. The command is therefore shaped before it reaches the motors:
 
-1. the action in [-1, 1] scales each joint's speed limit (times a safety fraction, and a 3 %
-   guard band for the constraint solver's tracking error);
+1. the action in [-1, 1] scales each joint's speed limit (times a safety fraction, and a 5 %
+   guard band: under bang-bang commands the joints' reactions on each other still push a joint
+   up to about 3 % past its command);
 2. its change per control period is bounded by an acceleration limit;
 3. near a position limit it is bounded so the joint can brake (at ``brake_rad_s2``) and stop
    ``limit_margin_rad`` inside the limit, and so it cannot reach that point within one period.
@@ -28,7 +29,7 @@ from .robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
 
 __all__ = ["ServoLimits", "shape_velocity_command", "SOLVER_GUARD_BAND"]
 
-SOLVER_GUARD_BAND = 0.97
+SOLVER_GUARD_BAND = 0.95
 _LOWER = [float(v) for v in LOWER_RAD]
 _UPPER = [float(v) for v in UPPER_RAD]
 

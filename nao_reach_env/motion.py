@@ -14,8 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import arm_box_clearance, box_signed_distance
+from .observation import WORKSPACE_HIGH_M, WORKSPACE_LOW_M
 from .robot_spec import TORSO_CENTER_M, TORSO_HALF_EXTENTS_M
 from .box import Box
+
+_WS_LOW, _WS_HIGH = np.asarray(WORKSPACE_LOW_M), np.asarray(WORKSPACE_HIGH_M)
 
 __all__ = ["BoxMotion", "box_center_at", "swept_box", "sample_motions", "motion_from_options"]
 
@@ -56,7 +59,16 @@ def swept_box(box: Box, motion: BoxMotion) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(box.center_m), np.asarray(box.half_extents_m) + reach
 
 
+def _in_workspace(box: Box, motion: BoxMotion) -> bool:
+    """Whether the box's centre stays within the workspace over its whole motion (both ends of its segment)."""
+    reach = motion.amplitude_m * np.asarray(motion.direction)
+    ends = np.asarray(box.center_m) + np.array([-reach, reach])
+    return bool(np.all(ends >= _WS_LOW) and np.all(ends <= _WS_HIGH))
+
+
 def _clear(box: Box, motion: BoxMotion, ends_rad: np.ndarray, clearance_m: float) -> bool:
+    if not _in_workspace(box, motion):
+        return False
     c, h = swept_box(box, motion)
     torso = box_signed_distance(np.asarray(TORSO_CENTER_M), c, h + np.asarray(TORSO_HALF_EXTENTS_M))
     return bool(arm_box_clearance(ends_rad, c, h).min() >= clearance_m and torso >= clearance_m)
@@ -68,8 +80,9 @@ def sample_motions(rng: np.random.Generator, boxes: tuple[Box, ...], ends_rad: n
     """A motion for each box whose swept volume keeps ``clearance_m`` from the arm at both ends.
 
     ``mode``: "oscillate" (amplitude 2-6 cm), "constant" (never turns within ``episode_s``) or
-    "mixed" (either, at random). Speed and amplitude are halved until the swept box is clear;
-    a box that cannot move clear stays still.
+    "mixed" (either, at random). Speed and amplitude are halved until the swept box is clear and
+    the centre stays within the workspace (`observation.WORKSPACE_LOW_M`..`WORKSPACE_HIGH_M`);
+    a box that cannot move so stays still.
     """
     motions = []
     for box in boxes:
@@ -97,7 +110,11 @@ def sample_motions(rng: np.random.Generator, boxes: tuple[Box, ...], ends_rad: n
 
 
 def motion_from_options(value, boxes: tuple[Box, ...], start_rad: np.ndarray) -> tuple[BoxMotion, ...]:
-    """Motions given in ``reset(options={"motion": [...]})``, validated; ValueError names the field."""
+    """Motions given in ``reset(options={"motion": [...]})``, validated; ValueError names the field.
+
+    A box's centre must stay within the workspace over its whole motion, and its swept volume
+    must keep clear of the arm at the start configuration and of the torso. Draws nothing.
+    """
     if not isinstance(value, (list, tuple)) or len(value) != len(boxes):
         raise ValueError(f"options['motion'] must be a list of {len(boxes)} dicts (one per box), got {value!r}")
     motions = []
@@ -121,6 +138,12 @@ def motion_from_options(value, boxes: tuple[Box, ...], start_rad: np.ndarray) ->
         speed = float(np.linalg.norm(velocity))
         direction = tuple(map(float, velocity / speed)) if speed > 0 else (1.0, 0.0, 0.0)
         motion = BoxMotion(direction, speed, amplitude if speed > 0 else 0.0, phase if speed > 0 else 0.0)
+        if not _in_workspace(box, motion):
+            reach = motion.amplitude_m * np.asarray(direction)
+            raise ValueError(f"{name}: the box's centre {list(box.center_m)} moving {amplitude} m either way along "
+                             f"{list(direction)} reaches {(np.asarray(box.center_m) - reach).tolist()} and "
+                             f"{(np.asarray(box.center_m) + reach).tolist()}: it leaves the workspace "
+                             f"{list(WORKSPACE_LOW_M)}..{list(WORKSPACE_HIGH_M)} m")
         if not _clear(box, motion, np.asarray(start_rad)[None], 0.0):
             raise ValueError(f"{name}: the box's motion sweeps through the arm at the start configuration "
                              "or the torso")

@@ -227,15 +227,20 @@ class ArmSimulation:
                                           physicsClientId=self._client)
 
     # ----------------------------------------------------------------- dynamics
-    def _drive(self, velocity_rad_s: Sequence[float]) -> None:
-        """Hand one control period's command to the motors."""
+    def _drive(self, velocity_rad_s: Sequence[float], fraction: float = 1.0) -> None:
+        """Hand the motors the command for the next ``fraction`` of a control period.
+
+        Velocity motors get the command itself. Position servos get a target advanced by the
+        command over that time from the previous target (kept within `_TARGET_WINDOW_RAD` of the
+        measured angle), the command as the target speed, and a speed cap.
+        """
         c = self._client
         if self.control == "velocity":
             p.setJointMotorControlArray(self.robot, self.joint_indices, p.VELOCITY_CONTROL,
                                         targetVelocities=list(velocity_rad_s), forces=self._forces,
                                         physicsClientId=c)
             return
-        dt = self.control_dt_s
+        dt = self.control_dt_s * fraction
         states = p.getJointStates(self.robot, self.joint_indices, physicsClientId=c)
         for i, (v, s, force, speed) in enumerate(zip(velocity_rad_s, states, self._forces, _SPEEDS)):
             q = s[0]
@@ -251,13 +256,20 @@ class ArmSimulation:
     def step(self, velocity_rad_s: Sequence[float], margin_m: float) -> list[Contact]:
         """Drive the joints at ``velocity_rad_s`` for one control period.
 
-        Returns the arm's links closer than ``margin_m`` to a box or the torso after any substep
-        (the final state included), one entry per link and body at the closest substep.
+        Position servos get a new target at every substep (the command integrated over it), so
+        the joint moves at the commanded speed throughout the period. Returns the arm's links
+        closer than ``margin_m`` to a box or the torso after any substep (the final state
+        included), one entry per link and body with its least distance.
         """
-        self._drive(velocity_rad_s)
         c = self._client
+        velocity = [float(v) for v in velocity_rad_s]
+        fraction = 1.0 / self.substeps
+        if self.control == "velocity":
+            self._drive(velocity)
         found: dict[tuple[str, str], float] = {}
         for _ in range(self.substeps):
+            if self.control == "position":
+                self._drive(velocity, fraction)
             p.stepSimulation(physicsClientId=c)
             self._closest(margin_m, found)
         return [Contact(link, other, d) for (link, other), d in found.items()]
