@@ -60,26 +60,36 @@ class ServoLimits:
 
 
 @functools.lru_cache(maxsize=32)
-def _speed_limits(limits: ServoLimits) -> tuple[float, ...]:
-    return limits.speed_limit_rad_s
+def _prepared(limits: ServoLimits) -> tuple[tuple[float, float, float], ...]:
+    """Per joint: the lowest and highest angle the command may approach (limits less the margin), the speed limit."""
+    m = limits.limit_margin_rad
+    return tuple((lo + m, hi - m, v) for lo, hi, v in zip(_LOWER, _UPPER, limits.speed_limit_rad_s))
 
 
 def shape_velocity_command(action: Sequence[float], previous_rad_s: Sequence[float], q_rad: Sequence[float],
                            dt_s: float, limits: ServoLimits) -> list[float]:
     """The velocity command (rad/s, one per joint) for ``action`` in [-1, 1]^4, given the previous command and q."""
-    speed = _speed_limits(limits)
     step = limits.max_acceleration_rad_s2 * dt_s
     brake = 2.0 * limits.brake_rad_s2
-    margin = limits.limit_margin_rad
     out = []
     if isinstance(action, np.ndarray):
         action = action.tolist()
-    for a, v_prev, q, lo, hi, v_max in zip(action, previous_rad_s, q_rad, _LOWER, _UPPER, speed):
-        v = min(max(a, -1.0), 1.0) * v_max
-        v = min(max(v, v_prev - step), v_prev + step)
-        room_up = max(hi - margin - q, 0.0)
-        room_down = max(q - lo - margin, 0.0)
-        v = min(v, math.sqrt(brake * room_up), room_up / dt_s)
-        v = max(v, -math.sqrt(brake * room_down), -room_down / dt_s)
+    for a, v_prev, q, (low, high, v_max) in zip(action, previous_rad_s, q_rad, _prepared(limits)):
+        a = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
+        v = a * v_max
+        if v < v_prev - step:
+            v = v_prev - step
+        elif v > v_prev + step:
+            v = v_prev + step
+        if v > 0.0:  # room to brake before the upper limit, and not past it within a period
+            room = high - q if high > q else 0.0
+            cap = min(math.sqrt(brake * room), room / dt_s)
+            if v > cap:
+                v = cap
+        elif v < 0.0:
+            room = q - low if q > low else 0.0
+            cap = min(math.sqrt(brake * room), room / dt_s)
+            if v < -cap:
+                v = -cap
         out.append(v)
     return out

@@ -26,7 +26,7 @@ import numpy as np
 import pybullet as p
 
 from .box import Box
-from .robot_spec import HAND_OFFSET_M, JOINTS, MAX_SPEED_RAD_S, MAX_TORQUE_NM, N_JOINTS, WRIST_ORIGIN_M
+from .robot_spec import HAND_OFFSET_M, JOINTS, LINK_CAPSULES, MAX_SPEED_RAD_S, MAX_TORQUE_NM, N_JOINTS, WRIST_ORIGIN_M
 from .urdf import URDF_PATH
 
 __all__ = ["Contact", "ArmSimulation", "CONTROL_MODES"]
@@ -51,6 +51,29 @@ _TARGET_RGBA = (0.1, 0.75, 0.2, 0.9)
 # joint does not wind its target up and jump when it is freed.
 _TARGET_WINDOW_RAD = 0.05
 _SPEEDS = [float(v) for v in MAX_SPEED_RAD_S]
+# Closest-point queries look this far past the margin, so a pair found clear by more can skip
+# the queries of the next substeps while the bound in `ArmSimulation._closest` allows.
+_QUERY_BUFFER_M = 0.05
+
+
+def _levers(link: str) -> list[float]:
+    """For each joint, the farthest any point of ``link``'s capsule can be from that joint's axis (m).
+
+    The shoulder joints' axes pass through the shoulder, the elbow joints' through the elbow; a
+    point moves at most this times the joint's rotation, so its displacement over a change of
+    angles dq is at most sum_j lever_j |dq_j|.
+    """
+    upper = float(np.linalg.norm(JOINTS[2].origin_m))
+    forearm = float(np.linalg.norm(WRIST_ORIGIN_M))
+    hand = float(np.linalg.norm(HAND_OFFSET_M))
+    radius = {c.link: c.radius_m for c in LINK_CAPSULES}[link]
+    if link == "RBicep":
+        return [upper + radius, upper + radius, 0.0, 0.0]
+    if link == "RForeArm":
+        return [upper + forearm + radius] * 2 + [forearm + radius] * 2
+    if link == "RWrist":
+        return [upper + forearm + hand + radius] * 2 + [forearm + hand + radius] * 2
+    raise ValueError(f"link={link!r} has no collision capsule")
 # A position servo's speed cap: its command plus _CATCH_UP_RAD_S, and at least _HOLD_CAP_RAD_S
 # (a lower cap lets gravity win: the servo falls behind and its target window drags along),
 # never above the published limit. So a fast command (a fraction of the limit) is not overshot.
@@ -150,6 +173,10 @@ class ArmSimulation:
         self._shapes_created = 0
         self._target_rad = [0.0] * N_JOINTS
         self._torso_pairs = [(link, self.link_names[link]) for link in arm_links]
+        self._levers = {link: _levers(names[link]) for link in arm_links}
+        # The last measured distances of each (body, arm link) pair, with the angles they were measured at.
+        self._known: dict = {}
+        self._q_now: list[float] | None = None
 
     # ----------------------------------------------------------------- state
     @property
@@ -164,7 +191,10 @@ class ArmSimulation:
         for i, qi in zip(self.joint_indices, q):
             p.resetJointState(self.robot, i, qi, 0.0, physicsClientId=c)
         self._target_rad = list(q)
-        self._drive([0.0] * N_JOINTS)
+        self._q_now = None  # the angles after the last step (None: read them)
+        self._known.clear()
+        if self.control == "velocity":
+            self._drive([0.0] * N_JOINTS, None)
 
     def joint_state(self) -> tuple[list[float], list[float]]:
         """Joint angles (rad) and velocities (rad/s)."""
@@ -193,6 +223,8 @@ class ArmSimulation:
             # PyBullet keeps a removed body's shapes registered (removeCollisionShape refuses them).
             for body in self._obstacles:
                 p.removeBody(body, physicsClientId=c)
+            for body in self._obstacles:
+                self._known.pop(body, None)
             self._obstacles = []
             self._body_names = {self.robot: "torso"}
             for i, half in enumerate(sizes):
@@ -218,6 +250,7 @@ class ArmSimulation:
         for body, center, half in zip(self._obstacles, centers_m, self._obstacle_half_extents):
             xyz = [float(v) for v in center]
             p.resetBasePositionAndOrientation(body, xyz, [0, 0, 0, 1], physicsClientId=c)
+            self._known.pop(body, None)
             moved.append(Box(tuple(xyz), half))
         self.obstacles = moved
 
@@ -227,12 +260,12 @@ class ArmSimulation:
                                           physicsClientId=self._client)
 
     # ----------------------------------------------------------------- dynamics
-    def _drive(self, velocity_rad_s: Sequence[float], fraction: float = 1.0) -> None:
-        """Hand the motors the command for the next ``fraction`` of a control period.
+    def _drive(self, velocity_rad_s: Sequence[float], q_rad: Sequence[float] | None) -> None:
+        """Hand the motors the command for the next physics substep.
 
         Velocity motors get the command itself. Position servos get a target advanced by the
-        command over that time from the previous target (kept within `_TARGET_WINDOW_RAD` of the
-        measured angle), the command as the target speed, and a speed cap.
+        command over one substep (first brought within `_TARGET_WINDOW_RAD` of ``q_rad``, the
+        measured angles, when given), the command as the target speed, and a speed cap.
         """
         c = self._client
         if self.control == "velocity":
@@ -240,18 +273,18 @@ class ArmSimulation:
                                         targetVelocities=list(velocity_rad_s), forces=self._forces,
                                         physicsClientId=c)
             return
-        dt = self.control_dt_s * fraction
-        states = p.getJointStates(self.robot, self.joint_indices, physicsClientId=c)
-        for i, (v, s, force, speed) in enumerate(zip(velocity_rad_s, states, self._forces, _SPEEDS)):
-            q = s[0]
-            target = self._target_rad[i] + v * dt
-            target = min(max(target, q - _TARGET_WINDOW_RAD), q + _TARGET_WINDOW_RAD)
-            self._target_rad[i] = target
-            p.setJointMotorControl2(self.robot, i, p.POSITION_CONTROL, targetPosition=target,
-                                    targetVelocity=float(v), force=force,
-                                    maxVelocity=min(speed, max(abs(v) + _CATCH_UP_RAD_S, _HOLD_CAP_RAD_S)),
-                                    positionGain=self.position_gain, velocityGain=self.velocity_gain,
-                                    physicsClientId=c)
+        h = self.physics_dt_s
+        targets = self._target_rad
+        if q_rad is not None:
+            targets = [min(max(t, q - _TARGET_WINDOW_RAD), q + _TARGET_WINDOW_RAD) for t, q in zip(targets, q_rad)]
+        targets = [t + v * h for t, v in zip(targets, velocity_rad_s)]
+        self._target_rad = targets
+        gain, vgain = self.position_gain, self.velocity_gain
+        # The speed cap must be given (without it PyBullet's position motors overshoot by a third).
+        for i, (t, v, force, speed) in enumerate(zip(targets, velocity_rad_s, self._forces, _SPEEDS)):
+            p.setJointMotorControl2(self.robot, i, p.POSITION_CONTROL, targetPosition=t, targetVelocity=v,
+                                    force=force, maxVelocity=min(speed, max(abs(v) + _CATCH_UP_RAD_S, _HOLD_CAP_RAD_S)),
+                                    positionGain=gain, velocityGain=vgain, physicsClientId=c)
 
     def step(self, velocity_rad_s: Sequence[float], margin_m: float) -> list[Contact]:
         """Drive the joints at ``velocity_rad_s`` for one control period.
@@ -261,42 +294,85 @@ class ArmSimulation:
         closer than ``margin_m`` to a box or the torso after any substep (the final state
         included), one entry per link and body with its least distance.
         """
-        c = self._client
+        c, robot, joints = self._client, self.robot, self.joint_indices
         velocity = [float(v) for v in velocity_rad_s]
-        fraction = 1.0 / self.substeps
-        if self.control == "velocity":
-            self._drive(velocity)
         found: dict[tuple[str, str], float] = {}
-        for _ in range(self.substeps):
+        q = self._q_now
+        if q is None:
+            q = [s[0] for s in p.getJointStates(robot, joints, physicsClientId=c)]
+        if self.control == "velocity":
+            self._drive(velocity, None)
+        for k in range(self.substeps):
             if self.control == "position":
-                self._drive(velocity, fraction)
+                self._drive(velocity, q if k == 0 else None)
             p.stepSimulation(physicsClientId=c)
-            self._closest(margin_m, found)
+            q = [s[0] for s in p.getJointStates(robot, joints, physicsClientId=c)]
+            self._closest(margin_m, found, q)
+        self._q_now = q
         return [Contact(link, other, d) for (link, other), d in found.items()]
 
     def contacts(self, margin_m: float) -> list[Contact]:
         """The arm's links closer than ``margin_m`` to a box or the torso in the current state."""
         found: dict[tuple[str, str], float] = {}
-        self._closest(margin_m, found)
+        self._closest(margin_m, found, None)
         return [Contact(link, other, d) for (link, other), d in found.items()]
 
-    def _closest(self, margin_m: float, found: dict[tuple[str, str], float]) -> None:
-        """Add to ``found`` each (arm link, body) pair closer than ``margin_m`` now, keeping the least distance."""
+    def _closest(self, margin_m: float, found: dict[tuple[str, str], float], q: list[float] | None) -> None:
+        """Add to ``found`` each (arm link, body) pair closer than ``margin_m`` now, keeping the least distance.
+
+        A pair is queried (PyBullet's closest points, up to ``margin_m`` plus `_QUERY_BUFFER_M`)
+        unless a bound shows it is still clear: the distance last measured at angles q_ref minus
+        the most any point of the link can have moved since, sum_j lever_j |q_j - q_ref_j|, is
+        above the margin. With ``q`` None (angles unknown) every pair is queried.
+        """
         c, robot, names = self._client, self.robot, self.link_names
+        reach = margin_m + _QUERY_BUFFER_M
+        known = self._known
+        moved: dict = {}  # |q - q_ref| per reference, computed once per call
+        q_ref = None if q is None else list(q)  # shared by the records made now
         for body in self._obstacles:
-            for cp in p.getClosestPoints(robot, body, margin_m, physicsClientId=c):
+            key = body
+            if q is not None and key in known and self._still_clear(known[key], q, margin_m, moved):
+                continue
+            dist = dict.fromkeys(self.arm_links, reach)
+            for cp in p.getClosestPoints(robot, body, reach, physicsClientId=c):
                 link, d = cp[3], cp[8]
-                if link >= 0 and d < margin_m:
-                    key = (names[link], self._body_names[body])
-                    if d < found.get(key, np.inf):
-                        found[key] = d
-        for link, name in self._torso_pairs:
-            for cp in p.getClosestPoints(robot, robot, margin_m, linkIndexA=-1, linkIndexB=link, physicsClientId=c):
-                d = cp[8]
+                if link >= 0 and d < dist[link]:
+                    dist[link] = d
+            other = self._body_names[body]
+            for link, d in dist.items():
                 if d < margin_m:
-                    key = (name, "torso")
-                    if d < found.get(key, np.inf):
-                        found[key] = d
+                    pair = (names[link], other)
+                    if d < found.get(pair, np.inf):
+                        found[pair] = d
+            known[key] = (q_ref, dist)
+        for link, name in self._torso_pairs:
+            key = ("torso", link)
+            if q is not None and key in known and self._still_clear(known[key], q, margin_m, moved):
+                continue
+            d = reach
+            for cp in p.getClosestPoints(robot, robot, reach, linkIndexA=-1, linkIndexB=link, physicsClientId=c):
+                d = min(d, cp[8])
+            if d < margin_m:
+                pair = (name, "torso")
+                if d < found.get(pair, np.inf):
+                    found[pair] = d
+            known[key] = (q_ref, {link: d})
+
+    def _still_clear(self, record: tuple, q: list[float], margin_m: float, moved: dict) -> bool:
+        """Whether every link of a record (q_ref, {link: distance}) is provably farther than ``margin_m`` at ``q``."""
+        q_ref, dist = record
+        if q_ref is None:
+            return False
+        key = id(q_ref)
+        dq = moved.get(key)
+        if dq is None:
+            dq = moved[key] = (abs(q[0] - q_ref[0]), abs(q[1] - q_ref[1]), abs(q[2] - q_ref[2]), abs(q[3] - q_ref[3]))
+        for link, d in dist.items():
+            lv = self._levers[link]
+            if d - (lv[0] * dq[0] + lv[1] * dq[1] + lv[2] * dq[2] + lv[3] * dq[3]) <= margin_m:
+                return False
+        return True
 
     # ----------------------------------------------------------------- rendering
     def render(self, width: int = 480, height: int = 360, target_m: np.ndarray | None = None) -> np.ndarray:
