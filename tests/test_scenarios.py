@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nao_reach_env.box import Box
 from nao_reach_env.geometry import arm_box_clearance, arm_torso_clearance, box_signed_distance, segment_box_distance
 from nao_reach_env.ik import solve_hand_ik
 from nao_reach_env.kinematics import hand_position
@@ -54,7 +55,7 @@ def test_sampled_scenarios_need_avoidance_and_are_clear_at_both_ends(n_obstacles
         q0, q1 = np.array(s.start_rad), np.array(s.goal_rad)
         assert np.all((LOWER_RAD <= q0) & (q0 <= UPPER_RAD)) and np.all((LOWER_RAD <= q1) & (q1 <= UPPER_RAD))
         np.testing.assert_allclose(s.goal_m, hand_position(q1), atol=1e-12)
-        assert len(s.obstacles) == n_obstacles
+        assert len(s.obstacles) == n_obstacles and all(isinstance(b, Box) for b in s.obstacles)
         centers = np.array([b.center_m for b in s.obstacles])
         halves = np.array([b.half_extents_m for b in s.obstacles])
         assert np.all((halves >= 0.02) & (halves <= 0.05))
@@ -76,6 +77,7 @@ def test_sampler_is_seeded():
     ({"half_extent_range_m": (0.05, 0.02)}, "half_extent_range_m"),
     ({"half_extent_range_m": (0.0, 0.02)}, "half_extent_range_m"),
     ({"clearance_m": -0.01}, "clearance_m"),
+    ({"half_extent_range_m": (0.02, 0.3)}, "half_extent_range_m"),
 ])
 def test_sampler_config_rejects_bad_values(kwargs, field):
     with pytest.raises(ValueError, match=field):
@@ -84,6 +86,7 @@ def test_sampler_config_rejects_bad_values(kwargs, field):
 
 def test_paper_scenario():
     s = paper_scenario()
+    assert isinstance(s.obstacles[0], Box)
     assert s.start_rad == PAPER_THETA_INIT_RAD
     np.testing.assert_allclose(s.goal_m, hand_position(np.array(PAPER_THETA_FINAL_RAD)), atol=1e-15)
     box = s.obstacles[0]
