@@ -12,7 +12,9 @@ Collisions are measured with PyBullet's closest-point queries after every physic
 between every arm link and each box, and between each arm link and the torso, up to the caller's
 margin. The boxes' and the torso's collision margins are set to zero so that these distances are
 the exact capsule-box distances (`geometry.arm_box_clearance`), not those of boxes with rounded
-edges.
+edges. A query is skipped while a joint-space bound proves the pair still clear of the margin.
+Note that the upper arm's capsule is never more than 8 mm from the torso (at the shoulder),
+so with a margin above 8 mm every state counts as a torso contact.
 """
 
 from __future__ import annotations
@@ -74,6 +76,8 @@ def _levers(link: str) -> list[float]:
     if link == "RWrist":
         return [upper + forearm + hand + radius] * 2 + [forearm + hand + radius] * 2
     raise ValueError(f"link={link!r} has no collision capsule")
+
+
 # A position servo's speed cap: its command plus _CATCH_UP_RAD_S, and at least _HOLD_CAP_RAD_S
 # (a lower cap lets gravity win: the servo falls behind and its target window drags along),
 # never above the published limit. So a fast command (a fraction of the limit) is not overshot.
