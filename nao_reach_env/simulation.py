@@ -195,10 +195,11 @@ class ArmSimulation:
         for i, qi in zip(self.joint_indices, q):
             p.resetJointState(self.robot, i, qi, 0.0, physicsClientId=c)
         self._target_rad = list(q)
-        self._q_now = None  # the angles after the last step (None: read them)
+        self._q_now = list(q)  # the angles now (None: read them)
         self._known.clear()
         if self.control == "velocity":
-            self._drive([0.0] * N_JOINTS, None)
+            p.setJointMotorControlArray(self.robot, self.joint_indices, p.VELOCITY_CONTROL,
+                                        targetVelocities=[0.0] * N_JOINTS, forces=self._forces, physicsClientId=c)
 
     def joint_state(self) -> tuple[list[float], list[float]]:
         """Joint angles (rad) and velocities (rad/s)."""
@@ -264,31 +265,24 @@ class ArmSimulation:
                                           physicsClientId=self._client)
 
     # ----------------------------------------------------------------- dynamics
-    def _drive(self, velocity_rad_s: Sequence[float], q_rad: Sequence[float] | None) -> None:
-        """Hand the motors the command for the next physics substep.
+    def _drive(self, velocity_rad_s: list[float], caps_rad_s: list[float], q_rad: list[float] | None) -> None:
+        """Hand the position servos the command for the next physics substep.
 
-        Velocity motors get the command itself. Position servos get a target advanced by the
-        command over one substep (first brought within `_TARGET_WINDOW_RAD` of ``q_rad``, the
-        measured angles, when given), the command as the target speed, and a speed cap.
+        Each target advances by the command over one substep (first brought within
+        `_TARGET_WINDOW_RAD` of ``q_rad``, the measured angles, when given); the command is the
+        target speed and ``caps_rad_s`` the speed caps.
         """
-        c = self._client
-        if self.control == "velocity":
-            p.setJointMotorControlArray(self.robot, self.joint_indices, p.VELOCITY_CONTROL,
-                                        targetVelocities=list(velocity_rad_s), forces=self._forces,
-                                        physicsClientId=c)
-            return
-        h = self.physics_dt_s
+        c, robot, h = self._client, self.robot, self.physics_dt_s
         targets = self._target_rad
         if q_rad is not None:
-            targets = [min(max(t, q - _TARGET_WINDOW_RAD), q + _TARGET_WINDOW_RAD) for t, q in zip(targets, q_rad)]
+            w = _TARGET_WINDOW_RAD
+            targets = [q - w if t < q - w else (q + w if t > q + w else t) for t, q in zip(targets, q_rad)]
         targets = [t + v * h for t, v in zip(targets, velocity_rad_s)]
         self._target_rad = targets
-        gain, vgain = self.position_gain, self.velocity_gain
-        # The speed cap must be given (without it PyBullet's position motors overshoot by a third).
-        for i, (t, v, force, speed) in enumerate(zip(targets, velocity_rad_s, self._forces, _SPEEDS)):
-            p.setJointMotorControl2(self.robot, i, p.POSITION_CONTROL, targetPosition=t, targetVelocity=v,
-                                    force=force, maxVelocity=min(speed, max(abs(v) + _CATCH_UP_RAD_S, _HOLD_CAP_RAD_S)),
-                                    positionGain=gain, velocityGain=vgain, physicsClientId=c)
+        gain, vgain, control = self.position_gain, self.velocity_gain, p.POSITION_CONTROL
+        for i, (t, v, force, cap) in enumerate(zip(targets, velocity_rad_s, self._forces, caps_rad_s)):
+            p.setJointMotorControl2(robot, i, control, targetPosition=t, targetVelocity=v, force=force,
+                                    maxVelocity=cap, positionGain=gain, velocityGain=vgain, physicsClientId=c)
 
     def step(self, velocity_rad_s: Sequence[float], margin_m: float) -> list[Contact]:
         """Drive the joints at ``velocity_rad_s`` for one control period.
@@ -301,14 +295,20 @@ class ArmSimulation:
         c, robot, joints = self._client, self.robot, self.joint_indices
         velocity = [float(v) for v in velocity_rad_s]
         found: dict[tuple[str, str], float] = {}
-        q = self._q_now
-        if q is None:
-            q = [s[0] for s in p.getJointStates(robot, joints, physicsClientId=c)]
-        if self.control == "velocity":
-            self._drive(velocity, None)
+        position = self.control == "position"
+        if position:
+            q = self._q_now
+            if q is None:
+                q = [s[0] for s in p.getJointStates(robot, joints, physicsClientId=c)]
+            # The speed cap must be given (without it PyBullet's position motors overshoot by a third).
+            caps = [min(speed, max((v if v > 0.0 else -v) + _CATCH_UP_RAD_S, _HOLD_CAP_RAD_S))
+                    for v, speed in zip(velocity, _SPEEDS)]
+        else:
+            p.setJointMotorControlArray(robot, joints, p.VELOCITY_CONTROL, targetVelocities=velocity,
+                                        forces=self._forces, physicsClientId=c)
         for k in range(self.substeps):
-            if self.control == "position":
-                self._drive(velocity, q if k == 0 else None)
+            if position:
+                self._drive(velocity, caps, q if k == 0 else None)
             p.stepSimulation(physicsClientId=c)
             q = [s[0] for s in p.getJointStates(robot, joints, physicsClientId=c)]
             self._closest(margin_m, found, q)
