@@ -66,8 +66,9 @@ def _in_workspace(box: Box, motion: BoxMotion) -> bool:
     return bool(np.all(ends >= _WS_LOW) and np.all(ends <= _WS_HIGH))
 
 
-def _clear(box: Box, motion: BoxMotion, ends_rad: np.ndarray, clearance_m: float) -> bool:
-    if not _in_workspace(box, motion):
+def _clear(box: Box, motion: BoxMotion, ends_rad: np.ndarray, clearance_m: float, workspace: bool = True) -> bool:
+    """Whether the swept box keeps ``clearance_m`` from the arm at ``ends_rad`` and from the torso (and stays in the workspace)."""
+    if workspace and not _in_workspace(box, motion):
         return False
     c, h = swept_box(box, motion)
     torso = box_signed_distance(np.asarray(TORSO_CENTER_M), c, h + np.asarray(TORSO_HALF_EXTENTS_M))
@@ -138,14 +139,14 @@ def motion_from_options(value, boxes: tuple[Box, ...], start_rad: np.ndarray) ->
         speed = float(np.linalg.norm(velocity))
         direction = tuple(map(float, velocity / speed)) if speed > 0 else (1.0, 0.0, 0.0)
         motion = BoxMotion(direction, speed, amplitude if speed > 0 else 0.0, phase if speed > 0 else 0.0)
+        if not _clear(box, motion, np.asarray(start_rad)[None], 0.0, workspace=False):
+            raise ValueError(f"{name}: the box's motion sweeps through the arm at the start configuration "
+                             "or the torso")
         if not _in_workspace(box, motion):
             reach = motion.amplitude_m * np.asarray(direction)
             raise ValueError(f"{name}: the box's centre {list(box.center_m)} moving {amplitude} m either way along "
                              f"{list(direction)} reaches {(np.asarray(box.center_m) - reach).tolist()} and "
                              f"{(np.asarray(box.center_m) + reach).tolist()}: it leaves the workspace "
                              f"{list(WORKSPACE_LOW_M)}..{list(WORKSPACE_HIGH_M)} m")
-        if not _clear(box, motion, np.asarray(start_rad)[None], 0.0):
-            raise ValueError(f"{name}: the box's motion sweeps through the arm at the start configuration "
-                             "or the torso")
         motions.append(motion)
     return tuple(motions)
