@@ -12,7 +12,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["env_benchmark", "hold_drift", "limits_stress", "vec_benchmark", "env_suite",
+__all__ = ["env_benchmark", "hold_drift", "limits_stress", "vec_benchmark", "env_suite", "physics_candidates",
+           "PHYSICS_CANDIDATES",
            "HOLD_SPEED_RAD_S", "HOLD_DRIFT_RAD", "SPEED_RATIO_BOUND", "EXCURSION_BOUND_RAD"]
 
 # The documented guarantees (README, "Limits"), checked by tests/test_physics.py.
@@ -205,6 +206,56 @@ def vec_benchmark(steps: int = 2000, num_envs: int = 2, seed: int = 0) -> dict:
         venv.close()
     return {"steps_per_s": steps * num_envs / elapsed, "num_envs": num_envs, "steps": steps * num_envs,
             "vectorization_mode": "async"}
+
+
+# The physics settings compared when the position servos were chosen (`ArmSimulation` options).
+PHYSICS_CANDIDATES: tuple[dict, ...] = (
+    {"control": "position"},  # the default: servos tracking the integrated command
+    {"control": "velocity"},  # PyBullet velocity motors, 50 solver iterations
+    {"control": "velocity", "solver_iterations": 200},
+    {"control": "velocity", "exact_solver": True},  # Dantzig LCP
+    {"control": "velocity", "substeps": 4},
+    {"control": "position", "exact_solver": True},
+    {"control": "position", "solver_iterations": 20},
+    {"control": "position", "substeps": 1},
+    {"control": "position", "position_gain": 1.0},
+)
+
+
+def _cpu_steps_per_s(sim_options: dict | None, steps: int = 3000, repeats: int = 3) -> float:
+    """Best of ``repeats`` runs: env steps per CPU second (process time), one episode of random actions."""
+    best = np.inf
+    for r in range(repeats):
+        env = _make(sim_options, terminate_on_collision=False)
+        env.reset(seed=r)
+        actions = np.random.default_rng(r).uniform(-1.0, 1.0, size=(steps, 4)).astype(np.float32)
+        t0 = time.process_time()
+        for a in actions:
+            env.step(a)
+        best = min(best, (time.process_time() - t0) / steps)
+        env.close()
+    return float(1.0 / best)
+
+
+def physics_candidates(candidates: tuple[dict, ...] = PHYSICS_CANDIDATES, hold_seeds: int = 200,
+                       limit_steps: int = 20_000) -> list[dict]:
+    """Hold drift, limit fidelity and CPU steps/s of each physics setting (``sim_options``).
+
+    Hold over seeds 0..hold_seeds-1 (`hold_drift`), limits over ``limit_steps`` steps of seed 1
+    (`limits_stress`), steps per CPU second without resets (process time, so that a busy
+    machine distorts it less than wall-clock time).
+    """
+    rows = []
+    for options in candidates:
+        hold = hold_drift(seeds=tuple(range(hold_seeds)), sim_options=options)
+        limits = limits_stress(steps=limit_steps, seeds=(1,), sim_options=options)
+        rows.append({"sim_options": dict(options), "hold_drifting": hold["drifting"], "hold_starts": hold["starts"],
+                     "hold_max_speed_rad_s": hold["max_speed_rad_s"], "hold_max_drift_rad": hold["max_drift_rad"],
+                     "max_speed_ratio": limits["max_speed_ratio"], "max_mean_speed_ratio": limits["max_mean_speed_ratio"],
+                     "max_excursion_rad": limits["max_excursion_rad"],
+                     "limit_steps_without_collision": limits["steps_without_collision"],
+                     "cpu_steps_per_s_without_resets": _cpu_steps_per_s(options)})
+    return rows
 
 
 def env_suite(quick: bool = False) -> dict:
