@@ -455,12 +455,6 @@ class NaoReachEnv(gym.Env):
         if len(scenario.obstacles) > self.n_obstacles:
             raise ValueError(f"options['obstacles'] has {len(scenario.obstacles)} boxes; this env observes at "
                              f"most n_obstacles={self.n_obstacles}")
-        for i, box in enumerate(scenario.obstacles):
-            _check_in_workspace(f"options['obstacles'][{i}]['center']", box.center_m, box.center_m)
-            if max(box.half_extents_m) > MAX_BOX_HALF_EXTENT_M:
-                raise ValueError(f"options['obstacles'][{i}]['half_extents']={list(box.half_extents_m)} exceeds "
-                                 f"MAX_BOX_HALF_EXTENT_M={MAX_BOX_HALF_EXTENT_M} m")
-        _check_in_workspace("options['goal']", scenario.goal_m, scenario.goal_m)
         return scenario
 
     def _apply(self, scenario: Scenario) -> None:
@@ -524,14 +518,6 @@ def _observation_space(layout: ObservationLayout) -> spaces.Dict:
         "achieved_goal": goal_space,
         "desired_goal": goal_space,
     })
-
-
-def _check_in_workspace(name: str, low_m: Any, high_m: Any) -> None:
-    """ValueError unless the points from ``low_m`` to ``high_m`` lie in the workspace."""
-    for k in range(3):
-        if low_m[k] < WORKSPACE_LOW_M[k] or high_m[k] > WORKSPACE_HIGH_M[k]:
-            raise ValueError(f"{name}: {list(low_m)}..{list(high_m)} leaves the workspace "
-                             f"[{list(WORKSPACE_LOW_M)}, {list(WORKSPACE_HIGH_M)}] m along axis {'xyz'[k]}")
 
 
 def _goal_array(name: str, value: Any) -> np.ndarray:
@@ -648,10 +634,6 @@ class NaoReachMovingEnv(NaoReachEnv):
             ends = np.array([scenario.start_rad, goal_rad])
             motions = sample_motions(self.np_random, scenario.obstacles, ends, self.speed_range_m_s,
                                      self.episode_s, self.sampler.clearance_m, self.motion_mode)
-        for i, (box, m) in enumerate(zip(scenario.obstacles, motions)):
-            reach = m.amplitude_m * np.abs(np.asarray(m.direction))
-            name = f"options['motion'][{i}]" if given is not None else f"the sampled motion of box {i}"
-            _check_in_workspace(name, np.subtract(box.center_m, reach), np.add(box.center_m, reach))
         self._pending_motions = motions
         return scenario
 

@@ -4,8 +4,10 @@
     python scripts/benchmark.py [--out results/benchmark.json] [--only env|planner|policy] [--quick]
                                 [--policy-episodes 20] [--quiet]
 
-The env part also runs a stress test of the joint limits (100,000 steps of random and bang-bang
-actions) and reports the largest measured speed and position excursion. Stdout gets every number
+The env part also runs a stress test of the joint limits (200,000 steps of random, bang-bang and
+alternating actions), reporting the largest measured speed and position excursion, the hold test
+(1,000 starts: the fastest joint and the furthest drift over 2 s after 0.2 s of zero actions) and
+the throughput of ``gym.make_vec`` with 2 async workers. Stdout gets every number
 of the result as a flat ``part.key: value`` list; the whole result goes to --out.
 """
 

@@ -10,6 +10,7 @@ import numpy as np
 
 import nao_reach_env  # noqa: F401
 from nao_reach_env.benchmark import env_benchmark, hold_drift, limits_stress
+from nao_reach_env.controller import SOLVER_GUARD_BAND
 from nao_reach_env.demo import run_demo
 from nao_reach_env.evaluation import run_episode, summarise
 from nao_reach_env.kinematics import hand_position
@@ -68,20 +69,19 @@ def test_limits_stress_reports_measured_extremes():
     result = limits_stress(steps=300, seeds=(0,))
     assert result["steps"] == 300
     assert 0.0 < result["max_speed_ratio"] < 1.05
-    assert result["max_command_ratio"] <= 0.97 + 1e-12
+    assert result["max_command_ratio"] <= SOLVER_GUARD_BAND + 1e-12
     assert result["max_excursion_rad"] < 0.01
 
 
-def test_hold_drift_measures_the_motors_holding_still():
-    """At 200 solver iterations the velocity motors hold every start; the report counts what moves."""
-    held = hold_drift(seeds=tuple(range(30)), solver_iterations=200)
-    assert held["starts"] == 30 and held["drifting"] == 0 and held["max_speed_rad_s"] < 0.01
-    # The same starts at the simulation's 50 iterations: some joints creep (see the README's Limits).
-    default = hold_drift(seeds=tuple(range(30)))
-    assert default["solver_iterations"] == 50
-    assert default["drifting"] == len(default["drifting_seeds"])
-    assert all(0 <= s < 30 for s in default["drifting_seeds"])
-    assert default["max_speed_rad_s"] >= held["max_speed_rad_s"]
+def test_hold_drift_measures_the_servos_holding_still():
+    """The position servos hold every start; the old velocity motors creep, and the report counts them."""
+    held = hold_drift(seeds=tuple(range(30)))
+    assert held["starts"] == 30 and held["drifting"] == 0
+    assert held["max_speed_rad_s"] <= held["threshold_rad_s"] and held["max_drift_rad"] <= held["threshold_rad"]
+    creeping = hold_drift(seeds=tuple(range(30)), sim_options={"control": "velocity"})
+    assert creeping["drifting"] > 0 and creeping["drifting"] == len(creeping["drifting_seeds"])
+    assert all(0 <= s < 30 for s in creeping["drifting_seeds"])
+    assert creeping["max_speed_rad_s"] > held["max_speed_rad_s"]
 
 
 def test_policy_benchmark_reports_decision_times():

@@ -184,9 +184,9 @@ def test_boxes_and_targets_outside_the_workspace_are_refused():
     env = gym.make("NaoReachBox-v0")
     env.reset(seed=0)
     given = {"start": [0.3, -0.3, 0.2, 0.5], "goal": [0.15, -0.12, 0.05]}
-    with pytest.raises(ValueError, match=r"options\['obstacles'\]\[0\]\['center'\].*leaves the workspace"):
+    with pytest.raises(ValueError, match=r"options\['obstacles'\]\[0\]\['center'\]=\[0.0, -0.7, 0.0\] lies outside the workspace"):
         env.reset(options={**given, "obstacles": [{"center": [0.0, -0.7, 0.0], "half_extents": [0.02] * 3}]})
-    with pytest.raises(ValueError, match=r"options\['obstacles'\]\[0\]\['half_extents'\].*MAX_BOX_HALF_EXTENT_M"):
+    with pytest.raises(ValueError, match=r"options\['obstacles'\]\[0\]\['half_extents'\]=\[0.26, 0.26, 0.26\] exceeds the largest half extent 0.25 m"):
         env.reset(options={**given, "obstacles": [{"center": [0.0, -0.1, 0.6], "half_extents": [0.26] * 3}]})
     env.reset(options={**given, "obstacles": [{"center": [0.0, -0.1, 0.6], "half_extents": [0.25] * 3}]})
     env.close()
@@ -194,7 +194,7 @@ def test_boxes_and_targets_outside_the_workspace_are_refused():
     box = {"center": [0.25, -0.3, -0.2], "half_extents": [0.02, 0.02, 0.02]}
     base = {"start": [0.3, -0.3, 0.2, 0.5], "goal": [0.15, -0.12, 0.05], "obstacles": [box]}
     moving.reset(options={**base, "motion": [{"velocity_m_s": [0.0, 0.0, -0.05], "amplitude_m": 0.1}]})
-    with pytest.raises(ValueError, match=r"options\['motion'\]\[0\].*leaves the workspace .* along axis z"):
+    with pytest.raises(ValueError, match=r"options\['motion'\]\[0\].*moving 0.3 m either way .* leaves the workspace"):
         moving.reset(options={**base, "motion": [{"velocity_m_s": [0.0, 0.0, -0.05], "amplitude_m": 0.3}]})
     moving.close()
 
