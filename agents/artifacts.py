@@ -1,6 +1,8 @@
 """A trained agent on disk, and loading it back as a policy with SB3's ``predict``.
 
-An agent directory holds:
+``load_agent`` takes a Zoo run directory (``agents.zoo``: the shipped agents'
+``models/<algo>/NaoReachBox-v0_<n>/``, or one ``python -m rl_zoo3.train`` wrote) or a training
+run of ``scripts/train.py``. The latter, and the ``metadata.json`` of an exported agent, hold:
 
 | file | what |
 |---|---|
@@ -21,7 +23,8 @@ from typing import Any, Callable
 import numpy as np
 
 __all__ = ["ALGORITHMS", "MODEL_FILE", "NORMALIZE_FILE", "METADATA_FILE", "LoadedAgent", "load_agent", "export_agent",
-           "algorithm_class", "checkpoint_steps_of", "evaluation_env", "read_metadata", "wrapper_class"]
+           "algorithm_class", "checkpoint_steps_of", "evaluation_env", "read_metadata", "wrapper_class",
+           "wrapper_classes", "observation_transform"]
 
 MODEL_FILE = "model.zip"
 NORMALIZE_FILE = "vecnormalize.pkl"
@@ -66,9 +69,54 @@ def wrapper_class(name: Any) -> type | None:
     return cls
 
 
+def wrapper_classes(spec: Any) -> list[type]:
+    """The observation wrapper classes of a Zoo ``env_wrapper`` (None, one dotted name, or a list of them, innermost
+    first); each resolved by `wrapper_class`.
+
+    The Zoo's ``{name: kwargs}`` entries are taken with empty kwargs only: agents act on raw
+    observations through each class's static ``transform_observation``, which takes none.
+    """
+    if spec is None:
+        return []
+    items = spec if isinstance(spec, list) else [spec]
+    classes = []
+    for item in items:
+        if isinstance(item, dict):
+            if len(item) != 1:
+                raise ValueError(f"env_wrapper={spec!r}: an entry {item!r} must name one wrapper")
+            (name, kwargs), = item.items()
+            if kwargs:
+                raise ValueError(f"env_wrapper={spec!r}: wrapper arguments {kwargs!r} are not supported (agents act "
+                                 f"on raw observations through the wrapper's static transform_observation)")
+            item = name
+        classes.append(wrapper_class(item))
+    return classes
+
+
+def observation_transform(spec: Any) -> Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None:
+    """The composed ``transform_observation`` of an ``env_wrapper`` spec (`wrapper_classes`), or None without one."""
+    classes = wrapper_classes(spec)
+    if not classes:
+        return None
+    if len(classes) == 1:
+        return classes[0].transform_observation
+
+    def transform(observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        for cls in classes:
+            observation = cls.transform_observation(observation)
+        return observation
+    return transform
+
+
+def checkpoint_directory(run_dir: str | Path) -> Path:
+    """Where a run keeps its SB3 checkpoints: ``checkpoints/`` (``scripts/train.py``) or the run itself (the Zoo)."""
+    run_dir = Path(run_dir)
+    return run_dir / "checkpoints" if (run_dir / "checkpoints").is_dir() else run_dir
+
+
 def checkpoint_steps_of(run_dir: str | Path) -> list[int]:
-    """Step counts of the SB3 checkpoints (``checkpoints/rl_model_<N>_steps.zip``) of a training run, sorted."""
-    found = (re.fullmatch(r"rl_model_(\d+)_steps\.zip", p.name) for p in (Path(run_dir) / "checkpoints").glob("*.zip"))
+    """Step counts of the SB3 checkpoints (``rl_model_<N>_steps.zip``, see `checkpoint_directory`) of a run, sorted."""
+    found = (re.fullmatch(r"rl_model_(\d+)_steps\.zip", p.name) for p in checkpoint_directory(run_dir).glob("*.zip"))
     return sorted(int(m.group(1)) for m in found if m)
 
 
@@ -153,19 +201,11 @@ def evaluation_env(metadata: dict[str, Any]) -> Any:
         raise ValueError(f"metadata evaluation_env_kwargs={kwargs!r} do not suit {env_id!r}: {err}") from None
 
 
-def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | None = None) -> LoadedAgent:
-    """Load an agent directory (see the module docstring) or a bare ``model.zip`` beside its metadata.
-
-    ``checkpoint_steps``: the training run's checkpoint at that step count instead (its model and
-    normalisation from ``checkpoints/``, the run's metadata for the rest, or, while the run has
-    none yet, that of its ``best/`` model without the final figures).
-    """
-    path = Path(path)
+def _locate_project_run(path: Path, checkpoint_steps: int | None) -> tuple[str, Path, Path, dict[str, Any]]:
+    """Name, model path, normalisation path and metadata of a ``scripts/train.py`` run or exported agent."""
     directory = path.parent if path.suffix == ".zip" else path
     model_path = path if path.suffix == ".zip" else directory / MODEL_FILE
     norm_path = directory / NORMALIZE_FILE
-    if not directory.is_dir():
-        raise FileNotFoundError(f"agent path {str(path)!r} does not exist")
     if (directory / METADATA_FILE).is_file():
         meta = read_metadata(directory)
     elif checkpoint_steps is not None and (directory / "best" / METADATA_FILE).is_file():
@@ -178,25 +218,62 @@ def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | No
                                 f"stopped?): its checkpoints at {checkpoint_steps_of(directory)} load with "
                                 f"checkpoint_steps once best/{METADATA_FILE} exists (after the first evaluation)")
     else:
-        meta = read_metadata(directory)  # raises: no metadata
+        raise FileNotFoundError(f"agent directory {str(path)!r} has neither {METADATA_FILE} nor the Zoo's "
+                                f"<env>.zip with <env>/config.yml or <env>/args.yml")
+    return directory.name, model_path, norm_path, meta
+
+
+def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | None = None) -> LoadedAgent:
+    """Load an agent: a Zoo run directory (``agents.zoo``; also its ``<env>.zip``), or a ``scripts/train.py`` run
+    or exported agent (see the module docstring; also its ``model.zip``).
+
+    ``checkpoint_steps``: the run's checkpoint at that step count instead (its model and
+    normalisation from ``checkpoints/``, or from the Zoo run directory itself; the run's metadata
+    for the rest, or, while a ``train.py`` run has none yet, that of its ``best/`` model without
+    the final figures).
+    """
+    from .zoo import find_zoo_run, zoo_metadata
+
+    path = Path(path)
+    directory = path.parent if path.suffix == ".zip" else path
+    if not directory.is_dir():
+        raise FileNotFoundError(f"agent path {str(path)!r} does not exist")
+    zoo = find_zoo_run(path)
+    if zoo is not None:
+        meta = zoo_metadata(zoo)
+        name, model_path, norm_path = str(meta.get("name") or zoo.run_dir.name), zoo.model_path, \
+            zoo.params_dir / NORMALIZE_FILE
+        directory = zoo.run_dir
+    else:
+        name, model_path, norm_path, meta = _locate_project_run(path, checkpoint_steps)
+    meta_file = zoo.params_dir / METADATA_FILE if zoo is not None else directory / METADATA_FILE
     if checkpoint_steps is not None:
-        ckpt = directory / "checkpoints"
+        ckpt = checkpoint_directory(directory)
         model_path = ckpt / f"rl_model_{checkpoint_steps}_steps.zip"
         norm_path = ckpt / f"rl_model_vecnormalize_{checkpoint_steps}_steps.pkl"
         if not model_path.is_file():
             raise FileNotFoundError(f"checkpoint_steps={checkpoint_steps}: {str(ckpt)!r} has no "
                                     f"{model_path.name} (checkpoints at {checkpoint_steps_of(directory)})")
         meta = {**meta, "checkpoint_steps": int(checkpoint_steps)}
+        if zoo is not None and not norm_path.is_file():
+            # The Zoo's checkpoints hold no normalisation; rl_zoo3.enjoy --load-checkpoint uses the run's.
+            norm_path = zoo.params_dir / NORMALIZE_FILE
     if not model_path.is_file():
         raise FileNotFoundError(f"agent directory {str(directory)!r} has no {model_path.name}")
+    if not isinstance(meta.get("env_id"), str) or not meta["env_id"]:
+        raise ValueError(f"{str(meta_file)!r} has no 'env_id' field (the env the agent was trained on)")
     cls = algorithm_class(meta["algo"])
     try:
         # For acting, an off-policy model needs no replay buffer (HER's would also need the env).
         custom = {} if meta["algo"] == "ppo" else {"replay_buffer_class": None, "replay_buffer_kwargs": {},
                                                    "buffer_size": 1}
+        # The Zoo's own loading replaces the schedules too (a lin_ schedule pickles as the Zoo's class).
+        custom.update({"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.0})
         model = cls.load(model_path, device=device, custom_objects=custom)
     except Exception as err:  # SB3 raises zipfile, pickle or torch errors on a damaged file
         raise ValueError(f"cannot load the model {str(model_path)!r}: {type(err).__name__}: {err}") from None
+    if meta.get("zoo_run"):
+        meta = {**meta, "total_timesteps": int(model.num_timesteps)}
     vecnorm = None
     if meta.get("normalize") and not norm_path.is_file():
         raise FileNotFoundError(f"agent directory {str(directory)!r} was trained with normalised observations "
@@ -207,31 +284,26 @@ def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | No
                 vecnorm = pickle.load(f)
         except Exception as err:
             raise ValueError(f"cannot load {str(norm_path)!r}: {type(err).__name__}: {err}") from None
-    if not isinstance(meta.get("env_id"), str) or not meta["env_id"]:
-        raise ValueError(f"{str(directory / METADATA_FILE)!r} has no 'env_id' field (the env the agent was "
-                         f"trained on)")
-    wrapper = wrapper_class(meta.get("env_wrapper"))
-    return LoadedAgent.with_normalizer(directory.name, model, meta, vecnorm, path=directory,
-                                       transform=wrapper.transform_observation if wrapper else None)
+    transform = observation_transform(meta.get("env_wrapper"))
+    return LoadedAgent.with_normalizer(name, model, meta, vecnorm, path=directory, transform=transform)
 
 
 def export_agent(run_dir: str | Path, dest: str | Path, *, best: bool = False,
-                 final_evaluation: dict | None = None) -> Path:
-    """Copy a training run's agent (model, normalisation, metadata, evaluations) to ``dest``.
+                 final_evaluation: dict | None = None, name: str | None = None) -> Path:
+    """Write a training run's agent to ``dest`` as a Zoo run directory (``agents.zoo``: for instance
+    ``models/sac/NaoReachBox-v0_3``), which ``rl_zoo3.enjoy``, plain SB3 and `load_agent` all load.
 
-    ``best=True`` exports the run's best model (``best/``, chosen by the periodic evaluations on
-    their own seeds) instead of its last one. Its metadata then keeps that periodic evaluation as
-    ``selection_evaluation`` and takes ``final_evaluation`` (an evaluation of it on the final
-    seeds), which is required there. The source agent is loaded first (a damaged model or
-    normalisation file is a ``ValueError`` and nothing is written); the export is written to a
-    temporary directory beside ``dest`` and renamed into place, replacing an earlier ``dest``.
+    ``dest`` gets ``<env>.zip``, ``<env>/config.yml``, ``<env>/args.yml``, ``<env>/vecnormalize.pkl``,
+    ``<env>/metadata.json``, the run's ``evaluations.json`` and a copy of the hyperparameter file
+    it was trained from. ``name`` (default: ``dest``'s directory name) is the agent's name in the
+    comparison (metadata ``name``). ``best=True`` exports the run's best model (``best/``, chosen
+    by the periodic evaluations on their own seeds) instead of its last one. Its metadata then
+    keeps that periodic evaluation as ``selection_evaluation`` and takes ``final_evaluation`` (an
+    evaluation of it on the final seeds), which is required there. The source agent is loaded
+    first (a damaged model or normalisation file is a ``ValueError`` and nothing is written); the
+    export is written to a temporary directory beside ``dest`` and renamed into place, replacing
+    an earlier ``dest``.
     """
-    import os
-    import shutil
-    import tempfile
-
-    from nao_reach_env.fileio import atomic_write_json
-
     run_dir, dest = Path(run_dir), Path(dest)
     source = run_dir / "best" if best else run_dir
     meta = read_metadata(source)
@@ -247,23 +319,17 @@ def export_agent(run_dir: str | Path, dest: str | Path, *, best: bool = False,
         raise ValueError("final_evaluation is only taken with best=True; the last model has its own")
     if dest.exists() and not dest.is_dir():
         raise ValueError(f"dest={str(dest)!r} exists and is not a directory")
+    if name is not None and (not isinstance(name, str) or not name or "/" in name):
+        raise ValueError(f"name={name!r} must be a non-empty name without '/'")
     load_agent(source)  # the model (and normalisation) open and load: raises before anything is written
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp"))
-    try:
-        for name, src in ((MODEL_FILE, source), (NORMALIZE_FILE, source), ("evaluations.json", run_dir)):
-            if (src / name).is_file():
-                shutil.copyfile(src / name, tmp / name)
-        atomic_write_json(tmp / METADATA_FILE, meta)
-        os.chmod(tmp, 0o755)
-        if dest.exists():
-            old = Path(tempfile.mkdtemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".old"))
-            os.replace(dest, old / dest.name)
-            os.replace(tmp, dest)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, dest)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-    return dest
+    conf = (meta.get("config") or {}).get("hyperparams_file")
+    if conf is None:
+        from .hyperparams import HYPERPARAMS_DIR
+        conf = HYPERPARAMS_DIR / f"{meta['algo']}.yml"
+    extra = {Path(conf).name: Path(conf)} if Path(conf).is_file() else {}
+    if (run_dir / "evaluations.json").is_file():
+        extra["evaluations.json"] = run_dir / "evaluations.json"
+    from .zoo import write_zoo_run
+
+    return write_zoo_run(dest, {**meta, "name": name or dest.name}, source / MODEL_FILE,
+                         source / NORMALIZE_FILE if (source / NORMALIZE_FILE).is_file() else None, extra)

@@ -9,9 +9,16 @@ Built-in names:
 | ``line`` | :class:`JointSpaceLinePolicy`: the straight joint-space line to the goal (theta_lin) |
 | ``random`` | uniformly random actions, seeded from each episode's seed |
 
-Every agent directory ``<models_dir>/<name>/`` holding a ``model.zip`` is a policy named
-``<name>``; a policy given as a path (it contains a ``/`` or names an existing directory or
-``.zip``) is an agent too, named by its directory.
+Every agent under ``models_dir`` is a policy: each Zoo run directory
+``<models_dir>/<algo>/<env>_<n>/`` (the shipped agents' layout, ``agents.zoo``), named by its
+metadata's ``name`` (``bc_sac_her_box``, ``sac_her_box``, ``ppo_box``) or else
+``<algo>_<env>_<n>``, and each ``scripts/train.py`` agent directory ``<models_dir>/<name>/``
+holding a ``model.zip``. A policy given as a path (it contains a ``/`` or names an existing
+directory or ``.zip``) is an agent too: a Zoo run directory or a ``train.py`` run.
+
+A policy given as ``module:attribute`` (``mypackage.policies:expert``) is any object with SB3's
+``predict``: the attribute is that object, or a class or factory called with the env to make
+one. It is named by the spec itself.
 """
 
 from __future__ import annotations
@@ -24,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 __all__ = ["BUILTIN_POLICIES", "PolicySpec", "paper_scp_config", "discover_agents", "resolve_policies",
-           "validate_agents", "build_policy", "EpisodeSeededRandomPolicy"]
+           "validate_agents", "build_policy", "load_policy_object", "EpisodeSeededRandomPolicy"]
 
 BUILTIN_POLICIES = {
     "scp": "SCP policy, the project's best settings (SCPPolicyConfig defaults)",
@@ -39,8 +46,8 @@ BUILTIN_POLICIES = {
 class PolicySpec:
     """What a worker needs to build a policy: picklable, no live objects.
 
-    kind: ``"scp"``, ``"scp_paper"``, ``"line"``, ``"random"`` or ``"agent"``; path: the agent
-    directory (agents only); training_timesteps / training_wall_time_s: the agent's training cost
+    kind: ``"scp"``, ``"scp_paper"``, ``"line"``, ``"random"``, ``"agent"`` or ``"object"``; path:
+    the agent directory (agents), or ``module:attribute`` (objects); training_timesteps / training_wall_time_s: the agent's training cost
     from its metadata (``total_timesteps``, ``wall_time_s``), None for the others.
     """
 
@@ -112,18 +119,62 @@ def _is_path(name: str) -> bool:
     return "/" in name or name.endswith(".zip") or Path(name).is_dir()
 
 
-def _agent_spec(path: Path) -> PolicySpec:
+def _is_object_spec(name: str) -> bool:
+    module, sep, attribute = name.partition(":")
+    return bool(sep) and all(part.isidentifier() for part in module.split(".") + attribute.split("."))
+
+
+def load_policy_object(spec: str) -> Any:
+    """The attribute ``module:attribute`` names (dotted attributes allowed); ValueError naming the spec if it is
+    missing or neither has ``predict`` nor is callable."""
+    import importlib
+
+    module_name, _, attribute = spec.partition(":")
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ValueError(f"policy {spec!r}: cannot import module {module_name!r}: {err}") from None
+    for part in attribute.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"policy {spec!r}: {module_name!r} has no attribute {attribute!r}")
+        obj = getattr(obj, part)
+    if not (callable(getattr(obj, "predict", None)) or callable(obj)):
+        raise ValueError(f"policy {spec!r} has no predict method and is not a class or factory to call with the env")
+    return obj
+
+
+def _object_spec(name: str) -> PolicySpec:
+    obj = load_policy_object(name)
+    what = "object" if not isinstance(obj, type) and callable(getattr(obj, "predict", None)) else "factory"
+    return PolicySpec(name=name, kind="object", description=f"policy {what} {name}", path=name)
+
+
+def _agent_spec(path: Path, name: str | None = None) -> PolicySpec:
+    from agents.zoo import find_zoo_run, zoo_metadata
+
+    zoo = find_zoo_run(path)
+    if zoo is not None and name is None:
+        try:
+            meta = zoo_metadata(zoo)
+        except (OSError, ValueError):
+            meta = {}
+        name = str(meta.get("name") or f"{zoo.run_dir.parent.name}_{zoo.run_dir.name}")
     directory = path.parent if path.suffix == ".zip" else path
-    return PolicySpec(name=directory.name, kind="agent", description=f"trained agent {directory}",
+    return PolicySpec(name=name or directory.name, kind="agent", description=f"trained agent {directory}",
                       path=str(path))
 
 
 def discover_agents(models_dir: str | Path) -> list[PolicySpec]:
-    """An agent spec for every ``<models_dir>/<name>/`` with a ``model.zip``, sorted by name."""
+    """An agent spec for every Zoo run ``<models_dir>/<algo>/<env>_<n>/`` and every ``<models_dir>/<name>/`` with a
+    ``model.zip``, sorted by name."""
+    from agents.zoo import discover_zoo_runs
+
     root = Path(models_dir)
     if not root.is_dir():
         return []
-    return [_agent_spec(d) for d in sorted(root.iterdir()) if d.is_dir() and (d / "model.zip").is_file()]
+    specs = [_agent_spec(run.run_dir) for run in discover_zoo_runs(root)]
+    specs += [_agent_spec(d) for d in sorted(root.iterdir()) if d.is_dir() and (d / "model.zip").is_file()]
+    return sorted(specs, key=lambda s: s.name)
 
 
 def resolve_policies(names: Optional[list[str]], models_dir: str | Path = "models") -> list[PolicySpec]:
@@ -142,12 +193,14 @@ def resolve_policies(names: Optional[list[str]], models_dir: str | Path = "model
                 specs.append(PolicySpec(name, name, BUILTIN_POLICIES[name]))
             elif name in agents:
                 specs.append(agents[name])
+            elif _is_object_spec(name) and not Path(name).exists():
+                specs.append(_object_spec(name))
             elif _is_path(name):
                 specs.append(_agent_spec(Path(name)))
             else:
                 known = list(BUILTIN_POLICIES) + sorted(agents)
-                raise ValueError(f"unknown policy {name!r}: choose from {known} or give an agent "
-                                 f"directory path (agents are looked for in {str(models_dir)!r})")
+                raise ValueError(f"unknown policy {name!r}: choose from {known}, give an agent directory path "
+                                 f"(agents are looked for in {str(models_dir)!r}) or a module:attribute")
     seen: dict[str, PolicySpec] = {}
     for spec in specs:
         if spec.name in seen:
@@ -220,4 +273,12 @@ def build_policy(spec: PolicySpec, env: gym.Env) -> Any:
         from agents.artifacts import load_agent
 
         return load_agent(spec.path)
-    raise ValueError(f"policy kind={spec.kind!r} is not one of {list(BUILTIN_POLICIES) + ['agent']}")
+    if spec.kind == "object":
+        obj = load_policy_object(str(spec.path))
+        if isinstance(obj, type) or not callable(getattr(obj, "predict", None)):
+            obj = obj(env)
+        if not callable(getattr(obj, "predict", None)):
+            raise ValueError(f"policy {spec.path!r}: called with the env, it gave {type(obj).__name__!r}, "
+                             f"which has no predict method")
+        return obj
+    raise ValueError(f"policy kind={spec.kind!r} is not one of {list(BUILTIN_POLICIES) + ['agent', 'object']}")

@@ -1,9 +1,11 @@
 #!/usr/bin/env python
-"""Export a training run's agent, its last model or its best one, as a self-contained agent directory.
+"""Export a training run's agent, its last model or its best one, as a Zoo run directory.
 
-    python scripts/export_agent.py RUN_DIR --out DEST [--best] [--episodes 200] [--quiet]
+    python scripts/export_agent.py RUN_DIR --out models/ALGO/NaoReachBox-v0_N [--name NAME] [--best]
+                                   [--episodes 200] [--quiet]
 
-The agent is loaded first (a damaged model or normalisation file stops the export with nothing
+DEST gets the RL Zoo's layout (``agents.zoo``): ``rl_zoo3.enjoy --exp-id N``, plain SB3 and
+``agents.load_agent`` load it, and the comparison finds it under ``models/`` by NAME. The agent is loaded first (a damaged model or normalisation file stops the export with nothing
 written), then copied to a temporary directory beside DEST and renamed into place. With ``--best``
 the run's best model (chosen by the periodic evaluations, on their own seeds) is evaluated on the
 final seeds first, and that evaluation becomes its ``final_evaluation``.
@@ -26,13 +28,16 @@ def main(argv: list[str] | None = None) -> int:
     """Export one agent; exit status 2 and one line on bad input."""
     parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     parser.add_argument("run", type=existing_dir, help="training-run directory")
-    add_out(parser, None, "agent directory to write (for instance models/NAME); replaced if it exists",
-            required=True)
+    add_out(parser, None, "Zoo run directory to write (for instance models/sac/NaoReachBox-v0_3); replaced if "
+                          "it exists", required=True)
+    parser.add_argument("--name", help="the agent's name in the comparison (default: the --out directory's name)")
     parser.add_argument("--best", action="store_true", help="export the best periodic evaluation's model")
     parser.add_argument("--episodes", type=positive_int, default=200,
                         help=f"final-seed episodes to evaluate it on (--best; at most {MAX_FINAL_EPISODES})")
     add_quiet(parser)
     args = parser.parse_args(argv)
+    if args.name is not None and (not args.name or "/" in args.name):
+        parser.error(f"--name={args.name!r} must be a non-empty name without '/'")
     if args.episodes > MAX_FINAL_EPISODES:
         parser.error(f"--episodes={args.episodes} must be at most {MAX_FINAL_EPISODES}")
     check_output_path(parser, args.out, directory=True)
@@ -55,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             env.close()
     try:
-        dest = export_agent(args.run, args.out, best=args.best, final_evaluation=final)
+        dest = export_agent(args.run, args.out, best=args.best, final_evaluation=final, name=args.name)
     except (FileNotFoundError, ValueError) as err:
         parser.error(f"run={args.run}: {err}")
     meta = load_agent(dest).metadata

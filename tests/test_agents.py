@@ -253,13 +253,15 @@ def test_training_behind_the_feature_wrapper_acts_on_raw_observations(tmp_path, 
         train(TrainConfig(algo="sac", out=tmp_path / "bad", timesteps=10, hyperparams_file=conf, progress=False))
 
 
-YAMLS = sorted((ROOT / "agents" / "hyperparams").glob("*.yml"))
+# One file per algorithm, the experiments' files, and each shipped agent's own.
+YAMLS = sorted([*(ROOT / "agents" / "hyperparams").glob("*.yml"), *(ROOT / "experiments" / "hyperparams").glob("*.yml"),
+                *MODELS.glob("*/*/*.yml")])
 
 
-@pytest.mark.parametrize("path", YAMLS, ids=[p.name for p in YAMLS])
+@pytest.mark.parametrize("path", YAMLS, ids=[str(p.relative_to(ROOT)) for p in YAMLS])
 def test_every_hyperparameter_file_builds_its_env(path):
     """Each file's env_kwargs are the env's own arguments and its env_wrapper resolves."""
-    from agents.artifacts import wrapper_class
+    from agents.artifacts import wrapper_classes
 
     import yaml
 
@@ -269,8 +271,7 @@ def test_every_hyperparameter_file_builds_its_env(path):
     for env_id in env_ids:
         params = load_hyperparams(algo, env_id, path).run
         env = gym.make(env_id, **params.get("env_kwargs", {}))
-        wrapper = wrapper_class(params.get("env_wrapper"))
-        if wrapper is not None:
+        for wrapper in wrapper_classes(params.get("env_wrapper")):
             env = wrapper(env)
         try:
             obs, _ = env.reset(seed=1)
@@ -286,10 +287,10 @@ def test_every_hyperparameter_file_builds_its_env(path):
             env.close()
 
 
-@pytest.mark.parametrize("conf", ["sac.yml", "sac_features.yml"])
+@pytest.mark.parametrize("conf", ["agents/hyperparams/sac.yml", "models/sac/NaoReachBox-v0_1/sac_features.yml"])
 def test_rl_zoo3_trains_from_the_shipped_hyperparameters(tmp_path, conf):
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "NaoReachBox-v0",
-           "--gym-packages", "nao_reach_env", "--conf-file", str(ROOT / "agents" / "hyperparams" / conf),
+           "--gym-packages", "nao_reach_env", "--conf-file", str(ROOT / conf),
            "-n", "200", "-f", str(tmp_path), "--eval-freq", "-1", "--seed", "1",
            "--hyperparams", "learning_starts:100", "buffer_size:1000", "policy_kwargs:dict(net_arch=[16,16])"]
     result = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=480,
@@ -300,10 +301,13 @@ def test_rl_zoo3_trains_from_the_shipped_hyperparameters(tmp_path, conf):
 
 def test_export_copies_an_agent(tmp_path):
     out = train(_config(tmp_path, "sac", 150))
-    dest = export_agent(out, tmp_path / "models" / "tiny")
-    assert sorted(p.name for p in dest.iterdir()) == ["evaluations.json", "metadata.json", "model.zip",
-                                                       "vecnormalize.pkl"]
-    assert load_agent(dest).metadata == read_metadata(out)
+    dest = export_agent(out, tmp_path / "models" / "sac" / "NaoReachBox-v0_1", name="tiny")
+    # The Zoo's layout, with the project's metadata beside the Zoo's config.yml and args.yml.
+    assert sorted(str(p.relative_to(dest)) for p in dest.rglob("*")) == [
+        "NaoReachBox-v0", "NaoReachBox-v0.zip", "NaoReachBox-v0/args.yml", "NaoReachBox-v0/config.yml",
+        "NaoReachBox-v0/metadata.json", "NaoReachBox-v0/vecnormalize.pkl", "evaluations.json", "sac.yml"]
+    assert load_agent(dest).metadata == {**read_metadata(out), "name": "tiny"}
+    assert load_agent(dest).name == "tiny"
     # The best model goes out with an evaluation on the final seeds, its selection kept beside it.
     with pytest.raises(ValueError, match="final_evaluation"):
         export_agent(out, tmp_path / "models" / "best", best=True)
@@ -333,6 +337,9 @@ def test_load_agent_rejects_missing_and_corrupt_files(tmp_path):
         load_agent(broken)
     (broken / "metadata.json").write_text(json.dumps({"algo": "sac"}))
     (broken / "model.zip").write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="no 'env_id' field"):
+        load_agent(broken)
+    (broken / "metadata.json").write_text(json.dumps({"algo": "sac", "env_id": "NaoReachBox-v0"}))
     with pytest.raises(ValueError, match="cannot load the model"):
         load_agent(broken)
 
@@ -344,18 +351,23 @@ def _same_episodes(a: list[dict], b: list[dict]) -> None:
     np.testing.assert_allclose([r["final_distance_m"] for r in a], [r["final_distance_m"] for r in b], atol=1e-4)
 
 
-SHIPPED = sorted(p for p in MODELS.iterdir() if (p / "metadata.json").is_file()) if MODELS.is_dir() else []
+# The shipped agents: models/<algo>/NaoReachBox-v0_<n>/, the Zoo's layout, each with its metadata.
+SHIPPED = sorted(p.parent.parent for p in MODELS.glob("*/*/NaoReachBox-v0/metadata.json"))
+SHIPPED_NAMES = {"sac/NaoReachBox-v0_1": "sac_her_box", "sac/NaoReachBox-v0_2": "bc_sac_her_box",
+                 "ppo/NaoReachBox-v0_1": "ppo_box"}
 
 
 def test_models_are_shipped():
-    assert len(SHIPPED) >= 3, f"expected the shipped agents under {MODELS}, found {[p.name for p in SHIPPED]}"
+    found = {str(p.relative_to(MODELS)): read_metadata(p / "NaoReachBox-v0")["name"] for p in SHIPPED}
+    assert found == SHIPPED_NAMES
 
 
-@pytest.mark.parametrize("model_dir", SHIPPED, ids=[p.name for p in SHIPPED])
+@pytest.mark.parametrize("model_dir", SHIPPED, ids=[str(p.relative_to(MODELS)) for p in SHIPPED])
 def test_shipped_model_matches_its_recorded_evaluation(model_dir):
     agent = load_agent(model_dir)
     meta = agent.metadata
-    assert sum(f.stat().st_size for f in model_dir.iterdir()) < 5_000_000
+    assert agent.name == SHIPPED_NAMES[str(model_dir.relative_to(MODELS))]
+    assert sum(f.stat().st_size for f in model_dir.rglob("*") if f.is_file()) < 5_000_000
     env = evaluation_env(meta)
     recorded = meta["final_evaluation"]["per_episode"][:20]
     again = evaluate_policy_on_seeds(agent, env, [r["seed"] for r in recorded])["per_episode"]

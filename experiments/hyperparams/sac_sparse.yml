@@ -1,7 +1,7 @@
 # SAC+HER from scratch on the sparse reward, with the env settings of sac_demos_sparse_safe.yml
 # (collision penalty 50, proximity penalty 2 from 3 cm) behind the arm-feature wrapper: the
 # from-scratch counterpart of that demo run, as sac_features.yml is of sac_demos_features.yml.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_sparse.yml ...
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_sparse.yml ...
 NaoReachBox-v0: &sac-her-sparse
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'

@@ -4,7 +4,7 @@
 # 100k steps): 0 % success at every periodic evaluation up to 100k (collisions 4-14 %, the hand
 # ending 0.21-0.25 m from the target), against 20-22 % success (0.08 m) for sac_penalty5.yml at
 # the same steps.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_penalty5_noterm.yml ...
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_penalty5_noterm.yml ...
 NaoReachBox-v0: &sac-her
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'

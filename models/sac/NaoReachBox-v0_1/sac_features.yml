@@ -1,7 +1,7 @@
 # SAC+HER as in sac_penalty5.yml, behind the arm-feature wrapper (where the elbow, wrist and hand
 # are, and each box from them) and with a proximity penalty that starts 3 cm from a box, so the
 # critic sees a collision coming before it happens.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_features.yml ...
+#   python scripts/train.py --algo sac --conf-file models/sac/NaoReachBox-v0_1/sac_features.yml ...
 NaoReachBox-v0: &sac-her-features
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'

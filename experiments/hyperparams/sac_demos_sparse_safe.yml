@@ -1,9 +1,12 @@
-# sac_demos_sparse.yml (SAC fine-tuning a behaviour-cloned actor on the sparse reward; see there
-# why sparse) with the entropy weight tuned from 0.01 instead of fixed at it.
-# Stopped at 60k (seed 22): 60 % success, 30 % collisions in the periodic evaluation.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse_auto.yml --demos DEMOS.npz ...
+# SAC fine-tuning a behaviour-cloned actor with the demonstrations in its replay buffer on the
+# sparse reward, as sac_demos_sparse.yml (see there why sparse), with the entropy weight tuned from
+# 0.01 and collisions made dearer: a collision penalty of 50 and a proximity penalty of 2 from 3 cm.
+# With 20 and 1 the sparse runs collided in 16-30 % of the periodic evaluations to 60k: where
+# every step costs 1, a shortcut with a 20 % risk of -20 costs as much as 4 more steps, less than
+# the way round.
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_demos_sparse_safe.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
-NaoReachBox-v0: &sac-her-demos-sparse-auto
+NaoReachBox-v0: &sac-her-demos-sparse-safe
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'
   buffer_size: 300000
@@ -24,8 +27,8 @@ NaoReachBox-v0: &sac-her-demos-sparse-auto
   env_wrapper: nao_reach_env.features.ArmFeatures
   env_kwargs:
     reward_type: sparse
-    collision_penalty: 20.0
-    proximity_penalty: 1.0
+    collision_penalty: 50.0
+    proximity_penalty: 2.0
     proximity_distance_m: 0.03
 
-NaoReachBoxSparse-v0: *sac-her-demos-sparse-auto
+NaoReachBoxSparse-v0: *sac-her-demos-sparse-safe

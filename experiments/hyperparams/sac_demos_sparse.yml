@@ -10,7 +10,7 @@
 # A step cost of 1 outweighs both. The collision penalty must be at least the whole discounted
 # step cost of an episode, 1 / (1 - gamma) = 20, or ending the episode in the box would pay; 20
 # here is that bound.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse.yml --demos DEMOS.npz ...
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_demos_sparse.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 # Stopped at 160k (seed 21): 66-70 % success but 18-24 % collisions in the periodic evaluations from
 # 80k. A penalty of 20 is where ending the episode in the box costs what a time-out does: its best

@@ -1,7 +1,6 @@
-# sac_demos.yml with a collision costing 5 instead of 20, as in sac_penalty5.yml: SAC fine-tuning
-# a behaviour-cloned actor, with the demonstrations in its replay buffer
+# SAC fine-tuning a behaviour-cloned actor, with the demonstrations in its replay buffer
 # (scripts/train.py --demos). Otherwise as sac.yml.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_penalty5.yml --demos DEMOS.npz ...
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_demos.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 # HerReplayBuffer relabels goals with the env's compute_reward (dense reward by default;
 # NaoReachBoxSparse-v0 is the same task with the sparse reward). copy_info_dict keeps each
@@ -25,8 +24,7 @@ NaoReachBox-v0: &sac-her
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
   policy_kwargs: "dict(net_arch=[64, 64])"
-  env_kwargs:
-    collision_penalty: 5.0
 
 NaoReachBoxSparse-v0: *sac-her
 
+NaoReachMovingBox-v0: *sac-her

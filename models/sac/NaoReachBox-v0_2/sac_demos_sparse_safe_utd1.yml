@@ -1,12 +1,9 @@
-# SAC fine-tuning a behaviour-cloned actor with the demonstrations in its replay buffer on the
-# sparse reward, as sac_demos_sparse.yml (see there why sparse), with the entropy weight tuned from
-# 0.01 and collisions made dearer: a collision penalty of 50 and a proximity penalty of 2 from 3 cm.
-# With 20 and 1 the sparse runs collided in 16-30 % of the periodic evaluations to 60k: where
-# every step costs 1, a shortcut with a 20 % risk of -20 costs as much as 4 more steps, less than
-# the way round.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse_safe.yml --demos DEMOS.npz ...
+# sac_demos_sparse_safe.yml with one gradient step per environment step instead of one per two:
+# train_freq 2 with gradient_steps 2 (sac_demos_sparse_safe.yml has gradient_steps 1), so the
+# same 300k environment steps buy twice the updates.
+#   python scripts/train.py --algo sac --conf-file models/sac/NaoReachBox-v0_2/sac_demos_sparse_safe_utd1.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
-NaoReachBox-v0: &sac-her-demos-sparse-safe
+NaoReachBox-v0: &sac-her-demos-sparse-safe-utd1
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'
   buffer_size: 300000
@@ -16,7 +13,7 @@ NaoReachBox-v0: &sac-her-demos-sparse-safe
   learning_rate: !!float 1e-3
   learning_starts: 1000
   train_freq: 2
-  gradient_steps: 1
+  gradient_steps: 2
   # The entropy weight starts at 0.01 (a larger start undoes the cloning) and is then tuned to
   # SAC's default target entropy.
   ent_coef: auto_0.01
@@ -31,4 +28,4 @@ NaoReachBox-v0: &sac-her-demos-sparse-safe
     proximity_penalty: 2.0
     proximity_distance_m: 0.03
 
-NaoReachBoxSparse-v0: *sac-her-demos-sparse-safe
+NaoReachBoxSparse-v0: *sac-her-demos-sparse-safe-utd1

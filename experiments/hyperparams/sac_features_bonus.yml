@@ -4,7 +4,7 @@
 # penalty from 3 cm.
 # Tried and stopped at 120k steps (seed 14): the bonus made the arm reckless, 42-54 % collisions
 # at every periodic evaluation (32 % success at 120k), against 2-16 % from 60k on for sac_features.yml.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_features_bonus.yml ...
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_features_bonus.yml ...
 NaoReachBox-v0: &sac-her-features-bonus
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'

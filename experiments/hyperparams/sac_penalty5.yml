@@ -1,6 +1,6 @@
 # SAC+HER as in sac.yml, with a collision costing 5 instead of 20: with relabelled rewards that
 # keep the penalty, 20 (a hundred steps far from the target) made the arm timid.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_penalty5.yml ...
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_penalty5.yml ...
 NaoReachBox-v0: &sac-her
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'

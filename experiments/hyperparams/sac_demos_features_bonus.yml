@@ -4,7 +4,7 @@
 # periodic seeds, against 16 % / 16 % / 0.078 m for sac_demos_features.yml at 20k.
 # sac_demos_penalty5.yml (SAC fine-tuning a behaviour-cloned actor, the demonstrations in its
 # replay buffer) behind the arm-feature wrapper and with the proximity penalty of sac_features.yml.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_features_bonus.yml --demos DEMOS.npz ...
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_demos_features_bonus.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 NaoReachBox-v0: &sac-her-demos-features-bonus
   n_timesteps: !!float 3e5

@@ -4,7 +4,7 @@
 # Stopped at 30k (seed 24): 10 % success and 22 % collisions at the 20k evaluation; in training
 # 19 % of the episodes succeeded and they lasted 80 steps on average (50-55 in the other sparse runs
 # at 30k): slow to reach, and not safer.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_sparse_p100.yml --demos DEMOS.npz ...
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_demos_sparse_p100.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 NaoReachBox-v0: &sac-her-demos-sparse-p100
   n_timesteps: !!float 3e5

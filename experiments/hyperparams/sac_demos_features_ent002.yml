@@ -5,7 +5,7 @@
 # 77.5 % / 3.0 % with 0.01 (the shipped bc_sac_her_box); see the README.
 # As sac_demos_penalty5.yml (SAC fine-tuning a behaviour-cloned actor, the demonstrations in its
 # replay buffer) behind the arm-feature wrapper and with the proximity penalty of sac_features.yml.
-#   python scripts/train.py --algo sac --conf-file agents/hyperparams/sac_demos_features_ent002.yml --demos DEMOS.npz ...
+#   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_demos_features_ent002.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 NaoReachBox-v0: &sac-her-demos-features-ent002
   n_timesteps: !!float 3e5

@@ -1,0 +1,24 @@
+!!python/object/apply:collections.OrderedDict
+- - - algo
+    - ppo
+  - - command
+    - train.py --algo ppo --timesteps 300000 --seed 1 --out results/train/ppo --eval-every
+      20000 --no-progress
+  - - conf_file
+    - null
+  - - env
+    - NaoReachBox-v0
+  - - env_kwargs
+    - {}
+  - - eval_env_kwargs
+    - {}
+  - - gym_packages
+    - - nao_reach_env
+  - - n_timesteps
+    - 301056
+  - - seed
+    - 1
+  - - trained_agent
+    - ''
+  - - vec_env
+    - dummy

@@ -1,0 +1,29 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 128
+  - - clip_range
+    - 0.2
+  - - ent_coef
+    - 0.0
+  - - env_kwargs
+    - {}
+  - - gae_lambda
+    - 0.95
+  - - gamma
+    - 0.98
+  - - learning_rate
+    - 0.0003
+  - - n_envs
+    - 4
+  - - n_epochs
+    - 10
+  - - n_steps
+    - 512
+  - - n_timesteps
+    - 300000
+  - - normalize
+    - true
+  - - policy
+    - MultiInputPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), log_std_init=-1.0)
