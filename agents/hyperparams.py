@@ -3,6 +3,14 @@
 The same file drives ``scripts/train.py`` and ``python -m rl_zoo3.train --conf-file``. Strings the
 Zoo evaluates (``policy_kwargs``, ``replay_buffer_kwargs``, ``normalize``) are parsed here without
 ``eval``: only ``dict(...)`` calls of literals are accepted.
+
+The Zoo's other features go through rl_zoo3's own parsing (`zoo_schedules`, `zoo_callbacks`,
+`zoo_env_wrapper`): ``lin_<initial value>`` schedules of ``learning_rate``, ``clip_range`` and
+``clip_range_vf``; a ``callback`` (a dotted class name, a ``{name: kwargs}`` mapping, or a list
+of them); an ``env_wrapper`` of one class or a list (innermost first), each with a static
+``transform_observation`` (agents act on raw observations; see ``agents.artifacts``). The
+Zoo's features this project's training does not have (`UNSUPPORTED`) are refused by
+`check_zoo_features` with the reason.
 """
 
 from __future__ import annotations
@@ -13,7 +21,8 @@ from typing import Any
 
 import yaml
 
-__all__ = ["HYPERPARAMS_DIR", "Hyperparams", "load_hyperparams", "parse_zoo_value"]
+__all__ = ["HYPERPARAMS_DIR", "Hyperparams", "load_hyperparams", "parse_zoo_value", "UNSUPPORTED", "SCHEDULE_KEYS",
+           "check_zoo_features", "zoo_schedules", "zoo_callbacks", "zoo_env_wrapper"]
 
 HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
 
@@ -50,7 +59,7 @@ class Hyperparams(dict):
     @property
     def run(self) -> dict[str, Any]:
         """What the Zoo handles outside the algorithm's constructor."""
-        keys = ("n_timesteps", "n_envs", "normalize", "env_kwargs", "env_wrapper", "noise_type", "noise_std")
+        keys = ("n_timesteps", "n_envs", "normalize", "env_kwargs", "env_wrapper", "noise_type", "noise_std", "callback")
         return {k: self[k] for k in keys if k in self}
 
     @property
@@ -84,3 +93,84 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> 
         except (TypeError, ValueError):
             raise ValueError(f"{str(path)!r}: n_timesteps={params['n_timesteps']!r} is not a number") from None
     return params
+
+
+# The Zoo's features that scripts/train.py does not implement, and why.
+UNSUPPORTED = {
+    "frame_stack": "frame stacking (VecFrameStack) is for image observations; the env's are Dict vectors",
+    "vec_env_wrapper": "VecEnv wrappers other than VecNormalize are not supported",
+    "monitor_kwargs": "the Monitor records is_success and collision already; other monitor arguments are not supported",
+    "eval_env_kwargs": "evaluations use the training env_kwargs with terminate_on_collision=True",
+    "n_stack": "frame stacking is not supported",
+}
+# The keys whose value may be a schedule (as the Zoo's _preprocess_schedules reads them).
+SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
+
+
+def check_zoo_features(params: dict[str, Any], algo: str) -> None:
+    """Refuse, with a ValueError naming the setting, what the Zoo reads but this project's training does not support.
+
+    The algorithm's own keyword arguments are checked against its constructor (an unknown one is
+    an error here, before any work).
+    """
+    import inspect
+
+    from .artifacts import algorithm_class, observation_transform
+
+    for key, why in UNSUPPORTED.items():
+        if key in params:
+            raise ValueError(f"{key}={params[key]!r} is not supported: {why}")
+    for key, value in params.items():
+        if isinstance(value, str) and key in SCHEDULE_KEYS:
+            kind, sep, initial = value.partition("_")
+            if kind != "lin" or not sep:
+                raise ValueError(f"{key}={value!r}: only 'lin_<initial value>' schedules are supported")
+            try:
+                float(initial)
+            except ValueError:
+                raise ValueError(f"{key}={value!r}: the initial value {initial!r} is not a number") from None
+        elif isinstance(value, str) and value.startswith("lin_"):
+            raise ValueError(f"{key}={value!r}: schedules are supported for {list(SCHEDULE_KEYS)} only")
+    observation_transform(params.get("env_wrapper"))  # every wrapper resolves and can act on raw observations
+    accepted = set(inspect.signature(algorithm_class(algo).__init__).parameters) - {"self", "env"}
+    unknown = sorted(k for k in Hyperparams(params).model if k not in accepted)
+    if unknown:
+        raise ValueError(f"{unknown}: not settings of {algo.upper()}'s constructor, nor run settings this "
+                         f"project reads (n_timesteps, n_envs, normalize, env_kwargs, env_wrapper, callback, "
+                         f"noise_type, noise_std)")
+
+
+def zoo_schedules(model_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The model's keyword arguments with each ``lin_<x>`` string made rl_zoo3's linear schedule (its own parsing)."""
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    strings = {k: v for k, v in model_kwargs.items() if k in SCHEDULE_KEYS and isinstance(v, str)}
+    return {**model_kwargs, **ExperimentManager._preprocess_schedules(dict(strings))}
+
+
+def zoo_callbacks(params: dict[str, Any]) -> list[Any]:
+    """The ``callback`` setting's callbacks, built by rl_zoo3 (``rl_zoo3.utils.get_callback_list``); ValueError if one
+    does not resolve or is not an SB3 callback."""
+    from rl_zoo3.utils import get_callback_list
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    if params.get("callback") is None:
+        return []
+    try:
+        callbacks = get_callback_list({"callback": params["callback"]})
+    except (ImportError, AttributeError, ValueError, TypeError, AssertionError) as err:
+        raise ValueError(f"callback={params['callback']!r}: {type(err).__name__}: {err}") from None
+    for cb in callbacks:
+        if not isinstance(cb, BaseCallback):
+            raise ValueError(f"callback={params['callback']!r}: {type(cb).__name__} is not an SB3 BaseCallback")
+    return callbacks
+
+
+def zoo_env_wrapper(params: dict[str, Any]) -> Any:
+    """The ``env_wrapper`` setting as rl_zoo3 builds it (``rl_zoo3.utils.get_wrapper_class``: one callable applying
+    every wrapper), or None."""
+    from rl_zoo3.utils import get_wrapper_class
+
+    if params.get("env_wrapper") is None:
+        return None
+    return get_wrapper_class({"env_wrapper": params["env_wrapper"]})

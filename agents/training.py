@@ -6,9 +6,14 @@
 |---|---|
 | ``model.zip``, ``vecnormalize.pkl``, ``metadata.json`` | the final agent (see ``agents.artifacts``) |
 | ``best/`` | the agent of the best periodic evaluation (success, then final distance), same files |
-| ``checkpoints/`` | SB3 checkpoints every ``checkpoint_every`` steps (model, replay buffer, normalisation) |
+| ``checkpoints/`` | SB3 checkpoints every ``checkpoint_every`` steps (model, normalisation; the replay buffer of the newest only) |
 | ``evaluations.json`` | every periodic evaluation: steps, wall time, success and collision rates |
-| ``logs/`` | TensorBoard events and ``progress.csv`` |
+| ``evaluations.npz`` | the same evaluations in SB3's ``EvalCallback`` format (``timesteps``, ``results``, ``ep_lengths``, ``successes``) |
+| ``logs/`` | TensorBoard events (one run, continued by a resumed training) and ``progress.csv`` (``progress_resumed_at_<N>.csv`` after a resume) |
+
+The periodic evaluations log SB3's ``EvalCallback`` tags (``eval/mean_reward``,
+``eval/mean_ep_length``, ``eval/success_rate``) and ``eval/collision_rate`` and
+``eval/final_distance_m_mean``, so the curves line up with the Zoo's in TensorBoard.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import CSVOutputFormat, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
@@ -43,12 +48,13 @@ from nao_reach_env.fileio import atomic_write, atomic_write_json
 from nao_reach_env.seeds import RANGE_SIZE, TRAINING_MAX, seed_range
 
 from .artifacts import (ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, LoadedAgent, algorithm_class,
-                        checkpoint_steps_of, wrapper_class)
+                        checkpoint_steps_of, observation_transform)
 from .bc import bc_pretrain
-from .hyperparams import HYPERPARAMS_DIR, load_hyperparams
+from .hyperparams import (HYPERPARAMS_DIR, check_zoo_features, load_hyperparams, zoo_callbacks, zoo_env_wrapper,
+                          zoo_schedules)
 
 __all__ = ["TrainConfig", "TrainConfigError", "TrainingPlan", "TrainingProgress", "train", "check_training",
-           "evaluate_policy_on_seeds", "final_eval_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
+           "evaluate_policy_on_seeds", "prune_replay_buffers", "write_evaluations_npz", "final_eval_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
 
 # Offsets in the "agent_eval" seed range: periodic evaluations, then the final one.
 EVAL_SEED_OFFSET = 0
@@ -205,9 +211,11 @@ def evaluate_policy_on_seeds(policy: Any, env: gym.Env, seeds: list[int],
     seeds = [int(s) for s in seeds]
     episodes = run_episodes(env, policy, seeds if progress is None else progress(seeds))
     summary = summarise(episodes)
+    summary["mean_reward"] = float(np.mean([e.total_reward for e in episodes]))
     summary["seeds"] = [int(s) for s in seeds]
     summary["per_episode"] = [{"seed": int(e.seed), "success": bool(e.success), "collision": bool(e.collision),
-                               "steps": int(e.steps), "final_distance_m": round(float(e.final_distance_m), 6)}
+                               "steps": int(e.steps), "final_distance_m": round(float(e.final_distance_m), 6),
+                               "total_reward": round(float(e.total_reward), 6)}
                               for e in episodes]
     return summary
 
@@ -245,12 +253,20 @@ class SeededEvaluation(BaseCallback):
         summary = evaluate_policy_on_seeds(policy, self.eval_env, self.seeds)
         row = {"timesteps": int(self.num_timesteps), "wall_time_s": round(self.wall_time_s(), 2),
                **{k: summary[k] for k in ("episodes", "success_rate", "collision_rate",
-                                           "final_distance_m_mean", "steps_mean")}}
+                                           "final_distance_m_mean", "steps_mean", "mean_reward")},
+               "rewards": [e["total_reward"] for e in summary["per_episode"]],
+               "ep_lengths": [e["steps"] for e in summary["per_episode"]],
+               "successes": [e["success"] for e in summary["per_episode"]]}
         self.history.append(row)
-        for key in ("success_rate", "collision_rate", "final_distance_m_mean"):
+        # SB3's EvalCallback tags first, so that runs line up with the Zoo's.
+        self.logger.record("eval/mean_reward", row["mean_reward"])
+        self.logger.record("eval/mean_ep_length", row["steps_mean"])
+        self.logger.record("eval/success_rate", row["success_rate"])
+        for key in ("collision_rate", "final_distance_m_mean"):
             self.logger.record(f"eval/{key}", row[key])
         self.logger.dump(self.num_timesteps)
         atomic_write_json(self.config.out / "evaluations.json", self.history)
+        write_evaluations_npz(self.config.out / "evaluations.npz", self.history)
         key = (row["success_rate"], -row["collision_rate"], -row["final_distance_m_mean"])
         if key > self.best_key:
             self.best_key = key
@@ -388,6 +404,7 @@ class TrainingPlan:
     model_kwargs: dict
     latest: tuple[int, Path] | None
     demos: TransitionDataset | None
+    callbacks: list = field(default_factory=list)  # the hyperparameter file's (rl_zoo3's get_callback_list)
 
 
 def check_training(config: TrainConfig) -> TrainingPlan:
@@ -409,7 +426,9 @@ def check_training(config: TrainConfig) -> TrainingPlan:
         n_envs = int(config.n_envs or run.get("n_envs", 1))
         env_kwargs = dict(run.get("env_kwargs") or {})
         env_wrapper = run.get("env_wrapper")
-        wrapper = wrapper_class(env_wrapper)
+        check_zoo_features(params, config.algo)
+        wrapper = zoo_env_wrapper(params)
+        callbacks = zoo_callbacks(params)
         if total < 1 or n_envs < 1:
             raise ValueError(f"n_timesteps={total} and n_envs={n_envs} must be at least 1")
         if "noise_type" in run and run["noise_type"] != "normal":
@@ -427,6 +446,7 @@ def check_training(config: TrainConfig) -> TrainingPlan:
     norm_kwargs = normalize if isinstance(normalize, dict) else ({} if normalize else None)
     if norm_kwargs is not None and "gamma" in model_kwargs:
         norm_kwargs = {"gamma": model_kwargs["gamma"], **norm_kwargs}
+    model_kwargs = zoo_schedules(model_kwargs)
     if model_kwargs.get("replay_buffer_class") == "HerReplayBuffer":
         from stable_baselines3 import HerReplayBuffer
         model_kwargs["replay_buffer_class"] = HerReplayBuffer
@@ -469,7 +489,8 @@ def check_training(config: TrainConfig) -> TrainingPlan:
             _demo_arrays(demos, config.demos_successful_only)
         except ValueError as err:
             raise TrainConfigError("demos", f"demos={str(config.demos)!r}: {err}") from None
-    return TrainingPlan(params, total, n_envs, env_kwargs, env_wrapper, wrapper, norm_kwargs, model_kwargs, latest, demos)
+    return TrainingPlan(params, total, n_envs, env_kwargs, env_wrapper, wrapper, norm_kwargs, model_kwargs, latest, demos,
+                        callbacks)
 
 
 def train(config: TrainConfig) -> Path:
@@ -486,7 +507,7 @@ def train(config: TrainConfig) -> Path:
     params, model_kwargs = plan.params, plan.model_kwargs
     total, n_envs, env_kwargs = plan.total, plan.n_envs, plan.env_kwargs
     env_wrapper, wrapper, norm_kwargs, latest = plan.env_wrapper, plan.wrapper, plan.norm_kwargs, plan.latest
-    transform = wrapper.transform_observation if wrapper is not None else None
+    transform = observation_transform(env_wrapper)
 
     cls = algorithm_class(config.algo)
     ckpt_dir = out / "checkpoints"
@@ -522,9 +543,13 @@ def train(config: TrainConfig) -> Path:
             if norm_kwargs is not None:
                 venv = VecNormalize(venv, **norm_kwargs)
             model = cls(env=venv, seed=config.seed, verbose=0, device="cpu", **model_kwargs)
-        # A resumed run logs beside the first one (SB3's CSV writer would truncate progress.csv).
-        log_dir = out / "logs" if latest is None else out / "logs" / f"resumed_at_{latest[0]}"
-        model.set_logger(configure(str(log_dir), ["csv", "tensorboard"]))
+        # One TensorBoard run: a resumed training writes its events beside the first ones, at
+        # its continued step counts; its CSV goes to a file of its own (SB3's CSV writer truncates).
+        log_dir = out / "logs"
+        log_dir.mkdir(exist_ok=True)
+        csv_name = "progress.csv" if latest is None else f"progress_resumed_at_{latest[0]}.csv"
+        model.set_logger(Logger(str(log_dir), [CSVOutputFormat(str(log_dir / csv_name)),
+                                               TensorBoardOutputFormat(str(log_dir))]))
 
         t_start = time.perf_counter()
         if latest is None and config.demos is not None:
@@ -559,7 +584,7 @@ def train(config: TrainConfig) -> Path:
                                       write_metadata, transform)
         checkpoints = _Checkpoints(config, n_envs, evaluation, demo_info)
         remaining = total - model.num_timesteps
-        callbacks: list[BaseCallback] = [evaluation, checkpoints]
+        callbacks: list[BaseCallback] = [evaluation, checkpoints, *plan.callbacks]
         bar = config.progress and sys.stderr.isatty()
         if config.progress and not bar:
             callbacks.append(TrainingProgress(total, config.progress_interval_s))
@@ -617,7 +642,45 @@ class _Checkpoints(CheckpointCallback):
             atomic_write_json(Path(self.save_path) / f"train_state_{self.num_timesteps}_steps.json",
                               {"timesteps": int(self.num_timesteps), "wall_time_s": self.evaluation.wall_time_s(),
                                "demos": self.demo_info})
+            prune_replay_buffers(Path(self.save_path), keep_steps=int(self.num_timesteps))
         return True
+
+
+def prune_replay_buffers(directory: Path, keep_steps: int) -> list[Path]:
+    """Delete the replay buffers of the checkpoints in ``directory`` older than ``keep_steps`` (each is tens of MB:
+    a 300,000-transition SAC buffer is about 69 MB); the one of ``keep_steps`` stays, for ``--resume``.
+
+    Called once that checkpoint's model is written, so that a run cut off before then still has
+    the previous checkpoint's buffer. Returns the deleted paths.
+    """
+    import re
+
+    removed = []
+    for path in directory.glob("rl_model_replay_buffer_*_steps.pkl"):
+        match = re.fullmatch(r"rl_model_replay_buffer_(\d+)_steps\.pkl", path.name)
+        if match and int(match.group(1)) < keep_steps:
+            path.unlink()
+            removed.append(path)
+    return sorted(removed)
+
+
+def write_evaluations_npz(path: Path, history: list[dict]) -> None:
+    """The periodic evaluations in SB3's ``EvalCallback`` format (what the Zoo's plotting scripts read), atomically.
+
+    ``timesteps`` (n,), ``results`` (n, episodes) episode returns, ``ep_lengths`` (n, episodes),
+    ``successes`` (n, episodes); rows recorded before the rewards were kept are left out.
+    """
+    rows = [r for r in history if "rewards" in r]
+    if not rows or len({len(r["rewards"]) for r in rows}) != 1:
+        return
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            np.savez(f, timesteps=np.array([r["timesteps"] for r in rows], dtype=np.int64),
+                     results=np.array([r["rewards"] for r in rows], dtype=np.float64),
+                     ep_lengths=np.array([r["ep_lengths"] for r in rows], dtype=np.int64),
+                     successes=np.array([r["successes"] for r in rows], dtype=bool))
+    atomic_write(path, write)
 
 
 def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: dict, data: TransitionDataset,

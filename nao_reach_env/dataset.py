@@ -21,6 +21,8 @@ correcting from states a little off its own path, the states a cloned policy dri
 ``action`` is always what the env applied, so the transitions stay valid for a replay buffer.
 
 Observations follow the env's Dict layout (see the README); ``load_dataset`` checks the schema.
+``export_minari`` writes a dataset as a Minari dataset (the optional ``minari`` package), and
+``import_minari`` reads it back.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ import numpy as np
 from .fileio import atomic_write
 
 __all__ = ["SCHEMA_VERSION", "TransitionDataset", "record_episodes", "save_dataset", "load_dataset",
-           "concatenate_datasets"]
+           "concatenate_datasets", "export_minari", "import_minari", "minari_dataset_dir"]
 
 SCHEMA_VERSION = 1
 _ARRAYS = {
@@ -195,3 +197,130 @@ def concatenate_datasets(datasets: list[TransitionDataset]) -> TransitionDataset
         noise += [float(v) for v in value] if isinstance(value, list) else [float(value)]
     metadata["action_noise_std"] = noise[0] if len(set(noise)) == 1 else noise
     return TransitionDataset({k: np.concatenate(v) for k, v in arrays.items()}, metadata)
+
+
+# ---------------------------------------------------------------------------------------- Minari
+_OBS_KEYS = ("observation", "achieved_goal", "desired_goal")
+_INFO_KEYS = ("is_success", "collision", "distance_m")
+# A Minari dataset's description starts so, followed by the recorded metadata as JSON (`import_minari` reads it).
+_DESCRIPTION_PREFIX = "NaoReach demonstrations: "
+
+
+def _episode_slices(dataset: TransitionDataset) -> list[slice]:
+    episode = dataset.arrays["episode"]
+    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
+    ends = np.r_[starts[1:], len(episode)]
+    return [slice(int(a), int(b)) for a, b in zip(starts, ends)]
+
+
+def export_minari(dataset: TransitionDataset, dataset_id: str, *, datasets_path: Path | str | None = None,
+                  author: str | None = None, author_email: str | None = None, code_permalink: str | None = None) -> Any:
+    """Write ``dataset`` as the Minari dataset ``dataset_id`` (``namespace/name-v<N>``); returns the MinariDataset.
+
+    Needs ``minari>=0.5,<0.6`` with a storage backend (``pip install 'minari[hdf5]>=0.5,<0.6'``).
+    Each episode keeps its seed, the env's Dict observations (T+1 of them: the reset's, then one
+    per step), the actions, rewards and end flags, and as ``infos`` the steps' ``is_success``,
+    ``collision``, ``distance_m`` (and ``expert_action`` when recorded): T entries, one per step
+    (the reset's info is not recorded). The recorded metadata (policy, action noise, env kwargs)
+    goes into the dataset's description, as JSON after ``"NaoReach demonstrations: "``. ``datasets_path``: Minari's root folder (default:
+    ``MINARI_DATASETS_PATH`` or ``~/.minari/datasets``). `import_minari` reads it back.
+    """
+    import os
+
+    try:
+        import minari
+        from minari.data_collector import EpisodeBuffer
+    except ImportError:
+        raise ImportError("the Minari export needs minari: pip install 'minari[hdf5]>=0.5,<0.6'") from None
+    target = minari_dataset_dir(dataset_id, datasets_path)
+    if target.exists():
+        raise ValueError(f"dataset_id={dataset_id!r}: {target} exists already (Minari datasets are not overwritten)")
+    env_id = dataset.metadata.get("env_id") or ""
+    if env_id.split(":")[-1] not in gym.registry:
+        raise ValueError(f"dataset env_id={env_id!r} is not a registered env id: Minari records the env")
+    if not len(dataset):
+        raise ValueError("the dataset holds no transition")
+    env = gym.make(env_id, **(dataset.metadata.get("env_kwargs") or {}))
+    seeds = list(dataset.metadata.get("seeds") or [])
+    a = dataset.arrays
+    buffers = []
+    for i, sl in enumerate(_episode_slices(dataset)):
+        obs = {k: np.concatenate([a[k][sl], a[f"next_{k}"][sl][-1:]]) for k in _OBS_KEYS}
+        infos = {k: a[k][sl] for k in _INFO_KEYS}
+        if "expert_action" in a:
+            infos["expert_action"] = a["expert_action"][sl]
+        buffers.append(EpisodeBuffer(id=i, seed=int(seeds[i]) if i < len(seeds) else None, observations=obs,
+                                     actions=a["action"][sl], rewards=list(a["reward"][sl]),
+                                     terminations=list(a["terminated"][sl]), truncations=list(a["truncated"][sl]),
+                                     infos=infos))
+    text = f"{_DESCRIPTION_PREFIX}{json.dumps(dataset.metadata)}"
+    previous = os.environ.get("MINARI_DATASETS_PATH")
+    if datasets_path is not None:
+        os.environ["MINARI_DATASETS_PATH"] = str(datasets_path)
+    try:
+        return minari.create_dataset_from_buffers(
+            dataset_id, buffers, env=env, eval_env=env, algorithm_name=str(dataset.metadata.get("policy") or "unknown"),
+            author=author, author_email=author_email, code_permalink=code_permalink, description=text,
+            data_format="hdf5")
+    finally:
+        env.close()
+        if datasets_path is not None:
+            if previous is None:
+                os.environ.pop("MINARI_DATASETS_PATH", None)
+            else:
+                os.environ["MINARI_DATASETS_PATH"] = previous
+
+
+def minari_dataset_dir(dataset_id: str, datasets_path: Path | str | None = None) -> Path:
+    """Where Minari keeps ``dataset_id`` (``namespace/name-v<N>``) under ``datasets_path`` (default: Minari's own,
+    ``MINARI_DATASETS_PATH`` or ``~/.minari/datasets``); ValueError for an id of another form."""
+    import os
+    import re
+
+    if not isinstance(dataset_id, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+/[A-Za-z0-9_.-]+-v\d+", dataset_id):
+        raise ValueError(f"dataset_id={dataset_id!r} must be namespace/name-v<N>, for instance 'naoreach/scp-box-v0'")
+    root = datasets_path or os.environ.get("MINARI_DATASETS_PATH") or Path.home() / ".minari" / "datasets"
+    return Path(root) / dataset_id
+
+
+def import_minari(dataset_id: str, *, datasets_path: Path | str | None = None) -> TransitionDataset:
+    """The Minari dataset ``dataset_id`` written by `export_minari`, back in this module's schema."""
+    import os
+
+    import minari
+
+    previous = os.environ.get("MINARI_DATASETS_PATH")
+    if datasets_path is not None:
+        os.environ["MINARI_DATASETS_PATH"] = str(datasets_path)
+    try:
+        md = minari.load_dataset(dataset_id)
+        episodes = list(md.iterate_episodes())
+        description = str(md.storage.metadata.get("description") or "")
+    finally:
+        if datasets_path is not None:
+            if previous is None:
+                os.environ.pop("MINARI_DATASETS_PATH", None)
+            else:
+                os.environ["MINARI_DATASETS_PATH"] = previous
+    prefix = _DESCRIPTION_PREFIX
+    if not description.startswith(prefix):
+        raise ValueError(f"Minari dataset {dataset_id!r} was not written by export_minari (no recorded metadata)")
+    metadata = json.loads(description[len(prefix):])
+    rows: dict[str, list] = {k: [] for k in _ARRAYS}
+    noisy = bool(episodes) and "expert_action" in episodes[0].infos
+    if noisy:
+        rows["expert_action"] = []
+    for index, ep in enumerate(episodes):
+        for k in _OBS_KEYS:
+            rows[k].append(ep.observations[k][:-1])
+            rows[f"next_{k}"].append(ep.observations[k][1:])
+        rows["action"].append(ep.actions)
+        rows["reward"].append(ep.rewards)
+        rows["terminated"].append(ep.terminations)
+        rows["truncated"].append(ep.truncations)
+        rows["episode"].append(np.full(len(ep.actions), index))
+        for k in _INFO_KEYS + (("expert_action",) if noisy else ()):
+            rows[k].append(ep.infos[k])
+    dtypes = {**_ARRAYS, **_OPTIONAL_ARRAYS}
+    arrays = {k: np.concatenate(v).astype(dtypes[k]) for k, v in rows.items()}
+    return TransitionDataset(arrays, metadata)

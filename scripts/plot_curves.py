@@ -2,6 +2,10 @@
 """Plot learning curves (success against environment steps) of training runs on the same axes.
 
     python scripts/plot_curves.py --run LABEL=DIR [--run LABEL=DIR ...] [--out FILE.png] [--quiet]
+
+A run is a scripts/train.py run or an exported agent such as models/sac/NaoReachBox-v0_2 (its
+evaluations.json), or a run directory of python -m rl_zoo3.train (SB3's evaluations.npz, which
+records no collisions: such a run has no collision curve).
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from agents.curves import plot_learning_curves, read_curve  # noqa: E402
 def main(argv: list[str] | None = None) -> int:
     """Plot the runs' learning curves; exit status 2 and one line on a missing or bad run."""
     parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
-    parser.add_argument("--run", action="append", required=True, metavar="LABEL=DIR", help="a training run")
+    parser.add_argument("--run", action="append", required=True, metavar="LABEL=DIR", help="a training run: a scripts/train.py run, an exported agent or a Zoo run directory")
     add_out(parser, "results/learning_curves.png", "output PNG")
     parser.add_argument("--title", default="", help="figure title")
     add_quiet(parser)

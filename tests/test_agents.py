@@ -129,6 +129,8 @@ def test_resume_continues_the_step_count(tmp_path):
     first = json.loads((config.out / "evaluations.json").read_text())
     assert (config.out / "checkpoints" / "rl_model_200_steps.zip").is_file()
     assert (config.out / "checkpoints" / "rl_model_replay_buffer_200_steps.pkl").is_file()
+    assert not (config.out / "checkpoints" / "rl_model_replay_buffer_100_steps.pkl").exists()  # pruned
+    assert (config.out / "checkpoints" / "rl_model_100_steps.zip").is_file()
     assert (config.out / "checkpoints" / "rl_model_vecnormalize_200_steps.pkl").is_file()
     assert not list((config.out / "checkpoints").glob(".*.tmp"))  # written to temporary names, renamed
     resumed = _config(tmp_path, "sac", 400, checkpoint_every=100, resume=True)
@@ -140,7 +142,13 @@ def test_resume_continues_the_step_count(tmp_path):
     assert [r["timesteps"] for r in rows[:len(first)]] == [r["timesteps"] for r in first]
     saved = json.loads((config.out / "checkpoints" / "train_state_200_steps.json").read_text())
     assert rows[-1]["timesteps"] == 400 and rows[-1]["wall_time_s"] > saved["wall_time_s"] > 0
-    assert (config.out / "logs" / "resumed_at_200" / "progress.csv").is_file()
+    # The resumed run logs to the same TensorBoard run (one directory), its CSV to a file of its own.
+    assert (config.out / "logs" / "progress_resumed_at_200.csv").is_file()
+    assert (config.out / "logs" / "progress.csv").is_file()
+    assert len(list((config.out / "logs").glob("events.out.tfevents.*"))) == 2
+    # Only the newest checkpoint keeps its replay buffer.
+    assert [p.name for p in (config.out / "checkpoints").glob("rl_model_replay_buffer_*")] == [
+        "rl_model_replay_buffer_400_steps.pkl"]
     # Wall time carries on from the checkpoint: every later evaluation is stamped after it.
     assert all(r["wall_time_s"] >= saved["wall_time_s"] for r in rows[len(first):])
     model = load_agent(config.out).model

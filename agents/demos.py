@@ -1,0 +1,153 @@
+"""Recording demonstrations at scale: episodes of a comparison policy on a process pool or a Ray cluster.
+
+``record_demos`` runs one episode per seed with a policy of the comparison (``scp`` by default;
+any name ``nao_reach_compare.policies.resolve_policies`` takes: ``line``, an agent directory, a
+``module:attribute``), each recorded by ``nao_reach_env.dataset.record_episodes``, and joins the
+episodes in seed order. Each episode depends only on its seed (the env is reset with it, the
+policy is told ``episode_start``, action noise is seeded by it), so the dataset is the same,
+array for array, whatever the backend and the worker count.
+
+Backends: ``serial`` (this process), ``process`` (spawned processes of a ProcessPoolExecutor)
+and ``ray`` (actors on the Ray instance ``nao_reach_compare.runner.connect_ray`` connected to),
+as the comparison's. Each worker builds its env and policy once.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from typing import Any, Callable, Iterable, Iterator, Optional, Sequence
+
+from nao_reach_env.dataset import TransitionDataset, concatenate_datasets, record_episodes
+
+__all__ = ["DemoWorker", "record_demos", "policy_name", "BACKENDS"]
+
+BACKENDS = ("auto", "serial", "process", "ray")
+# The policy string the recorded metadata has always carried for the default SCP policy.
+_POLICY_NAMES = {"scp": "scp_baseline.SCPPolicy (default config)"}
+
+
+def policy_name(spec: Any) -> str:
+    """The ``policy`` recorded in a dataset's metadata for a comparison policy spec."""
+    return _POLICY_NAMES.get(spec.name, spec.name)
+
+
+class DemoWorker:
+    """Records episodes of one policy on one env, built once and reused."""
+
+    def __init__(self, env_id: str, spec: Any, action_noise_std: float = 0.0,
+                 env_kwargs: Optional[dict] = None) -> None:
+        import gymnasium as gym
+
+        import nao_reach_env  # noqa: F401  (registers the envs)
+        from nao_reach_compare.policies import build_policy
+
+        if spec.kind == "agent":
+            import torch
+
+            torch.set_num_threads(1)  # the same arithmetic, so the same actions, in every process
+        self.env_id, self.spec, self.action_noise_std = env_id, spec, float(action_noise_std)
+        self.env_kwargs = dict(env_kwargs or {})
+        self.env = gym.make(env_id, **self.env_kwargs)
+        self.policy = build_policy(spec, self.env)
+
+    def run(self, seed: int) -> TransitionDataset:
+        """The episode of scenario ``seed``, recorded."""
+        if hasattr(self.policy, "seed_episode"):
+            self.policy.seed_episode(int(seed))
+        return record_episodes(self.env, self.policy, [int(seed)], env_id=self.env_id, env_kwargs=self.env_kwargs,
+                               policy_name=policy_name(self.spec), action_noise_std=self.action_noise_std)
+
+    def run_with_seed(self, seed: int) -> tuple[int, TransitionDataset]:
+        """``(seed, run(seed))``: a Ray actor's result carries its seed, as results arrive out of order."""
+        return int(seed), self.run(seed)
+
+    def close(self) -> None:
+        """Close the env."""
+        self.env.close()
+
+
+_PROCESS_WORKER: Optional[DemoWorker] = None
+
+
+def _init_process(*args: Any) -> None:
+    global _PROCESS_WORKER
+    _PROCESS_WORKER = DemoWorker(*args)
+
+
+def _run_in_process(seed: int) -> tuple[int, TransitionDataset]:
+    assert _PROCESS_WORKER is not None, "the worker process was not initialised"
+    return _PROCESS_WORKER.run_with_seed(seed)
+
+
+def _serial(args: tuple, seeds: Sequence[int]) -> Iterator[tuple[int, TransitionDataset]]:
+    worker = DemoWorker(*args)
+    try:
+        for seed in seeds:
+            yield worker.run_with_seed(seed)
+    finally:
+        worker.close()
+
+
+def _pool(args: tuple, seeds: Sequence[int], workers: int) -> Iterator[tuple[int, TransitionDataset]]:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_init_process,
+                             initargs=args) as pool:
+        futures = [pool.submit(_run_in_process, s) for s in seeds]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            for f in futures:
+                f.cancel()
+
+
+def _ray(args: tuple, seeds: Sequence[int], workers: int) -> Iterator[tuple[int, TransitionDataset]]:
+    import ray
+    from ray.util import ActorPool
+
+    from nao_reach_compare.runner import RayUnavailableError
+
+    if not ray.is_initialized():
+        raise RayUnavailableError("Ray is not initialised: call nao_reach_compare.runner.connect_ray first")
+    n = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+    actor_cls = ray.remote(num_cpus=1)(DemoWorker)
+    actors = [actor_cls.remote(*args) for _ in range(min(n, len(seeds)))]
+    try:
+        pool = ActorPool(actors)
+        yield from pool.map_unordered(lambda actor, seed: actor.run_with_seed.remote(seed), list(seeds))
+    finally:
+        for actor in actors:
+            ray.kill(actor)
+
+
+def record_demos(env_id: str, spec: Any, seeds: Iterable[int], *, action_noise_std: float = 0.0,
+                 env_kwargs: Optional[dict] = None, workers: int = 1, backend: str = "auto",
+                 progress: Optional[Callable[[Iterator], Iterable]] = None) -> TransitionDataset:
+    """One recorded episode per seed of the policy ``spec`` (a ``nao_reach_compare.policies.PolicySpec``), joined
+    in the order of ``seeds`` (``concatenate_datasets``).
+
+    backend: ``serial``, ``process`` (``workers`` spawned processes), ``ray`` (``workers`` actors, or
+    one per cluster CPU for 0, on the connected Ray instance) or ``auto`` (serial for one worker,
+    else processes). ``progress`` wraps the stream of finished episodes (for instance
+    ``lambda it: nao_reach_env.cli.progress(it, total=n, desc="episodes")``).
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds is empty: record at least one episode")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError("seeds repeat: record each scenario once")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is not one of {list(BACKENDS)}")
+    if backend == "auto":
+        backend = "serial" if workers <= 1 else "process"
+    if backend == "process" and workers < 1:
+        raise ValueError(f"workers={workers} must be at least 1")
+    args = (env_id, spec, float(action_noise_std), dict(env_kwargs or {}))
+    if backend == "serial":
+        stream = _serial(args, seeds)
+    elif backend == "process":
+        stream = _pool(args, seeds, workers)
+    else:
+        stream = _ray(args, seeds, workers)
+    episodes = dict(stream if progress is None else progress(stream))
+    return concatenate_datasets([episodes[s] for s in seeds])
