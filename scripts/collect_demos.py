@@ -81,12 +81,12 @@ def main(argv: list[str] | None = None) -> int:
                 env.close()
     except ValueError as err:
         parser.error(f"--policy={args.policy}: {err}")
-    backend = "auto"
+    backend, started_ray = "auto", False
     if args.ray_address is not None:
         from nao_reach_compare.runner import RayUnavailableError, connect_ray
 
         try:
-            connect_ray(args.ray_address, num_cpus=args.workers if args.ray_address == "local" else None)
+            started_ray = connect_ray(args.ray_address, num_cpus=args.workers if args.ray_address == "local" else None)
         except RayUnavailableError as err:
             parser.error(str(err))
         backend = "ray"
@@ -94,9 +94,15 @@ def main(argv: list[str] | None = None) -> int:
     from nao_reach_env.dataset import export_minari, save_dataset
 
     seeds = range(args.seed_start, args.seed_start + args.episodes)
-    data = record_demos(args.env, spec, seeds, action_noise_std=args.action_noise, workers=args.workers,
-                        backend=backend,
-                        progress=lambda it: progress(it, total=args.episodes, desc="episodes", quiet=args.quiet))
+    try:
+        data = record_demos(args.env, spec, seeds, action_noise_std=args.action_noise, workers=args.workers,
+                            backend=backend,
+                            progress=lambda it: progress(it, total=args.episodes, desc="episodes", quiet=args.quiet))
+    finally:
+        if started_ray:
+            import ray
+
+            ray.shutdown()
     save_dataset(args.out, data)
     say = echo(args.quiet)
     successes = int(data.arrays["is_success"].sum())
