@@ -22,7 +22,7 @@ from nao_reach_env import cli
 from nao_reach_env.dataset import load_dataset, record_episodes, save_dataset
 
 ROOT = Path(__file__).resolve().parent.parent
-SHIPPED = ROOT / "models" / "sac_her_box"
+SHIPPED = ROOT / "models" / "sac" / "NaoReachBox-v0_1"  # sac_her_box, in the Zoo's layout
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
 
 
@@ -93,8 +93,14 @@ def under_a_file(tmp_path) -> Path:
 
 
 def _agent_copy(tmp_path: Path, name: str = "agent") -> Path:
+    """The shipped agent as a scripts/train.py run lays it out (model.zip, vecnormalize.pkl, metadata.json)."""
     dest = tmp_path / name
-    shutil.copytree(SHIPPED, dest)
+    dest.mkdir()
+    params = SHIPPED / "NaoReachBox-v0"
+    shutil.copyfile(SHIPPED / "NaoReachBox-v0.zip", dest / "model.zip")
+    for file in ("vecnormalize.pkl", "metadata.json"):
+        shutil.copyfile(params / file, dest / file)
+    shutil.copyfile(SHIPPED / "evaluations.json", dest / "evaluations.json")
     return dest
 
 
@@ -444,11 +450,14 @@ def test_export_agent_replaces_an_earlier_export(capsys, tmp_path):
     dest = tmp_path / "exported"
     dest.mkdir()
     (dest / "stale.txt").write_text("old")
-    assert _script("export_agent").main([str(SHIPPED), "--out", str(dest), "--quiet"]) == 0
-    assert sorted(p.name for p in dest.iterdir()) == ["evaluations.json", "metadata.json", "model.zip",
-                                                      "vecnormalize.pkl"]
-    assert (dest / "model.zip").read_bytes() == (SHIPPED / "model.zip").read_bytes()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["exported"]
+    run = _agent_copy(tmp_path, "run")
+    assert _script("export_agent").main([str(run), "--out", str(dest), "--name", "again", "--quiet"]) == 0
+    assert sorted(str(p.relative_to(dest)) for p in dest.rglob("*")) == [
+        "NaoReachBox-v0", "NaoReachBox-v0.zip", "NaoReachBox-v0/args.yml", "NaoReachBox-v0/config.yml",
+        "NaoReachBox-v0/metadata.json", "NaoReachBox-v0/vecnormalize.pkl", "evaluations.json"]
+    assert (dest / "NaoReachBox-v0.zip").read_bytes() == (SHIPPED / "NaoReachBox-v0.zip").read_bytes()
+    assert json.loads((dest / "NaoReachBox-v0" / "metadata.json").read_text())["name"] == "again"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["exported", "run"]
     assert capsys.readouterr().out == ""
 
 
