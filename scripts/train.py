@@ -4,8 +4,10 @@
     python scripts/train.py --algo sac --timesteps N --seed S --out DIR [--env ID] [--demos PATH]
                             [--resume] [--conf-file FILE] [--quiet]
 
-Every argument is checked (the hyperparameter file read, the demonstrations loaded, the checkpoint
-to resume from found) before DIR is created or changed. Progress goes to stderr: a bar on a
+Every argument is checked (the hyperparameter file read, with the Zoo's features it supports and
+a clear error for the others, the demonstrations loaded, the checkpoint to resume from found)
+before DIR is created or changed. The run logs SB3's EvalCallback tags to TensorBoard, and a
+resumed run continues the same TensorBoard run (see agents.training). Progress goes to stderr: a bar on a
 terminal, else a line every --progress-interval seconds (steps done, elapsed time, rate).
 """
 
@@ -37,8 +39,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env", type=env_id, default="NaoReachBox-v0", help="env id")
     parser.add_argument("--timesteps", type=positive_int, help="environment steps (default: the hyperparameter file's)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="training seed, below 100,000")
-    parser.add_argument("--conf-file", type=existing_file, help="hyperparameters in the Zoo's YAML format "
-                                                                "(default: agents/hyperparams/<algo>.yml)")
+    parser.add_argument("--conf-file", type=existing_file,
+                        help="hyperparameters in the Zoo's YAML format, lin_ schedules, callbacks and wrapper lists "
+                             "included; a setting it does not support is refused (default: "
+                             "agents/hyperparams/<algo>.yml)")
     parser.add_argument("--n-envs", type=positive_int, help="parallel envs (default: the hyperparameter file's)")
     parser.add_argument("--demos", type=existing_file, help="expert demonstrations (.npz) for behaviour cloning")
     parser.add_argument("--all-demos", action="store_true", help="clone unsuccessful demo episodes too (with --demos)")
