@@ -293,7 +293,9 @@ def export_agent(run_dir: str | Path, dest: str | Path, *, best: bool = False,
     """Write a training run's agent to ``dest`` as a Zoo run directory (``agents.zoo``: for instance
     ``models/sac/NaoReachBox-v0_3``), which ``rl_zoo3.enjoy``, plain SB3 and `load_agent` all load.
 
-    ``dest`` gets ``<env>.zip``, ``<env>/config.yml``, ``<env>/args.yml``, ``<env>/vecnormalize.pkl``,
+    ``run_dir`` may be a Zoo run directory too (``python -m rl_zoo3.train``'s, or an exported
+    agent): its final model, with ``final_evaluation`` (its evaluation on the final seeds), which
+    is required when it has no ``metadata.json`` of this project's. ``dest`` gets ``<env>.zip``, ``<env>/config.yml``, ``<env>/args.yml``, ``<env>/vecnormalize.pkl``,
     ``<env>/metadata.json``, the run's ``evaluations.json`` and a copy of the hyperparameter file
     it was trained from. ``name`` (default: ``dest``'s directory name) is the agent's name in the
     comparison (metadata ``name``). ``best=True`` exports the run's best model (``best/``, chosen
@@ -304,7 +306,12 @@ def export_agent(run_dir: str | Path, dest: str | Path, *, best: bool = False,
     export is written to a temporary directory beside ``dest`` and renamed into place, replacing
     an earlier ``dest``.
     """
+    from .zoo import find_zoo_run
+
     run_dir, dest = Path(run_dir), Path(dest)
+    zoo = find_zoo_run(run_dir)
+    if zoo is not None:
+        return _export_zoo_run(zoo, dest, best=best, final_evaluation=final_evaluation, name=name)
     source = run_dir / "best" if best else run_dir
     meta = read_metadata(source)
     if not (source / MODEL_FILE).is_file():
@@ -333,3 +340,33 @@ def export_agent(run_dir: str | Path, dest: str | Path, *, best: bool = False,
 
     return write_zoo_run(dest, {**meta, "name": name or dest.name}, source / MODEL_FILE,
                          source / NORMALIZE_FILE if (source / NORMALIZE_FILE).is_file() else None, extra)
+
+
+def _export_zoo_run(zoo: Any, dest: Path, *, best: bool, final_evaluation: dict | None, name: str | None) -> Path:
+    """`export_agent` of a Zoo run directory: its final model, the metadata built from its files."""
+    from .zoo import write_zoo_run
+
+    if best:
+        raise ValueError(f"best=True: {str(zoo.run_dir)!r} is a Zoo run; its best_model.zip has no normalisation "
+                         f"of its own, so only its final model is exported")
+    if dest.exists() and not dest.is_dir():
+        raise ValueError(f"dest={str(dest)!r} exists and is not a directory")
+    if dest.resolve() == zoo.run_dir.resolve():
+        raise ValueError(f"dest={str(dest)!r} is the run's own directory")
+    if name is not None and (not isinstance(name, str) or not name or "/" in name):
+        raise ValueError(f"name={name!r} must be a non-empty name without '/'")
+    agent = load_agent(zoo.run_dir)  # raises before anything is written
+    meta = dict(agent.metadata)
+    if final_evaluation is not None:
+        if not isinstance(final_evaluation, dict) or "per_episode" not in final_evaluation:
+            raise ValueError(f"final_evaluation={final_evaluation!r} must hold the episodes (per_episode)")
+        meta["final_evaluation"] = final_evaluation
+    elif "final_evaluation" not in meta:
+        raise ValueError(f"final_evaluation=None: {str(zoo.run_dir)!r} is a Zoo run without this project's "
+                         f"metadata, so its evaluation on the final seeds must be given")
+    if meta.pop("zoo_run", False):
+        meta["exported_from"] = str(zoo.run_dir)
+    extra = {f: zoo.run_dir / f for f in ("evaluations.json", "evaluations.npz") if (zoo.run_dir / f).is_file()}
+    norm = zoo.params_dir / NORMALIZE_FILE
+    return write_zoo_run(dest, {**meta, "name": name or meta.get("name") or dest.name}, zoo.model_path,
+                         norm if norm.is_file() else None, extra)

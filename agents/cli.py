@@ -22,7 +22,8 @@ MAX_FINAL_EPISODES = RANGE_SIZE - FINAL_EVAL_SEED_OFFSET
 def agent_parser(description: str, out_help: str, prog: str | None = None) -> argparse.ArgumentParser:
     """A parser with ``agent``, ``--checkpoint``, ``--episodes`` (final-evaluation seeds), ``--out`` and ``--quiet``."""
     parser = make_parser(description, prog)
-    parser.add_argument("agent", help="agent or training-run directory")
+    parser.add_argument("agent", help="agent directory: a shipped agent or another Zoo run directory, or a "
+                                      "scripts/train.py run")
     parser.add_argument("--checkpoint", type=positive_int, metavar="STEPS",
                         help="the run's checkpoint at this step count instead of its final agent")
     parser.add_argument("--episodes", type=positive_int, default=200,

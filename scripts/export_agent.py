@@ -8,7 +8,9 @@ DEST gets the RL Zoo's layout (``agents.zoo``): ``rl_zoo3.enjoy --exp-id N``, pl
 ``agents.load_agent`` load it, and the comparison finds it under ``models/`` by NAME. The agent is loaded first (a damaged model or normalisation file stops the export with nothing
 written), then copied to a temporary directory beside DEST and renamed into place. With ``--best``
 the run's best model (chosen by the periodic evaluations, on their own seeds) is evaluated on the
-final seeds first, and that evaluation becomes its ``final_evaluation``.
+final seeds first, and that evaluation becomes its ``final_evaluation``. RUN_DIR may also be a
+Zoo run directory (``python -m rl_zoo3.train``'s): its final model, evaluated on the final seeds
+first when it has no final evaluation of this project's.
 """
 
 from __future__ import annotations
@@ -27,13 +29,14 @@ from agents.training import evaluate_policy_on_seeds, final_eval_seeds  # noqa: 
 def main(argv: list[str] | None = None) -> int:
     """Export one agent; exit status 2 and one line on bad input."""
     parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
-    parser.add_argument("run", type=existing_dir, help="training-run directory")
+    parser.add_argument("run", type=existing_dir, help="a scripts/train.py run, or a Zoo run directory")
     add_out(parser, None, "Zoo run directory to write (for instance models/sac/NaoReachBox-v0_3); replaced if "
                           "it exists", required=True)
     parser.add_argument("--name", help="the agent's name in the comparison (default: the --out directory's name)")
     parser.add_argument("--best", action="store_true", help="export the best periodic evaluation's model")
     parser.add_argument("--episodes", type=positive_int, default=200,
-                        help=f"final-seed episodes to evaluate it on (--best; at most {MAX_FINAL_EPISODES})")
+                        help=f"final-seed episodes to evaluate it on (--best, or a Zoo run; at most "
+                             f"{MAX_FINAL_EPISODES})")
     add_quiet(parser)
     args = parser.parse_args(argv)
     if args.name is not None and (not args.name or "/" in args.name):
@@ -43,16 +46,23 @@ def main(argv: list[str] | None = None) -> int:
     check_output_path(parser, args.out, directory=True)
     if args.out.resolve() in (args.run.resolve(), (args.run / "best").resolve()):
         parser.error(f"--out={args.out} is the run's own directory")
+    from agents.zoo import find_zoo_run
+
+    zoo = find_zoo_run(args.run)
+    if zoo is not None and args.best:
+        parser.error(f"--best: run={args.run} is a Zoo run; only its final model is exported")
     source = args.run / "best" if args.best else args.run
     try:
         agent = load_agent(source)  # checks that the model (and normalisation) open and load
     except (FileNotFoundError, ValueError) as err:
         parser.error(f"run={args.run}: {err}")
+    # A Zoo run without this project's metadata has no final evaluation yet: it gets one, as --best does.
+    evaluate = args.best or (zoo is not None and "final_evaluation" not in agent.metadata)
     missing = [k for k in ("total_timesteps", "final_evaluation") if k not in agent.metadata]
-    if missing:
+    if missing and not evaluate:
         parser.error(f"run={args.run}: {source / 'metadata.json'} has no {', '.join(missing)} (a run still going?)")
     final = None
-    if args.best:
+    if evaluate:
         env = evaluation_env_from_args(parser, agent)
         try:
             final = evaluate_policy_on_seeds(agent, env, final_eval_seeds(args.episodes),

@@ -161,6 +161,27 @@ def test_evaluate_agent_and_plot_curves_take_a_zoo_run(zoo_run, tmp_path):
     assert list(steps) == [128, 256] and np.all((0 <= success) & (success <= 1)) and np.all(np.isnan(collision))
 
 
+def test_export_agent_takes_a_zoo_run_and_evaluates_it_on_the_final_seeds(zoo_run, tmp_path, capsys):
+    from agents.training import final_eval_seeds
+    from nao_reach_compare.policies import discover_agents
+
+    dest = tmp_path / "models" / "ppo" / "NaoReachBox-v0_7"
+    export = _script("export_agent")
+    assert export.main([str(zoo_run), "--out", str(dest), "--name", "zoo_ppo", "--episodes", "2", "--quiet"]) == 0
+    agent = load_agent(dest)
+    final = agent.metadata["final_evaluation"]
+    assert agent.name == "zoo_ppo" and final["seeds"] == final_eval_seeds(2)
+    assert agent.metadata["exported_from"] == str(zoo_run) and (dest / "evaluations.npz").is_file()
+    env = evaluation_env(agent.metadata)
+    again = evaluate_policy_on_seeds(agent, env, final["seeds"])["per_episode"]
+    env.close()
+    assert [(e["success"], e["steps"]) for e in again] == [(e["success"], e["steps"]) for e in final["per_episode"]]
+    assert [s.name for s in discover_agents(tmp_path / "models")] == ["zoo_ppo"]
+    with pytest.raises(SystemExit):
+        export.main([str(zoo_run), "--out", str(tmp_path / "best"), "--best"])
+    assert "is a Zoo run" in capsys.readouterr().err and not (tmp_path / "best").exists()
+
+
 POLICY_MODULE = '''
 import numpy as np
 
