@@ -241,8 +241,7 @@ def load_agent(path: str | Path, device: str = "cpu", checkpoint_steps: int | No
     zoo = find_zoo_run(path)
     if zoo is not None:
         meta = zoo_metadata(zoo)
-        name, model_path, norm_path = str(meta.get("name") or zoo.run_dir.name), zoo.model_path, \
-            zoo.params_dir / NORMALIZE_FILE
+        name, model_path, norm_path = zoo.name(meta), zoo.model_path, zoo.params_dir / NORMALIZE_FILE
         directory = zoo.run_dir
     else:
         name, model_path, norm_path, meta = _locate_project_run(path, checkpoint_steps)

@@ -647,8 +647,9 @@ class _Checkpoints(CheckpointCallback):
 
 
 def prune_replay_buffers(directory: Path, keep_steps: int) -> list[Path]:
-    """Delete the replay buffers of the checkpoints in ``directory`` older than ``keep_steps`` (each is tens of MB:
-    a 300,000-transition SAC buffer is about 69 MB); the one of ``keep_steps`` stays, for ``--resume``.
+    """Delete the replay buffers of the checkpoints in ``directory`` older than ``keep_steps``; the one of
+    ``keep_steps`` stays, for ``--resume``. (SB3 allocates a buffer whole: at ``buffer_size: 300000`` its
+    arrays alone are 64 MB on the raw observations and 181 MB behind ``ArmFeatures``, per checkpoint.)
 
     Called once that checkpoint's model is written, so that a run cut off before then still has
     the previous checkpoint's buffer. Returns the deleted paths.

@@ -53,6 +53,10 @@ class ZooRun:
         """``<run>/<env>/``: config.yml, args.yml, vecnormalize.pkl (and metadata.json)."""
         return self.run_dir / self.env_id
 
+    def name(self, meta: dict[str, Any]) -> str:
+        """The agent's name: its metadata's ``name``, else ``<algo>_<env>_<n>`` (the directory names)."""
+        return str(meta.get("name") or f"{self.run_dir.parent.name}_{self.run_dir.name}")
+
     @property
     def exp_id(self) -> int | None:
         """The ``<n>`` of ``<env>_<n>`` (the Zoo's ``--exp-id``), or None for another directory name."""

@@ -158,7 +158,7 @@ def _agent_spec(path: Path, name: str | None = None) -> PolicySpec:
             meta = zoo_metadata(zoo)
         except (OSError, ValueError):
             meta = {}
-        name = str(meta.get("name") or f"{zoo.run_dir.parent.name}_{zoo.run_dir.name}")
+        name = zoo.name(meta)
     directory = path.parent if path.suffix == ".zip" else path
     return PolicySpec(name=name or directory.name, kind="agent", description=f"trained agent {directory}",
                       path=str(path))
