@@ -5,10 +5,11 @@ Zoo evaluates (``policy_kwargs``, ``replay_buffer_kwargs``, ``normalize``) are p
 ``eval``: only ``dict(...)`` calls of literals are accepted.
 
 The Zoo's other features go through rl_zoo3's own parsing (`zoo_schedules`, `zoo_callbacks`,
-`zoo_env_wrapper`): ``lin_<initial value>`` schedules of ``learning_rate``, ``clip_range`` and
+`zoo_env_wrapper`, `zoo_policy`): ``lin_<initial value>`` schedules of ``learning_rate``, ``clip_range`` and
 ``clip_range_vf``; a ``callback`` (a dotted class name, a ``{name: kwargs}`` mapping, or a list
 of them); an ``env_wrapper`` of one class or a list (innermost first), each with a static
-``transform_observation`` (agents act on raw observations; see ``agents.artifacts``). The
+``transform_observation`` (agents act on raw observations; see ``agents.artifacts``); a
+``policy`` given as a dotted class name. The
 Zoo's features this project's training does not have (`UNSUPPORTED`) are refused by
 `check_zoo_features` with the reason.
 """
@@ -22,7 +23,7 @@ from typing import Any
 import yaml
 
 __all__ = ["HYPERPARAMS_DIR", "Hyperparams", "load_hyperparams", "parse_zoo_value", "UNSUPPORTED", "SCHEDULE_KEYS",
-           "check_zoo_features", "zoo_schedules", "zoo_callbacks", "zoo_env_wrapper"]
+           "check_zoo_features", "zoo_policy", "zoo_schedules", "zoo_callbacks", "zoo_env_wrapper"]
 
 HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
 
@@ -132,12 +133,34 @@ def check_zoo_features(params: dict[str, Any], algo: str) -> None:
         elif isinstance(value, str) and value.startswith("lin_"):
             raise ValueError(f"{key}={value!r}: schedules are supported for {list(SCHEDULE_KEYS)} only")
     observation_transform(params.get("env_wrapper"))  # every wrapper resolves and can act on raw observations
+    zoo_policy(params, algo)
     accepted = set(inspect.signature(algorithm_class(algo).__init__).parameters) - {"self", "env"}
     unknown = sorted(k for k in Hyperparams(params).model if k not in accepted)
     if unknown:
         raise ValueError(f"{unknown}: not settings of {algo.upper()}'s constructor, nor run settings this "
                          f"project reads (n_timesteps, n_envs, normalize, env_kwargs, env_wrapper, callback, "
                          f"noise_type, noise_std)")
+
+
+def zoo_policy(params: dict[str, Any], algo: str) -> Any:
+    """The ``policy`` setting: one of the algorithm's policy names, or a dotted class name resolved as the Zoo does
+    (``rl_zoo3.utils.get_class_by_name``); ValueError naming it otherwise."""
+    from .artifacts import algorithm_class
+
+    policy = params.get("policy", "MultiInputPolicy")
+    if not isinstance(policy, str):
+        raise ValueError(f"policy={policy!r} must be a policy name or a dotted class name")
+    if "." not in policy:
+        aliases = sorted(getattr(algorithm_class(algo), "policy_aliases", {}))
+        if policy not in aliases:
+            raise ValueError(f"policy={policy!r} is not one of {algo.upper()}'s policies {aliases}")
+        return policy
+    from rl_zoo3.utils import get_class_by_name
+
+    try:
+        return get_class_by_name(policy)
+    except (ImportError, AttributeError, ValueError) as err:
+        raise ValueError(f"policy={policy!r}: {type(err).__name__}: {err}") from None
 
 
 def zoo_schedules(model_kwargs: dict[str, Any]) -> dict[str, Any]:

@@ -51,7 +51,7 @@ from .artifacts import (ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, L
                         checkpoint_steps_of, observation_transform)
 from .bc import bc_pretrain
 from .hyperparams import (HYPERPARAMS_DIR, check_zoo_features, load_hyperparams, zoo_callbacks, zoo_env_wrapper,
-                          zoo_schedules)
+                          zoo_policy, zoo_schedules)
 
 __all__ = ["TrainConfig", "TrainConfigError", "TrainingPlan", "TrainingProgress", "train", "check_training",
            "evaluate_policy_on_seeds", "prune_replay_buffers", "write_evaluations_npz", "final_eval_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
@@ -447,6 +447,8 @@ def check_training(config: TrainConfig) -> TrainingPlan:
     if norm_kwargs is not None and "gamma" in model_kwargs:
         norm_kwargs = {"gamma": model_kwargs["gamma"], **norm_kwargs}
     model_kwargs = zoo_schedules(model_kwargs)
+    if "policy" in model_kwargs:
+        model_kwargs["policy"] = zoo_policy(params, config.algo)  # checked above
     if model_kwargs.get("replay_buffer_class") == "HerReplayBuffer":
         from stable_baselines3 import HerReplayBuffer
         model_kwargs["replay_buffer_class"] = HerReplayBuffer

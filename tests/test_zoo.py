@@ -122,6 +122,7 @@ def test_a_zoo_run_loads_without_metadata(zoo_run):
     agent = load_agent(zoo_run)
     meta = agent.metadata
     assert meta["algo"] == "ppo" and meta["env_id"] == "NaoReachBox-v0" and meta["total_timesteps"] == 256
+    assert agent.name == "ppo_NaoReachBox-v0_1"  # <algo>_<env>_<n>, as in the comparison
     assert meta["env_wrapper"] == ["nao_reach_env.features.ArmFeatures"] and agent.transform is not None
     assert meta["evaluation_env_kwargs"] == {"terminate_on_collision": True} and agent.obs_rms is not None
     env = gym.make("NaoReachBox-v0")
@@ -288,7 +289,9 @@ def callbacks_module(tmp_path):
 
 def test_a_lin_schedule_a_callback_and_a_wrapper_list_train(tmp_path, callbacks_module):
     count = tmp_path / "count.json"
-    out = train(_sac_config(tmp_path, ZOO_SAC.format(count=count), steps=150))
+    # The policy as a dotted class name too, which the Zoo resolves by name.
+    text = ZOO_SAC.format(count=count).replace("'MultiInputPolicy'", "stable_baselines3.sac.policies.MultiInputPolicy")
+    out = train(_sac_config(tmp_path, text, steps=150))
     counted = json.loads(count.read_text())
     assert counted["steps"] == 150  # the callback ran on every step
     assert counted["lr"] == pytest.approx(0.5e-3)  # lin_1e-3 at half of the progress
@@ -315,6 +318,8 @@ def test_a_lin_schedule_a_callback_and_a_wrapper_list_train(tmp_path, callbacks_
     (("  buffer_size: 2000", "  buffer_size: 2000\n  vec_env_wrapper: stable_baselines3.common.vec_env.VecMonitor"),
      "vec_env_wrapper"),
     (("  buffer_size: 2000", "  buffer_size: 2000\n  n_quantiles: 25"), r"\['n_quantiles'\]: not settings of SAC"),
+    (("  policy: 'MultiInputPolicy'", "  policy: 'MlpPolicyy'"), "is not one of SAC's policies"),
+    (("  policy: 'MultiInputPolicy'", "  policy: 'my_callbacks.NoPolicy'"), "policy='my_callbacks.NoPolicy'"),
     (("    - nao_reach_env.features.ArmFeatures", "    - nao_reach_env.features.ArmFeatures:\n        scale: 2"),
      "wrapper arguments"),
     (("    - my_callbacks.CountSteps:", "    - my_callbacks.Missing:"), "callback="),
