@@ -2,13 +2,15 @@
 
 ``load_agent`` takes a Zoo run directory (``agents.zoo``: the shipped agents'
 ``models/<algo>/NaoReachBox-v0_<n>/``, or one ``python -m rl_zoo3.train`` wrote) or a training
-run of ``scripts/train.py``. The latter, and the ``metadata.json`` of an exported agent, hold:
+run of ``scripts/train.py``. A training run holds the files below; an exported agent (a Zoo run
+directory) holds the same under the Zoo's names (``<env>.zip``, ``<env>/vecnormalize.pkl``,
+``<env>/metadata.json`` with its ``name`` in the comparison added):
 
 | file | what |
 |---|---|
 | ``model.zip`` | the SB3 model (``model.save``) |
 | ``vecnormalize.pkl`` | observation-normalisation statistics, when the agent was trained with them |
-| ``metadata.json`` | ``algo``, ``env_id``, ``env_kwargs``, ``env_wrapper`` (the dotted name of an observation wrapper the agent was trained behind, or null), ``evaluation_env_kwargs`` (those of the evaluations: episodes end at a collision), ``total_timesteps``, ``wall_time_s``, ``seed``, ``command``, ``git_revision``, ``packages``, ``hyperparams``, ``final_evaluation`` (``success_rate``, ``collision_rate``, ``episodes``, ``seeds``) |
+| ``metadata.json`` | ``algo``, ``env_id``, ``env_kwargs``, ``env_wrapper`` (the dotted name of an observation wrapper the agent was trained behind, a list of them, or null), ``evaluation_env_kwargs`` (those of the evaluations: episodes end at a collision), ``total_timesteps``, ``wall_time_s``, ``seed``, ``command``, ``git_revision``, ``packages``, ``hyperparams``, ``final_evaluation`` (``success_rate``, ``collision_rate``, ``episodes``, ``seeds``) |
 """
 
 from __future__ import annotations
