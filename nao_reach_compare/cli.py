@@ -74,8 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_out(p, None, "output directory (required; with --report-only, default the SRC directory)")
     p.add_argument("--env", default="NaoReachBox-v0", help="env id (or NaoReachMovingBox-v0)")
     p.add_argument("--policies", nargs="+", metavar="POLICY",
-                   help=f"policies: {', '.join(BUILTIN_POLICIES)}, agent names under --models-dir, or agent "
-                        "directory paths (default: every built-in policy and every agent)")
+                   help=f"policies: {', '.join(BUILTIN_POLICIES)}, agent names under --models-dir, agent "
+                        "or RL Zoo run directories, or module:attribute naming an object with SB3's predict "
+                        "(default: every built-in policy and every agent)")
     p.add_argument("--models-dir", type=Path, default=DEFAULT_MODELS_DIR, help="where agents are looked for")
     p.add_argument("--workers", type=_workers, default=AUTO,
                    help="worker processes, or Ray actors with --ray-address; 'auto': 1 (serial) locally, "

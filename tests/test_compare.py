@@ -423,7 +423,7 @@ def test_agent_behind_an_observation_wrapper_is_checked_after_it() -> None:
     """The shipped SAC agents see the arm features: their spaces fit the env once transformed."""
     import gymnasium as gym
 
-    shipped = Path(__file__).resolve().parent.parent / "models" / "bc_sac_her_box"
+    shipped = Path(__file__).resolve().parent.parent / "models" / "sac" / "NaoReachBox-v0_2"
     env = gym.make(ENV_ID)
     try:
         (spec,) = validate_agents(resolve_policies([str(shipped)]), env)

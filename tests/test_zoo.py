@@ -66,14 +66,15 @@ def test_rl_zoo3_enjoy_runs_each_shipped_agent(name):
     assert lengths and all(1 <= n <= 100 for n in lengths)
 
 
-def _docs_block(marker: str) -> str:
-    text = (ROOT / "docs" / "agents.md").read_text()
+def _docs_block(marker: str, page: str = "docs/agents.md") -> str:
+    text = (ROOT / page).read_text()
     after = text[text.index(marker):]
     return re.search(r"```python\n(.*?)```", after, re.S).group(1)
 
 
-def test_the_plain_sb3_code_in_the_docs_runs_and_acts_as_the_project_loader():
-    code = _docs_block("<!-- plain-sb3")
+@pytest.mark.parametrize("page", ["docs/agents.md", "README.md"])
+def test_the_plain_sb3_code_in_the_docs_runs_and_acts_as_the_project_loader(page):
+    code = _docs_block("<!-- plain-sb3", page)
     result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
                             env=ENV)
     assert result.returncode == 0, result.stderr[-2000:]
