@@ -14,10 +14,9 @@ as the comparison's. Each worker builds its env and policy once.
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
-from typing import Any, Callable, Iterable, Iterator, Optional, Sequence
+from typing import Any, Callable, Iterable, Iterator, Optional
 
+from nao_reach_compare.runner import run_worker_tasks
 from nao_reach_env.dataset import TransitionDataset, concatenate_datasets, record_episodes
 
 __all__ = ["DemoWorker", "record_demos", "policy_name", "BACKENDS"]
@@ -67,59 +66,6 @@ class DemoWorker:
         self.env.close()
 
 
-_PROCESS_WORKER: Optional[DemoWorker] = None
-
-
-def _init_process(*args: Any) -> None:
-    global _PROCESS_WORKER
-    _PROCESS_WORKER = DemoWorker(*args)
-
-
-def _run_in_process(seed: int) -> tuple[int, TransitionDataset]:
-    assert _PROCESS_WORKER is not None, "the worker process was not initialised"
-    return _PROCESS_WORKER.run_with_seed(seed)
-
-
-def _serial(args: tuple, seeds: Sequence[int]) -> Iterator[tuple[int, TransitionDataset]]:
-    worker = DemoWorker(*args)
-    try:
-        for seed in seeds:
-            yield worker.run_with_seed(seed)
-    finally:
-        worker.close()
-
-
-def _pool(args: tuple, seeds: Sequence[int], workers: int) -> Iterator[tuple[int, TransitionDataset]]:
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_init_process,
-                             initargs=args) as pool:
-        futures = [pool.submit(_run_in_process, s) for s in seeds]
-        try:
-            for future in as_completed(futures):
-                yield future.result()
-        finally:
-            for f in futures:
-                f.cancel()
-
-
-def _ray(args: tuple, seeds: Sequence[int], workers: int) -> Iterator[tuple[int, TransitionDataset]]:
-    import ray
-    from ray.util import ActorPool
-
-    from nao_reach_compare.runner import RayUnavailableError
-
-    if not ray.is_initialized():
-        raise RayUnavailableError("Ray is not initialised: call nao_reach_compare.runner.connect_ray first")
-    n = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-    actor_cls = ray.remote(num_cpus=1)(DemoWorker)
-    actors = [actor_cls.remote(*args) for _ in range(min(n, len(seeds)))]
-    try:
-        pool = ActorPool(actors)
-        yield from pool.map_unordered(lambda actor, seed: actor.run_with_seed.remote(seed), list(seeds))
-    finally:
-        for actor in actors:
-            ray.kill(actor)
-
-
 def record_demos(env_id: str, spec: Any, seeds: Iterable[int], *, action_noise_std: float = 0.0,
                  env_kwargs: Optional[dict] = None, workers: int = 1, backend: str = "auto",
                  progress: Optional[Callable[[Iterator], Iterable]] = None) -> TransitionDataset:
@@ -143,11 +89,6 @@ def record_demos(env_id: str, spec: Any, seeds: Iterable[int], *, action_noise_s
     if backend == "process" and workers < 1:
         raise ValueError(f"workers={workers} must be at least 1")
     args = (env_id, spec, float(action_noise_std), dict(env_kwargs or {}))
-    if backend == "serial":
-        stream = _serial(args, seeds)
-    elif backend == "process":
-        stream = _pool(args, seeds, workers)
-    else:
-        stream = _ray(args, seeds, workers)
+    stream = run_worker_tasks(DemoWorker, args, seeds, workers, backend, method="run_with_seed")
     episodes = dict(stream if progress is None else progress(stream))
     return concatenate_datasets([episodes[s] for s in seeds])

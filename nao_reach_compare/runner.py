@@ -19,7 +19,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
-from typing import Any, Callable, Iterable, Optional, Sequence
+from typing import Any, Callable, Iterable, Iterator, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -204,17 +204,17 @@ class EpisodeWorker:
 
 
 # The pool's per-process worker, set by the pool initializer in each worker process.
-_PROCESS_WORKER: Optional[EpisodeWorker] = None
+_PROCESS_WORKER: Any = None
 
 
-def _init_process(env_id: str, specs: Sequence[PolicySpec]) -> None:
+def _init_process(worker_cls: type, worker_args: tuple) -> None:
     global _PROCESS_WORKER
-    _PROCESS_WORKER = EpisodeWorker(env_id, specs)
+    _PROCESS_WORKER = worker_cls(*worker_args)
 
 
-def _run_in_process(task: EpisodeTask) -> dict[str, Any]:
+def _run_in_process(method: str, task: Any) -> Any:
     assert _PROCESS_WORKER is not None, "the worker process was not initialised"
-    return _PROCESS_WORKER.run(task)
+    return getattr(_PROCESS_WORKER, method)(task)
 
 
 def _sorted(records: Iterable[dict], specs: Sequence[PolicySpec]) -> list[dict]:
@@ -222,37 +222,27 @@ def _sorted(records: Iterable[dict], specs: Sequence[PolicySpec]) -> list[dict]:
     return sorted(records, key=lambda r: (order[r["policy"]], r["seed"]))
 
 
-def _run_serial(env_id: str, specs: Sequence[PolicySpec], tasks: Sequence[EpisodeTask],
-                progress: Progress) -> list[dict]:
-    worker = EpisodeWorker(env_id, specs)
-    out = []
+def _run_serial(worker_cls: type, worker_args: tuple, tasks: Sequence[Any], method: str) -> Iterator[Any]:
+    worker = worker_cls(*worker_args)
     try:
         for task in tasks:
-            out.append(worker.run(task))
-            if progress:
-                progress(out[-1])
+            yield getattr(worker, method)(task)
     finally:
         worker.close()
-    return out
 
 
-def _run_pool(env_id: str, specs: Sequence[PolicySpec], tasks: Sequence[EpisodeTask], workers: int,
-              progress: Progress) -> list[dict]:
-    out = []
+def _run_pool(worker_cls: type, worker_args: tuple, tasks: Sequence[Any], workers: int,
+              method: str) -> Iterator[Any]:
     context = get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_process,
-                             initargs=(env_id, tuple(specs))) as pool:
-        futures = [pool.submit(_run_in_process, t) for t in tasks]
+                             initargs=(worker_cls, worker_args)) as pool:
+        futures = [pool.submit(_run_in_process, method, t) for t in tasks]
         try:
             for future in as_completed(futures):
-                out.append(future.result())
-                if progress:
-                    progress(out[-1])
-        except BaseException:
+                yield future.result()
+        finally:
             for f in futures:
                 f.cancel()
-            raise
-    return out
 
 
 def _import_ray() -> Any:
@@ -334,48 +324,58 @@ def connect_ray(address: str, num_cpus: Optional[int] = None) -> bool:
     return True
 
 
-def _run_ray(env_id: str, specs: Sequence[PolicySpec], tasks: Sequence[EpisodeTask], workers: Optional[int],
-             progress: Progress) -> list[dict]:
+def _run_ray(worker_cls: type, worker_args: tuple, tasks: Sequence[Any], workers: Optional[int],
+             method: str) -> Iterator[Any]:
     ray = _import_ray()
     from ray.util import ActorPool
 
     if not ray.is_initialized():
         raise RayUnavailableError("Ray is not initialised: call connect_ray first")
     n = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-    actor_cls = ray.remote(num_cpus=1)(EpisodeWorker)
-    actors = [actor_cls.remote(env_id, tuple(specs)) for _ in range(min(n, len(tasks)))]
-    out = []
+    actor_cls = ray.remote(num_cpus=1)(worker_cls)
+    actors = [actor_cls.remote(*worker_args) for _ in range(min(n, len(tasks)))]
     try:
         pool = ActorPool(actors)
-        for record in pool.map_unordered(lambda actor, task: actor.run.remote(task), list(tasks)):
-            out.append(record)
-            if progress:
-                progress(record)
+        yield from pool.map_unordered(lambda actor, task: getattr(actor, method).remote(task), list(tasks))
     finally:
         for actor in actors:
             ray.kill(actor)
-    return out
+
+
+def run_worker_tasks(worker_cls: type, worker_args: tuple, tasks: Sequence[Any], workers: int = 1,
+                     backend: str = "auto", method: str = "run") -> Iterator[Any]:
+    """Yield ``worker.<method>(task)`` for each of ``tasks``, in the order the results arrive.
+
+    Each worker is built as ``worker_cls(*worker_args)`` once per process or actor and offers
+    ``<method>(task)`` and ``close()``. backend: ``"serial"`` (this process), ``"process"``
+    (``workers`` spawned processes), ``"ray"`` (actors on the Ray instance this process is
+    connected to: see :func:`connect_ray`; ``workers`` actors, or one per CPU of the cluster when
+    0) or ``"auto"`` (serial for one worker, else processes). The comparison's episodes and the
+    demonstrations both run on these backends.
+    """
+    if backend == "auto":
+        backend = "serial" if workers <= 1 else "process"
+    if backend == "serial":
+        return _run_serial(worker_cls, worker_args, tasks, method)
+    if backend == "process":
+        if workers < 1:
+            raise ValueError(f"workers={workers} must be at least 1")
+        return _run_pool(worker_cls, worker_args, tasks, workers, method)
+    if backend == "ray":
+        return _run_ray(worker_cls, worker_args, tasks, workers, method)
+    raise ValueError(f"backend={backend!r} is not 'auto', 'serial', 'process' or 'ray'")
 
 
 def run_tasks(env_id: str, specs: Sequence[PolicySpec], tasks: Sequence[EpisodeTask], workers: int = 1,
               backend: str = "auto", progress: Progress = None) -> list[dict]:
     """Run ``tasks`` and return their records sorted by (policy, in the order of ``specs``, seed).
 
-    backend: ``"serial"`` (this process), ``"process"`` (``workers`` spawned processes), ``"ray"``
-    (actors on the Ray instance this process is connected to: see :func:`connect_ray`; ``workers``
-    actors, or one per CPU of the cluster when 0) or ``"auto"`` (serial for one worker, else
-    processes). ``progress`` is called with each record as it arrives.
+    The backends are :func:`run_worker_tasks`'s, with an `EpisodeWorker` per process or actor.
+    ``progress`` is called with each record as it arrives.
     """
-    if backend == "auto":
-        backend = "serial" if workers <= 1 else "process"
-    if backend == "serial":
-        records = _run_serial(env_id, specs, tasks, progress)
-    elif backend == "process":
-        if workers < 1:
-            raise ValueError(f"workers={workers} must be at least 1")
-        records = _run_pool(env_id, specs, tasks, workers, progress)
-    elif backend == "ray":
-        records = _run_ray(env_id, specs, tasks, workers, progress)
-    else:
-        raise ValueError(f"backend={backend!r} is not 'auto', 'serial', 'process' or 'ray'")
+    records = []
+    for record in run_worker_tasks(EpisodeWorker, (env_id, tuple(specs)), tasks, workers, backend):
+        records.append(record)
+        if progress:
+            progress(record)
     return _sorted(records, specs)
