@@ -24,7 +24,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["ALGORITHMS", "MODEL_FILE", "NORMALIZE_FILE", "METADATA_FILE", "LoadedAgent", "load_agent", "export_agent",
+from nao_reach_env.fileio import atomic_write_json
+
+__all__ = ["record_final_evaluation", "ALGORITHMS", "MODEL_FILE", "NORMALIZE_FILE", "METADATA_FILE", "LoadedAgent", "load_agent", "export_agent",
            "algorithm_class", "checkpoint_steps_of", "evaluation_env", "read_metadata", "wrapper_class",
            "wrapper_classes", "observation_transform"]
 
@@ -371,3 +373,28 @@ def _export_zoo_run(zoo: Any, dest: Path, *, best: bool, final_evaluation: dict 
     norm = zoo.params_dir / NORMALIZE_FILE
     return write_zoo_run(dest, {**meta, "name": name or meta.get("name") or dest.name}, zoo.model_path,
                          norm if norm.is_file() else None, extra)
+
+
+def record_final_evaluation(path: str | Path, summary: dict[str, Any], reason: str) -> Path:
+    """Make ``summary`` (an evaluation on the final seeds) the agent's ``final_evaluation``.
+
+    The evaluation it replaces moves, without its episodes, to ``earlier_final_evaluations`` with
+    ``reason`` (why the agent was evaluated again, e.g. a change of the env's physics). The
+    metadata file is rewritten atomically; returns its path.
+    """
+    from .zoo import find_zoo_run
+
+    if "per_episode" not in summary or "success_rate" not in summary:
+        raise ValueError("summary must be an evaluation on the final seeds, with per_episode and success_rate")
+    if not isinstance(reason, str) or not reason.strip():
+        raise ValueError(f"reason={reason!r} must say why the agent was evaluated again")
+    path = Path(path)
+    zoo = find_zoo_run(path)
+    meta_file = zoo.params_dir / METADATA_FILE if zoo is not None else (
+        path.parent if path.suffix == ".zip" else path) / METADATA_FILE
+    meta = read_metadata(meta_file.parent)
+    earlier = [{k: v for k, v in meta.get("final_evaluation", {}).items() if k != "per_episode"}]
+    meta["earlier_final_evaluations"] = meta.get("earlier_final_evaluations", []) + (earlier if earlier[0] else [])
+    meta["final_evaluation"] = {**summary, "reason": reason}
+    atomic_write_json(meta_file, meta)
+    return meta_file

@@ -493,3 +493,26 @@ def test_evaluation_ends_episodes_at_a_collision_even_if_training_does_not(tmp_p
     assert meta["evaluation_env_kwargs"] == {"collision_penalty": 5.0, "terminate_on_collision": True}
     # The training env goes on after collisions; the periodic and the final evaluation envs do not.
     assert made.count(False) >= 1 and made.count(True) >= 2, made
+
+
+def test_a_new_evaluation_is_recorded_beside_the_earlier_one(tmp_path):
+    import shutil
+
+    from agents.artifacts import record_final_evaluation
+
+    run = tmp_path / "ppo" / "NaoReachBox-v0_1"
+    shutil.copytree(MODELS / "ppo" / "NaoReachBox-v0_1", run)
+    before = read_metadata(run / "NaoReachBox-v0")["final_evaluation"]
+    agent = load_agent(run)
+    env = evaluation_env(agent.metadata)
+    summary = evaluate_policy_on_seeds(agent, env, [350_000, 350_001])
+    env.close()
+    with pytest.raises(ValueError, match="reason"):
+        record_final_evaluation(run, summary, " ")
+    path = record_final_evaluation(run, summary, "the env's servos changed")
+    meta = read_metadata(path.parent)
+    assert meta["final_evaluation"]["per_episode"] == summary["per_episode"]
+    assert meta["final_evaluation"]["reason"] == "the env's servos changed"
+    earlier = meta["earlier_final_evaluations"][-1]
+    assert earlier["success_rate"] == before["success_rate"] and "per_episode" not in earlier
+    assert load_agent(run).metadata["final_evaluation"]["episodes"] == 2
