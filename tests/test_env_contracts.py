@@ -637,5 +637,6 @@ def test_the_core_install_is_the_env_and_the_extras_hold_the_rest():
     assert "torch==2.13.0" in extras["agents"]
     assert _names(extras["compare"]) >= {"matplotlib", "rich", "ray", "tqdm"}
     assert extras["all"] == ["naoreach[planner,agents,compare]"]
-    assert "naoreach[all]" in extras["dev"] and _names(extras["dev"]) >= {"pytest", "hypothesis", "pytest-timeout"}
+    assert "naoreach[all,minari]" in extras["dev"] and _names(extras["dev"]) >= {"pytest", "hypothesis", "pytest-timeout"}
+    assert _names(extras["minari"]) == {"minari"}
     assert "ray" in _names(extras["ray"])
