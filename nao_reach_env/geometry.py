@@ -17,7 +17,7 @@ from .robot_spec import (
 )
 
 __all__ = ["CAPSULE_RADII_M", "capsule_segments", "box_signed_distance", "segment_box_distance",
-           "arm_box_clearance", "arm_torso_clearance"]
+           "segments_clear", "arm_box_clearance", "arm_torso_clearance"]
 
 # Frame carrying each capsule link and the link origin's offset in that frame.
 _LINK_FRAMES = {"RBicep": (1, (0.0, 0.0, 0.0)), "RForeArm": (3, (0.0, 0.0, 0.0)), "RWrist": (3, WRIST_ORIGIN_M)}
@@ -99,6 +99,37 @@ def segment_box_distance(start: np.ndarray, end: np.ndarray, center: np.ndarray,
     t = _segment_candidates(start, seg, center, half_extents)
     points = start[..., None, :] + t[..., None] * seg[..., None, :]
     return box_signed_distance(points, center[..., None, :], half_extents[..., None, :]).min(axis=-1)
+
+
+# Pieces a segment is cut into for the bounds of `segments_clear`.
+_PIECES = 16
+_PIECE_T = np.linspace(0.0, 1.0, _PIECES + 1)
+
+
+def segments_clear(start: np.ndarray, end: np.ndarray, center: np.ndarray, half_extents: np.ndarray,
+                   min_distance_m: np.ndarray | float) -> np.ndarray:
+    """Whether each segment's signed distance to its box is at least ``min_distance_m``: exact decisions.
+
+    The same answer as ``segment_box_distance(...) >= min_distance_m``, cheaper: the signed
+    distance sd is 1-Lipschitz, so on a piece [a, b] of length l (the segment cut into `_PIECES`)
+    (sd(a) + sd(b) - l) / 2 <= distance <= min(sd(a), sd(b)); only segments these bounds leave
+    undecided get the exact distance. All arguments broadcast (..., 3), ``min_distance_m`` (...).
+    """
+    start, end, center, half_extents = np.broadcast_arrays(
+        np.asarray(start, dtype=float), np.asarray(end, dtype=float),
+        np.asarray(center, dtype=float), np.asarray(half_extents, dtype=float))
+    need = np.broadcast_to(np.asarray(min_distance_m, dtype=float), start.shape[:-1])
+    seg = end - start
+    points = start[..., None, :] + _PIECE_T[:, None] * seg[..., None, :]
+    sd = box_signed_distance(points, center[..., None, :], half_extents[..., None, :])  # (..., pieces + 1)
+    upper = sd.min(axis=-1)
+    piece = np.sqrt((seg * seg).sum(axis=-1)) * (1.0 / _PIECES)
+    lower = 0.5 * ((sd[..., 1:] + sd[..., :-1]).min(axis=-1) - piece)
+    clear = lower >= need
+    open_ = ~clear & (upper >= need)
+    if open_.any():
+        clear[open_] = segment_box_distance(start[open_], end[open_], center[open_], half_extents[open_]) >= need[open_]
+    return clear
 
 
 def arm_box_clearance(q: np.ndarray, centers: np.ndarray, half_extents: np.ndarray) -> np.ndarray:

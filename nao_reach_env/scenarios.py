@@ -14,16 +14,17 @@ from typing import Any
 
 import numpy as np
 
-from .geometry import arm_box_clearance, arm_torso_clearance, box_signed_distance
+from .geometry import (CAPSULE_RADII_M, arm_box_clearance, arm_torso_clearance, box_signed_distance,
+                       capsule_segments, segments_clear)
 from .ik import solve_hand_ik
-from .kinematics import ARM_POINTS, hand_position, point_position
+from .kinematics import ARM_POINTS, hand_position, joint_frames, point_position
 from .paper import (PAPER_SPHERE_CENTER_M, PAPER_SPHERE_RADIUS_M, PAPER_SPHERE_SAFETY,
                     PAPER_THETA_FINAL_RAD, PAPER_THETA_INIT_RAD)
 from .observation import MAX_BOX_HALF_EXTENT_M, WORKSPACE_HIGH_M, WORKSPACE_LOW_M
 from .robot_spec import JOINT_NAMES, LOWER_RAD, TORSO_CENTER_M, TORSO_HALF_EXTENTS_M, UPPER_RAD
 from .box import Box
 
-__all__ = ["Scenario", "SamplerConfig", "sample_scenario", "paper_scenario", "scenario_from_options",
+__all__ = ["Scenario", "SamplerConfig", "sample_scenario", "sample_scenarios", "paper_scenario", "scenario_from_options",
            "PAPER_THETA_INIT_RAD", "PAPER_THETA_FINAL_RAD"]
 
 # IK residual above which a target counts as unreachable.
@@ -78,21 +79,22 @@ def sample_scenario(rng: np.random.Generator, config: SamplerConfig = SamplerCon
     """Draw a scenario from ``rng`` (rejection sampling; deterministic for a seeded generator).
 
     Start/goal pairs are drawn and screened in batches (torso clearance at both ends, goal
-    distance); for the survivors in turn, the straight path must not cross the torso, then boxes
-    are placed across it.
+    distance, a straight path that does not cross the torso); for the survivors in turn, boxes
+    are placed across the path. The clearance tests are exact decisions (`geometry.segments_clear`).
     """
-    torso_c, torso_h = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)
     lo, hi = config.half_extent_range_m
     batch = 32
     for _ in range(max(1, config.max_tries // batch)):
         ends = rng.uniform(LOWER_RAD, UPPER_RAD, size=(batch, 2, 4))
-        ok = arm_torso_clearance(ends).min(axis=-1) >= config.torso_clearance_m
+        start, end = capsule_segments(ends)  # (batch, 2, n_capsules, 3)
+        ok = segments_clear(start, end, _TORSO_C, _TORSO_H, CAPSULE_RADII_M + config.torso_clearance_m).all(axis=(-2, -1))
         hands = hand_position(ends)
         ok &= np.linalg.norm(hands[:, 1] - hands[:, 0], axis=-1) >= config.min_goal_distance_m
-        for q0, q1 in ends[ok]:
-            if arm_torso_clearance(_lerp(q0, q1, _PATH_T)).min() < 0.0:  # the path must not cross the torso
+        for i in np.flatnonzero(ok):
+            q0, q1 = ends[i]
+            if not _torso_clear(_lerp(q0, q1, _PATH_T), 0.0).all():  # the path must not cross the torso
                 continue
-            scenario = _place_boxes(rng, q0, q1, config, torso_c, torso_h, lo, hi)
+            scenario = _place_boxes(rng, q0, q1, config, start[i], end[i], lo, hi)
             if scenario is not None:
                 return scenario
     raise RuntimeError(f"no scenario found in {config.max_tries} tries; relax the sampler options {config}")
@@ -102,33 +104,123 @@ _PATH_T = np.linspace(0.0, 1.0, 21)
 _WS_LOW, _WS_HIGH = np.asarray(WORKSPACE_LOW_M), np.asarray(WORKSPACE_HIGH_M)
 
 
-def _place_boxes(rng, q0, q1, config, torso_c, torso_h, lo, hi, tries: int = 4) -> Scenario | None:
+def _torso_clear(q: np.ndarray, clearance_m: float) -> np.ndarray:
+    """Whether each capsule (..., n_capsules) is at least ``clearance_m`` from the torso at ``q`` (..., 4)."""
+    start, end = capsule_segments(q)
+    return segments_clear(start, end, _TORSO_C, _TORSO_H, CAPSULE_RADII_M + clearance_m)
+
+
+def _hand_and_wrist(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The hand and wrist points at ``q`` (..., 4), from one evaluation of the joint frames (`point_position`)."""
+    rotation, origin = joint_frames(q)
+    hand, wrist = ARM_POINTS["hand"], ARM_POINTS["wrist"]
+    return (origin[..., hand.frame, :] + rotation[..., hand.frame, :, :] @ np.asarray(hand.offset_m),
+            origin[..., wrist.frame, :] + rotation[..., wrist.frame, :, :] @ np.asarray(wrist.offset_m))
+
+
+def _place_boxes(rng, q0, q1, config, start, end, lo, hi, tries: int = 4) -> Scenario | None:
     """Boxes across the straight path from q0 to q1, clear of the arm at both ends, or None.
 
     Each box is centred within half its size of the hand or wrist point at a configuration
     between 30 % and 70 % of the way, so that point lies inside it: the straight path runs
     through every box. Draws ``tries`` sets of boxes at once and keeps the first set that keeps
     ``clearance_m`` from the arm at both ends and from the torso, inside the workspace.
+    ``start``, ``end``: the capsule axes (2, n_capsules, 3) at q0 and q1 (`capsule_segments`).
     """
     n = config.n_obstacles
     t = rng.uniform(0.3, 0.7, size=(tries, n))
     use_hand = rng.integers(2, size=(tries, n)) == 0
-    q_mid = _lerp(q0, q1, t)
-    anchor = np.where(use_hand[..., None], point_position(q_mid, ARM_POINTS["hand"]),
-                      point_position(q_mid, ARM_POINTS["wrist"]))
+    anchor = np.where(use_hand[..., None], *_hand_and_wrist(_lerp(q0, q1, t)))
     halves = rng.uniform(lo, hi, size=(tries, n, 3))
     centers = anchor + rng.uniform(-0.5, 0.5, size=(tries, n, 3)) * halves
-    flat_c, flat_h = centers.reshape(-1, 3), halves.reshape(-1, 3)
-    end_clear = arm_box_clearance(np.stack([q0, q1]), flat_c, flat_h).min(axis=0).reshape(tries, n)
-    torso_clear = box_signed_distance(torso_c, flat_c, flat_h + torso_h).reshape(tries, n)
+    flat_c, flat_h = centers.reshape(-1, 1, 3), halves.reshape(-1, 1, 3)
+    end_clear = segments_clear(start[:, None], end[:, None], flat_c, flat_h, CAPSULE_RADII_M + config.clearance_m)
+    end_clear = end_clear.all(axis=(0, 2)).reshape(tries, n)
+    torso_clear = box_signed_distance(_TORSO_C, centers, halves + _TORSO_H)
     inside = ((centers >= _WS_LOW) & (centers <= _WS_HIGH)).all(-1)
-    ok = ((end_clear >= config.clearance_m) & (torso_clear >= config.clearance_m) & inside).all(-1)
+    ok = (end_clear & (torso_clear >= config.clearance_m) & inside).all(-1)
     if not ok.any():
         return None
     k = int(np.argmax(ok))
     obstacles = tuple(Box(tuple(map(float, c)), tuple(map(float, h))) for c, h in zip(centers[k], halves[k]))
     return Scenario(tuple(map(float, q0)), tuple(map(float, hand_position(q1))), obstacles, "sampled",
                     tuple(map(float, q1)))
+
+
+def sample_scenarios(rng: np.random.Generator, config: SamplerConfig = SamplerConfig(),
+                     batch: int = 256) -> list[Scenario]:
+    """Draw scenarios from ``rng`` in one vectorised batch: a non-empty list (deterministic for a seed).
+
+    The same distribution as `sample_scenario` (another stream of draws from ``rng``), at a
+    fraction of the cost per scenario for a large batch.
+
+    ``batch`` start/goal pairs are drawn and screened at once (torso clearance at both ends, goal
+    distance, a straight path that does not cross the torso); for every survivor four sets of
+    boxes are placed across its path (`_place_boxes`) and the first set that fits is kept. Each
+    surviving pair gives one scenario, in the order drawn. Batches are drawn until one gives a
+    scenario, up to ``config.max_tries`` pairs in all.
+    """
+    if int(batch) != batch or batch < 1:
+        raise ValueError(f"batch={batch} must be a positive integer")
+    batch = int(min(batch, max(config.max_tries, 1)))
+    lo, hi = config.half_extent_range_m
+    for _ in range(max(1, config.max_tries // batch)):
+        ends = rng.uniform(LOWER_RAD, UPPER_RAD, size=(batch, 2, 4))
+        ok = _torso_clear(ends, config.torso_clearance_m).all(axis=(-2, -1))
+        hands = hand_position(ends)
+        ok &= np.linalg.norm(hands[:, 1] - hands[:, 0], axis=-1) >= config.min_goal_distance_m
+        ends, hands = ends[ok], hands[ok]
+        if len(ends):  # the path must not cross the torso
+            q0, q1 = ends[:, 0], ends[:, 1]
+            path = q0[:, None, :] + _PATH_T[:, None] * (q1 - q0)[:, None, :]
+            ok = _torso_clear(path, 0.0).all(axis=(-2, -1))
+            ends, hands = ends[ok], hands[ok]
+        if not len(ends):
+            continue
+        found = _place_boxes_batch(rng, ends, config, lo, hi)
+        scenarios = [Scenario(tuple(q[0].tolist()), tuple(h[1].tolist()), boxes, "sampled", tuple(q[1].tolist()))
+                     for q, h, boxes in zip(ends, hands, found) if boxes is not None]
+        if scenarios:
+            return scenarios
+    raise RuntimeError(f"no scenario found in {config.max_tries} tries; relax the sampler options {config}")
+
+
+def _place_boxes_batch(rng, ends: np.ndarray, config: SamplerConfig, lo: float, hi: float,
+                 tries: int = 4) -> list[tuple[Box, ...] | None]:
+    """For each (start, goal) pair of ``ends`` (k, 2, 4): boxes across its straight path, or None.
+
+    Each box is centred within half its size of the hand or wrist point at a configuration
+    between 30 % and 70 % of the way, so that point lies inside it: the straight path runs
+    through every box. Draws ``tries`` sets of boxes per pair at once and keeps the first set
+    that keeps ``clearance_m`` from the arm at both ends and from the torso, inside the workspace.
+    """
+    k, n = len(ends), config.n_obstacles
+    q0, q1 = ends[:, 0], ends[:, 1]
+    t = rng.uniform(0.3, 0.7, size=(k, tries, n))
+    use_hand = rng.integers(2, size=(k, tries, n)) == 0
+    q_mid = q0[:, None, None, :] + t[..., None] * (q1 - q0)[:, None, None, :]
+    anchor = np.where(use_hand[..., None], point_position(q_mid, ARM_POINTS["hand"]),
+                      point_position(q_mid, ARM_POINTS["wrist"]))
+    halves = rng.uniform(lo, hi, size=(k, tries, n, 3))
+    centers = anchor + rng.uniform(-0.5, 0.5, size=(k, tries, n, 3)) * halves
+    # Clearance of every box from the arm at both ends of its own pair: (k, 2, tries * n).
+    start, end = capsule_segments(ends)  # (k, 2, n_capsules, 3)
+    flat_c = centers.reshape(k, 1, tries * n, 1, 3)
+    flat_h = halves.reshape(k, 1, tries * n, 1, 3)
+    end_clear = segments_clear(start[:, :, None], end[:, :, None], flat_c, flat_h, CAPSULE_RADII_M + config.clearance_m)
+    end_clear = end_clear.all(axis=(1, 3)).reshape(k, tries, n)
+    torso_clear = box_signed_distance(_TORSO_C, centers, halves + _TORSO_H) >= config.clearance_m
+    inside = ((centers >= _WS_LOW) & (centers <= _WS_HIGH)).all(-1)
+    ok = (end_clear & torso_clear & inside).all(-1)  # (k, tries)
+    first = np.argmax(ok, axis=1)
+    found: list[tuple[Box, ...] | None] = []
+    for i in range(k):
+        if not ok[i, first[i]]:
+            found.append(None)
+            continue
+        c, h = centers[i, first[i]].tolist(), halves[i, first[i]].tolist()
+        found.append(tuple(Box(tuple(cj), tuple(hj)) for cj, hj in zip(c, h)))
+    return found
 
 
 def paper_scenario() -> Scenario:
@@ -295,10 +387,10 @@ def _boxes_from_options(boxes: Any) -> tuple[Box, ...]:
 def _boxes_across(rng: np.random.Generator, q0: np.ndarray, q1, config: SamplerConfig,
                   tries: int = 16) -> tuple[Box, ...] | None:
     """Boxes across the straight path from q0 to q1 (clear of both ends), or None."""
-    q1 = np.asarray(q1)
-    torso_c, torso_h = np.asarray(TORSO_CENTER_M), np.asarray(TORSO_HALF_EXTENTS_M)
+    q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
+    start, end = capsule_segments(np.stack([q0, q1]))
     for _ in range(tries):
-        found = _place_boxes(rng, q0, q1, config, torso_c, torso_h, *config.half_extent_range_m)
+        found = _place_boxes(rng, q0, q1, config, start, end, *config.half_extent_range_m)
         if found is not None:
             return found.obstacles
     return None

@@ -122,6 +122,8 @@ class ArmSimulation:
                 raise ValueError(f"{name}={value} must be in (0, 1]")
         self.position_gain = float(position_gain)
         self.velocity_gain = float(velocity_gain)
+        self._position_gains = [self.position_gain] * N_JOINTS
+        self._velocity_gains = [self.velocity_gain] * N_JOINTS
         self.exact_solver = bool(exact_solver)
         if gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             raise RuntimeError("render_mode='human' opens the PyBullet GUI, which needs a display (DISPLAY is "
@@ -176,6 +178,11 @@ class ArmSimulation:
         self.obstacles: list[Box] = []
         self._shapes_created = 0
         self._target_rad = [0.0] * N_JOINTS
+        # The speed caps the motors hold (PyBullet keeps a joint's maxVelocity until it is sent
+        # again; setJointMotorControlArray leaves it as it is); None: not sent yet.
+        self._caps_sent: list[float | None] = [None] * N_JOINTS
+        # The joint angles and velocities now, when known without a read (None: read them).
+        self._state_now: tuple[list[float], list[float]] | None = None
         self._torso_pairs = [(link, self.link_names[link]) for link in arm_links]
         self._levers = {link: _levers(names[link]) for link in arm_links}
         # The last measured distances of each (body, arm link) pair, with the angles they were measured at.
@@ -196,6 +203,7 @@ class ArmSimulation:
             p.resetJointState(self.robot, i, qi, 0.0, physicsClientId=c)
         self._target_rad = list(q)
         self._q_now = list(q)  # the angles now (None: read them)
+        self._state_now = (list(q), [0.0] * N_JOINTS)
         self._known.clear()
         if self.control == "velocity":
             p.setJointMotorControlArray(self.robot, self.joint_indices, p.VELOCITY_CONTROL,
@@ -203,6 +211,9 @@ class ArmSimulation:
 
     def joint_state(self) -> tuple[list[float], list[float]]:
         """Joint angles (rad) and velocities (rad/s)."""
+        if self._state_now is not None:
+            q, qd = self._state_now
+            return list(q), list(qd)
         states = p.getJointStates(self.robot, self.joint_indices, physicsClientId=self._client)
         return [s[0] for s in states], [s[1] for s in states]
 
@@ -280,9 +291,17 @@ class ArmSimulation:
         targets = [t + v * h for t, v in zip(targets, velocity_rad_s)]
         self._target_rad = targets
         gain, vgain, control = self.position_gain, self.velocity_gain, p.POSITION_CONTROL
+        sent = self._caps_sent
+        if sent == caps_rad_s:  # the caps are held: one call for the four joints
+            p.setJointMotorControlArray(robot, self.joint_indices, control, targetPositions=targets,
+                                        targetVelocities=velocity_rad_s, forces=self._forces,
+                                        positionGains=self._position_gains, velocityGains=self._velocity_gains,
+                                        physicsClientId=c)
+            return
         for i, (t, v, force, cap) in enumerate(zip(targets, velocity_rad_s, self._forces, caps_rad_s)):
             p.setJointMotorControl2(robot, i, control, targetPosition=t, targetVelocity=v, force=force,
                                     maxVelocity=cap, positionGain=gain, velocityGain=vgain, physicsClientId=c)
+        self._caps_sent = list(caps_rad_s)
 
     def step(self, velocity_rad_s: Sequence[float], margin_m: float) -> list[Contact]:
         """Drive the joints at ``velocity_rad_s`` for one control period.
@@ -310,9 +329,11 @@ class ArmSimulation:
             if position:
                 self._drive(velocity, caps, q if k == 0 else None)
             p.stepSimulation(physicsClientId=c)
-            q = [s[0] for s in p.getJointStates(robot, joints, physicsClientId=c)]
+            states = p.getJointStates(robot, joints, physicsClientId=c)
+            q = [s[0] for s in states]
             self._closest(margin_m, found, q)
         self._q_now = q
+        self._state_now = (q, [s[1] for s in states])
         return [Contact(link, other, d) for (link, other), d in found.items()]
 
     def contacts(self, margin_m: float) -> list[Contact]:
