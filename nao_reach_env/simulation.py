@@ -352,12 +352,13 @@ class ArmSimulation:
         """
         c, robot, names = self._client, self.robot, self.link_names
         reach = margin_m + _QUERY_BUFFER_M
-        known = self._known
+        known, levers = self._known, self._levers
         moved: dict = {}  # |q - q_ref| per reference, computed once per call
         q_ref = None if q is None else list(q)  # shared by the records made now
         for body in self._obstacles:
             key = body
-            if q is not None and key in known and self._still_clear(known[key], q, margin_m, moved):
+            record = None if q is None else known.get(key)
+            if record is not None and self._still_clear(record, q, margin_m, moved):
                 continue
             dist = dict.fromkeys(self.arm_links, reach)
             for cp in p.getClosestPoints(robot, body, reach, physicsClientId=c):
@@ -370,10 +371,11 @@ class ArmSimulation:
                     pair = (names[link], other)
                     if d < found.get(pair, np.inf):
                         found[pair] = d
-            known[key] = (q_ref, dist)
+            known[key] = (q_ref, tuple((d, *levers[link]) for link, d in dist.items()))
         for link, name in self._torso_pairs:
             key = ("torso", link)
-            if q is not None and key in known and self._still_clear(known[key], q, margin_m, moved):
+            record = None if q is None else known.get(key)
+            if record is not None and self._still_clear(record, q, margin_m, moved):
                 continue
             d = reach
             for cp in p.getClosestPoints(robot, robot, reach, linkIndexA=-1, linkIndexB=link, physicsClientId=c):
@@ -382,20 +384,24 @@ class ArmSimulation:
                 pair = (name, "torso")
                 if d < found.get(pair, np.inf):
                     found[pair] = d
-            known[key] = (q_ref, {link: d})
+            known[key] = (q_ref, ((d, *levers[link]),))
 
     def _still_clear(self, record: tuple, q: list[float], margin_m: float, moved: dict) -> bool:
-        """Whether every link of a record (q_ref, {link: distance}) is provably farther than ``margin_m`` at ``q``."""
-        q_ref, dist = record
+        """Whether every link of a record is provably farther than ``margin_m`` at ``q``.
+
+        A record is (q_ref, rows): the angles it was measured at and, per link, its distance and
+        its four levers (`_levers`).
+        """
+        q_ref, rows = record
         if q_ref is None:
             return False
         key = id(q_ref)
         dq = moved.get(key)
         if dq is None:
             dq = moved[key] = (abs(q[0] - q_ref[0]), abs(q[1] - q_ref[1]), abs(q[2] - q_ref[2]), abs(q[3] - q_ref[3]))
-        for link, d in dist.items():
-            lv = self._levers[link]
-            if d - (lv[0] * dq[0] + lv[1] * dq[1] + lv[2] * dq[2] + lv[3] * dq[3]) <= margin_m:
+        dq0, dq1, dq2, dq3 = dq
+        for d, l0, l1, l2, l3 in rows:
+            if d - (l0 * dq0 + l1 * dq1 + l2 * dq2 + l3 * dq3) <= margin_m:
                 return False
         return True
 
