@@ -122,6 +122,8 @@ class ArmSimulation:
                 raise ValueError(f"{name}={value} must be in (0, 1]")
         self.position_gain = float(position_gain)
         self.velocity_gain = float(velocity_gain)
+        self._position_gains = [self.position_gain] * N_JOINTS
+        self._velocity_gains = [self.velocity_gain] * N_JOINTS
         self.exact_solver = bool(exact_solver)
         if gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             raise RuntimeError("render_mode='human' opens the PyBullet GUI, which needs a display (DISPLAY is "
@@ -176,6 +178,11 @@ class ArmSimulation:
         self.obstacles: list[Box] = []
         self._shapes_created = 0
         self._target_rad = [0.0] * N_JOINTS
+        # The speed caps the motors hold (PyBullet keeps a joint's maxVelocity until it is sent
+        # again; setJointMotorControlArray leaves it as it is); None: not sent yet.
+        self._caps_sent: list[float | None] = [None] * N_JOINTS
+        # The joint angles and velocities now, when known without a read (None: read them).
+        self._state_now: tuple[list[float], list[float]] | None = None
         self._torso_pairs = [(link, self.link_names[link]) for link in arm_links]
         self._levers = {link: _levers(names[link]) for link in arm_links}
         # The last measured distances of each (body, arm link) pair, with the angles they were measured at.
@@ -196,6 +203,7 @@ class ArmSimulation:
             p.resetJointState(self.robot, i, qi, 0.0, physicsClientId=c)
         self._target_rad = list(q)
         self._q_now = list(q)  # the angles now (None: read them)
+        self._state_now = (list(q), [0.0] * N_JOINTS)
         self._known.clear()
         if self.control == "velocity":
             p.setJointMotorControlArray(self.robot, self.joint_indices, p.VELOCITY_CONTROL,
@@ -203,6 +211,9 @@ class ArmSimulation:
 
     def joint_state(self) -> tuple[list[float], list[float]]:
         """Joint angles (rad) and velocities (rad/s)."""
+        if self._state_now is not None:
+            q, qd = self._state_now
+            return list(q), list(qd)
         states = p.getJointStates(self.robot, self.joint_indices, physicsClientId=self._client)
         return [s[0] for s in states], [s[1] for s in states]
 
@@ -280,9 +291,17 @@ class ArmSimulation:
         targets = [t + v * h for t, v in zip(targets, velocity_rad_s)]
         self._target_rad = targets
         gain, vgain, control = self.position_gain, self.velocity_gain, p.POSITION_CONTROL
+        sent = self._caps_sent
+        if sent == caps_rad_s:  # the caps are held: one call for the four joints
+            p.setJointMotorControlArray(robot, self.joint_indices, control, targetPositions=targets,
+                                        targetVelocities=velocity_rad_s, forces=self._forces,
+                                        positionGains=self._position_gains, velocityGains=self._velocity_gains,
+                                        physicsClientId=c)
+            return
         for i, (t, v, force, cap) in enumerate(zip(targets, velocity_rad_s, self._forces, caps_rad_s)):
             p.setJointMotorControl2(robot, i, control, targetPosition=t, targetVelocity=v, force=force,
                                     maxVelocity=cap, positionGain=gain, velocityGain=vgain, physicsClientId=c)
+        self._caps_sent = list(caps_rad_s)
 
     def step(self, velocity_rad_s: Sequence[float], margin_m: float) -> list[Contact]:
         """Drive the joints at ``velocity_rad_s`` for one control period.
@@ -310,9 +329,11 @@ class ArmSimulation:
             if position:
                 self._drive(velocity, caps, q if k == 0 else None)
             p.stepSimulation(physicsClientId=c)
-            q = [s[0] for s in p.getJointStates(robot, joints, physicsClientId=c)]
+            states = p.getJointStates(robot, joints, physicsClientId=c)
+            q = [s[0] for s in states]
             self._closest(margin_m, found, q)
         self._q_now = q
+        self._state_now = (q, [s[1] for s in states])
         return [Contact(link, other, d) for (link, other), d in found.items()]
 
     def contacts(self, margin_m: float) -> list[Contact]:
@@ -331,12 +352,13 @@ class ArmSimulation:
         """
         c, robot, names = self._client, self.robot, self.link_names
         reach = margin_m + _QUERY_BUFFER_M
-        known = self._known
+        known, levers = self._known, self._levers
         moved: dict = {}  # |q - q_ref| per reference, computed once per call
         q_ref = None if q is None else list(q)  # shared by the records made now
         for body in self._obstacles:
             key = body
-            if q is not None and key in known and self._still_clear(known[key], q, margin_m, moved):
+            record = None if q is None else known.get(key)
+            if record is not None and self._still_clear(record, q, margin_m, moved):
                 continue
             dist = dict.fromkeys(self.arm_links, reach)
             for cp in p.getClosestPoints(robot, body, reach, physicsClientId=c):
@@ -349,10 +371,11 @@ class ArmSimulation:
                     pair = (names[link], other)
                     if d < found.get(pair, np.inf):
                         found[pair] = d
-            known[key] = (q_ref, dist)
+            known[key] = (q_ref, tuple((d, *levers[link]) for link, d in dist.items()))
         for link, name in self._torso_pairs:
             key = ("torso", link)
-            if q is not None and key in known and self._still_clear(known[key], q, margin_m, moved):
+            record = None if q is None else known.get(key)
+            if record is not None and self._still_clear(record, q, margin_m, moved):
                 continue
             d = reach
             for cp in p.getClosestPoints(robot, robot, reach, linkIndexA=-1, linkIndexB=link, physicsClientId=c):
@@ -361,20 +384,24 @@ class ArmSimulation:
                 pair = (name, "torso")
                 if d < found.get(pair, np.inf):
                     found[pair] = d
-            known[key] = (q_ref, {link: d})
+            known[key] = (q_ref, ((d, *levers[link]),))
 
     def _still_clear(self, record: tuple, q: list[float], margin_m: float, moved: dict) -> bool:
-        """Whether every link of a record (q_ref, {link: distance}) is provably farther than ``margin_m`` at ``q``."""
-        q_ref, dist = record
+        """Whether every link of a record is provably farther than ``margin_m`` at ``q``.
+
+        A record is (q_ref, rows): the angles it was measured at and, per link, its distance and
+        its four levers (`_levers`).
+        """
+        q_ref, rows = record
         if q_ref is None:
             return False
         key = id(q_ref)
         dq = moved.get(key)
         if dq is None:
             dq = moved[key] = (abs(q[0] - q_ref[0]), abs(q[1] - q_ref[1]), abs(q[2] - q_ref[2]), abs(q[3] - q_ref[3]))
-        for link, d in dist.items():
-            lv = self._levers[link]
-            if d - (lv[0] * dq[0] + lv[1] * dq[1] + lv[2] * dq[2] + lv[3] * dq[3]) <= margin_m:
+        dq0, dq1, dq2, dq3 = dq
+        for d, l0, l1, l2, l3 in rows:
+            if d - (l0 * dq0 + l1 * dq1 + l2 * dq2 + l3 * dq3) <= margin_m:
                 return False
         return True
 
