@@ -33,7 +33,9 @@ import numpy as np
 
 from nao_reach_env.controller import SOLVER_GUARD_BAND
 from nao_reach_env.geometry import arm_box_clearance
+from nao_reach_env.box import boxes_to_array
 from nao_reach_env.ik import hand_ik_solutions
+from nao_reach_env.observation import ObservationLayout
 from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S, N_JOINTS, TORSO_CENTER_M,
                                       TORSO_HALF_EXTENTS_M, UPPER_RAD)
 
@@ -200,6 +202,7 @@ class SCPPolicy:
                 base = env.envs[0].unwrapped
         self.control_dt_s = float(control_dt_s if control_dt_s is not None else base.control_dt_s)
         self.n_obstacles = int(n_obstacles if n_obstacles is not None else base.n_obstacles)
+        self.layout = ObservationLayout(self.n_obstacles)
         # Per knot, no joint moves more than the planned fraction of its speed limit.
         self.max_step_rad = self.config.planned_speed_fraction * MAX_SPEED_RAD_S * self.control_dt_s
         self.speed_scale = SOLVER_GUARD_BAND * MAX_SPEED_RAD_S  # an action of 1 commands this
@@ -216,14 +219,39 @@ class SCPPolicy:
     # ------------------------------------------------------------------ SB3 API
     def predict(self, observation: dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """Actions for one observation or a batch; ``state`` carries one PolicyState per env."""
-        obs = {k: np.asarray(v) for k, v in observation.items()}
-        single = obs["observation"].ndim == 1
-        batch = {k: (v[None] if single else v) for k, v in obs.items()}
-        n = batch["observation"].shape[0]
+        """Actions for one observation or a batch; ``state`` carries one PolicyState per env.
+
+        ``ValueError`` on a malformed observation: not a dict with ``observation`` and
+        ``desired_goal``, a wrong shape for this env's layout, NaN or infinity, or a box slot that
+        is not a valid box (NaN, zero or negative half extents).
+        """
+        if not isinstance(observation, dict) or not {"observation", "desired_goal"} <= set(observation):
+            raise ValueError(f"observation must be a dict with 'observation' and 'desired_goal', not "
+                             f"{type(observation).__name__}"
+                             + (f" with keys {sorted(observation)}" if isinstance(observation, dict) else ""))
+        try:
+            vec = np.asarray(observation["observation"], dtype=np.float64)
+            goal = np.asarray(observation["desired_goal"], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("observation['observation'] and ['desired_goal'] must be numeric arrays") from None
+        single = vec.ndim == 1
+        vec, goal = (vec[None], goal[None]) if single else (vec, goal)
+        size = self.layout.size
+        if vec.ndim != 2 or vec.shape[1] != size or goal.shape != (vec.shape[0], 3):
+            raise ValueError(f"observation['observation'] has shape {np.shape(observation['observation'])} and "
+                             f"['desired_goal'] {np.shape(observation['desired_goal'])}; expected ({size},) and "
+                             f"(3,), or a batch of them, for n_obstacles={self.n_obstacles}")
+        if not (np.isfinite(vec).all() and np.isfinite(goal).all()):
+            raise ValueError("observation contains NaN or infinity")
+        batch = {"observation": vec, "desired_goal": goal}
+        n = vec.shape[0]
         states = list(state) if state is not None else [None] * n
+        if len(states) != n:
+            raise ValueError(f"state has {len(states)} entries for a batch of {n} observations")
         if episode_start is not None:
             starts = np.atleast_1d(episode_start)
+            if starts.shape != (n,):
+                raise ValueError(f"episode_start has shape {starts.shape}; expected ({n},)")
             states = [None if bool(starts[i]) else states[i] for i in range(n)]
         actions = np.zeros((n, N_JOINTS), dtype=np.float32)
         for i in range(n):
@@ -237,12 +265,10 @@ class SCPPolicy:
 
     # ------------------------------------------------------------------ internals
     def _parse(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        o = np.asarray(observation, dtype=float)
-        q = o[:N_JOINTS]
-        start = 2 * N_JOINTS + 3  # after q, q-dot and the hand position (the env's layout)
-        boxes = o[start:start + 6 * self.n_obstacles].reshape(self.n_obstacles, 6)
-        boxes = boxes[(boxes[:, 3:] > 0).all(axis=1)]  # zero half extents: an empty slot
-        return q, boxes
+        """Joint angles and the used box slots, (n, 6) rows of `Box.as_array`, through the env's layout."""
+        parts = self.layout.unpack(observation)
+        boxes = boxes_to_array(self.layout.boxes_of(observation))  # ValueError on a malformed slot
+        return parts.q_rad, boxes
 
     def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
                  margins: dict[str, float] | None = None, step: np.ndarray | None = None,
@@ -290,13 +316,13 @@ class SCPPolicy:
         radius = {c.link: c.radius_m for c in LINK_CAPSULES}
         safety = margins["hand"] - radius["RWrist"] - self.config.collision_margin_m
         shrink = max(safety - self.config.torso_safety_margin_m, 0.0)
-        half = np.maximum(self._torso.half_extents_m - shrink, 1e-3)
+        half = np.maximum(self._torso.half_extents - shrink, 1e-3)
         if q is not None:
             names = tuple(margins)
             pos = arm_point_positions(np.asarray(q, dtype=float)[None], names)[:, 0]  # (P, 3)
-            beyond = (np.abs(pos - self._torso.center_m) - half).max(axis=-1) - np.array([margins[n] for n in names])
+            beyond = (np.abs(pos - self._torso.center) - half).max(axis=-1) - np.array([margins[n] for n in names])
             half = np.maximum(half - max(-beyond.min(), 0.0) - (1e-3 if beyond.min() < 0 else 0.0), 1e-3)
-        return ObstacleBox(self._torso.center_m, half)
+        return ObstacleBox(self._torso.center, half)
 
     def _guess(self, q: np.ndarray, q_goal: np.ndarray, step: np.ndarray | None = None) -> np.ndarray:
         """The straight joint-space line to q_goal at the step limit, then held there."""
@@ -325,8 +351,8 @@ class SCPPolicy:
         allowance = self.config.tracking_allowance_m if allowance_m is None else allowance_m
         margin = self.config.collision_margin_m + allowance
         # The boxes and the torso in one call (the capsules are computed once).
-        centers = np.vstack([boxes[:, :3], self._torso.center_m]) if len(boxes) else self._torso.center_m[None]
-        halves = np.vstack([boxes[:, 3:], self._torso.half_extents_m]) if len(boxes) else self._torso.half_extents_m[None]
+        centers = np.vstack([boxes[:, :3], self._torso.center]) if len(boxes) else self._torso.center[None]
+        halves = np.vstack([boxes[:, 3:], self._torso.half_extents]) if len(boxes) else self._torso.half_extents[None]
         clearance = arm_box_clearance(dense, centers, halves)  # (samples, boxes + torso)
         if clearance[:, -1].min() <= self.config.collision_margin_m:
             return False

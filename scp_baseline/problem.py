@@ -16,6 +16,8 @@ from typing import Optional
 
 import numpy as np
 
+from nao_reach_env.box import Box
+
 from nao_reach_env.robot_spec import JOINT_NAMES, LOWER_RAD, N_JOINTS, UPPER_RAD
 
 __all__ = [
@@ -127,33 +129,9 @@ class KnotBoxes:
         object.__setattr__(self, "upper_m", hi)
 
 
-@dataclass(frozen=True, eq=False)
-class ObstacleBox:
-    """An axis-aligned box in the torso frame; an infinite half extent makes it a slab or prism."""
-
-    center_m: np.ndarray
-    half_extents_m: np.ndarray
-
-    def __post_init__(self) -> None:
-        c = _vector("ObstacleBox.center_m", self.center_m, 3)
-        h = _vector("ObstacleBox.half_extents_m", self.half_extents_m, 3)
-        if not np.isfinite(c).all():
-            raise ValueError(f"ObstacleBox.center_m={c.tolist()} is not finite")
-        if (h <= 0).any():
-            k = int(np.argmax(h <= 0))
-            raise ValueError(f"ObstacleBox.half_extents_m[{k}]={h[k]:.6g} is not positive (empty box)")
-        if np.isinf(h).all():
-            raise ValueError("ObstacleBox.half_extents_m are all infinite: no point can be outside it")
-        object.__setattr__(self, "center_m", c)
-        object.__setattr__(self, "half_extents_m", h)
-
-    @property
-    def lower_m(self) -> np.ndarray:
-        return self.center_m - self.half_extents_m
-
-    @property
-    def upper_m(self) -> np.ndarray:
-        return self.center_m + self.half_extents_m
+# The planner's obstacles are the project's one box type (an infinite half extent makes a slab or
+# prism, as the paper's obstacle); the name ObstacleBox stays for the planner's users.
+ObstacleBox = Box
 
 
 @dataclass(frozen=True)
@@ -266,7 +244,7 @@ class PlanningProblem:
                 raise ValueError(f"corridors[{i}] has {c.lower_m.shape[0]} knots; expected n_knots={T}")
         for i, o in enumerate(self.obstacles):
             if not isinstance(o, ObstacleBox):
-                raise ValueError(f"obstacles[{i}] is a {type(o).__name__}, not ObstacleBox")
+                raise ValueError(f"obstacles[{i}] is a {type(o).__name__}, not a nao_reach_env.box.Box")
         for i, c in enumerate(self.clearances):
             if not isinstance(c, Clearance):
                 raise ValueError(f"clearances[{i}] is a {type(c).__name__}, not Clearance")
@@ -389,3 +367,12 @@ class PlannerSettings:
                 raise ValueError(f"{name}={v} is negative or not finite")
         if not (np.isfinite(self.solver_tol) and self.solver_tol > 0):
             raise ValueError(f"solver_tol={self.solver_tol} is not positive")
+        for name, low in (("solver_max_iter", 1), ("max_rejections", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise ValueError(f"{name}={v!r} must be an integer of at least {low}")
+        if not self.accept_ratio <= self.expand_ratio:
+            raise ValueError(f"accept_ratio={self.accept_ratio} is above expand_ratio={self.expand_ratio}")
+        for name in ("stop_on_convergence", "check_between_knots", "verbose"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be a bool")

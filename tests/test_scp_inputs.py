@@ -82,8 +82,8 @@ def test_bad_problem(kw, match):
         (lambda: KnotBoxes("knee", np.zeros((4, 3)), np.ones((4, 3))), r"KnotBoxes.point='knee'"),
         (lambda: ObstacleBox([0.1, 0.0, 0.1], [0.05, 0.0, 0.05]), r"half_extents_m\[1\]=0 is not positive"),
         (lambda: ObstacleBox([0.1, 0.0, 0.1], [0.05, -0.1, 0.05]), r"half_extents_m\[1\]=-0.1"),
-        (lambda: ObstacleBox([0.1, np.nan, 0.1], [0.05, 0.05, 0.05]), r"ObstacleBox.center_m=.*NaN"),
-        (lambda: ObstacleBox([0.1, 0.0], [0.05, 0.05, 0.05]), r"ObstacleBox.center_m has shape \(2,\)"),
+        (lambda: ObstacleBox([0.1, np.nan, 0.1], [0.05, 0.05, 0.05]), r"Box.center_m=.*NaN"),
+        (lambda: ObstacleBox([0.1, 0.0], [0.05, 0.05, 0.05]), r"Box.center_m=.* has shape \(2,\)"),
         (lambda: Clearance("hand", -0.01), r"Clearance.margin_m=-0.01"),
         (lambda: Clearance("hand", 0.01, weight=-1.0), r"Clearance.weight=-1.0 is not positive"),
         (
