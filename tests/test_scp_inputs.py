@@ -121,3 +121,37 @@ def test_bad_initial_guess():
         planner.plan(problem(), initial_guess=guess)
     with pytest.raises(ValueError, match=r"problem is a dict"):
         planner.plan({})
+
+
+@pytest.mark.parametrize("field, value", [("solver_max_iter", 0), ("solver_max_iter", -1), ("solver_max_iter", 2.5),
+                                          ("max_rejections", -1), ("max_rejections", True),
+                                          ("check_between_knots", "yes")])
+def test_planner_settings_refuse_bad_counts_and_switches(field, value):
+    with pytest.raises(ValueError, match=field):
+        PlannerSettings(**{field: value})
+
+
+def test_policy_refuses_malformed_observations():
+    import gymnasium as gym
+
+    import nao_reach_env  # noqa: F401
+    from scp_baseline import SCPPolicy
+
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    obs, _ = env.reset(seed=100_000)
+    bad_half = {**obs, "observation": obs["observation"].copy()}
+    bad_half["observation"][14] = np.nan
+    negative = {**obs, "observation": obs["observation"].copy()}
+    negative["observation"][15] = -0.02
+    for bad, message in [({"observation": obs["observation"]}, "desired_goal"),
+                         (obs["observation"], "must be a dict"),
+                         ({**obs, "observation": obs["observation"][:-1]}, "shape"),
+                         (bad_half, "NaN"),
+                         (negative, r"half_extents_m\[1\]=-0.02"),
+                         ({**obs, "desired_goal": np.zeros(2)}, "shape")]:
+        with pytest.raises(ValueError, match=message):
+            policy.predict(bad)
+    action, _ = policy.predict(obs)  # the policy is still usable
+    assert action.shape == (4,) and np.isfinite(action).all()
+    env.close()
