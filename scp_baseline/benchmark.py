@@ -178,9 +178,30 @@ def policy_benchmark(episodes: int = 20, env_id: str = "NaoReachBox-v0", seed_st
     return {"env": env_id, "seed_start": seed_start, **summarise(runs)}
 
 
+def kinematics_benchmark(n_knots: int = 50, repeats: int = 5, number: int = 200) -> dict:
+    """Microseconds for the elbow, wrist and hand's positions, Jacobians and Hessians at ``n_knots``
+    configurations: ``nao_reach_env.kinematics.point_derivatives`` point by point against the
+    planner's closed forms (``fastkin.arm_point_derivatives``, all points at once); best of ``repeats``."""
+    import timeit
+
+    from nao_reach_env.kinematics import ARM_POINTS, point_derivatives
+
+    from .fastkin import arm_point_derivatives
+
+    q = np.random.default_rng(0).uniform(-1.0, 1.0, (n_knots, 4))
+    names = ("elbow", "wrist", "hand")
+    points = [ARM_POINTS[n] for n in names]
+    env_us = min(timeit.repeat(lambda: [point_derivatives(q, p) for p in points], number=number,
+                               repeat=repeats)) / number * 1e6
+    fast_us = min(timeit.repeat(lambda: arm_point_derivatives(q, names), number=number, repeat=repeats)) / number * 1e6
+    return {"n_knots": n_knots, "points": len(names), "kinematics_us": env_us, "fastkin_us": fast_us}
+
+
 def planner_suite(quick: bool = False) -> dict:
     """Every planner figure of ``scripts/benchmark.py`` (``quick``: a smoke run)."""
-    return planner_benchmark(repeats=3 if quick else 20)
+    result = planner_benchmark(repeats=3 if quick else 20)
+    result["kinematics"] = kinematics_benchmark(repeats=2 if quick else 5, number=20 if quick else 200)
+    return result
 
 
 def policy_suite(quick: bool = False, episodes: int = 20) -> dict:
