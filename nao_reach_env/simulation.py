@@ -28,7 +28,9 @@ import numpy as np
 import pybullet as p
 
 from .box import Box
-from .robot_spec import HAND_OFFSET_M, JOINTS, LINK_CAPSULES, MAX_SPEED_RAD_S, MAX_TORQUE_NM, N_JOINTS, WRIST_ORIGIN_M
+from .controller import SOLVER_GUARD_BAND
+from .robot_spec import (HAND_OFFSET_M, JOINTS, LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S, MAX_TORQUE_NM, N_JOINTS,
+                         UPPER_RAD, WRIST_ORIGIN_M)
 from .urdf import URDF_PATH
 
 __all__ = ["Contact", "ArmSimulation", "CONTROL_MODES"]
@@ -50,9 +52,14 @@ _OBSTACLE_RGBA = (0.85, 0.2, 0.2, 0.75)
 _MAX_SHAPES = 1000
 _TARGET_RGBA = (0.1, 0.75, 0.2, 0.9)
 # The position servo's target stays within this angle of the measured joint angle, so a blocked
-# joint does not wind its target up and jump when it is freed.
+# joint does not wind its target up and jump when it is freed. It is also kept within the joint's
+# limits, so a joint an impact pushed past one is driven back inside.
 _TARGET_WINDOW_RAD = 0.05
 _SPEEDS = [float(v) for v in MAX_SPEED_RAD_S]
+_LOWER = [float(v) for v in LOWER_RAD]
+_UPPER = [float(v) for v in UPPER_RAD]
+# The speed cap of a joint found past a position limit (after an impact): the largest command's.
+_RECOVERY_CAPS = [SOLVER_GUARD_BAND * v for v in _SPEEDS]
 # Closest-point queries look this far past the margin, so a pair found clear by more can skip
 # the queries of the next substeps while the bound in `ArmSimulation._closest` allows.
 _QUERY_BUFFER_M = 0.05
@@ -289,6 +296,7 @@ class ArmSimulation:
             w = _TARGET_WINDOW_RAD
             targets = [q - w if t < q - w else (q + w if t > q + w else t) for t, q in zip(targets, q_rad)]
         targets = [t + v * h for t, v in zip(targets, velocity_rad_s)]
+        targets = [low if t < low else (high if t > high else t) for t, low, high in zip(targets, _LOWER, _UPPER)]
         self._target_rad = targets
         gain, vgain, control = self.position_gain, self.velocity_gain, p.POSITION_CONTROL
         sent = self._caps_sent
@@ -322,6 +330,10 @@ class ArmSimulation:
             # The speed cap must be given (without it PyBullet's position motors overshoot by a third).
             caps = [min(speed, max((v if v > 0.0 else -v) + _CATCH_UP_RAD_S, _HOLD_CAP_RAD_S))
                     for v, speed in zip(velocity, _SPEEDS)]
+            # A joint an impact pushed past a limit is pulled back inside at up to its recovery cap
+            # (its target is kept within the limits by `_drive`).
+            caps = [cap if low <= qj <= high else max(cap, rescue)
+                    for cap, qj, low, high, rescue in zip(caps, q, _LOWER, _UPPER, _RECOVERY_CAPS)]
         else:
             p.setJointMotorControlArray(robot, joints, p.VELOCITY_CONTROL, targetVelocities=velocity,
                                         forces=self._forces, physicsClientId=c)

@@ -180,3 +180,45 @@ def test_a_motion_leaving_the_workspace_is_rejected():
     assert ok == (BoxMotion((0.0, 0.0, 1.0), 0.05, 0.05, 0.0),)
     with pytest.raises(ValueError, match=r"options\['motion'\]\[0\].*leaves the workspace"):
         motion_from_options([{"velocity_m_s": [1.0, 0.0, 0.0], "amplitude_m": 11.5}], (box,), start)
+
+
+def _replay_stress_episode(seed: int, episode: int, options: dict) -> list[tuple[bool, np.ndarray, np.ndarray]]:
+    """Episode ``episode`` of `limits_stress`'s seed ``seed`` (its actions), on the scenario ``options``.
+
+    Per step: whether it had a collision, the excursion past the position limits (rad, per joint)
+    and the mean speed over the control period over the limit (per joint).
+    """
+    from nao_reach_env.robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
+
+    rng, sign, actions = np.random.default_rng(seed), np.ones(4), []
+    for k in range(100 * (episode + 1)):
+        if k % 20 == 0:
+            sign = np.sign(rng.uniform(-1.0, 1.0, 4))
+        actions.append(stress_action((k // 20) % 3, k, rng, sign))
+    env = gym.make("NaoReachBox-v0", terminate_on_collision=False).unwrapped
+    rows = []
+    try:
+        obs, _ = env.reset(seed=0, options=options)
+        q_prev = obs["observation"][:4].astype(float)
+        for a in actions[100 * episode:]:
+            obs, _, _, _, info = env.step(a)
+            q = obs["observation"][:4].astype(float)
+            rows.append((bool(info["collision"]), np.maximum(q - UPPER_RAD, LOWER_RAD - q),
+                         np.abs(q - q_prev) / MAX_SPEED_RAD_S / env.control_dt_s))
+            q_prev = q
+    finally:
+        env.close()
+    return rows
+
+
+def test_a_joint_an_impact_pushed_past_its_limit_is_back_inside_on_the_first_free_step():
+    """The wrist hits a box and pushes RElbowYaw 0.05 rad past its lower limit; once free, it is inside."""
+    options = {"start": [1.6669689526851332, -0.8441124864334806, -1.1773842462244886, 1.4010550705475031],
+               "goal": [0.07095574574133917, -0.25874256018459124, 0.23260839883626422],
+               "obstacles": [{"center": [0.09929024654713368, -0.2367875726537745, 0.005819579111620218],
+                              "half_extents": [0.03291522440455984, 0.02262917345957351, 0.039758226547618694]}]}
+    rows = _replay_stress_episode(1, 912, options)
+    hit = [past[2] for collision, past, _ in rows if collision]
+    free = [float(past.max()) for collision, past, _ in rows if not collision]
+    assert max(hit) > 0.03  # the impact does push the joint well past its limit
+    assert max(free) <= EXCURSION_BOUND_RAD, max(free)
