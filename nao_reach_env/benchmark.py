@@ -210,8 +210,9 @@ def vec_benchmark(steps: int = 2000, num_envs: int = 2, seed: int = 0) -> dict:
 
 # The physics settings compared when the position servos were chosen (`ArmSimulation` options).
 PHYSICS_CANDIDATES: tuple[dict, ...] = (
-    {"control": "position"},  # the default: servos tracking the integrated command
-    {"control": "velocity"},  # PyBullet velocity motors, 50 solver iterations
+    {"control": "position"},  # the default: servos tracking the integrated command, 100 solver iterations
+    {"control": "position", "solver_iterations": 50},
+    {"control": "velocity", "solver_iterations": 50},  # PyBullet velocity motors
     {"control": "velocity", "solver_iterations": 200},
     {"control": "velocity", "exact_solver": True},  # Dantzig LCP
     {"control": "velocity", "substeps": 4},

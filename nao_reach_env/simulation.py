@@ -99,7 +99,11 @@ class ArmSimulation:
         control_dt_s: control period; each `step` advances the physics by this much.
         substeps: physics steps per control period.
         gui: open the PyBullet GUI instead of a headless (DIRECT) client.
-        solver_iterations: PyBullet constraint-solver iterations per physics step.
+        solver_iterations: PyBullet constraint-solver iterations per physics step. The servos'
+            speed caps hold only as far as the projected Gauss-Seidel solver converges: with 50,
+            RShoulderPitch at its cap (0.956 x its limit) reached 1.054 x its limit within a
+            substep while RShoulderRoll's motor reversed (`tests/test_physics.py` replays the
+            case); with 100 it reaches 0.971 x, with 200 0.957 x.
         control: "position" (servos tracking the integrated velocity command, the default) or
             "velocity" (PyBullet velocity motors, kept for comparison).
         exact_solver: use PyBullet's Dantzig LCP solver instead of projected Gauss-Seidel.
@@ -109,7 +113,7 @@ class ArmSimulation:
     """
 
     def __init__(self, control_dt_s: float = 0.02, substeps: int = 2, gui: bool = False,
-                 solver_iterations: int = 50, control: str = "position", exact_solver: bool = False,
+                 solver_iterations: int = 100, control: str = "position", exact_solver: bool = False,
                  position_gain: float = 0.3, velocity_gain: float = 1.0) -> None:
         if control_dt_s <= 0 or not np.isfinite(control_dt_s):
             raise ValueError(f"control_dt_s={control_dt_s} must be positive and finite")

@@ -640,3 +640,42 @@ def test_the_core_install_is_the_env_and_the_extras_hold_the_rest():
     assert "naoreach[all,minari]" in extras["dev"] and _names(extras["dev"]) >= {"pytest", "hypothesis", "pytest-timeout"}
     assert _names(extras["minari"]) == {"minari"}
     assert "ray" in _names(extras["ray"])
+
+
+# ---------------------------------------------------------------------- the scenario stream
+def _scenarios(env: gym.Env, n: int, seed: int | None = None) -> list:
+    """The scenarios of the next ``n`` resets (the first with ``seed``)."""
+    out = []
+    for k in range(n):
+        env.reset(seed=seed if k == 0 else None)
+        out.append(env.unwrapped.scenario)
+    return out
+
+
+@pytest.mark.parametrize("env_id", ["NaoReachBox-v0", "NaoReachMovingBox-v0"])
+def test_a_seed_fixes_the_scenarios_of_the_next_50_resets(env_id):
+    """Across the sampler's batches (16, 32, ...), and after a reseed of a used env."""
+    a, b, c = gym.make(env_id), gym.make(env_id), gym.make(env_id)
+    try:
+        first = _scenarios(a, 50, seed=11)
+        assert _scenarios(b, 50, seed=11) == first
+        assert len({s.start_rad for s in first}) == 50
+        _scenarios(c, 7, seed=3)  # part of another stream drawn, then reseeded
+        assert _scenarios(c, 50, seed=11) == first
+        assert _scenarios(c, 5, seed=12)[0] != first[0]
+    finally:
+        a.close(), b.close(), c.close()
+
+
+@pytest.mark.parametrize("kwargs", [{"options": {"scenario": "hard"}}, {"seed": 5, "options": {"scenario": "hard"}},
+                                    {"seed": 5, "options": {"start": [0.0, 0.0, 0.0]}}])
+def test_a_rejected_reset_leaves_the_next_scenarios_unchanged(kwargs):
+    env, twin = gym.make("NaoReachBox-v0"), gym.make("NaoReachBox-v0")
+    try:
+        expected = _scenarios(twin, 40, seed=2)
+        assert _scenarios(env, 15, seed=2) == expected[:15]  # mid-stream
+        with pytest.raises(ValueError):
+            env.reset(**kwargs)
+        assert _scenarios(env, 25) == expected[15:]
+    finally:
+        env.close(), twin.close()

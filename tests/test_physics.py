@@ -182,7 +182,8 @@ def test_a_motion_leaving_the_workspace_is_rejected():
         motion_from_options([{"velocity_m_s": [1.0, 0.0, 0.0], "amplitude_m": 11.5}], (box,), start)
 
 
-def _replay_stress_episode(seed: int, episode: int, options: dict) -> list[tuple[bool, np.ndarray, np.ndarray]]:
+def _replay_stress_episode(seed: int, episode: int, options: dict,
+                           sim_options: dict | None = None) -> list[tuple[bool, np.ndarray, np.ndarray]]:
     """Episode ``episode`` of `limits_stress`'s seed ``seed`` (its actions), on the scenario ``options``.
 
     Per step: whether it had a collision, the excursion past the position limits (rad, per joint)
@@ -195,7 +196,9 @@ def _replay_stress_episode(seed: int, episode: int, options: dict) -> list[tuple
         if k % 20 == 0:
             sign = np.sign(rng.uniform(-1.0, 1.0, 4))
         actions.append(stress_action((k // 20) % 3, k, rng, sign))
-    env = gym.make("NaoReachBox-v0", terminate_on_collision=False).unwrapped
+    from nao_reach_env.benchmark import _make
+
+    env = _make(sim_options, terminate_on_collision=False)
     rows = []
     try:
         obs, _ = env.reset(seed=0, options=options)
@@ -212,13 +215,33 @@ def _replay_stress_episode(seed: int, episode: int, options: dict) -> list[tuple
 
 
 def test_a_joint_an_impact_pushed_past_its_limit_is_back_inside_on_the_first_free_step():
-    """The wrist hits a box and pushes RElbowYaw 0.05 rad past its lower limit; once free, it is inside."""
+    """The wrist hits a box and pushes RElbowYaw 0.05 rad past its lower limit; once free, it is inside.
+
+    With 50 solver iterations (this impact is milder with the default 100).
+    """
     options = {"start": [1.6669689526851332, -0.8441124864334806, -1.1773842462244886, 1.4010550705475031],
                "goal": [0.07095574574133917, -0.25874256018459124, 0.23260839883626422],
                "obstacles": [{"center": [0.09929024654713368, -0.2367875726537745, 0.005819579111620218],
                               "half_extents": [0.03291522440455984, 0.02262917345957351, 0.039758226547618694]}]}
-    rows = _replay_stress_episode(1, 912, options)
+    rows = _replay_stress_episode(1, 912, options, {"solver_iterations": 50})
     hit = [past[2] for collision, past, _ in rows if collision]
     free = [float(past.max()) for collision, past, _ in rows if not collision]
     assert max(hit) > 0.03  # the impact does push the joint well past its limit
     assert max(free) <= EXCURSION_BOUND_RAD, max(free)
+
+
+def test_a_joint_at_its_speed_cap_stays_under_the_limit_while_another_joint_reverses():
+    """Freed from a wrist-box contact, RShoulderPitch runs at 0.95 x its limit while RShoulderRoll flips.
+
+    With too few solver iterations the motors' speed caps are not met: it reached 1.035 x its
+    limit on average over a control period.
+    """
+    options = {"start": [-1.268713645310944, -1.264209217489723, -0.685685108514946, 1.1495091489892235],
+               "goal": [0.051152933823307836, -0.12377074775362086, -0.08046652969732507],
+               "obstacles": [{"center": [0.14893429253114235, -0.1793492480387775, 0.05158449609438801],
+                              "half_extents": [0.034384346962028044, 0.027686451072307192, 0.030397392710208797]}]}
+    rows = _replay_stress_episode(2, 438, options)
+    free = [float(mean_speed.max()) for collision, _, mean_speed in rows if not collision]
+    assert any(collision for collision, _, _ in rows)
+    assert max(free) > 0.94  # the joint does run near its command's limit
+    assert max(free) <= SPEED_RATIO_BOUND, max(free)
