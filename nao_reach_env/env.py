@@ -18,7 +18,7 @@ from .geometry import arm_box_clearance
 from .motion import BoxMotion, box_center_at, motion_from_options, sample_motions
 from .observation import MAX_BOX_HALF_EXTENT_M, WORKSPACE_HIGH_M, WORKSPACE_LOW_M, ObservationLayout
 from .robot_spec import LOWER_RAD, N_JOINTS, UPPER_RAD
-from .scenarios import SamplerConfig, Scenario, sample_scenario, scenario_from_options
+from .scenarios import SamplerConfig, Scenario, sample_scenarios, scenario_from_options
 from .simulation import ArmSimulation
 
 __all__ = ["NaoReachEnv", "NaoReachMovingEnv", "JOINT_LIMIT_EXCURSION_RAD", "JOINT_SPEED_BOUND_RAD_S",
@@ -43,6 +43,8 @@ _CONTROL_DT_RANGE_S = (1e-3, 0.1)
 _MAX_SUBSTEPS = 50
 _MAX_OBSTACLES = 8
 _MAX_COLLISION_MARGIN_M = 0.05
+# Start/goal pairs per batch of the scenario sampler: the first after a new generator, and the most.
+_FIRST_BATCH, _MAX_BATCH = 16, 128
 
 
 # ---------------------------------------------------------------------- argument checks
@@ -187,8 +189,10 @@ class NaoReachEnv(gym.Env):
     the straight joint-space line between them, the hands at least 8 cm apart; ``n_obstacles``
     boxes with half extents uniform in ``obstacle_half_extent_range_m``, centred near the hand or
     wrist 30-70 % along that line, at least one across it, the whole arm ``clearance_m`` clear of
-    every box at both ends. The target is the goal configuration's hand position. The arm starts
-    at rest. ``reset(options=...)``: ``{"scenario": "paper"}`` (the paper's case),
+    every box at both ends. The target is the goal configuration's hand position. Scenarios are
+    drawn ahead in vectorised batches (`scenarios.sample_scenarios`, 16 start/goal pairs growing
+    to 128), so ``reset(seed=s)`` fixes the sequence of the following episodes exactly. The arm
+    starts at rest. ``reset(options=...)``: ``{"scenario": "paper"}`` (the paper's case),
     ``{"scenario": "random"}`` (as no options), or any of ``{"start": q (rad), "goal": xyz (m),
     "obstacles": [{"center": xyz, "half_extents": xyz}, ...]}`` (missing parts are sampled). Bad
     options (or a ``seed`` that is not a non-negative int) raise `ValueError` naming the field and
@@ -294,6 +298,11 @@ class NaoReachEnv(gym.Env):
         self.observation_space = _observation_space(self.layout)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(N_JOINTS,), dtype=np.float32)
         self.scenario: Scenario | None = None
+        # Sampled scenarios drawn ahead from np_random, in batches (popped from the end), and the
+        # generator they came from: a new generator (reset(seed=...)) discards them.
+        self._ready: list[Scenario] = []
+        self._ready_source: np.random.Generator | None = None
+        self._ready_batch = _FIRST_BATCH
         self._closed = False
         self._command = [0.0] * N_JOINTS
         self._q = [0.0] * N_JOINTS
@@ -324,11 +333,13 @@ class NaoReachEnv(gym.Env):
         # A rejected reset leaves everything as it was, the random stream included.
         generator, generator_seed = self._np_random, self._np_random_seed
         state = None if generator is None else generator.bit_generator.state
+        ready = (list(self._ready), self._ready_source, self._ready_batch)
         super().reset(seed=seed)
         try:
             scenario = self._scenario_for(options)
         except BaseException:
             self._np_random, self._np_random_seed = generator, generator_seed
+            self._ready, self._ready_source, self._ready_batch = ready
             if generator is not None:
                 generator.bit_generator.state = state
             raise
@@ -451,11 +462,26 @@ class NaoReachEnv(gym.Env):
         if options:
             scenario = scenario_from_options(options, self.np_random, self.sampler, self.collision_margin_m)
         else:
-            scenario = sample_scenario(self.np_random, self.sampler)
+            scenario = self._next_sampled()
         if len(scenario.obstacles) > self.n_obstacles:
             raise ValueError(f"options['obstacles'] has {len(scenario.obstacles)} boxes; this env observes at "
                              f"most n_obstacles={self.n_obstacles}")
         return scenario
+
+    def _next_sampled(self) -> Scenario:
+        """The next sampled scenario of np_random's stream, drawn in vectorised batches.
+
+        Batches grow from `_FIRST_BATCH` to `_MAX_BATCH` start/goal pairs after each new
+        generator, so a reset(seed=...) per episode stays cheap; a seed fixes the stream.
+        """
+        rng = self.np_random
+        if self._ready_source is not rng:
+            self._ready, self._ready_source, self._ready_batch = [], rng, _FIRST_BATCH
+        if not self._ready:
+            ready = sample_scenarios(rng, self.sampler, batch=self._ready_batch)
+            self._ready = ready[::-1]  # popped from the end
+            self._ready_batch = min(2 * self._ready_batch, _MAX_BATCH)
+        return self._ready.pop()
 
     def _apply(self, scenario: Scenario) -> None:
         self.scenario = scenario
