@@ -201,8 +201,10 @@ class NaoReachEnv(gym.Env):
     ## Episode End
     ### Termination
     When the hand is within ``success_threshold_m`` of the target without a collision
-    (``info["is_success"]``), or at a collision (closer than ``collision_margin_m`` between an arm
-    link and a box or the torso, at any physics substep) unless ``terminate_on_collision=False``.
+    (``info["is_success"]``), or at a collision (an arm link closer than ``collision_margin_m`` to a
+    box, or than min(``collision_margin_m``, 6 mm) to the torso, at any physics substep: the upper
+    arm passes 8 mm from the torso at the shoulder whatever the angles) unless
+    ``terminate_on_collision=False``.
     ### Truncation
     After 100 steps (2 s) in the registered envs (Gymnasium's `TimeLimit`).
 

@@ -23,6 +23,7 @@ __all__ = [
     "LINK_CAPSULES",
     "TORSO_HALF_EXTENTS_M",
     "TORSO_CENTER_M",
+    "TORSO_CLEARANCE_M",
     "JOINT_NAMES",
     "LOWER_RAD",
     "UPPER_RAD",
@@ -117,6 +118,10 @@ LINK_CAPSULES: tuple[CapsuleSpec, ...] = (
 # height, is clear of it (by 6 mm) rather than 9 mm inside it.
 TORSO_CENTER_M: tuple[float, float, float] = (-0.015, 0.0, 0.0)
 TORSO_HALF_EXTENTS_M: tuple[float, float, float] = (0.05, 0.06, 0.10)
+# The upper arm passes 8 mm from the torso at the shoulder whatever the angles, so the torso has
+# its own, smaller margin: sampled starts keep this much from it, and a collision with the torso
+# is counted at min(collision margin, TORSO_CLEARANCE_M) (a larger margin would flag every state).
+TORSO_CLEARANCE_M = 0.006
 
 N_JOINTS: int = len(JOINTS)
 JOINT_NAMES: tuple[str, ...] = tuple(j.name for j in JOINTS)

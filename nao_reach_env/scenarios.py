@@ -21,7 +21,8 @@ from .kinematics import ARM_POINTS, hand_position, joint_frames, point_position
 from .paper import (PAPER_SPHERE_CENTER_M, PAPER_SPHERE_RADIUS_M, PAPER_SPHERE_SAFETY,
                     PAPER_THETA_FINAL_RAD, PAPER_THETA_INIT_RAD)
 from .observation import MAX_BOX_HALF_EXTENT_M, WORKSPACE_HIGH_M, WORKSPACE_LOW_M
-from .robot_spec import JOINT_NAMES, LOWER_RAD, TORSO_CENTER_M, TORSO_HALF_EXTENTS_M, UPPER_RAD
+from .robot_spec import (JOINT_NAMES, LOWER_RAD, TORSO_CENTER_M, TORSO_CLEARANCE_M, TORSO_HALF_EXTENTS_M,
+                         UPPER_RAD)
 from .box import Box
 
 __all__ = ["Scenario", "SamplerConfig", "sample_scenario", "sample_scenarios", "paper_scenario", "scenario_from_options",
@@ -50,9 +51,8 @@ class SamplerConfig:
     n_obstacles: int = 1
     half_extent_range_m: tuple[float, float] = (0.02, 0.04)
     clearance_m: float = 0.02
-    # The upper arm passes 8 mm from the torso at the shoulder whatever the angles, so the torso
-    # gets its own, smaller margin (above the env's default collision margin of 5 mm).
-    torso_clearance_m: float = 0.006
+    # The torso's own, smaller margin (robot_spec.TORSO_CLEARANCE_M, above the default collision margin).
+    torso_clearance_m: float = TORSO_CLEARANCE_M
     min_goal_distance_m: float = 0.08
     max_tries: int = 4096
 

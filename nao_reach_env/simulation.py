@@ -13,8 +13,9 @@ between every arm link and each box, and between each arm link and the torso, up
 margin. The boxes' and the torso's collision margins are set to zero so that these distances are
 the exact capsule-box distances (`geometry.arm_box_clearance`), not those of boxes with rounded
 edges. A query is skipped while a joint-space bound proves the pair still clear of the margin.
-Note that the upper arm's capsule is never more than 8 mm from the torso (at the shoulder),
-so with a margin above 8 mm every state counts as a torso contact.
+The upper arm's capsule is never more than 8 mm from the torso (at the shoulder), so the torso
+is checked at min(margin, robot_spec.TORSO_CLEARANCE_M = 6 mm): a larger margin would count
+every state as a torso contact.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import pybullet as p
 from .box import Box
 from .controller import SOLVER_GUARD_BAND
 from .robot_spec import (HAND_OFFSET_M, JOINTS, LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S, MAX_TORQUE_NM, N_JOINTS,
-                         UPPER_RAD, WRIST_ORIGIN_M)
+                         TORSO_CLEARANCE_M, UPPER_RAD, WRIST_ORIGIN_M)
 from .urdf import URDF_PATH
 
 __all__ = ["Contact", "ArmSimulation", "CONTROL_MODES"]
@@ -388,15 +389,18 @@ class ArmSimulation:
                     if d < found.get(pair, np.inf):
                         found[pair] = d
             known[key] = (q_ref, tuple((d, *levers[link]) for link, d in dist.items()))
+        torso_margin = min(margin_m, TORSO_CLEARANCE_M)
+        torso_reach = torso_margin + _QUERY_BUFFER_M
         for link, name in self._torso_pairs:
             key = ("torso", link)
             record = None if q is None else known.get(key)
-            if record is not None and self._still_clear(record, q, margin_m, moved):
+            if record is not None and self._still_clear(record, q, torso_margin, moved):
                 continue
-            d = reach
-            for cp in p.getClosestPoints(robot, robot, reach, linkIndexA=-1, linkIndexB=link, physicsClientId=c):
+            d = torso_reach
+            for cp in p.getClosestPoints(robot, robot, torso_reach, linkIndexA=-1, linkIndexB=link,
+                                         physicsClientId=c):
                 d = min(d, cp[8])
-            if d < margin_m:
+            if d < torso_margin:
                 pair = (name, "torso")
                 if d < found.get(pair, np.inf):
                     found[pair] = d

@@ -14,6 +14,7 @@ from nao_reach_env.geometry import arm_box_clearance, arm_torso_clearance
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.motion import BoxMotion, box_center_at, motion_from_options, sample_motions
 from nao_reach_env.observation import MAX_BOX_HALF_EXTENT_M, WORKSPACE_HIGH_M, WORKSPACE_LOW_M
+from nao_reach_env.robot_spec import TORSO_CLEARANCE_M
 from nao_reach_env.scenarios import SamplerConfig, sample_scenario, scenario_from_options
 from nao_reach_env.simulation import ArmSimulation
 
@@ -63,7 +64,8 @@ def test_collision_is_flagged_whenever_the_exact_clearance_is_below_the_margin(m
                 box = env.sim.obstacles[0]
                 box_clear = float(arm_box_clearance(q, box.center, box.half_extents)[0])
                 torso_clear = float(arm_torso_clearance(q))
-                if min(box_clear, torso_clear) < margin_m:
+                torso_margin = min(margin_m, TORSO_CLEARANCE_M)  # the torso's own cap
+                if box_clear < margin_m or torso_clear < torso_margin:
                     near += 1
                     assert info["collision"], (episode, k, box_clear, torso_clear)
                     if box_clear < margin_m:
@@ -75,7 +77,7 @@ def test_collision_is_flagged_whenever_the_exact_clearance_is_below_the_margin(m
                 for c in env.sim.contacts(margin_m):
                     now[c.other] = min(now.get(c.other, np.inf), c.distance_m)
                 assert ("box0" in now) == (box_clear < margin_m)
-                assert ("torso" in now) == (torso_clear < margin_m)
+                assert ("torso" in now) == (torso_clear < torso_margin)
                 if "box0" in now and box_clear > 0:
                     assert now["box0"] == pytest.approx(box_clear, abs=1e-9)
     finally:
@@ -245,3 +247,14 @@ def test_a_joint_at_its_speed_cap_stays_under_the_limit_while_another_joint_reve
     assert any(collision for collision, _, _ in rows)
     assert max(free) > 0.94  # the joint does run near its command's limit
     assert max(free) <= SPEED_RATIO_BOUND, max(free)
+
+
+def test_a_large_margin_still_lets_the_arm_move_past_the_torso():
+    """At a 5 cm margin the torso counts at 6 mm: sampled starts are not collisions with it."""
+    env = gym.make("NaoReachBox-v0", collision_margin_m=0.05, clearance_m=0.06)
+    try:
+        for seed in range(10):
+            _, info = env.reset(seed=seed)
+            assert not any(pair.endswith("-torso") for pair in info["collision_pairs"]), (seed, info)
+    finally:
+        env.close()
