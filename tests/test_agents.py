@@ -78,9 +78,9 @@ def _config(tmp_path: Path, algo: str, steps: int, **kw) -> TrainConfig:
 
 @pytest.fixture(scope="module")
 def line_demos(tmp_path_factory) -> Path:
-    """Three episodes of the joint-space line policy, as a demo file."""
+    """Eight episodes of the joint-space line policy (71 transitions: it collides early), as a demo file."""
     env = gym.make("NaoReachBox-v0")
-    data = record_episodes(env, JointSpaceLinePolicy(), seed_range("demos", 3, offset=90_000),
+    data = record_episodes(env, JointSpaceLinePolicy(), seed_range("demos", 8, offset=90_000),
                            env_id="NaoReachBox-v0", policy_name="line")
     path = tmp_path_factory.mktemp("demos") / "line.npz"
     save_dataset(path, data)

@@ -94,14 +94,15 @@ def test_path_knots_follow_the_path_at_the_step_limit():
 
 
 def test_a_scenario_only_a_path_round_the_box_solves():
-    """Seed 100,064: neither the straight lines nor the face hints give a safe first plan (in any
-    tier of margins); a path through a via configuration does, and the episode succeeds."""
+    """Seed 100,013 (on the batched scenario stream): neither the straight lines nor the face hints
+    give a safe first plan (in any tier of margins); a path through a via configuration does, and
+    the episode succeeds."""
     env = gym.make("NaoReachBox-v0")
-    obs, _ = env.reset(seed=100_064)
+    obs, _ = env.reset(seed=100_013)
     without = SCPPolicy(env, SCPPolicyConfig(via_plans=0))
     q, boxes = without._parse(obs["observation"])
     assert without._full_plan(q, obs["desired_goal"], boxes, PolicyState()) is None
-    metrics, _ = run_episode(env, SCPPolicy(env), seed=100_064)
+    metrics, _ = run_episode(env, SCPPolicy(env), seed=100_013)
     env.close()
     assert metrics.success and not metrics.collision, metrics
 
