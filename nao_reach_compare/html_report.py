@@ -121,16 +121,10 @@ def _json_for_script(data: Any) -> str:
 
 
 def _machine_line(run: Mapping[str, Any]) -> str:
-    m = run.get("machine") or {}
-    parts = []
-    if m.get("cpu_model"):
-        parts.append(str(m["cpu_model"]))
-    if m.get("cpus"):
-        parts.append(f"{m['cpus']} CPUs")
-    if m.get("python"):
-        parts.append(f"Python {m['python']}")
-    if m.get("platform"):
-        parts.append(str(m["platform"]))
+    from .readme import machine_description  # readme imports report, which imports this module
+
+    machine = machine_description(run)
+    parts = [machine] if machine else []
     backend = run.get("backend")
     if backend:
         workers = run.get("workers")

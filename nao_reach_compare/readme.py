@@ -27,7 +27,8 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def _machine(run: Mapping[str, Any]) -> Optional[str]:
+def machine_description(run: Mapping[str, Any]) -> Optional[str]:
+    """The machine a comparison ran on, from its JSON's ``run.machine`` (None when not recorded)."""
     m = run.get("machine") or {}
     parts = []
     if m.get("cpu_model"):
@@ -69,7 +70,7 @@ def readme_table(comparison: Mapping[str, Any]) -> str:
              + (f" (seeds {seeds[0]}-{seeds[-1]})" if seeds else "")]
     if run.get("command"):
         about.append(f"`{run['command']}`")
-    machine = _machine(run)
+    machine = machine_description(run)
     if machine:
         about.append(f"on {machine}")
     wall = run.get("wall_time_s")
