@@ -11,6 +11,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import import_script as _script
 
 import nao_reach_env  # noqa: F401
 from agents.artifacts import evaluation_env, export_agent, load_agent, read_metadata
@@ -26,14 +27,6 @@ from nao_reach_env.seeds import seed_range
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = ROOT / "models"
 
-
-def _script(name: str):
-    """Import one of ``scripts/`` as a module."""
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        return __import__(name)
-    finally:
-        sys.path.pop(0)
 
 # Small settings of every algorithm, in the Zoo's format, so each run takes seconds.
 SMALL_YAML = """

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import import_script as _script
 
 import nao_reach_env  # noqa: F401
 from nao_reach_env import cli
@@ -24,15 +25,6 @@ from nao_reach_env.dataset import load_dataset, record_episodes, save_dataset
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / "models" / "sac" / "NaoReachBox-v0_1"  # sac_her_box, in the Zoo's layout
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
-
-
-def _script(name: str):
-    """Import one of ``scripts/`` as a module."""
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        return __import__(name)
-    finally:
-        sys.path.pop(0)
 
 
 def _snapshot(path: Path) -> object:

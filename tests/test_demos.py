@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import import_script as _script
 
 import nao_reach_env  # noqa: F401
 from agents.demos import record_demos
@@ -18,14 +18,6 @@ from nao_reach_env.reference_policies import JointSpaceLinePolicy
 
 ROOT = Path(__file__).resolve().parent.parent
 SEEDS = list(range(200_100, 200_106))
-
-
-def _script(name: str):
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        return __import__(name)
-    finally:
-        sys.path.pop(0)
 
 
 def _same(a, b) -> None:

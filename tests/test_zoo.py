@@ -12,6 +12,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import import_script as _script
 
 import nao_reach_env  # noqa: F401
 from agents.artifacts import evaluation_env, load_agent
@@ -23,15 +24,6 @@ ROOT = Path(__file__).resolve().parent.parent
 MODELS = ROOT / "models"
 SHIPPED = {"sac_her_box": ("sac", 1), "bc_sac_her_box": ("sac", 2), "ppo_box": ("ppo", 1)}
 ENV = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-
-
-def _script(name: str):
-    """Import one of ``scripts/`` as a module."""
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        return __import__(name)
-    finally:
-        sys.path.pop(0)
 
 
 def test_the_shipped_agents_are_zoo_runs_with_their_names():
