@@ -11,7 +11,7 @@ from nao_reach_env.seeds import RANGE_SIZE
 from .artifacts import LoadedAgent, evaluation_env, load_agent
 from .training import FINAL_EVAL_SEED_OFFSET
 
-__all__ = ["agent_parser", "check_agent_args", "load_agent_from_args", "evaluation_env_from_args",
+__all__ = ["agent_parser", "check_agent_args", "load_agent_from_args", "evaluation_env_from_args", "evaluate_on_final_seeds",
            "MAX_FINAL_EPISODES"]
 
 
@@ -58,3 +58,18 @@ def evaluation_env_from_args(parser: argparse.ArgumentParser, agent: LoadedAgent
     except ValueError as err:
         parser.error(f"agent={agent.path}: {err}")
 
+
+
+def evaluate_on_final_seeds(parser: argparse.ArgumentParser, agent: LoadedAgent, episodes: int,
+                            quiet: bool = False) -> dict[str, Any]:
+    """The agent's evaluation on the first ``episodes`` final seeds, with progress on stderr."""
+    from nao_reach_env.cli import progress
+
+    from .training import evaluate_policy_on_seeds, final_eval_seeds
+
+    env = evaluation_env_from_args(parser, agent)
+    try:
+        return evaluate_policy_on_seeds(agent, env, final_eval_seeds(episodes),
+                                        progress=lambda s: progress(s, desc="episodes", quiet=quiet))
+    finally:
+        env.close()

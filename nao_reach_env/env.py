@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .checks import real_array
 from .controller import ServoLimits, shape_velocity_command
 from .geometry import arm_box_clearance
 from .motion import BoxMotion, box_center_at, motion_from_options, sample_motions
@@ -369,7 +370,8 @@ class NaoReachEnv(gym.Env):
         action_cost and proximity_cost (missing: 0) are real numbers or bools. ``ValueError`` on
         anything else.
         """
-        achieved, desired = _goal_array("achieved_goal", achieved_goal), _goal_array("desired_goal", desired_goal)
+        achieved = real_array("achieved_goal", achieved_goal, last_dim=3)
+        desired = real_array("desired_goal", desired_goal, last_dim=3)
         if achieved.shape != desired.shape:
             raise ValueError(f"achieved_goal has shape {achieved.shape} and desired_goal {desired.shape}; "
                              "expected the same shape (..., 3)")
@@ -546,21 +548,6 @@ def _observation_space(layout: ObservationLayout) -> spaces.Dict:
         "achieved_goal": goal_space,
         "desired_goal": goal_space,
     })
-
-
-def _goal_array(name: str, value: Any) -> np.ndarray:
-    """A goal argument of compute_reward as a float64 array of shape (..., 3), checked."""
-    if isinstance(value, (str, bytes, dict)):
-        raise ValueError(f"{name}={value!r} must be an array of shape (..., 3) of real numbers")
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} is not an array of shape (..., 3) of real numbers") from None
-    if arr.dtype.kind not in "fiu":
-        raise ValueError(f"{name} has dtype {arr.dtype}; expected real numbers of shape (..., 3)")
-    if arr.ndim == 0 or arr.shape[-1] != 3:
-        raise ValueError(f"{name} has shape {arr.shape}; expected (..., 3)")
-    return arr.astype(np.float64, copy=False)
 
 
 def _info_number(info: dict, key: str, where: str) -> float:

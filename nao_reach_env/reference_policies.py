@@ -13,6 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from .checks import real_array
 from .controller import SOLVER_GUARD_BAND
 from .ik import solve_hand_ik
 from .features import feature_size
@@ -30,20 +31,6 @@ def _positive(name: str, value: Any) -> float:
     return float(value)
 
 
-def _real_array(name: str, value: Any) -> np.ndarray:
-    if isinstance(value, (str, bytes, dict)):
-        raise ValueError(f"{name}={value!r} must be an array of real numbers")
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} is not an array of real numbers") from None
-    if arr.dtype.kind not in "fiu":
-        raise ValueError(f"{name} has dtype {arr.dtype}; expected real numbers")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} contains NaN or infinity")
-    return arr.astype(np.float64, copy=False)
-
-
 def _check_observation(observation: Any, need_vector: bool) -> tuple[np.ndarray | None, np.ndarray]:
     """The ``observation`` vector(s) (..., size) and ``desired_goal`` (..., 3) of a (batched) dict observation."""
     if not isinstance(observation, dict):
@@ -51,12 +38,12 @@ def _check_observation(observation: Any, need_vector: bool) -> tuple[np.ndarray 
                          f"{type(observation).__name__}")
     if "desired_goal" not in observation or (need_vector and "observation" not in observation):
         raise ValueError(f"observation has keys {sorted(observation)}; expected 'observation' and 'desired_goal'")
-    goal = _real_array("observation['desired_goal']", observation["desired_goal"])
+    goal = real_array("observation['desired_goal']", observation["desired_goal"], finite=True)
     if goal.ndim not in (1, 2) or goal.shape[-1] != 3:
         raise ValueError(f"observation['desired_goal'] has shape {goal.shape}; expected (3,) or (n, 3)")
     if not need_vector:
         return None, goal
-    vector = _real_array("observation['observation']", observation["observation"])
+    vector = real_array("observation['observation']", observation["observation"], finite=True)
     if vector.ndim != goal.ndim or vector.shape[:-1] != goal.shape[:-1]:
         raise ValueError(f"observation['observation'] has shape {vector.shape} and observation['desired_goal'] "
                          f"{goal.shape}; expected (size,) and (3,), or (n, size) and (n, 3)")

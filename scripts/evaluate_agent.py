@@ -13,11 +13,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from nao_reach_env.cli import echo, progress  # first: registers the envs, PyBullet's banner off stdout
+from nao_reach_env.cli import echo  # first: registers the envs, PyBullet's banner off stdout
 
-from agents.cli import agent_parser, evaluation_env_from_args, load_agent_from_args  # noqa: E402
+from agents.cli import agent_parser, evaluate_on_final_seeds, load_agent_from_args  # noqa: E402
 from agents.artifacts import record_final_evaluation  # noqa: E402
-from agents.training import evaluate_policy_on_seeds, final_eval_seeds  # noqa: E402
 from nao_reach_compare.stats import wilson_interval  # noqa: E402
 from nao_reach_env.fileio import atomic_write_json  # noqa: E402
 
@@ -34,12 +33,7 @@ def main(argv: list[str] | None = None) -> int:
                      "(no --checkpoint, no other --episodes)")
     agent = load_agent_from_args(parser, args)
     meta = agent.metadata
-    env = evaluation_env_from_args(parser, agent)
-    try:
-        summary = evaluate_policy_on_seeds(agent, env, final_eval_seeds(args.episodes),
-                                           progress=lambda s: progress(s, desc="episodes", quiet=args.quiet))
-    finally:
-        env.close()
+    summary = evaluate_on_final_seeds(parser, agent, args.episodes, args.quiet)
     n = summary["episodes"]
     lo, hi = wilson_interval(round(summary["success_rate"] * n), n)
     steps = meta.get("checkpoint_steps", meta.get("total_timesteps"))

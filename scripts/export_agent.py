@@ -18,12 +18,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, existing_dir, make_parser, positive_int,
-                               progress)  # first: registers the envs, PyBullet's banner off stdout
+from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, existing_dir, make_parser,
+                               positive_int)  # first: registers the envs, PyBullet's banner off stdout
 
 from agents.artifacts import export_agent, load_agent  # noqa: E402
-from agents.cli import MAX_FINAL_EPISODES, evaluation_env_from_args  # noqa: E402
-from agents.training import evaluate_policy_on_seeds, final_eval_seeds  # noqa: E402
+from agents.cli import MAX_FINAL_EPISODES, evaluate_on_final_seeds  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,12 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"run={args.run}: {source / 'metadata.json'} has no {', '.join(missing)} (a run still going?)")
     final = None
     if evaluate:
-        env = evaluation_env_from_args(parser, agent)
-        try:
-            final = evaluate_policy_on_seeds(agent, env, final_eval_seeds(args.episodes),
-                                             progress=lambda s: progress(s, desc="episodes", quiet=args.quiet))
-        finally:
-            env.close()
+        final = evaluate_on_final_seeds(parser, agent, args.episodes, args.quiet)
     try:
         dest = export_agent(args.run, args.out, best=args.best, final_evaluation=final, name=args.name)
     except (FileNotFoundError, ValueError) as err:
