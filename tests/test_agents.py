@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -509,3 +510,31 @@ def test_a_new_evaluation_is_recorded_beside_the_earlier_one(tmp_path):
     earlier = meta["earlier_final_evaluations"][-1]
     assert earlier["success_rate"] == before["success_rate"] and "per_episode" not in earlier
     assert load_agent(run).metadata["final_evaluation"]["episodes"] == 2
+
+
+def test_seed_summary_is_the_mean_of_the_runs_last_models(tmp_path):
+    """Two real tiny runs of one setting: the summary's mean is that of their final evaluations,
+    its t interval holds the mean, the script prints it, and a best checkpoint is refused."""
+    from agents.seeds import seed_summary
+
+    runs = []
+    for seed in (3, 4):
+        (tmp_path / f"s{seed}").mkdir()
+        cfg = replace(_config(tmp_path / f"s{seed}", "sac", 150), seed=seed)
+        runs.append(train(cfg))
+    finals = [read_metadata(r)["final_evaluation"] for r in runs]
+    s = seed_summary(runs)
+    assert s["n_runs"] == 2 and [r["seed"] for r in s["runs"]] == [3, 4]
+    assert s["success_rate"]["mean"] == pytest.approx(np.mean([f["success_rate"] for f in finals]))
+    assert s["collision_rate"]["mean"] == pytest.approx(np.mean([f["collision_rate"] for f in finals]))
+    lo, hi = s["collision_rate"]["t_interval_95"]
+    assert lo <= s["collision_rate"]["mean"] <= hi or (np.isnan(lo) and np.isnan(hi))
+    with pytest.raises(ValueError, match="selected checkpoint"):
+        seed_summary([export_agent(runs[0], tmp_path / "best", best=True, final_evaluation=finals[0])])
+    result = subprocess.run([sys.executable, str(ROOT / "scripts" / "summarise_seeds.py"), *map(str, runs),
+                             "--out", str(tmp_path / "summary.json")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "success_rate: mean" in result.stdout and (tmp_path / "summary.json").is_file()
+    bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "summarise_seeds.py"), str(tmp_path / "nothing")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "metadata.json" in bad.stderr and not bad.stdout
