@@ -111,24 +111,33 @@ def segments_clear(start: np.ndarray, end: np.ndarray, center: np.ndarray, half_
     """Whether each segment's signed distance to its box is at least ``min_distance_m``: exact decisions.
 
     The same answer as ``segment_box_distance(...) >= min_distance_m``, cheaper: the signed
-    distance sd is 1-Lipschitz, so on a piece [a, b] of length l (the segment cut into `_PIECES`)
-    (sd(a) + sd(b) - l) / 2 <= distance <= min(sd(a), sd(b)); only segments these bounds leave
-    undecided get the exact distance. All arguments broadcast (..., 3), ``min_distance_m`` (...).
+    distance sd is 1-Lipschitz, so a segment of length l with midpoint m is at least sd(m) - l / 2
+    away and at most min(sd(start), sd(m), sd(end)); a segment these leave undecided is cut into
+    `_PIECES` pieces, on each of which [a, b] of length l' (sd(a) + sd(b) - l') / 2 <= distance <=
+    min(sd(a), sd(b)); only segments those bounds leave undecided get the exact distance. All
+    arguments broadcast (..., 3), ``min_distance_m`` (...).
     """
     start, end, center, half_extents = np.broadcast_arrays(
         np.asarray(start, dtype=float), np.asarray(end, dtype=float),
         np.asarray(center, dtype=float), np.asarray(half_extents, dtype=float))
     need = np.broadcast_to(np.asarray(min_distance_m, dtype=float), start.shape[:-1])
     seg = end - start
-    points = start[..., None, :] + _PIECE_T[:, None] * seg[..., None, :]
-    sd = box_signed_distance(points, center[..., None, :], half_extents[..., None, :])  # (..., pieces + 1)
-    upper = sd.min(axis=-1)
-    piece = np.sqrt((seg * seg).sum(axis=-1)) * (1.0 / _PIECES)
-    lower = 0.5 * ((sd[..., 1:] + sd[..., :-1]).min(axis=-1) - piece)
-    clear = lower >= need
-    open_ = ~clear & (upper >= need)
+    length = np.sqrt((seg * seg).sum(axis=-1))
+    coarse = box_signed_distance(np.stack([start, start + 0.5 * seg, end], axis=-2), center[..., None, :],
+                                 half_extents[..., None, :])  # (..., 3): start, middle, end
+    clear = coarse[..., 1] - 0.5 * length >= need
+    open_ = ~clear & (coarse.min(axis=-1) >= need)
     if open_.any():
-        clear[open_] = segment_box_distance(start[open_], end[open_], center[open_], half_extents[open_]) >= need[open_]
+        s, g, c, h, n = start[open_], seg[open_], center[open_], half_extents[open_], need[open_]
+        points = s[:, None, :] + _PIECE_T[:, None] * g[:, None, :]
+        sd = box_signed_distance(points, c[:, None, :], h[:, None, :])  # (open, pieces + 1)
+        piece = length[open_] * (1.0 / _PIECES)
+        sub_clear = 0.5 * ((sd[:, 1:] + sd[:, :-1]).min(axis=-1) - piece) >= n
+        undecided = ~sub_clear & (sd.min(axis=-1) >= n)
+        if undecided.any():
+            sub_clear[undecided] = segment_box_distance(s[undecided], s[undecided] + g[undecided], c[undecided],
+                                                        h[undecided]) >= n[undecided]
+        clear[open_] = sub_clear
     return clear
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from nao_reach_env.box import Box
-from nao_reach_env.geometry import arm_box_clearance, arm_torso_clearance, box_signed_distance, segment_box_distance
+from nao_reach_env.geometry import (arm_box_clearance, arm_torso_clearance, box_signed_distance, segment_box_distance,
+                                    segments_clear)
 from nao_reach_env.ik import solve_hand_ik
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
@@ -35,6 +36,20 @@ def test_segment_box_distance_is_exact(seed):
     assert np.all(exact <= sampled + 1e-15)
     assert np.all(sampled - exact < 1e-5)
     assert (exact < 0).any() and (exact > 0).any()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_segments_clear_decides_as_the_exact_distance(seed):
+    """Its bounds only skip work: every decision equals the exact distance's, also for thresholds
+    a hair either side of each distance, for long, short and zero-length segments."""
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-0.15, 0.15, (3000, 3))
+    b = a + rng.uniform(-0.15, 0.15, (3000, 3)) * rng.choice([0.0, 0.05, 1.0], (3000, 1))
+    c, h = rng.uniform(-0.02, 0.02, 3), rng.uniform(0.01, 0.05, 3)
+    exact = segment_box_distance(a, b, c, h)
+    for need in (rng.uniform(-0.05, 0.1, 3000), exact - 1e-9, exact + 1e-9, 0.02):
+        np.testing.assert_array_equal(segments_clear(a, b, c, h, need), exact >= need)
+    assert segments_clear(a, b, c, h, exact - 1e-9).all() and not segments_clear(a, b, c, h, exact + 1e-9).any()
 
 
 def test_torso_clearance_of_known_poses():
