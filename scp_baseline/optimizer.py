@@ -23,7 +23,7 @@ from nao_reach_env.robot_spec import LOWER_RAD, N_JOINTS, UPPER_RAD
 from .blas import single_threaded
 from .fastkin import convex_factor
 from .problem import PlannerSettings, PlanningProblem
-from .subproblem import SubproblemData, SubproblemShape, make_solver
+from .solvers import SubproblemData, SubproblemShape, make_solver
 from .terms import ArmTerms, build_terms
 
 __all__ = ["PlanStatus", "IterationRecord", "PlanResult", "Planner", "plan", "subproblem_shape"]

@@ -26,7 +26,7 @@ from .paper import (
     paper_settings,
     stall_sweep,
 )
-from .subproblem import problem_size
+from .solvers.clarabel_direct import problem_size
 from .terms import build_terms
 
 __all__ = ["PAPER_REPORTED", "reproduction_data", "reproduce_paper", "write_figures", "summary_markdown"]

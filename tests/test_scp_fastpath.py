@@ -9,7 +9,10 @@ from scp_baseline import Clearance, ObjectiveWeights, Planner, PlannerSettings, 
 from scp_baseline.fastkin import split_hessian
 from scp_baseline.optimizer import subproblem_shape
 from scp_baseline.paper import PAPER_OBSTACLE, PAPER_THETA_INIT_RAD, paper_problem, paper_settings
-from scp_baseline.subproblem import ClarabelSolver, CvxpySolver, OsqpSolver, SubproblemData, problem_size
+from scp_baseline.solvers import SubproblemData
+from scp_baseline.solvers.clarabel_direct import ClarabelSolver, problem_size
+from scp_baseline.solvers.cvxpy_reference import CvxpySolver
+from scp_baseline.solvers.osqp_direct import OsqpSolver
 from scp_baseline.terms import build_terms
 
 RNG = np.random.default_rng(7)
