@@ -32,7 +32,9 @@ class OsqpSolver:
         import osqp
 
         if shape.second_order:
-            raise ValueError("OsqpSolver solves the first-order model only")
+            raise ValueError(
+                f"shape.second_order={shape.second_order}: OsqpSolver solves the first-order model only"
+            )
         self._osqp = osqp
         self.shape = shape
         T, n, R = shape.n_knots, shape.n_joints, shape.n_rows
