@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from .fastkin import convex_factor
+from .scp import psd_factor as convex_factor
 from .optimizer import Planner
 from .paper import paper_problem, paper_settings
 from .terms import build_terms

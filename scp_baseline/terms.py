@@ -1,15 +1,14 @@
-"""Constraint terms on arm points: each offers its true value and a local model of itself.
+"""Constraint terms on arm points: their true values and their local models.
 
 A term owns a fixed number of rows; row r constrains knot ``knots[r]`` by ``g_r(theta) <= 0``
-(plus a penalised slack in the subproblem). ``values`` gives g under the true kinematics;
-``model`` gives, at the current iterate, g's value, gradient and Hessian with respect to the
-knot's joint angles. The optimiser (``optimizer.py``) turns those into the convex model; it knows
-nothing of arms, only of rows. Robot specifics live here.
+(plus a penalised slack in the subproblem). :class:`ArmTerms` gives g under the true kinematics
+(``values``) and, at the current iterate, g's value, gradient and Hessian with respect to the
+knot's joint angles (``model``, a :class:`~scp_baseline.scp.RowModel` whose block is the knot).
+The SCP loop (``scp.py``) turns those into the convex model; it knows nothing of arms, only of
+rows. Robot specifics live here and in ``arm.py``.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -17,20 +16,12 @@ from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
 from .fastkin import HESS_INDEX, JAC_INDEX, arm_point_positions, arm_point_table
 from .problem import PlanningProblem
+from .scp import RowModel
 
 __all__ = ["PointBoundRows", "ObstacleRows", "ArmTerms", "RowModel", "build_terms", "FACES"]
 
 # Obstacle faces by name: "-x" is the face at the box's lower x (pass with K_x <= lower), and so on.
 FACES = ("-x", "-y", "-z", "+x", "+y", "+z")
-
-
-@dataclass(frozen=True, eq=False)
-class RowModel:
-    """Rows g_r(theta_{knot_r}) <= 0 at an iterate: value (R,), gradient (R, 4), Hessian (R, 4, 4)."""
-
-    value: np.ndarray
-    grad: np.ndarray
-    hess: np.ndarray
 
 
 class PointBoundRows:
@@ -61,14 +52,6 @@ class PointBoundRows:
     def select(self, pos: np.ndarray, jac, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The coordinate, sign and bound (each (R,)) each row bounds at this iterate."""
         return self.coords, self.signs, self.bounds
-
-    def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray, theta: np.ndarray) -> RowModel:
-        s = self.signs
-        return RowModel(
-            s * (pos[self.knots, self.coords] - self.bounds),
-            s[:, None] * jac[self.knots, self.coords],
-            s[:, None, None] * hess[self.knots, self.coords],
-        )
 
 
 class ObstacleRows:
@@ -155,17 +138,6 @@ class ObstacleRows:
         face = self.choose_faces(pos, jac, theta)
         return self._face_coord[face], self._face_sign[face], self._face_bound[face]
 
-    def model(self, pos: np.ndarray, jac: np.ndarray, hess: np.ndarray, theta: np.ndarray) -> RowModel:
-        face = self.choose_faces(pos, jac, theta)
-        coord = self._face_coord[face]
-        sign = self._face_sign[face]
-        t = self.knots
-        return RowModel(
-            sign * (pos[t, coord] - self._face_bound[face]),
-            sign[:, None] * jac[t, coord],
-            sign[:, None, None] * hess[t, coord],
-        )
-
 
 class ArmTerms:
     """The kinematic rows of a problem; evaluates each needed arm point once per iterate."""
@@ -200,9 +172,9 @@ class ArmTerms:
         return np.concatenate([t.values(pos[self._index[t.point]]) for t in self.terms])
 
     def model(self, theta: np.ndarray) -> RowModel:
-        """Value, gradient and Hessian of every row at theta (T, 4)."""
+        """Value, gradient and Hessian of every row at theta (T, 4); each row's block is its knot."""
         if not self.terms:
-            return RowModel(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4, 4)))
+            return RowModel(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4, 4)), self.knots)
         table = arm_point_table(theta, self.points)  # (P, 3, 15, T)
         pos = table[:, :, 0, :].transpose(0, 2, 1)  # (P, T, 3)
         jac = None
@@ -221,6 +193,7 @@ class ArmTerms:
             s * (rows[:, 0] - b),
             s[:, None] * rows[:, JAC_INDEX],
             s[:, None, None] * rows[:, HESS_INDEX],
+            self.knots,
         )
 
     def obstacle_violation_between_knots(

@@ -13,6 +13,7 @@ from scp_baseline.fastkin import (
     split_hessian,
 )
 from scp_baseline.paper import approximation_error, paper_problem
+from scp_baseline.scp import psd_factor
 from scp_baseline.terms import build_terms
 
 RNG = np.random.default_rng(1)
@@ -45,6 +46,8 @@ def test_split_hessian_reassembles_and_is_semidefinite():
     # The two parts live on orthogonal eigenvectors: Lp Ln^T = 0.
     np.testing.assert_allclose(lp @ np.swapaxes(ln, -1, -2), 0, atol=1e-12)
     np.testing.assert_allclose(convex_factor(hess), lp, atol=0)
+    # The loop's factor of the PSD part is the same split.
+    np.testing.assert_allclose(psd_factor(hess), lp, atol=0)
 
 
 def test_point_table_holds_values_and_derivatives():

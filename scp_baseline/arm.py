@@ -1,0 +1,150 @@
+"""The arm's trajectory problem as the SCP loop (``scp.py``) sees it.
+
+:class:`ArmProblem` holds a :class:`~scp_baseline.problem.PlanningProblem` with its rows
+(``terms.py``: corridor boxes, the terminal hand target, obstacle clearances): the iterate is the
+trajectory theta_1..theta_T (T, 4), one block per knot; the simple bounds are the joint limits and
+the fixed final configuration; the cost is the l1 distance to the reference path and the velocity
+term; the hard violation is that of the rows that are not soft, the limit violation that of the
+joint, step and terminal limits. It also answers the questions a plan's result asks (cut between
+knots, row labels, violation per term), and :func:`face_hint_starts` and :func:`multistart_key`
+give the multistart over the faces of the boxes. The subproblem's solver types are bound in
+``optimizer.py``.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from nao_reach_env.robot_spec import LOWER_RAD, N_JOINTS, UPPER_RAD
+
+from .problem import PlanningProblem
+from .scp import Evaluation, RowModel
+from .terms import FACES, ArmTerms, build_terms
+
+__all__ = ["ArmProblem", "face_hint_starts", "multistart_key"]
+
+
+class ArmProblem:
+    """A planning problem, a starting trajectory and face hints, with the problem's rows.
+
+    ``initial_guess`` (T, 4) defaults to the problem's (the paper's straight line);
+    ``face_hints`` has one entry per obstacle, None or a face name ("-x", ..., "+z") by which to
+    pass that obstacle (see ``terms.build_terms``).
+    """
+
+    def __init__(
+        self,
+        problem: PlanningProblem,
+        initial_guess: Optional[np.ndarray] = None,
+        face_hints: Optional[tuple] = None,
+    ) -> None:
+        if not isinstance(problem, PlanningProblem):
+            raise ValueError(f"problem is a {type(problem).__name__}, not a PlanningProblem")
+        T = problem.n_knots
+        if initial_guess is None:
+            guess = problem.initial_guess()
+        else:
+            guess = np.array(initial_guess, dtype=float)
+            if guess.shape != (T, N_JOINTS):
+                raise ValueError(f"initial_guess has shape {guess.shape}; expected ({T}, {N_JOINTS})")
+            if not np.isfinite(guess).all():
+                raise ValueError("initial_guess contains NaN or inf")
+        self.problem = problem
+        self.face_hints = face_hints
+        self.terms: ArmTerms = build_terms(problem, face_hints)
+        self.row_slack_weights = problem.weights.slack_per_m * self.terms.row_weights
+        self._guess = guess
+
+    def start(self) -> np.ndarray:
+        """The initial guess (T, 4), before projection."""
+        return self._guess
+
+    def project(self, theta: np.ndarray) -> np.ndarray:
+        """theta clipped to the joint limits, with the fixed final configuration (if any) set."""
+        new = np.clip(theta, LOWER_RAD, UPPER_RAD)
+        if self.problem.fixed_final:
+            new[-1] = self.problem.theta_final_rad
+        return new
+
+    def trust_box(self, theta: np.ndarray, radius_rad: float) -> tuple[np.ndarray, np.ndarray]:
+        """The joint limits intersected with the box theta +- radius: (lower, upper), each (T, 4)."""
+        return np.maximum(theta - radius_rad, LOWER_RAD), np.minimum(theta + radius_rad, UPPER_RAD)
+
+    def cost(self, theta: np.ndarray) -> float:
+        """l1 distance to the reference path plus the velocity term."""
+        p, w = self.problem, self.problem.weights
+        c = 0.0
+        if w.l1_reference > 0:
+            c += w.l1_reference * float(np.abs(theta - p.reference_rad).sum())
+        if w.velocity > 0:
+            d = np.diff(np.vstack([p.theta_init_rad, theta]), axis=0)
+            c += w.velocity * float((d * d).sum())
+        return c
+
+    def limit_violation(self, theta: np.ndarray) -> float:
+        """Sum of joint-limit, step-limit and terminal-configuration violations (rad)."""
+        p = self.problem
+        v = float(np.maximum(theta - UPPER_RAD, 0).sum() + np.maximum(LOWER_RAD - theta, 0).sum())
+        if p.max_step_rad is not None:
+            d = np.abs(np.diff(np.vstack([p.theta_init_rad, theta]), axis=0))
+            v += float(np.maximum(d - p.max_step_rad, 0).sum())
+        if p.fixed_final:
+            v += float(np.abs(theta[-1] - p.theta_final_rad).sum())
+        return v
+
+    def evaluate(self, theta: np.ndarray) -> Evaluation:
+        """(merit, cost, position violation of the hard rows in m, limit violation in rad)."""
+        g = self.terms.values(theta)
+        pos_viol = float(np.maximum(g[self.terms.row_hard], 0).sum())
+        cost = self.cost(theta)
+        merit = cost + float(self.row_slack_weights @ np.maximum(g, 0))
+        return Evaluation(merit, cost, pos_viol, self.limit_violation(theta))
+
+    def model_merit(self, theta: np.ndarray, row_values: np.ndarray) -> float:
+        """The merit at theta with the rows' values given (the model's)."""
+        return self.cost(theta) + float(self.row_slack_weights @ np.maximum(row_values, 0))
+
+    def local_model(self, theta: np.ndarray) -> RowModel:
+        """Value, gradient and Hessian of every row at theta; a row's block is its knot."""
+        return self.terms.model(theta)
+
+    def between_knots_violation_m(self, theta: np.ndarray) -> float:
+        """Obstacle penetration of the arm points between consecutive knots (theta_0 included)."""
+        return self.terms.obstacle_violation_between_knots(self.problem.theta_init_rad, theta)
+
+    def row_labels(self) -> tuple[str, ...]:
+        """The term label of every row."""
+        return tuple(self.terms.labels())
+
+    def violation_by_term(self, theta: np.ndarray) -> dict[str, float]:
+        """True violation (m) summed per term label, soft terms too."""
+        return self.terms.violation_by_term(theta)
+
+
+def face_hint_starts(problem: PlanningProblem) -> list[Optional[tuple]]:
+    """The face hints of a multistart: None (faces chosen freely), then one finite face of one
+    obstacle at a time."""
+    starts: list = [None]
+    for j, obs in enumerate(problem.obstacles):
+        for f, name in enumerate(FACES):
+            bound = (obs.lower_m if f < 3 else obs.upper_m)[f % 3]
+            if np.isfinite(bound):
+                hints = [None] * len(problem.obstacles)
+                hints[j] = name
+                starts.append(tuple(hints))
+    return starts
+
+
+def multistart_key(result, feasibility_tol_m: float) -> tuple:
+    """The rank of a plan among a multistart's (least first): successful plans before the rest,
+    then those that keep clear between the knots, then least cut between knots, then least merit
+    (successful plans) or least violation (the rest). ``result`` is a ``PlanResult``."""
+    tunnels = result.between_knots_violation_m > feasibility_tol_m
+    return (
+        not result.success,
+        tunnels,
+        result.between_knots_violation_m if tunnels else 0.0,
+        result.true_objective if result.success else result.true_infeasibility,
+    )
