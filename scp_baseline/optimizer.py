@@ -22,7 +22,15 @@ from .scp import IterationRecord, PlanStatus, RowModel, run_scp
 from .subproblem import SubproblemData, SubproblemShape, make_solver
 from .terms import ArmTerms
 
-__all__ = ["PlanStatus", "IterationRecord", "PlanResult", "Planner", "plan", "subproblem_shape"]
+__all__ = [
+    "PlanStatus",
+    "IterationRecord",
+    "PlanResult",
+    "Planner",
+    "plan",
+    "subproblem_shape",
+    "PosedArmProblem",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,8 +99,9 @@ def subproblem_shape(problem: PlanningProblem, settings: PlannerSettings, terms:
     )
 
 
-class _PosedArmProblem(ArmProblem):
-    """The arm's problem with its subproblems posed in the solvers' types (the loop's protocol)."""
+class PosedArmProblem(ArmProblem):
+    """The arm's problem with its subproblems posed in the solvers' types: a
+    ``scp.ConvexifiableProblem`` (what :class:`Planner` hands the loop)."""
 
     def __init__(self, problem: PlanningProblem, settings: PlannerSettings,
                  initial_guess: Optional[np.ndarray], face_hints: Optional[tuple]) -> None:
@@ -193,7 +202,7 @@ class Planner:
               face_hints: Optional[tuple]) -> PlanResult:
         t_start = time.perf_counter()
         s = self.settings
-        arm = _PosedArmProblem(problem, s, initial_guess, face_hints)
+        arm = PosedArmProblem(problem, s, initial_guess, face_hints)
         loop = run_scp(arm, self.solver_for(arm.subproblem_key()), s)
         theta, status, message = loop.x, loop.status, loop.message
         merit, cost, pos_viol, lim_viol = loop.evaluation

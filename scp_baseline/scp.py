@@ -174,8 +174,8 @@ def run_scp(problem: ConvexifiableProblem, solver: SubproblemSolver, settings: L
     move the trust region, until converged, stopped, or the solver fails."""
     s = settings
     second = s.model == "second_order"
-    theta = problem.project(problem.start())
-    merit, cost, pos_viol, lim_viol = initial = problem.evaluate(theta)
+    x = problem.project(problem.start())
+    merit, cost, hard, limit = initial = problem.evaluate(x)
     radius = s.trust_radius_rad
     history: list[IterationRecord] = []
     status: Optional[PlanStatus] = None
@@ -183,24 +183,25 @@ def run_scp(problem: ConvexifiableProblem, solver: SubproblemSolver, settings: L
     certificate = None
     it = 0
 
-    def record(accepted: bool, model_obj: float, predicted: float, actual: float, step: float) -> IterationRecord:
+    def record(accepted: bool, model_obj: float, predicted: float, actual: float,
+               step: float) -> IterationRecord:
         """This solve's record, with the kept iterate's true values (read when called)."""
-        return IterationRecord(it, accepted, sol.solver_status, radius, pos_viol + lim_viol, merit, cost,
+        return IterationRecord(it, accepted, sol.solver_status, radius, hard + limit, merit, cost,
                                model_obj, predicted, actual, step, convexify_s, sol.solve_s)
 
     while it < s.max_iterations and status is None:
         it += 1
         t0 = time.perf_counter()
-        model = problem.local_model(theta)
+        model = problem.local_model(x)
         L = psd_factor(model.hess) if second else None
         convexify_s = time.perf_counter() - t0
         block = model.block
         # The model's merit at the iterate; it equals the true merit unless a row's model is not
         # exact there (e.g. a disjunctive row whose model bounds another branch).
-        model_at_bar = problem.model_merit(theta, model.value)
+        model_at_bar = problem.model_merit(x, model.value)
         rejections = 0
         while True:
-            sol = solver.solve(problem.subproblem_data(theta, radius, model, L))
+            sol = solver.solve(problem.subproblem_data(x, radius, model, L))
             if sol.status not in ("optimal", "inaccurate"):
                 history.append(record(False, float("nan"), float("nan"), float("nan"), 0.0))
                 certificate = sol.certificate
@@ -210,16 +211,16 @@ def run_scp(problem: ConvexifiableProblem, solver: SubproblemSolver, settings: L
                 }.get(sol.status, PlanStatus.NUMERICAL_FAILURE)
                 message = f"iteration {it}: subproblem {sol.status} ({sol.solver_status})"
                 break
-            new = problem.project(sol.theta)
-            d = new[block] - theta[block]
+            x_new = problem.project(sol.theta)
+            d = x_new[block] - x[block]
             g_model = model.value + np.einsum("rj,rj->r", model.grad, d)
             if second:
-                g_model = g_model + np.einsum("rij,rj->ri", L, d).__pow__(2).sum(axis=1)
-            model_obj = problem.model_merit(new, g_model)
+                g_model = g_model + (np.einsum("rij,rj->ri", L, d) ** 2).sum(axis=1)
+            model_obj = problem.model_merit(x_new, g_model)
             predicted = model_at_bar - model_obj
-            n_merit, n_cost, n_pos, n_lim = problem.evaluate(new)
+            n_merit, n_cost, n_hard, n_limit = problem.evaluate(x_new)
             actual = merit - n_merit
-            step = float(np.abs(new - theta).max())
+            step = float(np.abs(x_new - x).max())
             if s.trust_region == "fixed":
                 accepted = True
             else:
@@ -235,8 +236,8 @@ def run_scp(problem: ConvexifiableProblem, solver: SubproblemSolver, settings: L
                     message = f"iteration {it}: predicted merit improvement {predicted:.3g} below tolerance"
                     break
             if accepted:
-                theta = new
-                merit, cost, pos_viol, lim_viol = n_merit, n_cost, n_pos, n_lim
+                x = x_new
+                merit, cost, hard, limit = n_merit, n_cost, n_hard, n_limit
             history.append(record(accepted, model_obj, predicted, actual, step))
             if s.trust_region == "adaptive":
                 if accepted:
@@ -267,11 +268,11 @@ def run_scp(problem: ConvexifiableProblem, solver: SubproblemSolver, settings: L
         status = PlanStatus.ITERATION_LIMIT
         message = f"stopped after max_iterations={s.max_iterations}"
     return LoopResult(
-        x=theta,
+        x=x,
         status=status,
         message=message,
         history=tuple(history),
-        evaluation=Evaluation(merit, cost, pos_viol, lim_viol),
+        evaluation=Evaluation(merit, cost, hard, limit),
         initial_evaluation=initial,
         certificate=certificate,
     )

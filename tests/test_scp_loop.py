@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from scp_baseline import scp
-from scp_baseline.optimizer import Planner
+from scp_baseline.optimizer import Planner, PosedArmProblem
 from scp_baseline.paper import paper_obstacle_problem, paper_settings
 from scp_baseline.problem import PlannerSettings
 from scp_baseline.scp import ConvexifiableProblem, Evaluation, PlanStatus, RowModel, psd_factor, run_scp
@@ -184,19 +184,18 @@ def test_the_loop_module_imports_numpy_and_the_standard_library_only():
         f"spec = importlib.util.spec_from_file_location('scp_alone', {str(SCP_PATH)!r})\n"
         "m = sys.modules['scp_alone'] = importlib.util.module_from_spec(spec)\n"
         "spec.loader.exec_module(m)\n"
-        "bad = sorted(k for k in sys.modules if k.split('.')[0] in ('nao_reach_env', 'scp_baseline', 'pybullet'))\n"
+        "ours = ('nao_reach_env', 'scp_baseline', 'pybullet')\n"
+        "bad = sorted(k for k in sys.modules if k.split('.')[0] in ours)\n"
         "assert callable(m.run_scp) and not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_the_arm_problem_meets_the_protocol_and_the_planner_adds_nothing_to_the_iterate():
-    from scp_baseline.optimizer import _PosedArmProblem
-
     problem = paper_obstacle_problem()
     settings = paper_settings(trust_region="adaptive", stop_on_convergence=True)
     planner = Planner(settings)
-    arm = _PosedArmProblem(problem, settings, None, None)
+    arm = PosedArmProblem(problem, settings, None, None)
     assert isinstance(arm, ConvexifiableProblem)
     loop = run_scp(arm, planner.solver_for(arm.subproblem_key()), settings)
     res = planner.plan(problem)
