@@ -143,6 +143,21 @@ def test_face_hints_and_multistart_clear_the_paper_obstacle():
         planner.plan(paper_obstacle_problem(), face_hints=("-y", "+z"))
 
 
+def test_multistart_tries_every_finite_face_of_each_box_in_turn():
+    from scp_baseline.arm import face_hint_starts
+
+    # The paper's obstacle is a prism along x: its x faces are at infinity.
+    assert face_hint_starts(paper_obstacle_problem()) == [None, ("-y",), ("-z",), ("+y",), ("+z",)]
+    two = PlanningProblem(
+        theta_init_rad=PAPER_THETA_INIT_RAD, theta_final_rad=PAPER_THETA_FINAL_RAD, n_knots=5,
+        obstacles=(ObstacleBox(np.array([0.1, -0.1, 0.1]), np.array([0.02, 0.02, 0.02])),
+                   ObstacleBox(np.array([0.1, 0.1, 0.1]), np.array([np.inf, 0.02, np.inf]))))
+    starts = face_hint_starts(two)
+    assert starts[0] is None and len(starts) == 1 + 6 + 2
+    assert starts[1:7] == [(f, None) for f in ("-x", "-y", "-z", "+x", "+y", "+z")]
+    assert starts[7:] == [(None, "-y"), (None, "+y")]
+
+
 def test_the_between_knots_check_can_be_left_to_the_caller():
     over = dict(face_hints=("+z",))
     checked = Planner(PlannerSettings(max_iterations=60)).plan(paper_obstacle_problem(), **over)
