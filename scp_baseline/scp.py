@@ -87,7 +87,7 @@ class Evaluation(NamedTuple):
     merit: float  # cost + penalty of the row violations
     cost: float
     hard_violation: float  # sum of the violations of the rows that decide feasibility
-    limit_violation: float  # violation of limits the subproblem holds exactly (0 after projection)
+    limit_violation: float  # violation of the limits the subproblem holds as hard constraints
 
 
 @runtime_checkable
