@@ -3,8 +3,10 @@
     from scp_baseline import PlanningProblem, PlannerSettings, Planner
     result = Planner(PlannerSettings()).plan(problem)
 
-See :mod:`scp_baseline.problem` for the problem and settings, :mod:`scp_baseline.optimizer`
-for the loop and its result, :mod:`scp_baseline.paper` for the paper's experiment.
+See :mod:`scp_baseline.problem` for the problem and settings, :mod:`scp_baseline.scp` for the
+loop (robot-free), :mod:`scp_baseline.arm` for the arm's problem in it, :mod:`scp_baseline.optimizer`
+for the planner and its result, :mod:`scp_baseline.solvers` for the subproblem solvers,
+:mod:`scp_baseline.paper` for the paper's experiment.
 """
 
 from .optimizer import IterationRecord, Planner, PlanResult, PlanStatus, plan

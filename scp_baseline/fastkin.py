@@ -20,7 +20,6 @@ __all__ = [
     "arm_point_derivatives",
     "arm_point_table",
     "split_hessian",
-    "convex_factor",
     "JAC_INDEX",
     "HESS_INDEX",
 ]
@@ -153,9 +152,3 @@ def split_hessian(hess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lp = np.sqrt(np.maximum(lam, 0.0) * 0.5)[..., :, None] * vt
     ln = np.sqrt(np.maximum(-lam, 0.0) * 0.5)[..., :, None] * vt
     return lp, ln
-
-
-def convex_factor(hess: np.ndarray) -> np.ndarray:
-    """The PSD factor Lp of :func:`split_hessian` alone (0.5 d^T hess_+ d = |Lp d|^2)."""
-    lam, vec = np.linalg.eigh(hess)
-    return np.sqrt(np.maximum(lam, 0.0) * 0.5)[..., :, None] * np.swapaxes(vec, -1, -2)

@@ -17,8 +17,9 @@ from typing import Optional
 import numpy as np
 
 from nao_reach_env.box import Box
-
 from nao_reach_env.robot_spec import JOINT_NAMES, LOWER_RAD, N_JOINTS, UPPER_RAD
+
+from .solvers import MODELS, available_solvers
 
 __all__ = [
     "KnotBoxes",
@@ -28,19 +29,7 @@ __all__ = [
     "PlanningProblem",
     "PlannerSettings",
     "straight_line",
-    "SOLVERS",
 ]
-
-# Solver names accepted by PlannerSettings.solver, per interface and model.
-SOLVERS = {
-    ("direct", "second_order"): ("clarabel",),
-    ("direct", "first_order"): ("osqp", "clarabel"),
-    ("cvxpy", "second_order"): ("clarabel", "ecos", "scs"),
-    ("cvxpy", "first_order"): ("clarabel", "ecos", "scs", "osqp"),
-    ("cvxpy_rebuild", "second_order"): ("clarabel", "ecos", "scs"),
-    ("cvxpy_rebuild", "first_order"): ("clarabel", "ecos", "scs", "osqp"),
-}
-
 
 def _vector(name: str, value, size: int) -> np.ndarray:
     """A read-only float vector of length ``size``, or ValueError naming ``name``."""
@@ -321,11 +310,12 @@ class PlannerSettings:
     verbose: bool = False
 
     def __post_init__(self) -> None:
-        if self.model not in ("second_order", "first_order"):
-            raise ValueError(f"model={self.model!r} is not 'second_order' or 'first_order'")
-        if self.interface not in ("direct", "cvxpy", "cvxpy_rebuild"):
-            raise ValueError(f"interface={self.interface!r} is not 'direct', 'cvxpy' or 'cvxpy_rebuild'")
-        allowed = SOLVERS[(self.interface, self.model)]
+        if self.model not in MODELS:
+            raise ValueError(f"model={self.model!r} is not one of {MODELS}")
+        interfaces = available_solvers()  # the back ends' modules declare what they serve
+        if self.interface not in interfaces:
+            raise ValueError(f"interface={self.interface!r} is not one of {tuple(interfaces)}")
+        allowed = available_solvers(self.model).get(self.interface, ())
         if self.solver not in allowed:
             raise ValueError(
                 f"solver={self.solver!r} cannot solve the {self.model} model through {self.interface!r}; "

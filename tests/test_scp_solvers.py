@@ -11,7 +11,7 @@ from scp_baseline import PlannerSettings, PlanningProblem
 from scp_baseline.fastkin import split_hessian
 from scp_baseline.optimizer import subproblem_shape
 from scp_baseline.paper import PAPER_THETA_FINAL_RAD, PAPER_THETA_INIT_RAD, paper_problem
-from scp_baseline.problem import SOLVERS
+from scp_baseline.problem import PlannerSettings
 from scp_baseline.solvers import (
     SubproblemData,
     SubproblemSolution,
@@ -116,9 +116,18 @@ def test_every_backend_reports_an_infeasible_subproblem(key, model):
 
 
 def test_discovered_backends_are_what_planner_settings_accept():
-    for (interface, model), names in SOLVERS.items():
-        assert available_solvers(model)[interface] == tuple(sorted(names)), (interface, model)
-    assert {(i, m) for i in available_solvers() for m in ("second_order", "first_order")} == set(SOLVERS)
+    every = {s for names in available_solvers().values() for s in names}
+    for model in ("second_order", "first_order"):
+        for interface in available_solvers():
+            served = available_solvers(model).get(interface, ())
+            for solver in every:
+                if solver in served:
+                    assert PlannerSettings(model=model, interface=interface, solver=solver).solver == solver
+                else:
+                    with pytest.raises(ValueError, match=f"solver={solver!r} cannot solve the {model} model"):
+                        PlannerSettings(model=model, interface=interface, solver=solver)
+    with pytest.raises(ValueError, match=r"interface='julia' is not one of \('cvxpy', 'cvxpy_rebuild', 'direct'\)"):
+        PlannerSettings(interface="julia")
     assert available_solvers() == {
         "cvxpy": ("clarabel", "ecos", "osqp", "scs"),
         "cvxpy_rebuild": ("clarabel", "ecos", "osqp", "scs"),

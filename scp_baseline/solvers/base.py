@@ -28,6 +28,8 @@ from typing import Optional, Protocol, runtime_checkable
 import numpy as np
 import scipy.sparse as sp
 
+from ..scp import ConvexSolver
+
 __all__ = [
     "MODELS",
     "SubproblemShape",
@@ -102,8 +104,9 @@ class SubproblemSolution:
 
 
 @runtime_checkable
-class SubproblemSolver(Protocol):
-    """What the SCP loop asks of a solver built for one :class:`SubproblemShape`.
+class SubproblemSolver(ConvexSolver, Protocol):
+    """A back end: the loop's :class:`scp_baseline.scp.ConvexSolver`, built for one
+    :class:`SubproblemShape`, with a name.
 
     ``solve`` may be called any number of times with data of that shape; a solver may keep its
     structures between calls (values updated in place, warm starts). ``status`` of the answer is

@@ -27,7 +27,7 @@ __all__ = ["ClarabelSolver", "problem_size", "BACKENDS"]
 class ClarabelSolver:
     """The subproblem on Clarabel, matrices assembled once and updated in place.
 
-    Second-order rows become 6-dimensional second-order cones
+    Second-order rows become second-order cones of dimension n + 2 (6 for the arm's 4 joints)
     ``|(2 L d, w - 1)| <= w + 1`` with ``w = s - c - g.d``, which is ``|L d|^2 <= w``.
     """
 
@@ -89,11 +89,12 @@ class ClarabelSolver:
             cones.append(clarabel.NonnegativeConeT(coo.n - n_nonneg_start))
         else:
             cones.append(clarabel.NonnegativeConeT(coo.n - n_nonneg_start))
-            self._soc_rows = np.empty((R, 6), dtype=int)
+            cone = n + 2  # |(2 L d, w - 1)| <= w + 1: two rows in w and the n of L d
+            self._soc_rows = np.empty((R, cone), dtype=int)
             grad_pos = np.empty((R, 2, n), dtype=int)
             fac_pos = np.empty((R, n, n), dtype=int)
             for k in range(R):
-                r = coo.block(6)
+                r = coo.block(cone)
                 self._soc_rows[k] = r
                 for j in (0, 1):
                     grad_pos[k, j] = coo.n_entries() + np.arange(n)
@@ -101,7 +102,7 @@ class ClarabelSolver:
                     coo.add(r[j], lay.slack[k], -1.0)
                 fac_pos[k] = coo.n_entries() + np.arange(n * n).reshape(n, n)
                 coo.add(np.repeat(r[2:], n), np.tile(theta_cols[k], n), 0.0)
-                cones.append(clarabel.SecondOrderConeT(6))
+                cones.append(clarabel.SecondOrderConeT(cone))
             self._grad_pos = grad_pos
             self._fac_pos = fac_pos
         self.A, self._pos, _ = coo.to_csc(lay.n_var)
@@ -123,7 +124,7 @@ class ClarabelSolver:
         self._retry_settings = None
         self.retries = 0
         self.n_soc = R if shape.second_order else 0
-        self.n_linear = int(coo.n - (n if shape.fixed_final else 0) - 6 * self.n_soc)
+        self.n_linear = int(coo.n - (n if shape.fixed_final else 0) - (n + 2) * self.n_soc)
         self.n_equalities = n if shape.fixed_final else 0
 
     def _fill(self, data: SubproblemData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
