@@ -2,14 +2,12 @@
 
 import numpy as np
 import pytest
+from conftest import subproblem_at
 
 from nao_reach_env.kinematics import hand_position
-from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
-from scp_baseline import Clearance, ObjectiveWeights, Planner, PlannerSettings, PlanningProblem
-from scp_baseline.fastkin import split_hessian
+from scp_baseline import Clearance, ObjectiveWeights, Planner, PlanningProblem
 from scp_baseline.optimizer import subproblem_shape
 from scp_baseline.paper import PAPER_OBSTACLE, PAPER_THETA_INIT_RAD, paper_problem, paper_settings
-from scp_baseline.solvers import SubproblemData
 from scp_baseline.solvers.clarabel_direct import ClarabelSolver, problem_size
 from scp_baseline.solvers.cvxpy_reference import CvxpySolver
 from scp_baseline.solvers.osqp_direct import OsqpSolver
@@ -31,31 +29,7 @@ def target_problem(velocity: float = 1.0, l1: float = 0.3) -> PlanningProblem:
 
 
 def subproblem(problem, model: str, radius: float = 0.1, proximal: float = 0.0):
-    settings = PlannerSettings(model=model, proximal_weight=proximal)
-    terms = build_terms(problem)
-    shape = subproblem_shape(problem, settings, terms)
-    theta = np.clip(
-        problem.initial_guess() + RNG.uniform(-0.05, 0.05, (problem.n_knots, 4)), LOWER_RAD, UPPER_RAD
-    )
-    if problem.fixed_final:
-        theta[-1] = problem.theta_final_rad
-    m = terms.model(theta)
-    w = problem.weights
-    data = SubproblemData(
-        theta,
-        np.maximum(theta - radius, LOWER_RAD),
-        np.minimum(theta + radius, UPPER_RAD),
-        problem.theta_init_rad,
-        problem.theta_final_rad,
-        problem.max_step_rad,
-        problem.reference_rad,
-        w.l1_reference,
-        w.slack_per_m,
-        m.value,
-        m.grad,
-        split_hessian(m.hess)[0] if model == "second_order" else None,
-    )
-    return shape, data, terms
+    return subproblem_at(problem, model, radius, proximal, RNG)
 
 
 def model_objective(problem, shape, data, sol):

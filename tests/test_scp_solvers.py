@@ -5,13 +5,10 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import subproblem_at
 
-from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 from scp_baseline import PlannerSettings, PlanningProblem
-from scp_baseline.fastkin import split_hessian
-from scp_baseline.optimizer import subproblem_shape
 from scp_baseline.paper import PAPER_THETA_FINAL_RAD, PAPER_THETA_INIT_RAD, paper_problem
-from scp_baseline.problem import PlannerSettings
 from scp_baseline.solvers import (
     SubproblemData,
     SubproblemSolution,
@@ -20,7 +17,6 @@ from scp_baseline.solvers import (
     backends,
     make_solver,
 )
-from scp_baseline.terms import build_terms
 
 # The first-order model gets a small proximal term: without it the paper's subproblem is an LP
 # with a non-unique minimiser, on which OSQP's ADMM stalls (a property of OSQP, not of the protocol).
@@ -29,29 +25,7 @@ PROXIMAL = {"second_order": 0.0, "first_order": 1e-2}
 
 def paper_subproblem(problem: PlanningProblem, model: str, radius_rad: float, seed: int):
     """The shape and data of one subproblem round a perturbed initial guess."""
-    terms = build_terms(problem)
-    shape = subproblem_shape(problem, PlannerSettings(model=model, proximal_weight=PROXIMAL[model]), terms)
-    rng = np.random.default_rng(seed)
-    theta = problem.initial_guess() + rng.uniform(-0.05, 0.05, (problem.n_knots, 4))
-    theta = np.clip(theta, LOWER_RAD, UPPER_RAD)
-    if problem.fixed_final:
-        theta[-1] = problem.theta_final_rad
-    m = terms.model(theta)
-    w = problem.weights
-    data = SubproblemData(
-        theta,
-        np.maximum(theta - radius_rad, LOWER_RAD),
-        np.minimum(theta + radius_rad, UPPER_RAD),
-        problem.theta_init_rad,
-        problem.theta_final_rad,
-        problem.max_step_rad,
-        problem.reference_rad,
-        w.l1_reference,
-        w.slack_per_m,
-        m.value,
-        m.grad,
-        split_hessian(m.hess)[0] if model == "second_order" else None,
-    )
+    shape, data, _ = subproblem_at(problem, model, radius_rad, PROXIMAL[model], np.random.default_rng(seed))
     return shape, data
 
 
