@@ -4,29 +4,38 @@ The policy reads joint angles, target and boxes from the observation (nothing pr
 plans a joint trajectory to the target with the planner's terminal workspace constraint and
 whole-arm clearance constraints (elbow, wrist and hand points and the middles of the upper arm
 and forearm, margins from the link shapes), and tracks it with normalised velocity actions, one
-knot per control step: it aims at the next knot only once the arm has caught up with the current
-one, never faster than the plan. It replans in receding horizon every ``replan_every`` steps, and
-at once when a box has moved so that the plan's next knots no longer keep clear of it: the next
-``replan_knots`` knots, from where the arm is to a knot of the previous plan, warm-started from
-the previous plan shifted to the current step (the whole
-horizon only if that fails and the previous plan is no longer clear). A plan is only followed if
-it is feasible under the true kinematics and keeps the arm's capsules clear of every box and the
-torso between the knots too; otherwise the policy keeps the rest of its last plan if that is
-still clear, or goes back along the path it has travelled if that is clear (a moving box can run
-into an arm that holds still), or holds still and tries a fresh plan every ``retry_every``
-steps, and its state says why.
+knot per control step. A plan is only followed if it is feasible under the true kinematics and
+keeps the arm's capsules clear of every box and the torso between the knots too.
 
-A first plan tries the straight joint-space lines to a few IK solutions of the target as initial
-guesses, then paths round the boxes through one or two via configurations (``guesses``), then
-every way round each box (the planner's multistart over box faces), in tiers of
-decreasing margins (1.5 cm, 1 cm, then 5 mm for targets close to a box). A move that would not
-fit in the horizon at the planned speed is planned faster.
+Each decision runs stages (``Stage``) from PLAN on; each either decides (a ``Decision``: action
+and reason) or hands over to the next:
+
+- PLAN: a plan from scratch for a new target (holding still if there is none), and every
+  ``retry_every`` steps of a retreat or a hold. A first plan tries the straight joint-space lines
+  to a few IK solutions of the target as initial guesses, then paths round the boxes through one
+  or two via configurations (``guesses``), then every way round each box (the planner's
+  multistart over box faces), in tiers of decreasing margins (1.5 cm, 1 cm, then 5 mm for targets
+  close to a box). A move that would not fit in the horizon at the planned speed is planned faster.
+- CHECK: a box moved, but the plan's next ``replan_knots`` knots keep clear of it where it is
+  now: the plan is kept.
+- REPLAN: every ``replan_every`` steps, and at once when a box moved onto the plan's next knots,
+  the next ``replan_knots`` knots, from where the arm is to a knot of the previous plan,
+  warm-started from the previous plan shifted to the current step; if that fails, the rest of the
+  last plan while it is still clear; if not, the whole horizon.
+- RETREAT: no plan forward is safe: back along the path travelled, if that is clear (a moving
+  box can run into an arm that holds still).
+- HOLD: nothing safe to follow: stay still.
+- TRACK: follow the plan, aiming at the next knot only once the arm has caught up with the
+  current one, never faster than the plan.
+
+The state (``PolicyState``) says which stage decided and why.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from enum import Enum
 from typing import Any, Optional
 
 import numpy as np
@@ -45,7 +54,8 @@ from .guesses import path_knots, path_steps, planner_clearance, via_paths
 from .optimizer import Planner, PlanResult, PlanStatus
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
-__all__ = ["SCPPolicyConfig", "PolicyState", "SCPPolicy"]
+__all__ = ["SCPPolicyConfig", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "PolicyState",
+           "SCPPolicy"]
 
 
 @dataclass(frozen=True)
@@ -148,28 +158,122 @@ class SCPPolicyConfig:
                 raise ValueError(f"{name}={getattr(self, name)} must be non-negative")
 
 
+class Stage(str, Enum):
+    """The stages of one decision, run in order until one decides (see ``SCPPolicy``)."""
+
+    PLAN = "plan"  # a plan from scratch: for a new target, or every retry_every steps of a fallback
+    CHECK = "check"  # a box moved: is the plan's next stretch still clear of the boxes as they are now
+    REPLAN = "replan"  # the scheduled or forced replan: the window, the last plan kept, the whole horizon
+    RETREAT = "retreat"  # no plan forward is safe: back along the path travelled
+    HOLD = "hold"  # nothing safe to follow: stay still (PLAN retries)
+    TRACK = "track"  # follow the plan
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One step's decision: the stage that made it, the normalised action and why."""
+
+    stage: Stage
+    action: np.ndarray
+    reason: str
+
+
+@dataclass(frozen=True)
+class Observed:
+    """What one decision reads from the observation (parsed once, through the env's layout)."""
+
+    q_rad: np.ndarray  # (4,) joint angles
+    goal_m: np.ndarray  # (3,) target
+    boxes: np.ndarray  # (n, 6) the used box slots, rows of ``Box.as_array``
+
+
+@dataclass(frozen=True)
+class PlanLimits:
+    """What a plan is made and checked with: the planned points' margins, the capsule check's
+    tracking allowance and the per-knot step limit."""
+
+    margins: dict
+    allowance_m: float
+    max_step_rad: np.ndarray
+
+
+@dataclass
+class Plan:
+    """The plan the arm follows: made by PLAN, REPLAN or RETREAT, checked by CHECK, followed by TRACK."""
+
+    knots_rad: np.ndarray  # (T + 1, 4): the configuration it was made from, then one knot per step
+    boxes: np.ndarray  # (n, 6) the boxes the whole plan was checked against
+    index: int = 0  # the knot the arm should be at now
+    seen_boxes: Optional[np.ndarray] = None  # the boxes CHECK found its next knots clear of, if later
+    steps: int = 0  # steps since it was made or last checked whole (REPLAN is due at replan_every)
+
+
+@dataclass
+class Fallback:
+    """What the policy does for want of a safe plan forward (RETREAT or HOLD), and for how long."""
+
+    stage: Optional[Stage] = None  # Stage.RETREAT, Stage.HOLD, or None: following a plan forward
+    steps: int = 0  # steps since it began (PLAN tries a fresh plan every retry_every)
+
+
 @dataclass
 class PolicyState:
-    """What the policy keeps between steps of one episode (returned as SB3's ``state``)."""
+    """What the policy keeps between steps of one episode (returned as SB3's ``state``), by owner.
 
-    plan_rad: Optional[np.ndarray] = None  # (T + 1, 4): the configuration now, then the knots ahead
-    index: int = 0  # knot of plan_rad the arm should be at now
-    boxes: Optional[np.ndarray] = None  # (n, 6) boxes the whole plan was checked against
-    seen_boxes: Optional[np.ndarray] = None  # boxes its next knots were last checked against, if later
+    ``plan_rad``, ``index``, ``boxes``, ``seen_boxes``, ``max_step_rad``, ``holding`` and
+    ``retreating`` read the groups below.
+    """
+
+    # PLAN: the target planned for, and the limits of the last plan tried (kept by the replans).
     goal_m: Optional[np.ndarray] = None
-    steps_since_plan: int = 0
+    limits: Optional[PlanLimits] = None
+    # The plan being followed (None while holding still).
+    plan: Optional[Plan] = None
+    # RETREAT and HOLD: the fallback in force, and the configurations of the episode so far.
+    fallback: Fallback = field(default_factory=Fallback)
+    visited: list = field(default_factory=list)
+    # The record: the stage that made the last decision and why, planner calls, the last
+    # planner status, the wall time of each decision.
+    stage: Optional[Stage] = None
     reason: str = "no plan yet"
-    holding: bool = False
-    held_steps: int = 0
     n_plans: int = 0
-    margins: Optional[dict] = None  # the point margins the plan was made with
-    allowance_m: Optional[float] = None  # and the capsule check's tracking allowance
-    max_step_rad: Optional[np.ndarray] = None  # and its per-knot step limit
-    visited: list = field(default_factory=list)  # the configurations of the episode so far
-    retreating: bool = False  # following the visited path back towards the start
-    retreat_steps: int = 0
     last_status: str = ""
     decision_s: list = field(default_factory=list)
+
+    @property
+    def plan_rad(self) -> Optional[np.ndarray]:
+        """(T + 1, 4): the plan being followed, from the configuration it was made from (None if none)."""
+        return None if self.plan is None else self.plan.knots_rad
+
+    @property
+    def index(self) -> int:
+        """The knot of ``plan_rad`` the arm should be at now."""
+        return 0 if self.plan is None else self.plan.index
+
+    @property
+    def boxes(self) -> Optional[np.ndarray]:
+        """The boxes the whole plan was checked against."""
+        return None if self.plan is None else self.plan.boxes
+
+    @property
+    def seen_boxes(self) -> Optional[np.ndarray]:
+        """The boxes the plan's next knots were last checked against, if later."""
+        return None if self.plan is None else self.plan.seen_boxes
+
+    @property
+    def max_step_rad(self) -> Optional[np.ndarray]:
+        """The per-knot step limit of the plan (None before any plan was tried)."""
+        return None if self.limits is None else self.limits.max_step_rad
+
+    @property
+    def holding(self) -> bool:
+        """Holding still for want of a safe plan."""
+        return self.fallback.stage is Stage.HOLD
+
+    @property
+    def retreating(self) -> bool:
+        """Going back along the path travelled."""
+        return self.fallback.stage is Stage.RETREAT
 
 
 def _point_margins(safety_margin_m: float, collision_margin_m: float) -> dict[str, float]:
@@ -215,6 +319,11 @@ class SCPPolicy:
         self._torso = ObstacleBox(np.array(TORSO_CENTER_M), np.array(TORSO_HALF_EXTENTS_M))
         self.planner = Planner(self.config.settings)
         self.replanner = Planner(self.config.replan_settings)
+        # The limits in use before any plan was tried: the first tier's.
+        self.first_limits = PlanLimits(self.margins, self.config.tracking_allowance_m, self.max_step_rad)
+        # Each stage either decides or hands over to the next; _act runs them from PLAN.
+        self._stages = {Stage.PLAN: self._plan, Stage.CHECK: self._check, Stage.REPLAN: self._replan,
+                        Stage.RETREAT: self._retreat, Stage.HOLD: self._hold, Stage.TRACK: self._track}
 
     # ------------------------------------------------------------------ SB3 API
     def predict(self, observation: dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
@@ -427,7 +536,7 @@ class SCPPolicy:
                            margins, allowance, steps[0])
 
         for problem, guess, how, margins, allowance, step in attempts():
-            st.margins, st.allowance_m, st.max_step_rad = margins, allowance, step
+            st.limits = PlanLimits(margins, allowance, step)
             if how == "multistart":
                 result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True)
             else:
@@ -441,23 +550,21 @@ class SCPPolicy:
                 st.last_status = "plan cuts a box between knots"
         return None
 
-    def _margins_in_use(self, st: PolicyState) -> dict[str, float]:
-        return self.margins if st.margins is None else st.margins
+    def _limits(self, st: PolicyState) -> PlanLimits:
+        return self.first_limits if st.limits is None else st.limits
 
-    def _step_in_use(self, st: PolicyState) -> np.ndarray:
-        return self.max_step_rad if st.max_step_rad is None else st.max_step_rad
-
-    def _replan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
+    def _replan_horizon(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
+                        st: PolicyState) -> Optional[np.ndarray]:
         """Warm-started replan of the whole horizon from the previous plan shifted to the current step."""
-        rest = st.plan_rad[st.index + 1:]
+        plan, limits = st.plan, self._limits(st)
+        rest = plan.knots_rad[plan.index + 1:]
         T = self.config.n_knots
-        guess = np.vstack([rest, np.repeat(st.plan_rad[-1:], max(T - len(rest), 0), axis=0)])[:T]
-        guess = self._within_steps(q, guess, self._step_in_use(st))
-        result = self.replanner.plan(self._problem(q, goal, boxes, self._margins_in_use(st), self._step_in_use(st)),
-                                     guess)
+        guess = np.vstack([rest, np.repeat(plan.knots_rad[-1:], max(T - len(rest), 0), axis=0)])[:T]
+        guess = self._within_steps(q, guess, limits.max_step_rad)
+        result = self.replanner.plan(self._problem(q, goal, boxes, limits.margins, limits.max_step_rad), guess)
         st.n_plans += 1
         st.last_status = result.status.value
-        return self._accept(result, q, boxes, st.allowance_m)
+        return self._accept(result, q, boxes, limits.allowance_m)
 
     def _replan_window(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
         """Receding-horizon replan of the next ``replan_knots`` knots only, warm-started from the
@@ -466,15 +573,15 @@ class SCPPolicy:
         from where the arm is, one knot less far). A small fixed-final problem, so a replan costs
         a few milliseconds."""
         W = self.config.replan_knots
-        rest = st.plan_rad[st.index + 1:]
+        plan, limits = st.plan, self._limits(st)
+        rest = plan.knots_rad[plan.index + 1:]
         if len(rest) == 0:
-            rest = st.plan_rad[-1:]
-        same_boxes = st.boxes is not None and len(boxes) == len(st.boxes) and (
-            len(boxes) == 0 or np.abs(boxes - st.boxes).max() <= 1e-9)
+            rest = plan.knots_rad[-1:]
+        same_boxes = len(boxes) == len(plan.boxes) and (len(boxes) == 0 or np.abs(boxes - plan.boxes).max() <= 1e-9)
         # Knots the arm is behind its plan (it accelerates at a bounded rate): the window ends
         # that many knots less far, so its steps are not all pinned at the step limit.
-        step = self._step_in_use(st)
-        lag = int(np.ceil(np.max(np.abs(st.plan_rad[st.index] - q) / step) - 1e-9))
+        step = limits.max_step_rad
+        lag = int(np.ceil(np.max(np.abs(plan.knots_rad[plan.index] - q) / step) - 1e-9))
         result = None
         for end in (min(W - lag, len(rest)) - 1, min(W - lag - 1, len(rest)) - 1):
             end = max(end, 0)
@@ -484,8 +591,8 @@ class SCPPolicy:
             problem = PlanningProblem(
                 theta_init_rad=np.clip(q, LOWER_RAD, UPPER_RAD), n_knots=W, theta_final_rad=final,
                 max_step_rad=step,
-                obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(self._margins_in_use(st)),),
-                clearances=tuple(Clearance(p, m) for p, m in self._margins_in_use(st).items()),
+                obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(limits.margins),),
+                clearances=tuple(Clearance(p, m) for p, m in limits.margins.items()),
                 weights=replace(self.config.weights, l1_reference=self.config.replan_reference_weight),
                 reference_rad=guess)
             result = self.replanner.plan(problem, guess)
@@ -499,10 +606,10 @@ class SCPPolicy:
         full = np.vstack([window, tail])
         # The rest of the plan was checked against these very boxes: check only what changed.
         if same_boxes and len(tail):
-            return full if self._safe(np.vstack([window, tail[:1]]), boxes, st.allowance_m) else None
-        return full if self._safe(full, boxes, st.allowance_m) else None
+            return full if self._safe(np.vstack([window, tail[:1]]), boxes, limits.allowance_m) else None
+        return full if self._safe(full, boxes, limits.allowance_m) else None
 
-    def _retreat(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
+    def _retreat_path(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
         """The path travelled so far, backwards, if it is clear of the boxes where they are now.
 
         A moving box's whole sweep keeps clear of the start configuration (the env's guarantee),
@@ -510,83 +617,132 @@ class SCPPolicy:
         plan forward is safe; holding still is not (the box may run into the arm)."""
         if len(st.visited) < 2:
             return None
+        limits = self._limits(st)
         back = np.array(st.visited[::-1])
-        full = np.vstack([q, self._within_steps(q, back, self._step_in_use(st))])
-        return full if self._safe(full, boxes, st.allowance_m) else None
+        full = np.vstack([q, self._within_steps(q, back, limits.max_step_rad)])
+        return full if self._safe(full, boxes, limits.allowance_m) else None
 
-    def _adopt(self, st: PolicyState, full: np.ndarray, boxes: np.ndarray, goal: np.ndarray, why: str) -> None:
-        st.retreating = False
-        st.plan_rad, st.index, st.boxes, st.seen_boxes, st.goal_m = full, 0, boxes.copy(), None, goal.copy()
-        st.steps_since_plan, st.reason, st.holding, st.held_steps = 0, why, False, 0
+    def _moved(self, now: Observed, plan: Plan) -> bool:
+        """Whether a box moved by more than ``moved_tolerance_m`` since the plan was made or last checked."""
+        seen = plan.boxes if plan.seen_boxes is None else plan.seen_boxes
+        return len(now.boxes) != len(seen) or bool(
+            len(now.boxes) and np.abs(now.boxes - seen).max() > self.config.moved_tolerance_m)
 
+    def _adopt(self, st: PolicyState, full: np.ndarray, now: Observed, fallback: Optional[Fallback] = None) -> None:
+        """Follow ``full`` from its start, checked against the boxes now (under ``fallback``, if given)."""
+        st.plan, st.goal_m = Plan(full, now.boxes.copy()), now.goal_m.copy()
+        st.fallback = Fallback() if fallback is None else fallback
+
+    # ------------------------------------------------------------------ the stages
     def _act(self, observation: np.ndarray, goal: np.ndarray, st: PolicyState) -> np.ndarray:
+        """One decision: the stages from PLAN on, each deciding or handing over to the next."""
         q, boxes = self._parse(observation)
-        goal = np.asarray(goal, dtype=float)
-        c = self.config
-        new_goal = st.goal_m is None or not np.allclose(goal, st.goal_m, atol=1e-6)
-        seen = st.boxes if st.seen_boxes is None else st.seen_boxes
-        moved = (seen is not None and (len(boxes) != len(seen) or
-                 (len(boxes) and np.abs(boxes - seen).max() > c.moved_tolerance_m)))
-        if st.goal_m is None or new_goal:
-            full = self._full_plan(q, goal, boxes, st)
-            if full is not None:
-                self._adopt(st, full, boxes, goal, "planned")
-            else:
-                st.reason, st.holding, st.goal_m = f"no safe plan ({st.last_status}): holding still", True, goal.copy()
-                st.boxes, st.seen_boxes = boxes.copy(), None
-        elif st.holding:
-            st.held_steps += 1
-            if st.held_steps % c.retry_every == 0:
-                full = self._full_plan(q, goal, boxes, st)
-                if full is not None:
-                    self._adopt(st, full, boxes, goal, "planned after holding")
-                st.boxes, st.seen_boxes = boxes.copy(), None
-        elif st.retreating and st.retreat_steps > 0 and st.retreat_steps % c.retry_every == 0:
-            st.retreat_steps += 1
-            full = self._full_plan(q, goal, boxes, st)
-            if full is not None:
-                self._adopt(st, full, boxes, goal, "planned after retreating")
-        elif (moved and st.steps_since_plan < c.replan_every and not st.retreating
-              and self._safe(np.vstack([q, st.plan_rad[st.index:st.index + c.replan_knots + 1]]), boxes,
-                             st.allowance_m)):
-            # A box moved, but the way from where the arm is along the plan's next replan_knots
-            # knots (at least as far as the arm can follow before the scheduled replan, which
-            # checks the whole plan against the boxes as they are then) keeps clear of it where
-            # it is now: no need to replan yet (the check is a few milliseconds, a replan ten).
-            # The whole plan was checked against st.boxes, the next knots against these.
-            st.seen_boxes, st.reason = boxes.copy(), "box moved; the plan is still clear"
-        elif moved or st.steps_since_plan >= c.replan_every:
-            why = " (box moved)" if moved else ""
-            full = self._replan_window(q, boxes, st)
-            if full is not None:
-                retreating = st.retreating  # a replan of a retreat goes on retreating
-                self._adopt(st, full, boxes, goal, ("replanned the retreat" if retreating else "replanned") + why)
-                st.retreating = retreating
-            else:
-                rest = st.plan_rad[st.index:] if st.plan_rad is not None else None
-                if rest is not None and len(rest) >= 1 and self._safe(rest, boxes, st.allowance_m):
-                    st.reason, st.holding = f"replan failed ({st.last_status}): keeping the last safe plan", False
-                    st.boxes, st.seen_boxes, st.steps_since_plan = boxes.copy(), None, 0
-                elif (full := self._replan(q, goal, boxes, st)) is not None:
-                    self._adopt(st, full, boxes, goal, "replanned the whole horizon" + why)
-                elif (full := self._retreat(q, boxes, st)) is not None:
-                    self._adopt(st, full, boxes, goal, f"replan failed ({st.last_status}), last plan unsafe: "
-                                "retreating along the path travelled")
-                    st.retreating, st.retreat_steps = True, 0
-                else:
-                    st.reason, st.holding = f"replan failed ({st.last_status}), last plan unsafe: holding still", True
-                    st.boxes, st.seen_boxes = boxes.copy(), None
+        now = Observed(q, np.asarray(goal, dtype=float), boxes)
+        step: Stage | Decision = Stage.PLAN
+        while isinstance(step, Stage):
+            step = self._stages[step](now, st)
+        st.stage, st.reason = step.stage, step.reason
         st.visited.append(q.copy())
-        if st.retreating:
-            st.retreat_steps += 1
-        if st.holding or st.plan_rad is None:
-            return np.zeros(N_JOINTS, dtype=np.float32)
-        # Track: follow the plan's path, moving the aim one knot on only once the arm has caught
-        # up with the current one (a torque-limited arm lags; waiting keeps it on the checked path).
-        step = self._step_in_use(st)
-        if np.all(np.abs(st.plan_rad[st.index] - q) <= c.catch_up_fraction * step):
-            st.index = min(st.index + 1, len(st.plan_rad) - 1)
-        st.steps_since_plan += 1
-        # Never faster than the plan: a lagging arm that sprints to catch up overshoots the path.
-        step = np.clip(st.plan_rad[st.index] - q, -step, step)
-        return np.clip(step / self.control_dt_s / self.speed_scale, -1.0, 1.0).astype(np.float32)
+        return step.action
+
+    def _plan(self, now: Observed, st: PolicyState) -> Stage | Decision:
+        """PLAN: a plan from scratch (``_full_plan``) for a new target, holding still if there is
+        none; while retreating or holding, a fresh plan every ``retry_every`` steps. Hands a plan
+        forward over to CHECK, a retreat to REPLAN, a hold to HOLD."""
+        if st.goal_m is None or not np.allclose(now.goal_m, st.goal_m, atol=1e-6):
+            st.goal_m = now.goal_m.copy()
+            if (full := self._full_plan(now.q_rad, now.goal_m, now.boxes, st)) is not None:
+                self._adopt(st, full, now)
+                return self._go(now, st, Stage.PLAN, "planned")
+            return self._start_holding(st, Stage.PLAN, f"no safe plan ({st.last_status}): holding still")
+        fallback = st.fallback
+        if fallback.stage is None:
+            return Stage.CHECK
+        fallback.steps += 1
+        if fallback.steps % self.config.retry_every:
+            return Stage.HOLD if st.holding else Stage.REPLAN
+        if (full := self._full_plan(now.q_rad, now.goal_m, now.boxes, st)) is not None:
+            after = "holding" if st.holding else "retreating"
+            self._adopt(st, full, now)
+            return self._go(now, st, Stage.PLAN, f"planned after {after}")
+        if st.holding:
+            return Stage.HOLD
+        fallback.steps += 1  # a failed retry while retreating counts twice: the next one comes a step early
+        return Stage.TRACK
+
+    def _check(self, now: Observed, st: PolicyState) -> Stage | Decision:
+        """CHECK: a box moved since the plan was made, but the way from where the arm is along the
+        plan's next ``replan_knots`` knots (at least as far as the arm can follow before the
+        scheduled replan, which checks the whole plan against the boxes as they are then) keeps
+        clear of it where it is now: keep the plan (the check is a few milliseconds, a replan
+        ten). Otherwise hands over to REPLAN."""
+        c, plan = self.config, st.plan
+        if (self._moved(now, plan) and plan.steps < c.replan_every
+                and self._safe(np.vstack([now.q_rad, plan.knots_rad[plan.index:plan.index + c.replan_knots + 1]]),
+                               now.boxes, self._limits(st).allowance_m)):
+            plan.seen_boxes = now.boxes.copy()  # the whole plan was checked against plan.boxes
+            return self._go(now, st, Stage.CHECK, "box moved; the plan is still clear")
+        return Stage.REPLAN
+
+    def _replan(self, now: Observed, st: PolicyState) -> Stage | Decision:
+        """REPLAN, every ``replan_every`` steps and when a box moved: the window replan
+        (``_replan_window``); if it fails, the rest of the plan if it is still clear; if not, the
+        whole horizon (``_replan_horizon``). Hands over to TRACK when no replan is due, to
+        RETREAT when all fail. A replan of a retreat goes on retreating."""
+        moved = self._moved(now, st.plan)
+        if not (moved or st.plan.steps >= self.config.replan_every):
+            return Stage.TRACK
+        why = " (box moved)" if moved else ""
+        if (full := self._replan_window(now.q_rad, now.boxes, st)) is not None:
+            retreating = st.retreating
+            self._adopt(st, full, now, st.fallback if retreating else None)
+            return self._go(now, st, Stage.REPLAN, ("replanned the retreat" if retreating else "replanned") + why)
+        plan = st.plan
+        if self._safe(plan.knots_rad[plan.index:], now.boxes, self._limits(st).allowance_m):
+            plan.boxes, plan.seen_boxes, plan.steps = now.boxes.copy(), None, 0
+            return self._go(now, st, Stage.REPLAN, f"replan failed ({st.last_status}): keeping the last safe plan")
+        if (full := self._replan_horizon(now.q_rad, now.goal_m, now.boxes, st)) is not None:
+            self._adopt(st, full, now)
+            return self._go(now, st, Stage.REPLAN, "replanned the whole horizon" + why)
+        return Stage.RETREAT
+
+    def _retreat(self, now: Observed, st: PolicyState) -> Stage | Decision:
+        """RETREAT: back along the path travelled (``_retreat_path``) if it is clear of the boxes
+        where they are now; otherwise hands over to HOLD."""
+        if (full := self._retreat_path(now.q_rad, now.boxes, st)) is not None:
+            self._adopt(st, full, now, Fallback(Stage.RETREAT))
+            return self._go(now, st, Stage.RETREAT, f"replan failed ({st.last_status}), last plan unsafe: "
+                            "retreating along the path travelled")
+        return Stage.HOLD
+
+    def _hold(self, now: Observed, st: PolicyState) -> Decision:
+        """HOLD: stay still, going on holding or for want of any safe way (PLAN retries)."""
+        if st.holding:
+            return Decision(Stage.HOLD, self._still(), st.reason)
+        return self._start_holding(st, Stage.HOLD, f"replan failed ({st.last_status}), last plan unsafe: holding still")
+
+    def _track(self, now: Observed, st: PolicyState) -> Decision:
+        """TRACK: follow the plan, for the reason it was made for."""
+        return self._go(now, st, Stage.TRACK, st.reason)
+
+    def _start_holding(self, st: PolicyState, stage: Stage, reason: str) -> Decision:
+        if not st.holding:
+            st.fallback = Fallback(Stage.HOLD)
+        st.plan = None
+        return Decision(stage, self._still(), reason)
+
+    @staticmethod
+    def _still() -> np.ndarray:
+        return np.zeros(N_JOINTS, dtype=np.float32)
+
+    def _go(self, now: Observed, st: PolicyState, stage: Stage, reason: str) -> Decision:
+        """A decision to follow the plan: aim at the next knot only once the arm has caught up
+        with the current one (a torque-limited arm lags; waiting keeps it on the checked path),
+        and never faster than the plan (a lagging arm that sprints to catch up overshoots it)."""
+        plan, step = st.plan, self._limits(st).max_step_rad
+        if np.all(np.abs(plan.knots_rad[plan.index] - now.q_rad) <= self.config.catch_up_fraction * step):
+            plan.index = min(plan.index + 1, len(plan.knots_rad) - 1)
+        plan.steps += 1
+        move = np.clip(plan.knots_rad[plan.index] - now.q_rad, -step, step)
+        return Decision(stage, np.clip(move / self.control_dt_s / self.speed_scale, -1.0, 1.0).astype(np.float32),
+                        reason)

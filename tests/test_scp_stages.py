@@ -1,0 +1,92 @@
+"""The SCP policy's stages: which stage decides each step, and the hand-overs between them."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+import nao_reach_env  # noqa: F401
+from nao_reach_env.kinematics import hand_position
+from scp_baseline import PlannerSettings, SCPPolicy, SCPPolicyConfig
+from scp_baseline.policy import Stage
+
+Q0 = np.array([0.3, -0.3, 0.2, 0.5])
+Q1 = np.array([-0.4, -0.8, 0.6, 1.0])
+
+
+def _episode(env, policy, **reset) -> list[tuple[Stage, str, bool]]:
+    obs, _ = env.reset(**reset)
+    state, out = None, []
+    for k in range(200):
+        action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
+        out.append((state[0].stage, state[0].reason, bool(np.any(action != 0))))
+        obs, _, terminated, truncated, info = env.step(action)
+        assert not info["collision"], (k, out[-5:])
+        if terminated or truncated:
+            break
+    return out
+
+
+def test_plan_then_track_with_a_replan_every_replan_every_steps():
+    """On a static scenario: PLAN decides the first step, then TRACK follows the plan, and REPLAN
+    decides every replan_every steps (its window replan keeps the plan's reason up to date)."""
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    steps = _episode(env, policy, seed=100_000)
+    env.close()
+    assert steps[0][:2] == (Stage.PLAN, "planned")
+    n = policy.config.replan_every
+    stages = [s for s, _, _ in steps]
+    assert set(stages) <= {Stage.PLAN, Stage.TRACK, Stage.REPLAN}, sorted(set(stages))
+    # The step a plan is made counts: a replan is due replan_every steps after it.
+    assert stages[:n + 1] == [Stage.PLAN] + [Stage.TRACK] * (n - 1) + [Stage.REPLAN], stages[:n + 1]
+    # TRACK says why the plan it follows was made: the reason of the stage that made it.
+    for (before, why, _), (stage, reason, _) in zip(steps, steps[1:]):
+        if stage is Stage.TRACK:
+            assert reason == why
+
+
+def test_no_first_plan_hands_over_to_hold_and_plan_retries():
+    """A planner that cannot clear the box: PLAN finds no plan and holds still; HOLD decides the
+    following steps; PLAN tries afresh every retry_every steps (and fails again)."""
+    env = gym.make("NaoReachBox-v0")
+    one = PlannerSettings(model="first_order", max_iterations=1)
+    config = SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0, retry_every=4)
+    policy = SCPPolicy(env, config)
+    box = {"center": list(hand_position(0.5 * (Q0 + Q1))), "half_extents": [0.02, 0.02, 0.02]}
+    obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [box]})
+    state, plans = None, []
+    for k in range(9):
+        action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
+        st = state[0]
+        assert np.all(action == 0.0) and st.holding and st.plan_rad is None
+        assert st.stage is (Stage.PLAN if k == 0 else Stage.HOLD), (k, st.stage)
+        plans.append(st.n_plans)
+        obs, *_ = env.step(action)
+    env.close()
+    assert state[0].reason.startswith("no safe plan") and state[0].reason.endswith("holding still")
+    # Planner calls are made at the first step and at the retries (steps 4 and 8), none between.
+    grew = [k for k in range(1, 9) if plans[k] > plans[k - 1]]
+    assert grew == [4, 8], plans
+
+
+def test_check_keeps_the_plan_and_hands_a_box_on_it_over_to_replan():
+    """A box moved clear of the plan: CHECK keeps it. A box moved onto its next knots: CHECK hands
+    over to REPLAN, and a later stage (REPLAN, RETREAT or HOLD) decides."""
+    env = gym.make("NaoReachMovingBox-v0")
+    far = {"center": [0.02, -0.3, -0.2], "half_extents": [0.02, 0.02, 0.02]}
+    obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [far],
+                                "motion": [{"velocity_m_s": [0.0, 0.0, 0.01], "amplitude_m": 0.01}]})
+    env.close()
+    policy = SCPPolicy(env)
+    _, (st,) = policy.predict(obs, None, episode_start=np.array([True]))
+    assert st.stage is Stage.PLAN
+    slot = slice(policy.layout.boxes.start, policy.layout.boxes.start + 3)  # the first box's centre
+    clear = {k: v.copy() for k, v in obs.items()}
+    clear["observation"][slot] += np.array([0.0, 0.0, -0.01], dtype=np.float32)
+    _, (st,) = policy.predict(clear, (st,))
+    assert (st.stage, st.reason) == (Stage.CHECK, "box moved; the plan is still clear")
+    onto = {k: v.copy() for k, v in obs.items()}
+    onto["observation"][slot] = hand_position(st.plan_rad[st.index + 3]).astype(np.float32)
+    _, (st,) = policy.predict(onto, (st,))
+    assert st.stage in (Stage.REPLAN, Stage.RETREAT, Stage.HOLD), st.stage
