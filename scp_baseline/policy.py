@@ -17,16 +17,23 @@ and reason) or hands over to the next:
   multistart over box faces), in tiers of decreasing margins (1.5 cm, 1 cm, then 5 mm for targets
   close to a box). A move that would not fit in the horizon at the planned speed is planned faster.
 - CHECK: a box moved, but the plan's next ``replan_knots`` knots keep clear of it where it is
-  now: the plan is kept.
+  now and where it is going: the plan is kept.
 - REPLAN: every ``replan_every`` steps, and at once when a box moved onto the plan's next knots,
   the next ``replan_knots`` knots, from where the arm is to a knot of the previous plan,
   warm-started from the previous plan shifted to the current step; if that fails, the rest of the
   last plan while it is still clear; if not, the whole horizon.
-- RETREAT: no plan forward is safe: back along the path travelled, if that is clear (a moving
-  box can run into an arm that holds still).
-- HOLD: nothing safe to follow: stay still.
+- RETREAT: no plan forward is safe: back to the start along the path travelled, fast, if that is
+  safe. The region a moving box sweeps keeps clear of the start (the env's guarantee), and a
+  box can run into an arm that holds still.
+- HOLD: nothing safe to follow: stay still; if a box comes at the still arm, retreat if that is safe.
 - TRACK: follow the plan, aiming at the next knot only once the arm has caught up with the
   current one, never faster than the plan.
+
+Every plan (a first plan, a replan, the rest of the last plan) is taken only if, besides keeping
+clear of the boxes where they are now, its next ``look_ahead_knots`` knots keep clear of them where
+they will be, each box moving on at its velocity over the last step (``_clearance_ahead``; the
+observation holds positions only). A retreat is taken if it keeps that margin, or failing it,
+more than holding still would keep.
 
 The state (``PolicyState``) says which stage decided and why.
 """
@@ -41,7 +48,7 @@ from typing import Any, Optional
 import numpy as np
 
 from nao_reach_env.controller import SOLVER_GUARD_BAND
-from nao_reach_env.geometry import arm_box_clearance
+from nao_reach_env.geometry import CAPSULE_RADII_M, arm_box_clearance, capsule_segments, segment_box_distance
 from nao_reach_env.box import boxes_to_array
 from nao_reach_env.ik import hand_ik_solutions
 from nao_reach_env.observation import ObservationLayout
@@ -72,6 +79,11 @@ class SCPPolicyConfig:
         than ``moved_tolerance_m`` since the plan was made or last checked and the plan's next
         ``replan_knots`` knots no longer keep clear of it.
     retry_every: while holding still for want of a safe plan, or retreating, plan afresh this often.
+    retreat_speed_fraction: a retreat goes back at this fraction of the speed limits (a box may be
+        coming at the arm), and its last ``retreat_brake_knots`` knots before the start at the
+        planned speed.
+    look_ahead_knots: a plan is taken only if its next look_ahead_knots knots keep clear of the
+        boxes where they will be, each moving on at its velocity over the last step.
     safety_margin_m: the planned points' clearance beyond their link's radius and the env's
         collision margin (per axis, as the planner's box rows are).
     fallback_safety_margin_m: if no first plan is safe, the straight-line guesses are tried once
@@ -105,6 +117,9 @@ class SCPPolicyConfig:
     arrival_fraction: float = 0.6
     replan_every: int = 5
     retry_every: int = 25
+    retreat_speed_fraction: float = 0.7
+    retreat_brake_knots: int = 4
+    look_ahead_knots: int = 15
     moved_tolerance_m: float = 0.003
     safety_margin_m: float = 0.015
     fallback_safety_margin_m: Optional[float] = 0.01
@@ -137,6 +152,14 @@ class SCPPolicyConfig:
             raise ValueError(f"n_knots={self.n_knots} must be an integer >= 2")
         if not 0 < self.planned_speed_fraction <= 1:
             raise ValueError(f"planned_speed_fraction={self.planned_speed_fraction} must be in (0, 1]")
+        if not 0 < self.retreat_speed_fraction <= 1:
+            raise ValueError(f"retreat_speed_fraction={self.retreat_speed_fraction} must be in (0, 1]")
+        if int(self.retry_every) != self.retry_every or self.retry_every < 1:
+            raise ValueError(f"retry_every={self.retry_every} must be a positive integer")
+        if int(self.look_ahead_knots) != self.look_ahead_knots or self.look_ahead_knots < 1:
+            raise ValueError(f"look_ahead_knots={self.look_ahead_knots} must be a positive integer")
+        if int(self.retreat_brake_knots) != self.retreat_brake_knots or self.retreat_brake_knots < 0:
+            raise ValueError(f"retreat_brake_knots={self.retreat_brake_knots} must be a non-negative integer")
         if int(self.replan_knots) != self.replan_knots or self.replan_knots < 3:
             raise ValueError(f"replan_knots={self.replan_knots} must be an integer >= 3")
         if int(self.pull_every) != self.pull_every or self.pull_every < 1:
@@ -185,6 +208,7 @@ class Observed:
     q_rad: np.ndarray  # (4,) joint angles
     goal_m: np.ndarray  # (3,) target
     boxes: np.ndarray  # (n, 6) the used box slots, rows of ``Box.as_array``
+    box_velocity_m_s: np.ndarray  # (n, 3) each box's centre's velocity over the last step (zero at the first)
 
 
 @dataclass(frozen=True)
@@ -206,6 +230,7 @@ class Plan:
     index: int = 0  # the knot the arm should be at now
     seen_boxes: Optional[np.ndarray] = None  # the boxes CHECK found its next knots clear of, if later
     steps: int = 0  # steps since it was made or last checked whole (REPLAN is due at replan_every)
+    step_rad: Optional[np.ndarray] = None  # (T + 1, 4) a per-knot step limit (a retreat's), else the limits'
 
 
 @dataclass
@@ -232,6 +257,8 @@ class PolicyState:
     # RETREAT and HOLD: the fallback in force, and the configurations of the episode so far.
     fallback: Fallback = field(default_factory=Fallback)
     visited: list = field(default_factory=list)
+    # The boxes of the last decision (their motion over a step is the boxes' velocity).
+    last_boxes: Optional[np.ndarray] = None
     # The record: the stage that made the last decision and why, planner calls, the last
     # planner status, the wall time of each decision.
     stage: Optional[Stage] = None
@@ -309,6 +336,7 @@ class SCPPolicy:
         self.layout = ObservationLayout(self.n_obstacles)
         # Per knot, no joint moves more than the planned fraction of its speed limit.
         self.max_step_rad = self.config.planned_speed_fraction * MAX_SPEED_RAD_S * self.control_dt_s
+        self.retreat_step_rad = self.config.retreat_speed_fraction * MAX_SPEED_RAD_S * self.control_dt_s
         self.speed_scale = SOLVER_GUARD_BAND * MAX_SPEED_RAD_S  # an action of 1 commands this
         self.margins = _point_margins(self.config.safety_margin_m, self.config.collision_margin_m)
         fallback = self.config.fallback_safety_margin_m
@@ -609,18 +637,81 @@ class SCPPolicy:
             return full if self._safe(np.vstack([window, tail[:1]]), boxes, limits.allowance_m) else None
         return full if self._safe(full, boxes, limits.allowance_m) else None
 
-    def _retreat_path(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
-        """The path travelled so far, backwards, if it is clear of the boxes where they are now.
+    def _retreat_path(self, now: Observed, st: PolicyState) -> Optional[tuple[np.ndarray, np.ndarray]]:
+        """The way back to the start along the path travelled, at ``retreat_speed_fraction`` of
+        the speed limits, if it is safe to take now (``_retreat_is_safe``).
 
-        A moving box's whole sweep keeps clear of the start configuration (the env's guarantee),
-        so going back along the travelled path is a way out when the box comes at the arm and no
-        plan forward is safe; holding still is not (the box may run into the arm)."""
-        if len(st.visited) < 2:
+        The whole region a moving box sweeps keeps clear of the start configuration (the env's
+        guarantee, ``nao_reach_env.motion``), so going back there is a way out when a box comes at
+        the arm and no plan forward is safe; holding still is not (the box may run into the arm).
+        Loops of the path travelled (a retreat, then forward again) are cut: the way back starts at
+        the earliest configuration travelled that is as near to the arm as any (within a step)."""
+        if not st.visited:
             return None
         limits = self._limits(st)
-        back = np.array(st.visited[::-1])
-        full = np.vstack([q, self._within_steps(q, back, limits.max_step_rad)])
-        return full if self._safe(full, boxes, limits.allowance_m) else None
+        fast, slow = np.maximum(limits.max_step_rad, self.retreat_step_rad), self.max_step_rad
+        travelled = np.array(st.visited)
+        near = np.abs(travelled - now.q_rad).max(axis=1)
+        first = int(np.argmax(near <= near.min() + fast.max()))
+        back = travelled[:first + 1][::-1]
+        # Knots enough to reach the start at that speed, the last ones at the start.
+        extra = int(np.ceil(np.max(np.abs(back[-1] - now.q_rad) / slow)))
+        back = np.vstack([back, np.repeat(back[-1:], extra, axis=0)])
+        knots = self._within_steps(now.q_rad, back, fast)
+        # The last retreat_brake_knots before the start at the planned speed: the arm slows down
+        # before it gets there (the start may be a few millimetres from the torso).
+        there = np.flatnonzero(np.all(np.abs(knots - back[-1]) <= 1e-12, axis=1))
+        brake = max((int(there[0]) if len(there) else len(knots)) - self.config.retreat_brake_knots, 0)
+        head = knots[:brake]
+        tail = self._within_steps(head[-1] if brake else now.q_rad, back[brake:], slow)
+        full = np.vstack([now.q_rad, head, tail])
+        if not self._retreat_is_safe(full, now, limits.allowance_m):
+            return None
+        return full, np.vstack([np.repeat(fast[None], brake + 1, axis=0), np.repeat(slow[None], len(tail), axis=0)])
+
+    def _retreat_is_safe(self, full: np.ndarray, now: Observed, allowance_m: float) -> bool:
+        """A retreat is taken if it keeps the collision margin from the torso and from the boxes
+        where they are now, and over its next ``look_ahead_knots`` knots from the boxes where they will
+        be (``_clearance_ahead``) either the collision margin plus ``allowance_m`` or more than
+        holding still would keep."""
+        margin = self.config.collision_margin_m
+        if not self._safe(full, now.boxes, 0.0):
+            return False
+        ahead = self._clearance_ahead(full, now)
+        if ahead > margin + allowance_m:
+            return True
+        return ahead > margin and ahead > self._clearance_ahead(np.repeat(now.q_rad[None], 2, axis=0), now)
+
+    def _clearance_ahead(self, path: np.ndarray, now: Observed) -> float:
+        """The smallest clearance (m) of the arm's capsules along the first ``look_ahead_knots`` knots
+        of ``path`` (one knot per control step from now, densely between them) from the boxes
+        where they will be then, each box moving on at its velocity over the last step; inf
+        without boxes. With boxes that do not move it is the clearance from the boxes now."""
+        if len(now.boxes) == 0:
+            return np.inf
+        n = self.config.look_ahead_knots
+        path = path[:n + 1]
+        if len(path) < n + 1:  # a path that ends sooner: the arm waits at its end
+            path = np.vstack([path, np.repeat(path[-1:], n + 1 - len(path), axis=0)])
+        s = self.config.check_samples
+        a = np.arange(s) / s
+        dense = np.vstack([(path[:-1, None, :] * (1 - a)[:, None] + path[1:, None, :] * a[:, None]).reshape(-1, 4),
+                           path[-1:]])
+        t_s = np.arange(len(dense)) / s * self.control_dt_s
+        start, end = capsule_segments(dense)  # (samples, capsules, 3)
+        centers = now.boxes[:, None, :3] + now.box_velocity_m_s[:, None, :] * t_s[None, :, None]  # (boxes, samples, 3)
+        dist = segment_box_distance(start[None], end[None], centers[:, :, None, :], now.boxes[:, None, None, 3:])
+        return float((dist - CAPSULE_RADII_M).min())
+
+    def _clear_ahead(self, path: np.ndarray, now: Observed, st: PolicyState) -> bool:
+        """Whether ``path`` keeps the collision margin plus the plan's tracking allowance from the
+        boxes over its next ``look_ahead_knots`` knots, the boxes moving on (``_clearance_ahead``).
+        While a box moves the allowance is at least ``tracking_allowance_m`` (the tight tier's
+        smaller one is for targets close to a box that stays where it is)."""
+        allowance = self._limits(st).allowance_m
+        if np.any(now.box_velocity_m_s):
+            allowance = max(allowance, self.config.tracking_allowance_m)
+        return self._clearance_ahead(path, now) > self.config.collision_margin_m + allowance
 
     def _moved(self, now: Observed, plan: Plan) -> bool:
         """Whether a box moved by more than ``moved_tolerance_m`` since the plan was made or last checked."""
@@ -637,21 +728,26 @@ class SCPPolicy:
     def _act(self, observation: np.ndarray, goal: np.ndarray, st: PolicyState) -> np.ndarray:
         """One decision: the stages from PLAN on, each deciding or handing over to the next."""
         q, boxes = self._parse(observation)
-        now = Observed(q, np.asarray(goal, dtype=float), boxes)
+        last = st.last_boxes
+        velocity = (np.zeros((len(boxes), 3)) if last is None or len(last) != len(boxes)
+                    else (boxes[:, :3] - last[:, :3]) / self.control_dt_s)
+        now = Observed(q, np.asarray(goal, dtype=float), boxes, velocity)
         step: Stage | Decision = Stage.PLAN
         while isinstance(step, Stage):
             step = self._stages[step](now, st)
         st.stage, st.reason = step.stage, step.reason
         st.visited.append(q.copy())
+        st.last_boxes = boxes
         return step.action
 
     def _plan(self, now: Observed, st: PolicyState) -> Stage | Decision:
         """PLAN: a plan from scratch (``_full_plan``) for a new target, holding still if there is
-        none; while retreating or holding, a fresh plan every ``retry_every`` steps. Hands a plan
+        none; while retreating or holding, a fresh plan every ``retry_every`` steps. A plan is
+        taken only if it keeps clear of the boxes moving on (``_clear_ahead``). Hands a plan
         forward over to CHECK, a retreat to REPLAN, a hold to HOLD."""
         if st.goal_m is None or not np.allclose(now.goal_m, st.goal_m, atol=1e-6):
             st.goal_m = now.goal_m.copy()
-            if (full := self._full_plan(now.q_rad, now.goal_m, now.boxes, st)) is not None:
+            if (full := self._fresh_plan(now, st)) is not None:
                 self._adopt(st, full, now)
                 return self._go(now, st, Stage.PLAN, "planned")
             return self._start_holding(st, Stage.PLAN, f"no safe plan ({st.last_status}): holding still")
@@ -661,69 +757,94 @@ class SCPPolicy:
         fallback.steps += 1
         if fallback.steps % self.config.retry_every:
             return Stage.HOLD if st.holding else Stage.REPLAN
-        if (full := self._full_plan(now.q_rad, now.goal_m, now.boxes, st)) is not None:
+        if (full := self._fresh_plan(now, st)) is not None:
             after = "holding" if st.holding else "retreating"
             self._adopt(st, full, now)
             return self._go(now, st, Stage.PLAN, f"planned after {after}")
-        if st.holding:
-            return Stage.HOLD
-        fallback.steps += 1  # a failed retry while retreating counts twice: the next one comes a step early
-        return Stage.TRACK
+        return Stage.HOLD if st.holding else Stage.TRACK
+
+    def _fresh_plan(self, now: Observed, st: PolicyState) -> Optional[np.ndarray]:
+        full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st)
+        if full is None or self._clear_ahead(full, now, st):
+            return full
+        st.last_status = "plan runs into a moving box"
+        return None
 
     def _check(self, now: Observed, st: PolicyState) -> Stage | Decision:
         """CHECK: a box moved since the plan was made, but the way from where the arm is along the
         plan's next ``replan_knots`` knots (at least as far as the arm can follow before the
         scheduled replan, which checks the whole plan against the boxes as they are then) keeps
-        clear of it where it is now: keep the plan (the check is a few milliseconds, a replan
-        ten). Otherwise hands over to REPLAN."""
+        clear of it where it is now and where it is going: keep the plan (the check is a few
+        milliseconds, a replan ten). Otherwise hands over to REPLAN."""
         c, plan = self.config, st.plan
-        if (self._moved(now, plan) and plan.steps < c.replan_every
-                and self._safe(np.vstack([now.q_rad, plan.knots_rad[plan.index:plan.index + c.replan_knots + 1]]),
-                               now.boxes, self._limits(st).allowance_m)):
-            plan.seen_boxes = now.boxes.copy()  # the whole plan was checked against plan.boxes
-            return self._go(now, st, Stage.CHECK, "box moved; the plan is still clear")
+        if self._moved(now, plan) and plan.steps < c.replan_every:
+            ahead = np.vstack([now.q_rad, plan.knots_rad[plan.index:plan.index + c.replan_knots + 1]])
+            if self._safe(ahead, now.boxes, self._limits(st).allowance_m) and self._clear_ahead(ahead, now, st):
+                plan.seen_boxes = now.boxes.copy()  # the whole plan was checked against plan.boxes
+                return self._go(now, st, Stage.CHECK, "box moved; the plan is still clear")
         return Stage.REPLAN
 
     def _replan(self, now: Observed, st: PolicyState) -> Stage | Decision:
         """REPLAN, every ``replan_every`` steps and when a box moved: the window replan
         (``_replan_window``); if it fails, the rest of the plan if it is still clear; if not, the
-        whole horizon (``_replan_horizon``). Hands over to TRACK when no replan is due, to
-        RETREAT when all fail. A replan of a retreat goes on retreating."""
+        whole horizon (``_replan_horizon``); each only if it keeps clear of the boxes moving on
+        (``_clear_ahead``). Hands over to TRACK when no replan is due, to RETREAT when all fail.
+        A replan of a retreat goes on retreating."""
         moved = self._moved(now, st.plan)
         if not (moved or st.plan.steps >= self.config.replan_every):
             return Stage.TRACK
         why = " (box moved)" if moved else ""
-        if (full := self._replan_window(now.q_rad, now.boxes, st)) is not None:
+        full = self._replan_window(now.q_rad, now.boxes, st)
+        if full is not None and self._clear_ahead(full, now, st):
             retreating = st.retreating
             self._adopt(st, full, now, st.fallback if retreating else None)
             return self._go(now, st, Stage.REPLAN, ("replanned the retreat" if retreating else "replanned") + why)
+        if full is not None:
+            st.last_status = "replan runs into a moving box"
         plan = st.plan
-        if self._safe(plan.knots_rad[plan.index:], now.boxes, self._limits(st).allowance_m):
+        rest = plan.knots_rad[plan.index:]  # from the knot the arm should be at now
+        # Boxes that move are checked from where the arm is (it may lag behind the plan).
+        ahead = np.vstack([now.q_rad, rest]) if np.any(now.box_velocity_m_s) else rest
+        if self._safe(rest, now.boxes, self._limits(st).allowance_m) and self._clear_ahead(ahead, now, st):
             plan.boxes, plan.seen_boxes, plan.steps = now.boxes.copy(), None, 0
             return self._go(now, st, Stage.REPLAN, f"replan failed ({st.last_status}): keeping the last safe plan")
-        if (full := self._replan_horizon(now.q_rad, now.goal_m, now.boxes, st)) is not None:
+        full = self._replan_horizon(now.q_rad, now.goal_m, now.boxes, st)
+        if full is not None and self._clear_ahead(full, now, st):
             self._adopt(st, full, now)
             return self._go(now, st, Stage.REPLAN, "replanned the whole horizon" + why)
+        if full is not None:
+            st.last_status = "replan runs into a moving box"
         return Stage.RETREAT
 
     def _retreat(self, now: Observed, st: PolicyState) -> Stage | Decision:
-        """RETREAT: back along the path travelled (``_retreat_path``) if it is clear of the boxes
-        where they are now; otherwise hands over to HOLD."""
-        if (full := self._retreat_path(now.q_rad, now.boxes, st)) is not None:
-            self._adopt(st, full, now, Fallback(Stage.RETREAT))
-            return self._go(now, st, Stage.RETREAT, f"replan failed ({st.last_status}), last plan unsafe: "
-                            "retreating along the path travelled")
-        return Stage.HOLD
+        """RETREAT: back to the start along the path travelled (``_retreat_path``) if that is
+        safe; otherwise hands over to HOLD."""
+        return self._start_retreat(now, st, f"replan failed ({st.last_status}), last plan unsafe") or Stage.HOLD
 
     def _hold(self, now: Observed, st: PolicyState) -> Decision:
-        """HOLD: stay still, going on holding or for want of any safe way (PLAN retries)."""
-        if st.holding:
-            return Decision(Stage.HOLD, self._still(), st.reason)
-        return self._start_holding(st, Stage.HOLD, f"replan failed ({st.last_status}), last plan unsafe: holding still")
+        """HOLD: stay still (PLAN retries), unless a box is coming at the arm: then retreat if
+        that is safe (``_retreat_path``)."""
+        if not st.holding:
+            return self._start_holding(st, Stage.HOLD,
+                                       f"replan failed ({st.last_status}), last plan unsafe: holding still")
+        still = np.repeat(now.q_rad[None], 2, axis=0)
+        if np.any(now.box_velocity_m_s) and not self._clear_ahead(still, now, st):
+            retreat = self._start_retreat(now, st, "a box is coming at the arm held still")
+            if retreat is not None:
+                return retreat
+        return Decision(Stage.HOLD, self._still(), st.reason)
 
     def _track(self, now: Observed, st: PolicyState) -> Decision:
         """TRACK: follow the plan, for the reason it was made for."""
         return self._go(now, st, Stage.TRACK, st.reason)
+
+    def _start_retreat(self, now: Observed, st: PolicyState, why: str) -> Optional[Decision]:
+        if (retreat := self._retreat_path(now, st)) is None:
+            return None
+        full, step_rad = retreat
+        self._adopt(st, full, now, Fallback(Stage.RETREAT))
+        st.plan.step_rad = step_rad
+        return self._go(now, st, Stage.RETREAT, f"{why}: retreating along the path travelled")
 
     def _start_holding(self, st: PolicyState, stage: Stage, reason: str) -> Decision:
         if not st.holding:
@@ -740,9 +861,13 @@ class SCPPolicy:
         with the current one (a torque-limited arm lags; waiting keeps it on the checked path),
         and never faster than the plan (a lagging arm that sprints to catch up overshoots it)."""
         plan, step = st.plan, self._limits(st).max_step_rad
+        if plan.step_rad is not None:
+            step = plan.step_rad[plan.index]
         if np.all(np.abs(plan.knots_rad[plan.index] - now.q_rad) <= self.config.catch_up_fraction * step):
             plan.index = min(plan.index + 1, len(plan.knots_rad) - 1)
         plan.steps += 1
+        if plan.step_rad is not None:
+            step = plan.step_rad[plan.index]
         move = np.clip(plan.knots_rad[plan.index] - now.q_rad, -step, step)
         return Decision(stage, np.clip(move / self.control_dt_s / self.speed_scale, -1.0, 1.0).astype(np.float32),
                         reason)

@@ -8,18 +8,24 @@ import numpy as np
 import nao_reach_env  # noqa: F401
 from nao_reach_env.kinematics import hand_position
 from scp_baseline import PlannerSettings, SCPPolicy, SCPPolicyConfig
-from scp_baseline.policy import Stage
+from nao_reach_env.geometry import arm_box_clearance
+from scp_baseline.policy import Observed, Stage
 
 Q0 = np.array([0.3, -0.3, 0.2, 0.5])
 Q1 = np.array([-0.4, -0.8, 0.6, 1.0])
 
 
 def _episode(env, policy, **reset) -> list[tuple[Stage, str, bool]]:
+    """(deciding stage, reason, moved) of each step of one episode; fails on a collision."""
+    return [step[:3] for step in _episode_with_q(env, policy, **reset)]
+
+
+def _episode_with_q(env, policy, **reset) -> list[tuple[Stage, str, bool, np.ndarray]]:
     obs, _ = env.reset(**reset)
     state, out = None, []
     for k in range(200):
         action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
-        out.append((state[0].stage, state[0].reason, bool(np.any(action != 0))))
+        out.append((state[0].stage, state[0].reason, bool(np.any(action != 0)), obs["observation"][:4].astype(float)))
         obs, _, terminated, truncated, info = env.step(action)
         assert not info["collision"], (k, out[-5:])
         if terminated or truncated:
@@ -90,3 +96,48 @@ def test_check_keeps_the_plan_and_hands_a_box_on_it_over_to_replan():
     onto["observation"][slot] = hand_position(st.plan_rad[st.index + 3]).astype(np.float32)
     _, (st,) = policy.predict(onto, (st,))
     assert st.stage in (Stage.REPLAN, Stage.RETREAT, Stage.HOLD), st.stage
+
+
+def test_clearance_ahead_sees_a_box_coming_at_a_still_arm():
+    """The look-ahead clearance of a still arm: the clearance now for a box that stays where it
+    is, less for one moving at it (by about its travel over the look_ahead_knots steps)."""
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    env.close()
+    q = Q0.copy()
+    hand = hand_position(q)
+    box = np.array([[hand[0] + 0.06, hand[1], hand[2], 0.02, 0.02, 0.02]])
+    still = np.repeat(q[None], 2, axis=0)
+    now = float(arm_box_clearance(q, box[0, :3], box[0, 3:])[0])
+    static = Observed(q, hand, box, np.zeros((1, 3)))
+    np.testing.assert_allclose(policy._clearance_ahead(still, static), now, atol=1e-12)
+    coming = Observed(q, hand, box, np.array([[-0.05, 0.0, 0.0]]))  # 5 cm/s at the hand
+    travel_m = 0.05 * policy.config.look_ahead_knots * policy.control_dt_s
+    ahead = policy._clearance_ahead(still, coming)
+    assert now - travel_m - 1e-3 <= ahead <= now - 0.5 * travel_m, (now, ahead, travel_m)
+    leaving = Observed(q, hand, box, np.array([[0.05, 0.0, 0.0]]))
+    np.testing.assert_allclose(policy._clearance_ahead(still, leaving), now, atol=1e-12)
+
+
+def test_with_failing_replans_the_policy_retreats_from_a_moving_box_and_does_not_collide():
+    """Seeds 100,031 and 100,148 of NaoReachMovingBox-v0: the box moves onto the plan early on.
+    The replans here cannot succeed (one solver iteration: every replan ends in a numerical
+    failure), so once the rest of the plan is no longer clear of the box only a retreat is left.
+    The policy must go back towards the start and not collide (``_episode`` fails on a
+    collision). Without the look-ahead of the box's motion it held still there, and the box ran
+    into the wrist in both scenarios."""
+    bad = PlannerSettings(model="first_order", trust_region="adaptive", max_iterations=2,
+                          check_between_knots=False, solver_max_iter=1)
+    env = gym.make("NaoReachMovingBox-v0")
+    policy = SCPPolicy(env, SCPPolicyConfig(replan_settings=bad))
+    for seed in (100_031, 100_148):
+        steps = _episode_with_q(env, policy, seed=seed)
+        start = steps[0][3]
+        reasons = [r for _, r, _, _ in steps]
+        assert not any(r.startswith("replanned") for r in reasons), sorted(set(reasons))  # no replan succeeded
+        first = next(k for k, (stage, *_) in enumerate(steps) if stage is Stage.RETREAT)
+        assert "retreating along the path travelled" in reasons[first]
+        # The retreat takes the arm most of the way back to where it started.
+        away = [float(np.abs(q - start).max()) for *_, q in steps]
+        assert min(away[first:first + 20]) < 0.3 * away[first], (seed, away[first:first + 20])
+    env.close()
