@@ -10,7 +10,7 @@ for the planner and its result, :mod:`scp_baseline.solvers` for the subproblem s
 """
 
 from .optimizer import IterationRecord, Planner, PlanResult, PlanStatus, plan
-from .policy import PolicyState, SCPPolicy, SCPPolicyConfig
+from .policy import PolicyState, SCPPolicy, SCPPolicyConfig, Stage
 from .problem import (
     Clearance,
     KnotBoxes,
@@ -35,6 +35,7 @@ __all__ = [
     "PolicyState",
     "SCPPolicy",
     "SCPPolicyConfig",
+    "Stage",
     "plan",
     "straight_line",
 ]
