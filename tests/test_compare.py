@@ -234,7 +234,9 @@ def test_terminal_output_fits_100_columns_with_full_names(tmp_path: Path, capsys
     assert main(["--episodes", "2", "--policies", "line", "random", "--out", str(out)]) == 0
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
-    assert max(len(ln) for ln in lines) <= TERMINAL_WIDTH
+    # The table and its notes fit; the lines naming the files written carry the (temporary) path.
+    table = [ln for ln in lines if not ln.startswith(("wrote ", "report: "))]
+    assert len(table) >= 8 and max(len(ln) for ln in table) <= TERMINAL_WIDTH
     for name in ("line", "random"):
         assert any(ln.split()[:1] == [name] for ln in lines), name
     assert lines[-1] == f"report: {out / REPORT_HTML}"
