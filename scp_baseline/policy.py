@@ -61,7 +61,7 @@ from .guesses import path_knots, path_steps, planner_clearance, via_paths
 from .optimizer import Planner, PlanResult, PlanStatus
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
-__all__ = ["SCPPolicyConfig", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "PolicyState",
+__all__ = ["SCPPolicyConfig", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "PolicyState",
            "SCPPolicy"]
 
 
@@ -79,6 +79,12 @@ class SCPPolicyConfig:
         than ``moved_tolerance_m`` since the plan was made or last checked and the plan's next
         ``replan_knots`` knots no longer keep clear of it.
     retry_every: while holding still for want of a safe plan, or retreating, plan afresh this often.
+    planning_deadline_s: None (the default) plans each first plan to the end within one decision,
+        so that episodes do not depend on the machine's speed. A number of seconds bounds the
+        first-plan search of each decision: it stops between planner calls once this much time has
+        passed (a decision overruns it by at most one planner call, or one multistart), the arm
+        holds still, and the next decisions resume the search where it stopped, while the arm, the
+        target and the boxes stay as they were. The plan found is the one the untimed search finds.
     retreat_speed_fraction: a retreat goes back at this fraction of the speed limits (a box may be
         coming at the arm), and its last ``retreat_brake_knots`` knots before the start at the
         planned speed.
@@ -117,6 +123,7 @@ class SCPPolicyConfig:
     arrival_fraction: float = 0.6
     replan_every: int = 5
     retry_every: int = 25
+    planning_deadline_s: Optional[float] = None
     retreat_speed_fraction: float = 0.7
     retreat_brake_knots: int = 4
     look_ahead_knots: int = 15
@@ -156,6 +163,11 @@ class SCPPolicyConfig:
             raise ValueError(f"retreat_speed_fraction={self.retreat_speed_fraction} must be in (0, 1]")
         if int(self.retry_every) != self.retry_every or self.retry_every < 1:
             raise ValueError(f"retry_every={self.retry_every} must be a positive integer")
+        if self.planning_deadline_s is not None and (
+                isinstance(self.planning_deadline_s, bool) or not isinstance(self.planning_deadline_s, (int, float))
+                or not np.isfinite(self.planning_deadline_s) or self.planning_deadline_s <= 0):
+            raise ValueError(f"planning_deadline_s={self.planning_deadline_s!r} must be None or a positive "
+                             "finite number of seconds")
         if int(self.look_ahead_knots) != self.look_ahead_knots or self.look_ahead_knots < 1:
             raise ValueError(f"look_ahead_knots={self.look_ahead_knots} must be a positive integer")
         if int(self.retreat_brake_knots) != self.retreat_brake_knots or self.retreat_brake_knots < 0:
@@ -242,6 +254,28 @@ class Fallback:
 
 
 @dataclass
+class Search:
+    """A first-plan search under way (``planning_deadline_s``): what it plans from and its attempts."""
+
+    q_rad: np.ndarray  # (4,) the configuration it plans from
+    goal_m: np.ndarray  # (3,)
+    boxes: np.ndarray  # (n, 6)
+    attempts: Any  # iterator of the attempts not yet made
+    tried: int = 0  # planner calls made
+
+    def matches(self, now: "Observed") -> bool:
+        """Whether the arm, the target and the boxes are still those it plans for."""
+        return (now.boxes.shape == self.boxes.shape and np.abs(now.q_rad - self.q_rad).max() <= SEARCH_HOLD_TOL_RAD
+                and np.allclose(now.goal_m, self.goal_m, atol=1e-6, rtol=0.0)
+                and np.allclose(now.boxes, self.boxes, atol=1e-6, rtol=0.0))
+
+
+# How far the held arm may be from where a resumed search plans from (the hold drifts by about
+# 1e-6 rad over 2 s, `nao_reach_env.benchmark.hold_benchmark`).
+SEARCH_HOLD_TOL_RAD = 1e-3
+
+
+@dataclass
 class PolicyState:
     """What the policy keeps between steps of one episode (returned as SB3's ``state``), by owner.
 
@@ -259,6 +293,9 @@ class PolicyState:
     visited: list = field(default_factory=list)
     # The boxes of the last decision (their motion over a step is the boxes' velocity).
     last_boxes: Optional[np.ndarray] = None
+    # PLAN under a planning deadline: the first-plan search to resume, and when this decision began.
+    search: Optional[Search] = None
+    decision_start_s: float = 0.0
     # The record: the stage that made the last decision and why, planner calls, the last
     # planner status, the wall time of each decision.
     stage: Optional[Stage] = None
@@ -533,10 +570,15 @@ class SCPPolicy:
         return attempts
 
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
-        """Plan from scratch, keeping the first safe plan. In each tier of margins: from the
-        straight lines to a few IK solutions (the nearest first), then from paths round the boxes
-        through via configurations; in the first and last tiers then every way round each box
-        (face hints) from the nearest."""
+        """Plan from scratch, keeping the first safe plan (``_plan_attempts`` in order)."""
+        attempts = self._plan_attempts(q, goal, boxes, st)
+        return None if attempts is None else self._run_attempts(attempts, q, boxes, st, None)[0]
+
+    def _plan_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState):
+        """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
+        margins: from the straight lines to a few IK solutions (the nearest first), then from paths
+        round the boxes through via configurations; in the first and last tiers then every way
+        round each box (face hints) from the nearest."""
         # IK to a quarter of the target tolerance: near the joint limits the projected IK stops
         # a fraction of a millimetre short, which the terminal constraint's tolerance absorbs.
         candidates = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m,
@@ -563,7 +605,14 @@ class SCPPolicy:
                     yield (self._problem(q, goal, boxes, margins, steps[0]), guesses[0], "multistart",
                            margins, allowance, steps[0])
 
-        for problem, guess, how, margins, allowance, step in attempts():
+        return attempts()
+
+    def _run_attempts(self, attempts, q: np.ndarray, boxes: np.ndarray, st: PolicyState,
+                      deadline_s: Optional[float]) -> tuple[Optional[np.ndarray], bool]:
+        """Make the attempts in order until one gives a safe plan: (the plan or None, whether the
+        attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), stop before the
+        next attempt once it has passed; at least one attempt is made."""
+        for problem, guess, how, margins, allowance, step in attempts:
             st.limits = PlanLimits(margins, allowance, step)
             if how == "multistart":
                 result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True)
@@ -573,10 +622,33 @@ class SCPPolicy:
             st.last_status = result.status.value
             full = self._accept(result, q, boxes, allowance)
             if full is not None:
-                return full
+                return full, False
             if result.success:
                 st.last_status = "plan cuts a box between knots"
-        return None
+            if deadline_s is not None and time.perf_counter() >= deadline_s:
+                return None, False
+        return None, True
+
+    def _timed_plan(self, now: "Observed", st: PolicyState) -> Optional[np.ndarray]:
+        """The first-plan search under ``planning_deadline_s``: resumed if it plans for the arm,
+        target and boxes as they are now, else begun afresh; kept in ``st.search`` while unfinished."""
+        search = st.search
+        if search is None or not search.matches(now):
+            attempts = self._plan_attempts(now.q_rad, now.goal_m, now.boxes, st)
+            if attempts is None:
+                st.search = None
+                return None
+            search = st.search = Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), attempts)
+        before = st.n_plans
+        full, exhausted = self._run_attempts(search.attempts, search.q_rad, search.boxes, st,
+                                             st.decision_start_s + self.config.planning_deadline_s)
+        search.tried += st.n_plans - before
+        if full is not None or exhausted:
+            st.search = None
+        else:
+            st.last_status = (f"planning deadline of {self.config.planning_deadline_s:g} s reached after "
+                              f"{search.tried} planner calls; resuming")
+        return full
 
     def _limits(self, st: PolicyState) -> PlanLimits:
         return self.first_limits if st.limits is None else st.limits
@@ -727,6 +799,7 @@ class SCPPolicy:
     # ------------------------------------------------------------------ the stages
     def _act(self, observation: np.ndarray, goal: np.ndarray, st: PolicyState) -> np.ndarray:
         """One decision: the stages from PLAN on, each deciding or handing over to the next."""
+        st.decision_start_s = time.perf_counter()
         q, boxes = self._parse(observation)
         last = st.last_boxes
         velocity = (np.zeros((len(boxes), 3)) if last is None or len(last) != len(boxes)
@@ -755,7 +828,8 @@ class SCPPolicy:
         if fallback.stage is None:
             return Stage.CHECK
         fallback.steps += 1
-        if fallback.steps % self.config.retry_every:
+        resume = st.search is not None and st.holding and st.search.matches(now)
+        if fallback.steps % self.config.retry_every and not resume:
             return Stage.HOLD if st.holding else Stage.REPLAN
         if (full := self._fresh_plan(now, st)) is not None:
             after = "holding" if st.holding else "retreating"
@@ -764,7 +838,10 @@ class SCPPolicy:
         return Stage.HOLD if st.holding else Stage.TRACK
 
     def _fresh_plan(self, now: Observed, st: PolicyState) -> Optional[np.ndarray]:
-        full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st)
+        if self.config.planning_deadline_s is None:
+            full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st)
+        else:
+            full = self._timed_plan(now, st)
         if full is None or self._clear_ahead(full, now, st):
             return full
         st.last_status = "plan runs into a moving box"

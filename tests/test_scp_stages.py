@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import nao_reach_env  # noqa: F401
 from nao_reach_env.kinematics import hand_position
@@ -141,3 +142,40 @@ def test_with_failing_replans_the_policy_retreats_from_a_moving_box_and_does_not
         away = [float(np.abs(q - start).max()) for *_, q in steps]
         assert min(away[first:first + 20]) < 0.3 * away[first], (seed, away[first:first + 20])
     env.close()
+
+
+def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
+    """Seed 100,013 needs several planner calls for its first plan (the lines fail, a via path
+    does). With a deadline too short for more than one call per decision, the arm holds still
+    while the search goes on, one call a decision, and then follows the very plan the untimed
+    search finds at once."""
+    env = gym.make("NaoReachBox-v0")
+    untimed = SCPPolicy(env)
+    obs, _ = env.reset(seed=100_013)
+    _, state = untimed.predict(obs)
+    first = state[0].plan_rad.copy()
+    calls = state[0].n_plans
+    assert calls >= 3 and state[0].stage is Stage.PLAN
+
+    timed = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=1e-9))
+    obs, _ = env.reset(seed=100_013)
+    state, held = None, 0
+    for k in range(calls):
+        action, state = timed.predict(obs, state, episode_start=np.array([k == 0]))
+        st = state[0]
+        assert st.n_plans == k + 1  # one planner call a decision
+        if st.plan_rad is not None:
+            break
+        assert not np.any(action) and "planning deadline of 1e-09 s" in st.reason, st.reason
+        held += 1
+        obs, *_ = env.step(action)
+    env.close()
+    assert held == calls - 1
+    np.testing.assert_array_equal(st.plan_rad, first)
+    assert st.search is None
+
+
+def test_a_bad_planning_deadline_is_refused():
+    for bad in (0, -0.1, float("nan"), float("inf"), True, "0.3"):
+        with pytest.raises(ValueError, match=r"planning_deadline_s="):
+            SCPPolicyConfig(planning_deadline_s=bad)
