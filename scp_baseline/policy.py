@@ -58,6 +58,7 @@ from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S,
 from .blas import single_threaded
 from .fastkin import arm_point_positions
 from .guesses import path_knots, path_steps, planner_clearance, via_paths
+from .arm import face_hint_starts
 from .optimizer import Planner, PlanResult, PlanStatus
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
@@ -82,7 +83,7 @@ class SCPPolicyConfig:
     planning_deadline_s: None (the default) plans each first plan to the end within one decision,
         so that episodes do not depend on the machine's speed. A number of seconds bounds the
         first-plan search of each decision: it stops between planner calls once this much time has
-        passed (a decision overruns it by at most one planner call, or one multistart), the arm
+        passed (a decision overruns it by at most one planner call, or one search for via paths), the arm
         holds still, and the next decisions resume the search where it stopped, while the arm, the
         target and the boxes stay as they were. The plan found is the one the untimed search finds.
     retreat_speed_fraction: a retreat goes back at this fraction of the speed limits (a box may be
@@ -574,11 +575,13 @@ class SCPPolicy:
         attempts = self._plan_attempts(q, goal, boxes, st)
         return None if attempts is None else self._run_attempts(attempts, q, boxes, st, None)[0]
 
-    def _plan_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState):
+    def _plan_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
+                       split_multistarts: bool = False):
         """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
         margins: from the straight lines to a few IK solutions (the nearest first), then from paths
         round the boxes through via configurations; in the first and last tiers then every way
-        round each box (face hints) from the nearest."""
+        round each box (face hints) from the nearest. ``split_multistarts``: each multistart as
+        one attempt per face hint (the same plans, in steps a deadline can stop between)."""
         # IK to a quarter of the target tolerance: near the joint limits the projected IK stops
         # a fraction of a millimetre short, which the terminal constraint's tolerance absorbs.
         candidates = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m,
@@ -601,7 +604,11 @@ class SCPPolicy:
                     yield self._problem(q, goal, boxes, margins, step), g, None, margins, allowance, step
                 for problem, g, step in self._via_attempts(q, goal, boxes, candidates, margins):
                     yield problem, g, None, margins, allowance, step
-                if multistart:
+                if multistart and split_multistarts:
+                    problem = self._problem(q, goal, boxes, margins, steps[0])
+                    for hints in face_hint_starts(problem):
+                        yield problem, guesses[0], ("hints", id(problem), hints), margins, allowance, steps[0]
+                elif multistart:
                     yield (self._problem(q, goal, boxes, margins, steps[0]), guesses[0], "multistart",
                            margins, allowance, steps[0])
 
@@ -612,10 +619,17 @@ class SCPPolicy:
         """Make the attempts in order until one gives a safe plan: (the plan or None, whether the
         attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), stop before the
         next attempt once it has passed; at least one attempt is made."""
+        done_multistart = None  # a split multistart whose first success was found (as plan_multistart stops)
         for problem, guess, how, margins, allowance, step in attempts:
+            if isinstance(how, tuple) and how[1] == done_multistart:
+                continue
             st.limits = PlanLimits(margins, allowance, step)
             if how == "multistart":
                 result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True)
+            elif isinstance(how, tuple):
+                result = self.planner.plan(problem, guess, face_hints=how[2])
+                if result.success:
+                    done_multistart = how[1]
             else:
                 result = self.planner.plan(problem, guess)
             st.n_plans += 1
@@ -634,7 +648,7 @@ class SCPPolicy:
         target and boxes as they are now, else begun afresh; kept in ``st.search`` while unfinished."""
         search = st.search
         if search is None or not search.matches(now):
-            attempts = self._plan_attempts(now.q_rad, now.goal_m, now.boxes, st)
+            attempts = self._plan_attempts(now.q_rad, now.goal_m, now.boxes, st, split_multistarts=True)
             if attempts is None:
                 st.search = None
                 return None

@@ -148,7 +148,7 @@ def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
     """Seed 100,013 needs several planner calls for its first plan (the lines fail, a via path
     does). With a deadline too short for more than one call per decision, the arm holds still
     while the search goes on, one call a decision, and then follows the very plan the untimed
-    search finds at once."""
+    search finds at once (a multistart, split into its face hints, gives the same plan)."""
     env = gym.make("NaoReachBox-v0")
     untimed = SCPPolicy(env)
     obs, _ = env.reset(seed=100_013)
@@ -160,7 +160,7 @@ def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
     timed = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=1e-9))
     obs, _ = env.reset(seed=100_013)
     state, held = None, 0
-    for k in range(calls):
+    for k in range(100):
         action, state = timed.predict(obs, state, episode_start=np.array([k == 0]))
         st = state[0]
         assert st.n_plans == k + 1  # one planner call a decision
@@ -170,7 +170,8 @@ def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
         held += 1
         obs, *_ = env.step(action)
     env.close()
-    assert held == calls - 1
+    # A multistart is one call of the untimed search and one call per face hint of the timed one.
+    assert held == st.n_plans - 1 and st.n_plans >= calls
     np.testing.assert_array_equal(st.plan_rad, first)
     assert st.search is None
 
