@@ -2,7 +2,11 @@
 """Run the SCP policy on seeded scenarios and print a table of its results.
 
     python scripts/run_scp.py [--episodes N] [--env NaoReachMovingBox-v0] [--seed-start S]
-                              [--out FILE.json] [--render] [--video PATH.gif] [--quiet]
+                              [--planning-deadline SECONDS] [--out FILE.json] [--render]
+                              [--video PATH.gif] [--quiet]
+
+Besides the table, it prints the slowest decision of each episode (median, 95th percentile and
+largest over the episodes): the first plan's, or with --planning-deadline the longest step.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ import sys
 from pathlib import Path
 
 from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, env_id, make_parser, non_negative_int,
-                               positive_int, progress)  # first: registers the envs, PyBullet's banner off stdout
+                               positive_float, positive_int, progress)  # first: registers the envs, PyBullet's banner off stdout
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
@@ -20,7 +24,7 @@ import numpy as np  # noqa: E402
 from nao_reach_env.evaluation import run_episode, summarise  # noqa: E402
 from nao_reach_env.fileio import atomic_write, atomic_write_json  # noqa: E402
 from nao_reach_env.seeds import SEED_STARTS  # noqa: E402
-from scp_baseline import SCPPolicy  # noqa: E402
+from scp_baseline import SCPPolicy, SCPPolicyConfig  # noqa: E402
 
 # Scenario seeds of this script's default suite (apart from the seeds training uses).
 DEFAULT_SEED_START = SEED_STARTS["scp_runs"]
@@ -33,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env", type=env_id, default="NaoReachBox-v0",
                         help="env id (NaoReachBox-v0 or NaoReachMovingBox-v0)")
     parser.add_argument("--seed-start", type=non_negative_int, default=DEFAULT_SEED_START, help="first scenario seed")
+    parser.add_argument("--planning-deadline", type=positive_float, default=None, metavar="SECONDS",
+                        help="SCPPolicyConfig.planning_deadline_s: bound each decision's first-plan search "
+                             "and resume it at the next steps (default: none, untimed)")
     add_out(parser, None, "write the summary and every episode to this JSON file")
     parser.add_argument("--render", action="store_true", help="show the PyBullet GUI (needs a display)")
     parser.add_argument("--video", type=Path, help="save the first episode as an animated GIF")
@@ -48,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
 
     render_mode = "human" if args.render else ("rgb_array" if args.video else None)
     env = gym.make(args.env, render_mode=render_mode)
-    policy = SCPPolicy(env)
+    policy = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=args.planning_deadline))
     episodes = []
     seeds = range(args.seed_start, args.seed_start + args.episodes)
     try:
@@ -64,10 +71,17 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         env.close()
     summary = summarise(episodes)
+    slowest = np.array([max(e.decision_ms) for e in episodes])
+    summary["slowest_decision_ms"] = {"median": float(np.median(slowest)), "p95": float(np.percentile(slowest, 95)),
+                                      "max": float(slowest.max())}
     if not args.quiet:
         _print_table(args.env, summary)
+        s = summary["slowest_decision_ms"]
+        say(f"slowest decision of each episode: {s['median']:.0f} ms median, {s['p95']:.0f} ms p95, "
+            f"{s['max']:.0f} ms at most")
     if args.out is not None:
-        atomic_write_json(args.out, {"env": args.env, "seeds": [e.seed for e in episodes], "summary": summary,
+        atomic_write_json(args.out, {"env": args.env, "planning_deadline_s": args.planning_deadline,
+                                     "seeds": [e.seed for e in episodes], "summary": summary,
                                      "episodes": [e.__dict__ for e in episodes]})
         say(f"wrote {args.out}")
     return 0

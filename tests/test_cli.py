@@ -287,6 +287,8 @@ def test_run_scp_refuses_bad_input(capsys, tmp_path, under_a_file):
     out = tmp_path / "scp.json"
     for argv, names in ((["--episodes", "0"], ("--episodes", "0")), (["--seed-start", "-5"], ("--seed-start", "-5")),
                         (["--env", "CartPole-v9"], ("--env", "CartPole-v9")),
+                        (["--planning-deadline", "0"], ("--planning-deadline", "0")),
+                        (["--planning-deadline", "nan"], ("--planning-deadline", "nan")),
                         (["--render", "--video", str(tmp_path / "v.gif")], ("--video",))):
         _refuses(capsys, "run_scp", argv + ["--out", str(out)], *names, untouched=(out,))
     _refuses(capsys, "run_scp", ["--episodes", "1", "--out", str(under_a_file)], "--out",
@@ -473,3 +475,11 @@ def test_run_scp_writes_its_summary(capsys, tmp_path):
     saved = json.loads(out.read_text())
     assert saved["seeds"] == [100003] and saved["summary"]["episodes"] == 1
     assert "seed 100003:" in captured.out and "episodes: 1/1 done" in captured.err
+    slowest = saved["summary"]["slowest_decision_ms"]
+    assert slowest["max"] == max(saved["episodes"][0]["decision_ms"]) and saved["planning_deadline_s"] is None
+    assert "slowest decision of each episode" in captured.out
+    # With a deadline the same scenario is planned (the search resumes while the arm holds).
+    assert _script("run_scp").main(["--episodes", "1", "--seed-start", "100003", "--planning-deadline", "0.05",
+                                    "--out", str(out)]) == 0
+    timed = json.loads(out.read_text())
+    assert timed["planning_deadline_s"] == 0.05 and timed["summary"]["success_rate"] == saved["summary"]["success_rate"]
