@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Run the SCP policy on seeded scenarios and print a table of its results.
 
-    python scripts/run_scp.py [--episodes N] [--env NaoReachMovingBox-v0] [--seed-start S]
+    python scripts/run_scp.py [--episodes N] [--env NaoReachMovingBox-v0] [--n-obstacles K] [--seed-start S]
                               [--planning-deadline SECONDS] [--out FILE.json] [--render]
                               [--video PATH.gif] [--quiet]
 
@@ -36,6 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=positive_int, default=10, help="number of seeded episodes")
     parser.add_argument("--env", type=env_id, default="NaoReachBox-v0",
                         help="env id (NaoReachBox-v0 or NaoReachMovingBox-v0)")
+    parser.add_argument("--n-obstacles", type=positive_int, default=None, metavar="K",
+                        help="boxes per sampled scenario (NaoReachBox-v0's n_obstacles; default: the env's)")
     parser.add_argument("--seed-start", type=non_negative_int, default=DEFAULT_SEED_START, help="first scenario seed")
     parser.add_argument("--planning-deadline", type=positive_float, default=None, metavar="SECONDS",
                         help="SCPPolicyConfig.planning_deadline_s: bound each decision's first-plan search "
@@ -54,7 +56,11 @@ def main(argv: list[str] | None = None) -> int:
     say = echo(args.quiet)
 
     render_mode = "human" if args.render else ("rgb_array" if args.video else None)
-    env = gym.make(args.env, render_mode=render_mode)
+    kwargs = {} if args.n_obstacles is None else {"n_obstacles": args.n_obstacles}
+    try:
+        env = gym.make(args.env, render_mode=render_mode, **kwargs)
+    except (TypeError, ValueError) as err:
+        parser.error(f"--n-obstacles={args.n_obstacles} does not suit --env={args.env}: {err}")
     policy = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=args.planning_deadline))
     episodes = []
     seeds = range(args.seed_start, args.seed_start + args.episodes)
@@ -80,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         say(f"slowest decision of each episode: {s['median']:.0f} ms median, {s['p95']:.0f} ms p95, "
             f"{s['max']:.0f} ms at most")
     if args.out is not None:
-        atomic_write_json(args.out, {"env": args.env, "planning_deadline_s": args.planning_deadline,
+        atomic_write_json(args.out, {"env": args.env, "n_obstacles": env.unwrapped.n_obstacles,
+                                     "planning_deadline_s": args.planning_deadline,
                                      "seeds": [e.seed for e in episodes], "summary": summary,
                                      "episodes": [e.__dict__ for e in episodes]})
         say(f"wrote {args.out}")

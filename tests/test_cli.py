@@ -288,6 +288,7 @@ def test_run_scp_refuses_bad_input(capsys, tmp_path, under_a_file):
     for argv, names in ((["--episodes", "0"], ("--episodes", "0")), (["--seed-start", "-5"], ("--seed-start", "-5")),
                         (["--env", "CartPole-v9"], ("--env", "CartPole-v9")),
                         (["--planning-deadline", "0"], ("--planning-deadline", "0")),
+                        (["--n-obstacles", "0"], ("--n-obstacles", "0")), (["--n-obstacles", "9"], ("--n-obstacles", "9")),
                         (["--planning-deadline", "nan"], ("--planning-deadline", "nan")),
                         (["--render", "--video", str(tmp_path / "v.gif")], ("--video",))):
         _refuses(capsys, "run_scp", argv + ["--out", str(out)], *names, untouched=(out,))
