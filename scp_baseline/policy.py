@@ -794,9 +794,11 @@ class SCPPolicy:
         boxes over its next ``look_ahead_knots`` knots, the boxes moving on (``_clearance_ahead``).
         While a box moves the allowance is at least ``tracking_allowance_m`` (the tight tier's
         smaller one is for targets close to a box that stays where it is)."""
-        allowance = self._limits(st).allowance_m
-        if np.any(now.box_velocity_m_s):
-            allowance = max(allowance, self.config.tracking_allowance_m)
+        if not np.any(now.box_velocity_m_s):
+            # Boxes that stay: ahead is where they are now, which every caller has just checked
+            # the path against at this allowance (``_safe``); nothing to add.
+            return True
+        allowance = max(self._limits(st).allowance_m, self.config.tracking_allowance_m)
         return self._clearance_ahead(path, now) > self.config.collision_margin_m + allowance
 
     def _moved(self, now: Observed, plan: Plan) -> bool:
@@ -919,7 +921,7 @@ class SCPPolicy:
             return self._start_holding(st, Stage.HOLD,
                                        f"replan failed ({st.last_status}), last plan unsafe: holding still")
         still = np.repeat(now.q_rad[None], 2, axis=0)
-        if np.any(now.box_velocity_m_s) and not self._clear_ahead(still, now, st):
+        if not self._clear_ahead(still, now, st):
             retreat = self._start_retreat(now, st, "a box is coming at the arm held still")
             if retreat is not None:
                 return retreat
