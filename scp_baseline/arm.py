@@ -7,8 +7,8 @@ the fixed final configuration; the cost is the l1 distance to the reference path
 term; the hard violation is that of the rows that are not soft, the limit violation that of the
 joint, step and terminal limits. It also answers the questions a plan's result asks (cut between
 knots, row labels, violation per term), and :func:`face_hint_starts` and :func:`multistart_key`
-give the multistart over the faces of the boxes. The subproblem's solver types are bound in
-``optimizer.py``.
+give the multistart over the faces of the boxes; its subproblems are posed in the solvers' types
+(``solvers``).
 """
 
 from __future__ import annotations
@@ -19,15 +19,17 @@ import numpy as np
 
 from nao_reach_env.robot_spec import LOWER_RAD, N_JOINTS, UPPER_RAD
 
-from .problem import PlanningProblem
+from .problem import PlannerSettings, PlanningProblem
 from .scp import Evaluation, RowModel
+from .solvers import SubproblemData, SubproblemShape
 from .terms import FACES, ArmTerms, build_terms
 
-__all__ = ["ArmProblem", "face_hint_starts", "multistart_key"]
+__all__ = ["ArmProblem", "face_hint_starts", "multistart_key", "subproblem_shape"]
 
 
 class ArmProblem:
-    """A planning problem, a starting trajectory and face hints, with the problem's rows.
+    """A planning problem, a starting trajectory and face hints, with the problem's rows, posed
+    for the planner's ``settings`` (their model and proximal weight fix the subproblem's shape).
 
     ``initial_guess`` (T, 4) defaults to the problem's (the paper's straight line);
     ``face_hints`` has one entry per obstacle, None or a face name ("-x", ..., "+z") by which to
@@ -37,6 +39,7 @@ class ArmProblem:
     def __init__(
         self,
         problem: PlanningProblem,
+        settings: PlannerSettings,
         initial_guess: Optional[np.ndarray] = None,
         face_hints: Optional[tuple] = None,
     ) -> None:
@@ -56,6 +59,7 @@ class ArmProblem:
         self.terms: ArmTerms = build_terms(problem, face_hints)
         self.row_slack_weights = problem.weights.slack_per_m * self.terms.row_weights
         self._guess = guess
+        self._shape = subproblem_shape(problem, settings, self.terms)
 
     def start(self) -> np.ndarray:
         """The initial guess (T, 4), before projection."""
@@ -121,6 +125,46 @@ class ArmProblem:
     def violation_by_term(self, theta: np.ndarray) -> dict[str, float]:
         """True violation (m) summed per term label, soft terms too."""
         return self.terms.violation_by_term(theta)
+
+    def subproblem_key(self) -> SubproblemShape:
+        """The subproblems' structure: the solver cache key."""
+        return self._shape
+
+    def subproblem_data(self, theta: np.ndarray, radius_rad: float, model: RowModel,
+                        factor: Optional[np.ndarray]) -> SubproblemData:
+        """The convex subproblem at theta within the trust radius, in the solvers' types."""
+        p = self.problem
+        lower, upper = self.trust_box(theta, radius_rad)
+        return SubproblemData(
+            theta_bar=theta,
+            lower=lower,
+            upper=upper,
+            theta_init=p.theta_init_rad,
+            theta_final=p.theta_final_rad,
+            max_step=p.max_step_rad,
+            reference=p.reference_rad,
+            l1_weight=p.weights.l1_reference,
+            slack_weight=self.row_slack_weights,
+            row_value=model.value,
+            row_grad=model.grad,
+            row_sqrt_hess=factor,
+        )
+
+
+def subproblem_shape(problem: PlanningProblem, settings: PlannerSettings, terms: ArmTerms) -> SubproblemShape:
+    """The structure (solver cache key) of a problem's subproblems."""
+    w = problem.weights
+    return SubproblemShape(
+        n_knots=problem.n_knots,
+        n_joints=problem.theta_init_rad.size,
+        row_knots=tuple(int(k) for k in terms.knots),
+        fixed_final=problem.fixed_final,
+        has_step_limit=problem.max_step_rad is not None,
+        use_l1=w.l1_reference > 0,
+        velocity_weight=float(w.velocity),
+        second_order=settings.model == "second_order",
+        proximal_weight=float(settings.proximal_weight),
+    )
 
 
 def face_hint_starts(problem: PlanningProblem) -> list[Optional[tuple]]:

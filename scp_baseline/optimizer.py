@@ -1,7 +1,7 @@
 """The SCP planner for the arm: :class:`Planner`, :func:`plan`, :class:`PlanResult`.
 
-A thin layer over the loop (``scp.py``, which knows nothing of robots): it poses the arm's problem
-(``arm.py``) in the subproblem solvers' types, keeps one solver per subproblem shape, runs the
+A thin layer over the loop (``scp.py``, which knows nothing of robots): it hands the loop the arm's
+problem (``arm.py``), keeps one solver per subproblem shape, runs the
 loop, and judges the result (feasible under the true kinematics, within every hard limit). The
 merit is the exact l1 penalty ``cost(theta) + slack_weight * sum_r weight_r max(g_r(theta), 0)``,
 which is also the paper's "true objective".
@@ -18,9 +18,8 @@ import numpy as np
 from .arm import ArmProblem, face_hint_starts, multistart_key
 from .blas import single_threaded
 from .problem import PlannerSettings, PlanningProblem
-from .scp import IterationRecord, PlanStatus, RowModel, run_scp
-from .solvers import SubproblemData, SubproblemShape, make_solver
-from .terms import ArmTerms
+from .scp import IterationRecord, PlanStatus, run_scp
+from .solvers import SubproblemShape, make_solver
 
 __all__ = [
     "PlanStatus",
@@ -28,8 +27,6 @@ __all__ = [
     "PlanResult",
     "Planner",
     "plan",
-    "subproblem_shape",
-    "PosedArmProblem",
 ]
 
 
@@ -81,54 +78,6 @@ class PlanResult:
             else:
                 first = None
         return first
-
-
-def subproblem_shape(problem: PlanningProblem, settings: PlannerSettings, terms: ArmTerms) -> SubproblemShape:
-    """The structure (solver cache key) of a problem's subproblems."""
-    w = problem.weights
-    return SubproblemShape(
-        n_knots=problem.n_knots,
-        n_joints=problem.theta_init_rad.size,
-        row_knots=tuple(int(k) for k in terms.knots),
-        fixed_final=problem.fixed_final,
-        has_step_limit=problem.max_step_rad is not None,
-        use_l1=w.l1_reference > 0,
-        velocity_weight=float(w.velocity),
-        second_order=settings.model == "second_order",
-        proximal_weight=float(settings.proximal_weight),
-    )
-
-
-class PosedArmProblem(ArmProblem):
-    """The arm's problem with its subproblems posed in the solvers' types: a
-    ``scp.ConvexifiableProblem`` (what :class:`Planner` hands the loop)."""
-
-    def __init__(self, problem: PlanningProblem, settings: PlannerSettings,
-                 initial_guess: Optional[np.ndarray], face_hints: Optional[tuple]) -> None:
-        super().__init__(problem, initial_guess, face_hints)
-        self._shape = subproblem_shape(problem, settings, self.terms)
-
-    def subproblem_key(self) -> SubproblemShape:
-        return self._shape
-
-    def subproblem_data(self, theta: np.ndarray, radius_rad: float, model: RowModel,
-                        factor: Optional[np.ndarray]) -> SubproblemData:
-        p = self.problem
-        lower, upper = self.trust_box(theta, radius_rad)
-        return SubproblemData(
-            theta_bar=theta,
-            lower=lower,
-            upper=upper,
-            theta_init=p.theta_init_rad,
-            theta_final=p.theta_final_rad,
-            max_step=p.max_step_rad,
-            reference=p.reference_rad,
-            l1_weight=p.weights.l1_reference,
-            slack_weight=self.row_slack_weights,
-            row_value=model.value,
-            row_grad=model.grad,
-            row_sqrt_hess=factor,
-        )
 
 
 class Planner:
@@ -202,7 +151,7 @@ class Planner:
               face_hints: Optional[tuple]) -> PlanResult:
         t_start = time.perf_counter()
         s = self.settings
-        arm = PosedArmProblem(problem, s, initial_guess, face_hints)
+        arm = ArmProblem(problem, s, initial_guess, face_hints)
         loop = run_scp(arm, self.solver_for(arm.subproblem_key()), s)
         theta, status, message = loop.x, loop.status, loop.message
         merit, cost, pos_viol, lim_viol = loop.evaluation

@@ -15,7 +15,8 @@ import numpy as np
 from nao_reach_env.fileio import atomic_write, atomic_write_json, atomic_write_text
 from nao_reach_env.kinematics import ELBOW, HAND, WRIST, joint_frames, point_position
 
-from .optimizer import Planner, PlanResult, subproblem_shape
+from .arm import subproblem_shape
+from .optimizer import Planner, PlanResult
 from .paper import (
     DELTA_PER_M,
     GAMMA_PER_RAD,

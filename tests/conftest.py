@@ -25,7 +25,7 @@ def subproblem_at(problem, model: str, radius_rad: float, proximal_weight: float
 
     from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
     from scp_baseline.fastkin import split_hessian
-    from scp_baseline.optimizer import subproblem_shape
+    from scp_baseline.arm import subproblem_shape
     from scp_baseline.problem import PlannerSettings
     from scp_baseline.solvers import SubproblemData
     from scp_baseline.terms import build_terms

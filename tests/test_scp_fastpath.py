@@ -6,7 +6,7 @@ from conftest import subproblem_at
 
 from nao_reach_env.kinematics import hand_position
 from scp_baseline import Clearance, ObjectiveWeights, Planner, PlanningProblem
-from scp_baseline.optimizer import subproblem_shape
+from scp_baseline.arm import subproblem_shape
 from scp_baseline.paper import PAPER_OBSTACLE, PAPER_THETA_INIT_RAD, paper_problem, paper_settings
 from scp_baseline.solvers.clarabel_direct import ClarabelSolver, problem_size
 from scp_baseline.solvers.cvxpy_reference import CvxpySolver

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from scp_baseline import scp
-from scp_baseline.optimizer import Planner, PosedArmProblem
+from scp_baseline.arm import ArmProblem
+from scp_baseline.optimizer import Planner
 from scp_baseline.paper import paper_obstacle_problem, paper_settings
 from scp_baseline.problem import PlannerSettings
 from scp_baseline.scp import ConvexifiableProblem, Evaluation, PlanStatus, RowModel, psd_factor, run_scp
@@ -196,7 +197,7 @@ def test_the_arm_problem_meets_the_protocol_and_the_planner_adds_nothing_to_the_
     problem = paper_obstacle_problem()
     settings = paper_settings(trust_region="adaptive", stop_on_convergence=True)
     planner = Planner(settings)
-    arm = PosedArmProblem(problem, settings, None, None)
+    arm = ArmProblem(problem, settings)
     assert isinstance(arm, ConvexifiableProblem)
     loop = run_scp(arm, planner.solver_for(arm.subproblem_key()), settings)
     res = planner.plan(problem)
