@@ -90,6 +90,8 @@ def paper_scp_config() -> Any:
 
     return SCPPolicyConfig(
         n_knots=PAPER_N_KNOTS,
+        first_plan_knot_steps=1,  # the paper's knots, each a control step here
+        first_safe_plan=False,  # the paper's 12 iterations, not the first safe one
         planned_speed_fraction=1.0,
         settings=paper_settings(),
         replan_settings=paper_settings(),

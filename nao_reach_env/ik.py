@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 
-from .kinematics import point_derivatives
+from .kinematics import point_position_and_jacobian
 from .robot_spec import LOWER_RAD, UPPER_RAD
 
 __all__ = ["solve_hand_ik", "hand_ik_solutions", "default_seeds"]
@@ -55,14 +55,14 @@ def _solve_all(target_m: np.ndarray, seeds: np.ndarray | None, iterations: int,
     q = np.clip(np.atleast_2d(default_seeds() if seeds is None else seeds).astype(float), LOWER_RAD, UPPER_RAD)
     eye = np.eye(4)
     lam = np.full(len(q), damping)
-    pos, jac, _ = point_derivatives(q)
+    pos, jac = point_position_and_jacobian(q)
     err = np.linalg.norm(pos - target, axis=-1)
     for _ in range(iterations):
         residual = target - pos
         jt = np.swapaxes(jac, -1, -2)
         step = np.linalg.solve(jt @ jac + lam[:, None, None] * eye, (jt @ residual[..., None]))[..., 0]
         trial = np.clip(q + step, LOWER_RAD, UPPER_RAD)
-        pos_t, jac_t, _ = point_derivatives(trial)
+        pos_t, jac_t = point_position_and_jacobian(trial)
         err_t = np.linalg.norm(pos_t - target, axis=-1)
         better = err_t < err
         q = np.where(better[:, None], trial, q)

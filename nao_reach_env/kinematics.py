@@ -27,6 +27,7 @@ __all__ = [
     "joint_frames",
     "point_position",
     "point_jacobian",
+    "point_position_and_jacobian",
     "point_hessian",
     "point_derivatives",
     "hand_position",
@@ -114,10 +115,8 @@ def _axes(rotation: np.ndarray) -> np.ndarray:
     return (rotation @ _AXES)[..., 0]
 
 
-def point_derivatives(
-    q: np.ndarray, point: ArmPoint = HAND
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position (..., 3), Jacobian (..., 3, 4) and Hessian (..., 3, 4, 4) of an arm point."""
+def _position_and_columns(q: np.ndarray, point: ArmPoint) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position (..., 3), the Jacobian's columns (..., 4, 3) and the joint axes (..., 4, 3)."""
     rotation, origin = joint_frames(q)
     f = point.frame
     p = origin[..., f, :] + rotation[..., f, :, :] @ np.asarray(point.offset_m)
@@ -125,6 +124,21 @@ def point_derivatives(
     # dp/dq_k = w_k x (p - o_k), columns k > f are zero.
     jac_cols = np.zeros(p.shape[:-1] + (N_JOINTS, 3))
     jac_cols[..., : f + 1, :] = _cross(w[..., : f + 1, :], p[..., None, :] - origin[..., : f + 1, :])
+    return p, jac_cols, w
+
+
+def point_position_and_jacobian(q: np.ndarray, point: ArmPoint = HAND) -> tuple[np.ndarray, np.ndarray]:
+    """Position (..., 3) and Jacobian (..., 3, 4) of an arm point (those of ``point_derivatives``,
+    without the Hessian's cost)."""
+    p, jac_cols, _ = _position_and_columns(q, point)
+    return p, np.swapaxes(jac_cols, -1, -2)
+
+
+def point_derivatives(
+    q: np.ndarray, point: ArmPoint = HAND
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position (..., 3), Jacobian (..., 3, 4) and Hessian (..., 3, 4, 4) of an arm point."""
+    p, jac_cols, w = _position_and_columns(q, point)
     # d2p/dq_j dq_k = w_min(j,k) x dp/dq_max(j,k).
     pair = _cross(w[..., :, None, :], jac_cols[..., None, :, :])  # [j, k] = w_j x J_k
     upper = np.triu(np.ones((N_JOINTS, N_JOINTS), dtype=bool))
@@ -141,7 +155,7 @@ def point_position(q: np.ndarray, point: ArmPoint = HAND) -> np.ndarray:
 
 def point_jacobian(q: np.ndarray, point: ArmPoint = HAND) -> np.ndarray:
     """Jacobian (..., 3, 4) of an arm point's position with respect to q, in m/rad."""
-    return point_derivatives(q, point)[1]
+    return point_position_and_jacobian(q, point)[1]
 
 
 def point_hessian(q: np.ndarray, point: ArmPoint = HAND) -> np.ndarray:

@@ -20,7 +20,7 @@ from .optimizer import Planner
 from .paper import paper_problem, paper_settings
 from .terms import build_terms
 
-__all__ = ["planner_benchmark", "policy_benchmark", "BACKENDS"]
+__all__ = ["planner_benchmark", "policy_benchmark", "policy_suite", "DecisionLog", "POLICY_FAMILIES", "BACKENDS"]
 
 # name -> settings overrides on the paper's loop (12 iterations, fixed trust box).
 BACKENDS: dict[str, dict] = {
@@ -159,8 +159,60 @@ def planner_benchmark(repeats: int = 20) -> dict:
     }
 
 
-def policy_benchmark(episodes: int = 20, env_id: str = "NaoReachBox-v0", seed_start: int = 100_000) -> dict:
-    """The SCP policy on seeded episodes: decision time per step (median, p95) and outcome rates.
+class DecisionLog:
+    """An SCP policy that records the stage and the wall time of every decision.
+
+    Wraps an ``SCPPolicy`` for one env at a time (SB3's ``predict``, as ``run_episode`` calls it);
+    ``episodes`` holds, per episode, the (stage, milliseconds) of each decision, the first being
+    the episode's first plan.
+    """
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+        self.episodes: list[list[tuple[str, float]]] = []
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """The wrapped policy's ``predict``; an episode starts where ``state`` is None or ``episode_start`` says so."""
+        starting = state is None or (episode_start is not None and bool(np.atleast_1d(episode_start)[0]))
+        action, state = self.policy.predict(observation, state=state, episode_start=episode_start,
+                                            deterministic=deterministic)
+        if starting:
+            self.episodes.append([])
+        st = state[0]
+        self.episodes[-1].append((st.stage.value, st.decision_s[-1] * 1e3))
+        return action, state
+
+    def first_plan_ms(self) -> np.ndarray:
+        """The first decision of each episode (its first plan, or the search that found none), ms."""
+        return np.array([e[0][1] for e in self.episodes if e])
+
+    def replan_ms(self) -> np.ndarray:
+        """Every decision a replan made (stage ``replan``), ms."""
+        return np.array([ms for e in self.episodes for stage, ms in e if stage == "replan"])
+
+    def timing(self) -> dict:
+        """``first_plan_ms`` {median, p95, max} and ``replan_ms`` {median, p95, max, count}."""
+        def stats(a: np.ndarray) -> dict:
+            if a.size == 0:
+                return {"count": 0}
+            return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max()),
+                    "count": int(a.size)}
+        return {"first_plan_ms": stats(self.first_plan_ms()), "replan_ms": stats(self.replan_ms())}
+
+
+# The policy benchmark's scenario families: name -> (env id, env kwargs).
+POLICY_FAMILIES: dict[str, tuple[str, dict]] = {
+    "1_box": ("NaoReachBox-v0", {"n_obstacles": 1}),
+    "2_boxes": ("NaoReachBox-v0", {"n_obstacles": 2}),
+    "3_boxes": ("NaoReachBox-v0", {"n_obstacles": 3}),
+    "moving": ("NaoReachMovingBox-v0", {}),
+}
+
+
+def policy_benchmark(episodes: int = 20, env_id: str = "NaoReachBox-v0", seed_start: int = 100_000,
+                     env_kwargs: dict | None = None) -> dict:
+    """The SCP policy on seeded episodes: outcome rates, decision time per step (median, p95),
+    and the first plans' and replans' times (``DecisionLog.timing``).
 
     A decision is one ``predict`` call: a plan or replan when one is due, plus tracking.
     """
@@ -171,11 +223,11 @@ def policy_benchmark(episodes: int = 20, env_id: str = "NaoReachBox-v0", seed_st
 
     from .policy import SCPPolicy
 
-    env = gym.make(env_id)
-    policy = SCPPolicy(env)
-    runs = [run_episode(env, policy, seed=s)[0] for s in range(seed_start, seed_start + episodes)]
+    env = gym.make(env_id, **(env_kwargs or {}))
+    log = DecisionLog(SCPPolicy(env))
+    runs = [run_episode(env, log, seed=s)[0] for s in range(seed_start, seed_start + episodes)]
     env.close()
-    return {"env": env_id, "seed_start": seed_start, **summarise(runs)}
+    return {"env": env_id, **(env_kwargs or {}), "seed_start": seed_start, **summarise(runs), **log.timing()}
 
 
 def kinematics_benchmark(n_knots: int = 50, repeats: int = 5, number: int = 200) -> dict:
@@ -205,5 +257,16 @@ def planner_suite(quick: bool = False) -> dict:
 
 
 def policy_suite(quick: bool = False, episodes: int = 20) -> dict:
-    """Every SCP-policy figure of ``scripts/benchmark.py`` (``quick``: two episodes)."""
-    return policy_benchmark(episodes=2 if quick else episodes)
+    """Every SCP-policy figure of ``scripts/benchmark.py`` (``quick``: two episodes a family): the
+    one-box env's outcomes and decision times, ``first_plan_ms`` {median, p95, max} for one, two
+    and three boxes and for moving boxes, and ``replan_ms_p95`` on static and moving boxes."""
+    n = 2 if quick else episodes
+    runs = {name: policy_benchmark(n, env_id, env_kwargs=kwargs) for name, (env_id, kwargs) in POLICY_FAMILIES.items()}
+    result = dict(runs["1_box"])
+    result["first_plan_ms"] = {name: {k: r["first_plan_ms"].get(k) for k in ("median", "p95", "max")}
+                               for name, r in runs.items()}
+    result["replan_ms_p95"] = {"static": runs["1_box"]["replan_ms"].get("p95"),
+                               "moving": runs["moving"]["replan_ms"].get("p95")}
+    result["families"] = {name: {k: r[k] for k in ("env", "episodes", "success_rate", "collision_rate")}
+                          for name, r in runs.items()}
+    return result

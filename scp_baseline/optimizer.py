@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -56,8 +56,10 @@ class PlanResult:
 
     @property
     def success(self) -> bool:
-        """A feasible trajectory that respects every hard limit, from a loop that ended normally."""
-        return self.feasible and self.status in (PlanStatus.CONVERGED, PlanStatus.ITERATION_LIMIT)
+        """A feasible trajectory that respects every hard limit, from a loop that ended normally
+        (converged, at its iteration limit, or stopped at an iterate the caller accepted)."""
+        return self.feasible and self.status in (PlanStatus.CONVERGED, PlanStatus.ITERATION_LIMIT,
+                                                 PlanStatus.ACCEPTED)
 
     @property
     def n_iterations(self) -> int:
@@ -111,6 +113,7 @@ class Planner:
         problem: PlanningProblem,
         initial_guess: Optional[np.ndarray] = None,
         stop_at_first_success: bool = False,
+        accept: Optional[Callable[[np.ndarray], bool]] = None,
     ) -> PlanResult:
         """Plan with face selection free, then once per finite face of each obstacle as a hint.
 
@@ -118,14 +121,14 @@ class Planner:
         optimum of the penalty); hinting each face in turn tries each way round every obstacle.
         Returns the successful plan of least merit among those that also keep clear between the
         knots (``between_knots_violation_m``), else the successful one that cuts least between
-        knots, else the one of least violation (``arm.multistart_key``).
+        knots, else the one of least violation (``arm.multistart_key``). ``accept``: as in ``plan``.
         """
         if not self.settings.check_between_knots:
             raise ValueError("plan_multistart ranks plans by their cut between knots: "
                              "check_between_knots=False leaves it unmeasured")
         best = None
         for hints in face_hint_starts(problem):
-            res = self.plan(problem, initial_guess, face_hints=hints)
+            res = self.plan(problem, initial_guess, face_hints=hints, accept=accept)
             key = multistart_key(res, self.settings.feasibility_tol_m)
             if best is None or key < best[0]:
                 best = (key, res)
@@ -138,25 +141,33 @@ class Planner:
         problem: PlanningProblem,
         initial_guess: Optional[np.ndarray] = None,
         face_hints: Optional[tuple] = None,
+        accept: Optional[Callable[[np.ndarray], bool]] = None,
     ) -> PlanResult:
         """Plan a trajectory for ``problem``, starting from ``initial_guess`` (T, 4) or the paper's.
 
         ``face_hints``: one entry per obstacle, None or a face name ("-x", ..., "+z") by which to
-        pass that obstacle (see ``terms.build_terms``).
+        pass that obstacle (see ``terms.build_terms``). ``accept(trajectory_rad)``: anytime use;
+        the loop stops at the first accepted iterate that is feasible (within the settings'
+        tolerances) and that ``accept`` takes (status ``accepted``), rather than at the optimum.
         """
         with single_threaded():
-            return self._plan(problem, initial_guess, face_hints)
+            return self._plan(problem, initial_guess, face_hints, accept)
 
     def _plan(self, problem: PlanningProblem, initial_guess: Optional[np.ndarray],
-              face_hints: Optional[tuple]) -> PlanResult:
+              face_hints: Optional[tuple], accept: Optional[Callable[[np.ndarray], bool]] = None) -> PlanResult:
         t_start = time.perf_counter()
         s = self.settings
         arm = ArmProblem(problem, s, initial_guess, face_hints)
-        loop = run_scp(arm, self.solver_for(arm.subproblem_key()), s)
+        stop_when = None
+        if accept is not None:
+            def stop_when(x: np.ndarray, ev) -> bool:
+                return ev.hard_violation <= s.feasibility_tol_m and ev.limit_violation <= s.limit_tol_rad and accept(x)
+        loop = run_scp(arm, self.solver_for(arm.subproblem_key()), s, stop_when)
         theta, status, message = loop.x, loop.status, loop.message
         merit, cost, pos_viol, lim_viol = loop.evaluation
         feasible = bool(pos_viol <= s.feasibility_tol_m and lim_viol <= s.limit_tol_rad)
-        if lim_viol > s.limit_tol_rad and status in (PlanStatus.CONVERGED, PlanStatus.ITERATION_LIMIT):
+        if lim_viol > s.limit_tol_rad and status in (PlanStatus.CONVERGED, PlanStatus.ITERATION_LIMIT,
+                                                     PlanStatus.ACCEPTED):
             status = PlanStatus.NUMERICAL_FAILURE
             message += f"; the trajectory breaks a joint, step or terminal limit by {lim_viol:.3g} rad in all"
         if status == PlanStatus.CONVERGED and not feasible:

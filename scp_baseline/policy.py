@@ -16,15 +16,18 @@ and reason) or hands over to the next:
   or two via configurations (``guesses``), then every way round each box (the planner's
   multistart over box faces), in tiers of decreasing margins (1.5 cm, 1 cm, then 5 mm for targets
   close to a box). A move that would not fit in the horizon at the planned speed is planned faster.
+  A first plan is optimised on a knot every ``first_plan_knot_steps`` control steps and followed
+  one knot per step between them; its SCP loop stops at the first feasible iterate whose capsules
+  pass the plan check (``first_safe_plan``: anytime; the replans refine it).
 - CHECK: a box moved, but the plan's next ``replan_knots`` knots keep clear of it where it is
   now and where it is going: the plan is kept.
 - REPLAN: every ``replan_every`` steps, and at once when a box moved onto the plan's next knots,
   the next ``replan_knots`` knots, from where the arm is to a knot of the previous plan,
   warm-started from the previous plan shifted to the current step; if that fails, the rest of the
   last plan while it is still clear; if not, the whole horizon.
-- RETREAT: no plan forward is safe: back to the start along the path travelled, fast, if that is
-  safe. The region a moving box sweeps keeps clear of the start (the env's guarantee), and a
-  box can run into an arm that holds still.
+- RETREAT: no plan forward is safe: back to the start, fast, along the path travelled or else
+  straight, if that is safe; if neither is, away from the boxes. The region a moving box sweeps
+  keeps clear of the start (the env's guarantee), and a box can run into an arm that holds still.
 - HOLD: nothing safe to follow: stay still; if a box comes at the still arm, retreat if that is safe.
 - TRACK: follow the plan, aiming at the next knot only once the arm has caught up with the
   current one, never faster than the plan.
@@ -43,12 +46,13 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from enum import Enum
-from typing import Any, Optional
+from typing import Any, NamedTuple, Optional
 
 import numpy as np
 
-from nao_reach_env.controller import SOLVER_GUARD_BAND
-from nao_reach_env.geometry import CAPSULE_RADII_M, arm_box_clearance, capsule_segments, segment_box_distance
+from nao_reach_env.controller import SOLVER_GUARD_BAND, ServoLimits
+from nao_reach_env.geometry import (CAPSULE_RADII_M, arm_box_clearance, capsule_segments, segment_box_distance,
+                                    segments_clear)
 from nao_reach_env.box import boxes_to_array
 from nao_reach_env.ik import hand_ik_solutions
 from nao_reach_env.observation import ObservationLayout
@@ -62,7 +66,8 @@ from .arm import face_hint_starts
 from .optimizer import Planner, PlanResult, PlanStatus
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
-__all__ = ["SCPPolicyConfig", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "PolicyState",
+__all__ = ["SCPPolicyConfig", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "Attempt",
+           "PolicyState",
            "SCPPolicy"]
 
 
@@ -86,11 +91,20 @@ class SCPPolicyConfig:
         passed (a decision overruns it by at most one planner call, or one search for via paths), the arm
         holds still, and the next decisions resume the search where it stopped, while the arm, the
         target and the boxes stay as they were. The plan found is the one the untimed search finds.
+    first_safe_plan: a first plan's SCP loop stops at its first feasible iterate whose capsules
+        pass the plan check (anytime: the receding-horizon replans refine it); False: at the optimum.
+    first_plan_knot_steps: a first plan is optimised with one knot every this many control steps
+        (its rows at those knots), then followed at one knot per step, linearly between them; the
+        capsule check is of that path. Fewer knots, smaller subproblems (2 halves the time, but the
+        arm then overshoots sharper corners of its plan: kept at 1).
     retreat_speed_fraction: a retreat goes back at this fraction of the speed limits (a box may be
         coming at the arm), and its last ``retreat_brake_knots`` knots before the start at the
         planned speed.
     look_ahead_knots: a plan is taken only if its next look_ahead_knots knots keep clear of the
         boxes where they will be, each moving on at its velocity over the last step.
+    brake_allowance_m: while a box moves, CHECK and REPLAN keep a plan only if the arm, braking
+        now from its present speed, would keep the collision margin plus this much from the boxes
+        moving on (so that a retreat, which begins by braking, stays possible).
     safety_margin_m: the planned points' clearance beyond their link's radius and the env's
         collision margin (per axis, as the planner's box rows are).
     fallback_safety_margin_m: if no first plan is safe, the straight-line guesses are tried once
@@ -125,9 +139,12 @@ class SCPPolicyConfig:
     replan_every: int = 5
     retry_every: int = 25
     planning_deadline_s: Optional[float] = None
+    first_safe_plan: bool = True
+    first_plan_knot_steps: int = 1
     retreat_speed_fraction: float = 0.7
     retreat_brake_knots: int = 4
     look_ahead_knots: int = 15
+    brake_allowance_m: float = 0.005
     moved_tolerance_m: float = 0.003
     safety_margin_m: float = 0.015
     fallback_safety_margin_m: Optional[float] = 0.01
@@ -177,6 +194,9 @@ class SCPPolicyConfig:
             raise ValueError(f"replan_knots={self.replan_knots} must be an integer >= 3")
         if int(self.pull_every) != self.pull_every or self.pull_every < 1:
             raise ValueError(f"pull_every={self.pull_every} must be a positive integer")
+        if int(self.first_plan_knot_steps) != self.first_plan_knot_steps or not 1 <= self.first_plan_knot_steps <= self.n_knots:
+            raise ValueError(f"first_plan_knot_steps={self.first_plan_knot_steps} must be an integer in "
+                             f"[1, n_knots={self.n_knots}]")
         if int(self.replan_every) != self.replan_every or self.replan_every < 1:
             raise ValueError(f"replan_every={self.replan_every} must be a positive integer")
         if self.replan_knots < self.replan_every:
@@ -189,7 +209,7 @@ class SCPPolicyConfig:
         if int(self.via_max_knots) != self.via_max_knots or self.via_max_knots < self.n_knots:
             raise ValueError(f"via_max_knots={self.via_max_knots} must be an integer >= n_knots={self.n_knots}")
         for name in ("moved_tolerance_m", "safety_margin_m", "collision_margin_m", "target_tolerance_m",
-                     "via_clearance_m"):
+                     "via_clearance_m", "brake_allowance_m"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name}={getattr(self, name)} must be non-negative")
 
@@ -222,6 +242,7 @@ class Observed:
     goal_m: np.ndarray  # (3,) target
     boxes: np.ndarray  # (n, 6) the used box slots, rows of ``Box.as_array``
     box_velocity_m_s: np.ndarray  # (n, 3) each box's centre's velocity over the last step (zero at the first)
+    qd_rad_s: Optional[np.ndarray] = None  # (4,) the joints' speeds (None: at rest)
 
 
 @dataclass(frozen=True)
@@ -269,6 +290,24 @@ class Search:
         return (now.boxes.shape == self.boxes.shape and np.abs(now.q_rad - self.q_rad).max() <= SEARCH_HOLD_TOL_RAD
                 and np.allclose(now.goal_m, self.goal_m, atol=1e-6, rtol=0.0)
                 and np.allclose(now.boxes, self.boxes, atol=1e-6, rtol=0.0))
+
+
+class Attempt(NamedTuple):
+    """One planner call of a first-plan search: the problem (one knot every ``knot_steps`` control
+    steps), its initial guess, how to call the planner (None: once; "multistart"; or ("hints",
+    key, face hints): one face hint of a split multistart), and the plan's limits."""
+
+    problem: PlanningProblem
+    guess: np.ndarray
+    how: Any
+    margins: dict
+    allowance_m: float
+    step_rad: np.ndarray  # the per-control-step limit of the plan followed
+    knot_steps: int
+
+
+# The deceleration a braking arm is modelled with: the env's acceleration limit of the velocity command.
+_BRAKE_RAD_S2 = ServoLimits().max_acceleration_rad_s2
 
 
 # How far the held arm may be from where a resumed search plans from (the hold drifts by about
@@ -348,6 +387,17 @@ def _point_margins(safety_margin_m: float, collision_margin_m: float) -> dict[st
     return {"hand": radius["RWrist"] + extra, "wrist": max(radius["RWrist"], radius["RForeArm"]) + extra,
             "elbow": max(radius["RBicep"], radius["RForeArm"]) + extra,
             "upper_arm_mid": radius["RBicep"] + extra, "forearm_mid": radius["RForeArm"] + extra}
+
+
+def _per_step(q: np.ndarray, knots_rad: np.ndarray, knot_steps: int) -> np.ndarray:
+    """The plan (1 + knot_steps * T, 4) that one knot per control step follows: q, then the
+    knots (T, 4) with ``knot_steps - 1`` configurations linearly between consecutive ones."""
+    full = np.vstack([q, knots_rad])
+    if knot_steps == 1:
+        return full
+    a = (np.arange(1, knot_steps + 1) / knot_steps)[:, None]
+    between = full[:-1, None, :] * (1 - a) + full[1:, None, :] * a  # (T, knot_steps, 4)
+    return np.vstack([q, between.reshape(-1, full.shape[1])])
 
 
 class SCPPolicy:
@@ -441,9 +491,14 @@ class SCPPolicy:
     # ------------------------------------------------------------------ internals
     def _parse(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and the used box slots, (n, 6) rows of `Box.as_array`, through the env's layout."""
+        q, _, boxes = self._parse_all(observation)
+        return q, boxes
+
+    def _parse_all(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Joint angles, joint speeds and the used box slots, through the env's layout."""
         parts = self.layout.unpack(observation)
         boxes = boxes_to_array(self.layout.boxes_of(observation))  # ValueError on a malformed slot
-        return parts.q_rad, boxes
+        return parts.q_rad, parts.qd_rad_s, boxes
 
     def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
                  margins: dict[str, float] | None = None, step: np.ndarray | None = None,
@@ -499,11 +554,12 @@ class SCPPolicy:
             half = np.maximum(half - max(-beyond.min(), 0.0) - (1e-3 if beyond.min() < 0 else 0.0), 1e-3)
         return ObstacleBox(self._torso.center, half)
 
-    def _guess(self, q: np.ndarray, q_goal: np.ndarray, step: np.ndarray | None = None) -> np.ndarray:
-        """The straight joint-space line to q_goal at the step limit, then held there."""
+    def _guess(self, q: np.ndarray, q_goal: np.ndarray, step: np.ndarray | None = None,
+               n_knots: int | None = None) -> np.ndarray:
+        """The straight joint-space line to q_goal at the step limit, then held there (n_knots knots)."""
         step = self.max_step_rad if step is None else step
         steps = np.ceil(np.max(np.abs(q_goal - q) / step))
-        frac = np.minimum(np.arange(1, self.config.n_knots + 1) / max(steps, 1.0), 1.0)
+        frac = np.minimum(np.arange(1, (self.config.n_knots if n_knots is None else n_knots) + 1) / max(steps, 1.0), 1.0)
         return q + frac[:, None] * (q_goal - q)
 
     def _within_steps(self, q: np.ndarray, knots: np.ndarray, step: np.ndarray | None = None) -> np.ndarray:
@@ -525,25 +581,27 @@ class SCPPolicy:
         dense = np.vstack([dense, full[-1:]])
         allowance = self.config.tracking_allowance_m if allowance_m is None else allowance_m
         margin = self.config.collision_margin_m + allowance
-        # The boxes and the torso in one call (the capsules are computed once).
+        # The boxes and the torso in one call (the capsules are computed once); exact decisions
+        # from distance bounds (``segments_clear``), the exact distance only where they are undecided.
         centers = np.vstack([boxes[:, :3], self._torso.center]) if len(boxes) else self._torso.center[None]
         halves = np.vstack([boxes[:, 3:], self._torso.half_extents]) if len(boxes) else self._torso.half_extents[None]
-        clearance = arm_box_clearance(dense, centers, halves)  # (samples, boxes + torso)
-        if clearance[:, -1].min() <= self.config.collision_margin_m:
-            return False
-        return len(boxes) == 0 or bool(clearance[:, :-1].min() > margin)
+        box_margin = np.append(np.full(len(boxes), margin), self.config.collision_margin_m)  # (boxes + torso,)
+        start, end = capsule_segments(dense)  # (samples, capsules, 3)
+        need = CAPSULE_RADII_M[None, :] + box_margin[:, None]  # (boxes + torso, capsules)
+        return bool(segments_clear(start[:, None], end[:, None], centers[None, :, None], halves[None, :, None],
+                                   need[None]).all())
 
     def _accept(self, result: PlanResult, q: np.ndarray, boxes: np.ndarray,
-                allowance_m: Optional[float] = None) -> Optional[np.ndarray]:
+                allowance_m: Optional[float] = None, knot_steps: int = 1) -> Optional[np.ndarray]:
         if not result.success:
             return None
-        full = np.vstack([q, result.trajectory_rad])
+        full = _per_step(q, result.trajectory_rad, knot_steps)
         return full if self._safe(full, boxes, allowance_m) else None
 
     def _via_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, candidates: np.ndarray,
                       margins: dict[str, float]) -> list[tuple]:
-        """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``:
-        (problem, initial guess, step limit) each, the horizon lengthened (up to ``via_max_knots``)
+        """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``
+        (``Attempt`` records, their allowance to be set by the caller), the horizon lengthened (up to ``via_max_knots``)
         if the path does not fit at the fastest planned speed. Their torso rows are relaxed to
         what the start configuration keeps (``_torso_for``), so that the guess starts feasible."""
         c = self.config
@@ -565,9 +623,11 @@ class SCPPolicy:
             T = max(c.n_knots, int(np.ceil(length / frac / c.arrival_fraction)))
             if T > c.via_max_knots:
                 continue
-            guess = path_knots(path, step, T)
+            k = c.first_plan_knot_steps
+            guess = path_knots(path, k * step, -(-T // k))
             if guess is not None:
-                attempts.append((self._problem(q, goal, boxes, margins, step, T, torso_from_start=True), guess, step))
+                attempts.append(Attempt(self._problem(q, goal, boxes, margins, k * step, len(guess),
+                                                      torso_from_start=True), guess, None, margins, 0.0, step, k))
         return attempts
 
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
@@ -589,9 +649,11 @@ class SCPPolicy:
         if len(candidates) == 0:
             st.last_status = "target unreachable"
             return None
-        steps = [self._step_for(q, q_goal) for q_goal in candidates]
-        guesses = [self._guess(q, q_goal, step) for q_goal, step in zip(candidates, steps)]
         c = self.config
+        k = c.first_plan_knot_steps
+        T = -(-c.n_knots // k)  # knots of a first plan
+        steps = [self._step_for(q, q_goal) for q_goal in candidates]
+        guesses = [self._guess(q, q_goal, k * step, T) for q_goal, step in zip(candidates, steps)]
         tiers = [(self.margins, c.tracking_allowance_m, True)]
         if self.fallback_margins is not None:
             tiers.append((self.fallback_margins, c.tracking_allowance_m, False))
@@ -601,16 +663,18 @@ class SCPPolicy:
         def attempts():  # lazily: the via paths are only searched for if the lines fail
             for margins, allowance, multistart in tiers:
                 for g, step in zip(guesses, steps):
-                    yield self._problem(q, goal, boxes, margins, step), g, None, margins, allowance, step
-                for problem, g, step in self._via_attempts(q, goal, boxes, candidates, margins):
-                    yield problem, g, None, margins, allowance, step
+                    yield Attempt(self._problem(q, goal, boxes, margins, k * step, T), g, None, margins, allowance,
+                                  step, k)
+                for a in self._via_attempts(q, goal, boxes, candidates, margins):
+                    yield a._replace(allowance_m=allowance)
                 if multistart and split_multistarts:
-                    problem = self._problem(q, goal, boxes, margins, steps[0])
+                    problem = self._problem(q, goal, boxes, margins, k * steps[0], T)
                     for hints in face_hint_starts(problem):
-                        yield problem, guesses[0], ("hints", id(problem), hints), margins, allowance, steps[0]
+                        yield Attempt(problem, guesses[0], ("hints", id(problem), hints), margins, allowance,
+                                      steps[0], k)
                 elif multistart:
-                    yield (self._problem(q, goal, boxes, margins, steps[0]), guesses[0], "multistart",
-                           margins, allowance, steps[0])
+                    yield Attempt(self._problem(q, goal, boxes, margins, k * steps[0], T), guesses[0], "multistart",
+                                  margins, allowance, steps[0], k)
 
         return attempts()
 
@@ -620,21 +684,25 @@ class SCPPolicy:
         attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), stop before the
         next attempt once it has passed; at least one attempt is made."""
         done_multistart = None  # a split multistart whose first success was found (as plan_multistart stops)
-        for problem, guess, how, margins, allowance, step in attempts:
+        for problem, guess, how, margins, allowance, step, knot_steps in attempts:
             if isinstance(how, tuple) and how[1] == done_multistart:
                 continue
             st.limits = PlanLimits(margins, allowance, step)
+            accept = None
+            if self.config.first_safe_plan:
+                def accept(theta: np.ndarray, allowance: float = allowance, knot_steps: int = knot_steps) -> bool:
+                    return self._safe(_per_step(q, theta, knot_steps), boxes, allowance)
             if how == "multistart":
-                result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True)
+                result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True, accept=accept)
             elif isinstance(how, tuple):
-                result = self.planner.plan(problem, guess, face_hints=how[2])
+                result = self.planner.plan(problem, guess, face_hints=how[2], accept=accept)
                 if result.success:
                     done_multistart = how[1]
             else:
-                result = self.planner.plan(problem, guess)
+                result = self.planner.plan(problem, guess, accept=accept)
             st.n_plans += 1
             st.last_status = result.status.value
-            full = self._accept(result, q, boxes, allowance)
+            full = self._accept(result, q, boxes, allowance, knot_steps)
             if full is not None:
                 return full, False
             if result.success:
@@ -723,37 +791,80 @@ class SCPPolicy:
             return full if self._safe(np.vstack([window, tail[:1]]), boxes, limits.allowance_m) else None
         return full if self._safe(full, boxes, limits.allowance_m) else None
 
-    def _retreat_path(self, now: Observed, st: PolicyState) -> Optional[tuple[np.ndarray, np.ndarray]]:
-        """The way back to the start along the path travelled, at ``retreat_speed_fraction`` of
-        the speed limits, if it is safe to take now (``_retreat_is_safe``).
+    def _retreat_path(self, now: Observed, st: PolicyState) -> Optional[tuple[np.ndarray, np.ndarray, str]]:
+        """The way back to the start, at ``retreat_speed_fraction`` of the speed limits, if it is
+        safe to take now (``_retreat_is_safe``): (the path, its per-knot step limits, which way),
+        or None.
 
         The whole region a moving box sweeps keeps clear of the start configuration (the env's
         guarantee, ``nao_reach_env.motion``), so going back there is a way out when a box comes at
         the arm and no plan forward is safe; holding still is not (the box may run into the arm).
-        Loops of the path travelled (a retreat, then forward again) are cut: the way back starts at
-        the earliest configuration travelled that is as near to the arm as any (within a step)."""
+        Two ways back are tried, in order: along the path travelled, its loops (a retreat, then
+        forward again) cut, starting at the earliest configuration travelled that is as near to
+        the arm as any (within a step); the straight joint-space line to the start (a box that
+        moved on may now lie across the path travelled); and, if the box lies between the arm and
+        the start, away from the boxes (``_escape``)."""
         if not st.visited:
             return None
         limits = self._limits(st)
-        fast, slow = np.maximum(limits.max_step_rad, self.retreat_step_rad), self.max_step_rad
+        fast = np.maximum(limits.max_step_rad, self.retreat_step_rad)
+        # A moving arm brakes before it can turn back (``_braking``): every way starts where it stops.
+        coast = self._braking(now)
+        stop = coast[-1] if len(coast) else now.q_rad
         travelled = np.array(st.visited)
-        near = np.abs(travelled - now.q_rad).max(axis=1)
+        near = np.abs(travelled - stop).max(axis=1)
         first = int(np.argmax(near <= near.min() + fast.max()))
-        back = travelled[:first + 1][::-1]
+        ways = [(travelled[:first + 1][::-1], "along the path travelled"), (travelled[:1], "straight to the start")]
+        for way, label in ways:
+            path, step_rad = self._retreat_along(stop, way, fast)
+            path, step_rad = np.vstack([now.q_rad, coast, path[1:]]), np.vstack([np.repeat(fast[None], len(coast), axis=0), step_rad])
+            if self._retreat_is_safe(path, now, limits.allowance_m):
+                return path, step_rad, label
+        path = self._escape(now, fast, stop)
+        if path is not None:
+            path = np.vstack([now.q_rad, coast, path[1:]])
+            if self._retreat_is_safe(path, now, limits.allowance_m):
+                return path, np.repeat(fast[None], len(path), axis=0), "away from the box"
+        return None
+
+    def _escape(self, now: Observed, fast: np.ndarray, q: np.ndarray, knots: int = 5) -> Optional[np.ndarray]:
+        """From q, ``knots`` steps of at most ``fast`` along the joint-space direction in which the
+        arm's capsules get away from the boxes fastest (where the boxes will be
+        ``look_ahead_knots`` steps on), then held; None without boxes or where no direction gains
+        clearance."""
+        if len(now.boxes) == 0:
+            return None
+        later = now.boxes.copy()
+        later[:, :3] += now.box_velocity_m_s * self.config.look_ahead_knots * self.control_dt_s
+        h = 1e-4
+        probes = q + np.vstack([np.zeros(N_JOINTS), h * np.eye(N_JOINTS), -h * np.eye(N_JOINTS)])
+        c = arm_box_clearance(probes, later[:, :3], later[:, 3:]).min(axis=-1)
+        grad = (c[1:1 + N_JOINTS] - c[1 + N_JOINTS:]) / (2 * h)
+        if not np.any(grad):
+            return None
+        direction = grad / np.max(np.abs(grad) / fast)  # the fastest joint at its step limit
+        path = [q]
+        for _ in range(knots):
+            path.append(np.clip(path[-1] + direction, LOWER_RAD, UPPER_RAD))
+        return np.vstack(path + [path[-1]])
+
+    def _retreat_along(self, q: np.ndarray, way: np.ndarray, fast: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The retreat from q through the configurations ``way`` (its last the start) at the step
+        limit ``fast``, slowing to the planned speed over its last ``retreat_brake_knots`` knots:
+        (the path from q, the step limit of each of its knots)."""
+        slow = self.max_step_rad
         # Knots enough to reach the start at that speed, the last ones at the start.
-        extra = int(np.ceil(np.max(np.abs(back[-1] - now.q_rad) / slow)))
-        back = np.vstack([back, np.repeat(back[-1:], extra, axis=0)])
-        knots = self._within_steps(now.q_rad, back, fast)
+        extra = int(np.ceil(np.max(np.abs(way[-1] - q) / slow)))
+        back = np.vstack([way, np.repeat(way[-1:], extra, axis=0)])
+        knots = self._within_steps(q, back, fast)
         # The last retreat_brake_knots before the start at the planned speed: the arm slows down
         # before it gets there (the start may be a few millimetres from the torso).
         there = np.flatnonzero(np.all(np.abs(knots - back[-1]) <= 1e-12, axis=1))
         brake = max((int(there[0]) if len(there) else len(knots)) - self.config.retreat_brake_knots, 0)
         head = knots[:brake]
-        tail = self._within_steps(head[-1] if brake else now.q_rad, back[brake:], slow)
-        full = np.vstack([now.q_rad, head, tail])
-        if not self._retreat_is_safe(full, now, limits.allowance_m):
-            return None
-        return full, np.vstack([np.repeat(fast[None], brake + 1, axis=0), np.repeat(slow[None], len(tail), axis=0)])
+        tail = self._within_steps(head[-1] if brake else q, back[brake:], slow)
+        return (np.vstack([q, head, tail]),
+                np.vstack([np.repeat(fast[None], brake + 1, axis=0), np.repeat(slow[None], len(tail), axis=0)]))
 
     def _retreat_is_safe(self, full: np.ndarray, now: Observed, allowance_m: float) -> bool:
         """A retreat is taken if it keeps the collision margin from the torso and from the boxes
@@ -766,7 +877,12 @@ class SCPPolicy:
         ahead = self._clearance_ahead(full, now)
         if ahead > margin + allowance_m:
             return True
-        return ahead > margin and ahead > self._clearance_ahead(np.repeat(now.q_rad[None], 2, axis=0), now)
+        return ahead > margin and ahead > self._clearance_ahead(self._hold_path(now), now)
+
+    def _hold_path(self, now: Observed) -> np.ndarray:
+        """Where an arm told to hold still goes: it brakes (``_braking``), then stays."""
+        brake = self._braking(now)
+        return np.vstack([now.q_rad, brake]) if len(brake) else np.repeat(now.q_rad[None], 2, axis=0)
 
     def _clearance_ahead(self, path: np.ndarray, now: Observed) -> float:
         """The smallest clearance (m) of the arm's capsules along the first ``look_ahead_knots`` knots
@@ -788,6 +904,35 @@ class SCPPolicy:
         centers = now.boxes[:, None, :3] + now.box_velocity_m_s[:, None, :] * t_s[None, :, None]  # (boxes, samples, 3)
         dist = segment_box_distance(start[None], end[None], centers[:, :, None, :], now.boxes[:, None, None, 3:])
         return float((dist - CAPSULE_RADII_M).min())
+
+    def _braking(self, now: Observed) -> np.ndarray:
+        """The configurations (k, 4), one per control step, the arm passes through if it brakes
+        now: each joint's commanded speed falls by the env's acceleration limit of the velocity
+        command (``ServoLimits.max_acceleration_rad_s2``) each step, to rest, and each step moves at
+        its mean speed; empty at rest. (The servos lag the command: the arm stops a little short.)"""
+        if now.qd_rad_s is None:
+            return np.zeros((0, N_JOINTS))
+        v = np.asarray(now.qd_rad_s, dtype=float)
+        dv = _BRAKE_RAD_S2 * self.control_dt_s
+        n = int(np.ceil(np.abs(v).max(initial=0.0) / dv - 1e-9))
+        if n == 0:
+            return np.zeros((0, N_JOINTS))
+        speed = np.maximum(np.abs(v)[None] - dv * np.arange(n + 1)[:, None], 0.0) * np.sign(v)[None]
+        move = 0.5 * (speed[:-1] + speed[1:]) * self.control_dt_s
+        return np.clip(now.q_rad + np.cumsum(move, axis=0), LOWER_RAD, UPPER_RAD)
+
+    def _can_brake(self, now: Observed) -> bool:
+        """While a box moves: whether the arm, braking now from its present speed (``_braking``),
+        keeps the collision margin plus ``brake_allowance_m`` from the boxes moving on. CHECK and
+        REPLAN keep a plan only while this holds, so that a retreat (which begins by braking)
+        stays possible should the plan stop being clear."""
+        if not np.any(now.box_velocity_m_s):
+            return True
+        brake = self._braking(now)
+        if len(brake) == 0:
+            return True
+        path = np.vstack([now.q_rad, brake])
+        return self._clearance_ahead(path, now) > self.config.collision_margin_m + self.config.brake_allowance_m
 
     def _clear_ahead(self, path: np.ndarray, now: Observed, st: PolicyState) -> bool:
         """Whether ``path`` keeps the collision margin plus the plan's tracking allowance from the
@@ -816,11 +961,11 @@ class SCPPolicy:
     def _act(self, observation: np.ndarray, goal: np.ndarray, st: PolicyState) -> np.ndarray:
         """One decision: the stages from PLAN on, each deciding or handing over to the next."""
         st.decision_start_s = time.perf_counter()
-        q, boxes = self._parse(observation)
+        q, qd, boxes = self._parse_all(observation)
         last = st.last_boxes
         velocity = (np.zeros((len(boxes), 3)) if last is None or len(last) != len(boxes)
                     else (boxes[:, :3] - last[:, :3]) / self.control_dt_s)
-        now = Observed(q, np.asarray(goal, dtype=float), boxes, velocity)
+        now = Observed(q, np.asarray(goal, dtype=float), boxes, velocity, qd)
         step: Stage | Decision = Stage.PLAN
         while isinstance(step, Stage):
             step = self._stages[step](now, st)
@@ -872,7 +1017,8 @@ class SCPPolicy:
         c, plan = self.config, st.plan
         if self._moved(now, plan) and plan.steps < c.replan_every:
             ahead = np.vstack([now.q_rad, plan.knots_rad[plan.index:plan.index + c.replan_knots + 1]])
-            if self._safe(ahead, now.boxes, self._limits(st).allowance_m) and self._clear_ahead(ahead, now, st):
+            if (self._safe(ahead, now.boxes, self._limits(st).allowance_m) and self._clear_ahead(ahead, now, st)
+                    and self._can_brake(now)):
                 plan.seen_boxes = now.boxes.copy()  # the whole plan was checked against plan.boxes
                 return self._go(now, st, Stage.CHECK, "box moved; the plan is still clear")
         return Stage.REPLAN
@@ -898,7 +1044,8 @@ class SCPPolicy:
         rest = plan.knots_rad[plan.index:]  # from the knot the arm should be at now
         # Boxes that move are checked from where the arm is (it may lag behind the plan).
         ahead = np.vstack([now.q_rad, rest]) if np.any(now.box_velocity_m_s) else rest
-        if self._safe(rest, now.boxes, self._limits(st).allowance_m) and self._clear_ahead(ahead, now, st):
+        if (self._safe(rest, now.boxes, self._limits(st).allowance_m) and self._clear_ahead(ahead, now, st)
+                and self._can_brake(now)):
             plan.boxes, plan.seen_boxes, plan.steps = now.boxes.copy(), None, 0
             return self._go(now, st, Stage.REPLAN, f"replan failed ({st.last_status}): keeping the last safe plan")
         full = self._replan_horizon(now.q_rad, now.goal_m, now.boxes, st)
@@ -920,8 +1067,7 @@ class SCPPolicy:
         if not st.holding:
             return self._start_holding(st, Stage.HOLD,
                                        f"replan failed ({st.last_status}), last plan unsafe: holding still")
-        still = np.repeat(now.q_rad[None], 2, axis=0)
-        if not self._clear_ahead(still, now, st):
+        if not self._clear_ahead(self._hold_path(now), now, st):
             retreat = self._start_retreat(now, st, "a box is coming at the arm held still")
             if retreat is not None:
                 return retreat
@@ -934,10 +1080,10 @@ class SCPPolicy:
     def _start_retreat(self, now: Observed, st: PolicyState, why: str) -> Optional[Decision]:
         if (retreat := self._retreat_path(now, st)) is None:
             return None
-        full, step_rad = retreat
+        full, step_rad, way = retreat
         self._adopt(st, full, now, Fallback(Stage.RETREAT))
         st.plan.step_rad = step_rad
-        return self._go(now, st, Stage.RETREAT, f"{why}: retreating along the path travelled")
+        return self._go(now, st, Stage.RETREAT, f"{why}: retreating {way}")
 
     def _start_holding(self, st: PolicyState, stage: Stage, reason: str) -> Decision:
         if not st.holding:

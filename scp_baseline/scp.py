@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Hashable, NamedTuple, Optional, Protocol, runtime_checkable
+from typing import Any, Callable, Hashable, NamedTuple, Optional, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -48,6 +48,7 @@ class PlanStatus(str, Enum):
     SUBPROBLEM_INFEASIBLE = "subproblem_infeasible"  # the solver certified a subproblem infeasible
     SUBPROBLEM_UNBOUNDED = "subproblem_unbounded"  # the solver certified a subproblem unbounded
     ITERATION_LIMIT = "iteration_limit"  # max_iterations reached without convergence
+    ACCEPTED = "accepted"  # the caller's ``stop_when`` took an iterate before convergence (anytime use)
     NUMERICAL_FAILURE = "numerical_failure"  # the solver failed, or the result breaks a hard limit
 
 
@@ -171,9 +172,15 @@ def psd_factor(hess: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(lam, 0.0) * 0.5)[..., :, None] * np.swapaxes(vec, -1, -2)
 
 
-def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopSettings) -> LoopResult:
+def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopSettings,
+            stop_when: Optional[Callable[[np.ndarray, Evaluation], bool]] = None) -> LoopResult:
     """Convexify, solve, accept or reject by the ratio of true to predicted merit improvement, and
-    move the trust region, until converged, stopped, or the solver fails."""
+    move the trust region, until converged, stopped, or the solver fails.
+
+    ``stop_when(x, evaluation)``, if given, is asked after every accepted step; when it answers
+    True the loop ends there with status ``ACCEPTED`` (an anytime caller that wants the first
+    iterate good enough for it, not the optimum).
+    """
     s = settings
     second = s.model == "second_order"
     x = problem.project(problem.start())
@@ -241,6 +248,10 @@ def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopS
                 x = x_new
                 merit, cost, hard, limit = n_merit, n_cost, n_hard, n_limit
             history.append(record(accepted, model_obj, predicted, actual, step))
+            if accepted and stop_when is not None and stop_when(x, Evaluation(merit, cost, hard, limit)):
+                status = PlanStatus.ACCEPTED
+                message = f"iteration {it}: the caller accepted the iterate"
+                break
             if s.trust_region == "adaptive":
                 if accepted:
                     if predicted > 0 and actual >= s.expand_ratio * predicted:

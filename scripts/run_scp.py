@@ -5,8 +5,9 @@
                               [--planning-deadline SECONDS] [--out FILE.json] [--render]
                               [--video PATH.gif] [--quiet]
 
-Besides the table, it prints the slowest decision of each episode (median, 95th percentile and
-largest over the episodes): the first plan's, or with --planning-deadline the longest step.
+Besides the table, it prints (median, 95th percentile and largest) the first plans (each
+episode's first decision), the slowest decision of each episode (the first plan's, or with
+--planning-deadline the longest step) and the replans (decisions of stage ``replan``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from nao_reach_env.evaluation import run_episode, summarise  # noqa: E402
 from nao_reach_env.fileio import atomic_write, atomic_write_json  # noqa: E402
 from nao_reach_env.seeds import SEED_STARTS  # noqa: E402
 from scp_baseline import SCPPolicy, SCPPolicyConfig  # noqa: E402
+from scp_baseline.benchmark import DecisionLog  # noqa: E402
 
 # Scenario seeds of this script's default suite (apart from the seeds training uses).
 DEFAULT_SEED_START = SEED_STARTS["scp_runs"]
@@ -61,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         env = gym.make(args.env, render_mode=render_mode, **kwargs)
     except (TypeError, ValueError) as err:
         parser.error(f"--n-obstacles={args.n_obstacles} does not suit --env={args.env}: {err}")
-    policy = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=args.planning_deadline))
+    policy = DecisionLog(SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=args.planning_deadline)))
     episodes = []
     seeds = range(args.seed_start, args.seed_start + args.episodes)
     try:
@@ -80,11 +82,14 @@ def main(argv: list[str] | None = None) -> int:
     slowest = np.array([max(e.decision_ms) for e in episodes])
     summary["slowest_decision_ms"] = {"median": float(np.median(slowest)), "p95": float(np.percentile(slowest, 95)),
                                       "max": float(slowest.max())}
+    summary.update(policy.timing())
     if not args.quiet:
         _print_table(args.env, summary)
-        s = summary["slowest_decision_ms"]
-        say(f"slowest decision of each episode: {s['median']:.0f} ms median, {s['p95']:.0f} ms p95, "
-            f"{s['max']:.0f} ms at most")
+        for key, what in (("first_plan_ms", "first plans"), ("slowest_decision_ms", "slowest decision of each episode"),
+                          ("replan_ms", "replans")):
+            s = summary[key]
+            if s.get("count", 1):
+                say(f"{what}: {s['median']:.1f} ms median, {s['p95']:.1f} ms p95, {s['max']:.0f} ms at most")
     if args.out is not None:
         atomic_write_json(args.out, {"env": args.env, "n_obstacles": env.unwrapped.n_obstacles,
                                      "planning_deadline_s": args.planning_deadline,

@@ -90,3 +90,25 @@ def test_policy_benchmark_reports_decision_times():
     result = policy_benchmark(episodes=1, seed_start=100_003)
     assert result["episodes"] == 1 and 0.0 <= result["success_rate"] <= 1.0
     assert result["decision_ms_median"] <= result["decision_ms_p95"] <= result["decision_ms_max"]
+    # The episode's first decision is its first plan, the slowest; replans come every 5 steps.
+    first, replans = result["first_plan_ms"], result["replan_ms"]
+    assert first["count"] == 1 and first["median"] == first["max"] <= result["decision_ms_max"]
+    assert replans["count"] >= result["steps_mean"] // 5 - 2 and replans["p95"] <= replans["max"]
+
+
+def test_decision_log_records_every_decision_by_stage():
+    import gymnasium as gym
+
+    from nao_reach_env.evaluation import run_episode
+    from scp_baseline import SCPPolicy, Stage
+    from scp_baseline.benchmark import DecisionLog
+
+    env = gym.make("NaoReachBox-v0")
+    log = DecisionLog(SCPPolicy(env))
+    metrics = [run_episode(env, log, seed=s)[0] for s in (100_001, 100_003)]
+    env.close()
+    assert [len(e) for e in log.episodes] == [m.steps for m in metrics]
+    assert all(e[0][0] == Stage.PLAN.value for e in log.episodes)
+    assert {stage for e in log.episodes for stage, _ in e} <= {s.value for s in Stage}
+    # Timed inside the policy, within run_episode's own timing of the same call.
+    assert np.all(log.first_plan_ms() <= np.array([m.decision_ms[0] for m in metrics]))

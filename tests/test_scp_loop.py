@@ -148,6 +148,34 @@ def test_loop_rejects_overshooting_steps_and_shrinks_the_trust_region():
         assert hist[i + 1].trust_radius_rad == 0.5 * hist[i].trust_radius_rad
 
 
+def test_stop_when_ends_the_loop_at_the_first_iterate_it_takes():
+    """Anytime use: ``stop_when`` is asked after each accepted step, and the first iterate it takes
+    ends the loop (status ACCEPTED), before the optimum."""
+    p = np.array([4.0, 3.0])
+    prob = PointAndBalls(p, start=[0.0, 1.0], c_out=[0.0, 0.0], r_out=0.5, c_in=[0.0, 0.0], r_in=2.0)
+    full = _solve(prob, "direct", "clarabel", "first_order", trust_radius_rad=0.5)
+    asked = []
+
+    def inside_by_a_tenth(x, evaluation):  # inside the ball of radius 2, 0.1 from its edge
+        asked.append((x.copy(), evaluation))
+        return np.linalg.norm(x[0]) <= 1.9
+
+    settings = PlannerSettings(model="first_order", trust_region="adaptive", trust_radius_rad=0.5,
+                               improvement_abs_tol=1e-10, improvement_rel_tol=0.0, step_tol_rad=1e-9,
+                               max_iterations=80)
+    backend = make_solver(prob.subproblem_key(), "direct", "clarabel", tol=settings.solver_tol,
+                          max_iter=settings.solver_max_iter)
+    res = run_scp(prob, backend, settings, stop_when=inside_by_a_tenth)
+    assert res.status == PlanStatus.ACCEPTED, res.message
+    assert np.linalg.norm(res.x[0]) <= 1.9 and all(np.linalg.norm(x[0]) > 1.9 for x, _ in asked[:-1])
+    # Asked once per accepted step, with the true evaluation of the iterate it is asked about.
+    assert len(asked) == sum(h.accepted for h in res.history)
+    x_last, ev_last = asked[-1]
+    np.testing.assert_array_equal(x_last, res.x)
+    assert ev_last == res.evaluation == prob.evaluate(res.x)
+    assert len(res.history) < len(full.history) and res.evaluation.merit > full.evaluation.merit
+
+
 def test_a_failed_subproblem_ends_the_loop_with_its_status():
     """An iteration cap of one solver iteration makes the direct Clarabel solve fail."""
     p = np.array([0.3, 0.1])

@@ -354,3 +354,25 @@ def test_receding_horizon_with_shifted_warm_starts(model):
             assert ((p <= box.lower_m - c.margin_m + 1e-4) | (p >= box.upper_m + c.margin_m - 1e-4)).any()
     assert np.abs(hand_position(theta) - target).max() <= tol + 1e-4
     assert res.success and len(planner._solvers) == 1
+
+
+def test_accept_stops_at_the_first_feasible_iterate_it_takes():
+    """Anytime planning: ``accept`` sees only feasible iterates, and the first it takes is the plan
+    (status ``accepted``, a success); one that takes nothing leaves the plan as it was."""
+    settings = paper_settings(stop_on_convergence=True, max_iterations=40)
+    problem = paper_problem()
+    full = Planner(settings).plan(problem)
+    seen = []
+
+    def anything(theta):
+        seen.append(theta.copy())
+        return True
+
+    early = Planner(settings).plan(problem, accept=anything)
+    assert early.status == PlanStatus.ACCEPTED and early.success and early.feasible
+    assert len(seen) == 1 and early.first_feasible_iteration() == early.n_iterations
+    np.testing.assert_array_equal(seen[0], early.trajectory_rad)
+    assert early.n_iterations < full.n_iterations and early.true_objective > full.true_objective
+    never = Planner(settings).plan(problem, accept=lambda theta: False)
+    assert never.status == full.status and never.n_iterations == full.n_iterations
+    np.testing.assert_array_equal(never.trajectory_rad, full.trajectory_rad)

@@ -99,7 +99,7 @@ def test_a_moved_box_is_checked_against_the_next_knots_and_the_whole_plan_at_the
     np.testing.assert_array_equal(state.boxes, planned_for)  # the whole plan was checked against these
     np.testing.assert_allclose(state.seen_boxes[0, :3], moved_clear["observation"][slot])
     onto = {k: v.copy() for k, v in obs.items()}
-    onto["observation"][slot] = hand_position(state.plan_rad[state.index + 3]).astype(np.float32)
+    onto["observation"][slot] = hand_position(state.plan_rad[state.index + 4]).astype(np.float32)
     _, (state,) = policy.predict(onto, (state,))
     # The box now sits on the plan: the policy replans (here the window replan fails and the
     # rest of the plan is unsafe, so it goes back the way it came) and adopts the new boxes.
@@ -254,3 +254,54 @@ def test_a_move_too_long_for_the_horizon_at_the_planned_speed_is_planned_faster(
     metrics, _ = run_episode(env, SCPPolicy(env), seed=100_007)
     env.close()
     assert metrics.success and not metrics.collision, metrics
+
+
+def test_a_first_plan_on_coarse_knots_is_followed_one_knot_per_step():
+    """A first plan is optimised with a knot every ``first_plan_knot_steps`` control steps, then
+    followed one knot per step, linearly between them, within the plan's step limits."""
+    env = gym.make("NaoReachBox-v0")
+    obs, _ = env.reset(seed=100_001)
+    for k in (1, 2, 3):
+        policy = SCPPolicy(env, SCPPolicyConfig(first_plan_knot_steps=k))
+        _, state = policy.predict(obs)
+        st = state[0]
+        plan = st.plan_rad
+        assert plan is not None, st.reason
+        T = -(-policy.config.n_knots // k)
+        assert plan.shape == (1 + k * T, 4)
+        np.testing.assert_allclose(plan[0], obs["observation"][:4], atol=1e-9)
+        assert np.all(np.abs(np.diff(plan, axis=0)) <= st.max_step_rad + 1e-9)
+        knots = plan[::k]  # the optimised knots, the start first
+        for j in range(1, k):
+            np.testing.assert_allclose(plan[j::k][:T], knots[:-1] + j / k * np.diff(knots, axis=0), atol=1e-12)
+    env.close()
+
+
+def test_the_plan_check_decides_as_the_exact_capsule_clearance():
+    """``SCPPolicy._safe`` decides from distance bounds (``geometry.segments_clear``); its answers
+    are those of the exact clearance (``geometry.arm_box_clearance``) on seeded paths."""
+    from nao_reach_env.geometry import arm_box_clearance
+
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    c = policy.config
+    rng = np.random.default_rng(3)
+    answers = []
+    for seed in range(100_000, 100_040):
+        obs, _ = env.reset(seed=seed)
+        q, boxes = policy._parse(obs["observation"])
+        for allowance in (0.0, 0.003, 0.01):
+            q_to = q + rng.uniform(-0.8, 0.8, 4)
+            full = np.vstack([q, policy._guess(q, q_to, policy.max_step_rad)])
+            a = np.arange(c.check_samples) / c.check_samples
+            dense = np.vstack([(full[:-1, None] * (1 - a)[:, None] + full[1:, None] * a[:, None]).reshape(-1, 4),
+                               full[-1:]])
+            torso = policy._torso
+            clearance = arm_box_clearance(dense, np.vstack([boxes[:, :3], torso.center]),
+                                          np.vstack([boxes[:, 3:], torso.half_extents]))
+            exact = bool(clearance[:, -1].min() > c.collision_margin_m
+                         and clearance[:, :-1].min() > c.collision_margin_m + allowance)
+            answers.append(exact)
+            assert policy._safe(full, boxes, allowance) == exact, (seed, allowance)
+    env.close()
+    assert 0 < sum(answers) < len(answers)  # both answers occur

@@ -180,3 +180,65 @@ def test_a_bad_planning_deadline_is_refused():
     for bad in (0, -0.1, float("nan"), float("inf"), True, "0.3"):
         with pytest.raises(ValueError, match=r"planning_deadline_s="):
             SCPPolicyConfig(planning_deadline_s=bad)
+
+
+def test_a_moving_arm_brakes_at_the_command_acceleration_limit_before_it_can_retreat():
+    """``_braking`` is where the arm goes if told to stop now: each joint slows by the env's
+    acceleration limit of the command per step, to rest. While a box moves, CHECK and REPLAN keep
+    a plan only if that stop keeps clear of the box moving on (``_can_brake``)."""
+    from nao_reach_env.controller import ServoLimits
+
+    env = gym.make("NaoReachMovingBox-v0")
+    policy = SCPPolicy(env)
+    env.close()
+    dt = policy.control_dt_s
+    accel = ServoLimits().max_acceleration_rad_s2
+    q = np.array([0.3, -0.6, 0.4, 0.9])
+    hand = hand_position(q)
+    no_box = (np.zeros((0, 6)), np.zeros((0, 3)))
+    assert policy._braking(Observed(q, hand, *no_box, np.zeros(4))).shape == (0, 4)
+    qd = np.array([3.0, -1.0, 0.0, 0.5])
+    brake = policy._braking(Observed(q, hand, *no_box, qd))
+    assert len(brake) == int(np.ceil(3.0 / (accel * dt) - 1e-9))
+    speeds = np.diff(np.vstack([q, brake]), axis=0) / dt  # each step's mean speed
+    np.testing.assert_allclose(speeds[0], np.sign(qd) * (np.abs(qd) + np.maximum(np.abs(qd) - accel * dt, 0.0)) / 2,
+                               atol=1e-9)
+    assert np.all(np.abs(np.diff(speeds, axis=0)) <= accel * dt + 1e-9) and np.all(np.abs(speeds[-1]) <= 0.5 * accel * dt + 1e-9)
+    # Each joint goes on the way it moves, at least v^2 / (2 a) (it slows by a dt a step), and
+    # no more than half a step at v further.
+    travel = (brake[-1] - q) * np.sign(qd)
+    assert np.all(travel >= qd ** 2 / (2 * accel) - 1e-12) and np.all(travel <= qd ** 2 / (2 * accel) + np.abs(qd) * dt / 2)
+    # A box beside where the braking hand comes to rest, creeping on: an arm at rest keeps clear of
+    # it, an arm braking from these speeds does not.
+    rest_hand = hand_position(brake[-1])
+    ahead = (rest_hand - hand) / np.linalg.norm(rest_hand - hand)  # the way the hand goes (1.7 cm)
+    box = np.array([[*(rest_hand + 0.045 * ahead), 0.01, 0.01, 0.01]])
+    creeping = -1e-3 * ahead[None]
+    margin = policy.config.collision_margin_m + policy.config.brake_allowance_m
+    assert arm_box_clearance(q, box[0, :3], box[0, 3:])[0] > margin
+    assert arm_box_clearance(brake[-1], box[0, :3], box[0, 3:])[0] < margin
+    assert policy._can_brake(Observed(q, hand, box, creeping, np.zeros(4)))
+    assert not policy._can_brake(Observed(q, hand, box, creeping, qd))
+    assert policy._can_brake(Observed(q, hand, box, np.zeros((1, 3)), qd))  # boxes that stay: nothing to add
+
+
+def test_escape_moves_the_arm_away_from_a_box_between_it_and_the_start():
+    """The last way out of RETREAT: steps along the joint-space direction that gains the capsules'
+    clearance from where the boxes will be, at the step limit, then held."""
+    env = gym.make("NaoReachMovingBox-v0")
+    policy = SCPPolicy(env)
+    env.close()
+    q = np.array([0.3, -0.6, 0.4, 0.9])
+    hand = hand_position(q)
+    box = np.array([[*(hand + np.array([0.0, -0.05, 0.0])), 0.01, 0.01, 0.01]])
+    coming = np.array([[0.0, 0.02, 0.0]])  # 2 cm/s at the hand
+    now = Observed(q, hand, box, coming, np.zeros(4))
+    fast = policy.retreat_step_rad
+    path = policy._escape(now, fast, q)
+    assert path.shape == (7, 4) and np.all(path[0] == q) and np.all(path[-1] == path[-2])
+    assert np.all(np.abs(np.diff(path, axis=0)) <= fast + 1e-12)
+    assert np.isclose(np.max(np.abs(path[1] - q) / fast), 1.0)  # the fastest joint at its step limit
+    later = box[0, :3] + coming[0] * policy.config.look_ahead_knots * policy.control_dt_s
+    gained = arm_box_clearance(path, later, box[0, 3:])
+    assert np.all(np.diff(gained[:-1]) > 0), gained
+    assert policy._escape(Observed(q, hand, np.zeros((0, 6)), np.zeros((0, 3))), fast, q) is None

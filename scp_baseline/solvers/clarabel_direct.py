@@ -120,6 +120,11 @@ class ClarabelSolver:
         self.settings.tol_gap_rel = tol
         self.settings.tol_feas = tol
         self.settings.max_iter = max_iter
+        # On the QP, iterative refinement of each KKT solve costs more than it saves: off, a first
+        # plan's subproblems solve in two thirds of the time, in as many interior-point iterations
+        # (the loop judges every step by the true merit). The SOCP keeps it: without, its answers
+        # lose about 3e-4 in accuracy (tests/test_scp_loop.py).
+        self.settings.iterative_refinement_enable = bool(shape.second_order)
         self._solver = None
         self._retry_settings = None
         self.retries = 0
