@@ -30,6 +30,10 @@ __all__ = [
 ]
 
 
+# The loop's endings that leave a usable trajectory (a success, if it is also feasible).
+ENDED_NORMALLY = (PlanStatus.CONVERGED, PlanStatus.ITERATION_LIMIT, PlanStatus.ACCEPTED)
+
+
 @dataclass(frozen=True, eq=False)
 class PlanResult:
     """The planner's answer: a status, the trajectory theta_1..theta_T and the per-iteration history."""
@@ -58,8 +62,7 @@ class PlanResult:
     def success(self) -> bool:
         """A feasible trajectory that respects every hard limit, from a loop that ended normally
         (converged, at its iteration limit, or stopped at an iterate the caller accepted)."""
-        return self.feasible and self.status in (PlanStatus.CONVERGED, PlanStatus.ITERATION_LIMIT,
-                                                 PlanStatus.ACCEPTED)
+        return self.feasible and self.status in ENDED_NORMALLY
 
     @property
     def n_iterations(self) -> int:
@@ -166,8 +169,7 @@ class Planner:
         theta, status, message = loop.x, loop.status, loop.message
         merit, cost, pos_viol, lim_viol = loop.evaluation
         feasible = bool(pos_viol <= s.feasibility_tol_m and lim_viol <= s.limit_tol_rad)
-        if lim_viol > s.limit_tol_rad and status in (PlanStatus.CONVERGED, PlanStatus.ITERATION_LIMIT,
-                                                     PlanStatus.ACCEPTED):
+        if lim_viol > s.limit_tol_rad and status in ENDED_NORMALLY:
             status = PlanStatus.NUMERICAL_FAILURE
             message += f"; the trajectory breaks a joint, step or terminal limit by {lim_viol:.3g} rad in all"
         if status == PlanStatus.CONVERGED and not feasible:

@@ -599,9 +599,9 @@ class SCPPolicy:
         return full if self._safe(full, boxes, allowance_m) else None
 
     def _via_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, candidates: np.ndarray,
-                      margins: dict[str, float]) -> list[tuple]:
+                      margins: dict[str, float], allowance_m: float) -> list[Attempt]:
         """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``
-        (``Attempt`` records, their allowance to be set by the caller), the horizon lengthened (up to ``via_max_knots``)
+        (``Attempt`` records), the horizon lengthened (up to ``via_max_knots``)
         if the path does not fit at the fastest planned speed. Their torso rows are relaxed to
         what the start configuration keeps (``_torso_for``), so that the guess starts feasible."""
         c = self.config
@@ -627,7 +627,7 @@ class SCPPolicy:
             guess = path_knots(path, k * step, -(-T // k))
             if guess is not None:
                 attempts.append(Attempt(self._problem(q, goal, boxes, margins, k * step, len(guess),
-                                                      torso_from_start=True), guess, None, margins, 0.0, step, k))
+                                                      torso_from_start=True), guess, None, margins, allowance_m, step, k))
         return attempts
 
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
@@ -665,8 +665,7 @@ class SCPPolicy:
                 for g, step in zip(guesses, steps):
                     yield Attempt(self._problem(q, goal, boxes, margins, k * step, T), g, None, margins, allowance,
                                   step, k)
-                for a in self._via_attempts(q, goal, boxes, candidates, margins):
-                    yield a._replace(allowance_m=allowance)
+                yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance)
                 if multistart and split_multistarts:
                     problem = self._problem(q, goal, boxes, margins, k * steps[0], T)
                     for hints in face_hint_starts(problem):
@@ -702,7 +701,10 @@ class SCPPolicy:
                 result = self.planner.plan(problem, guess, accept=accept)
             st.n_plans += 1
             st.last_status = result.status.value
-            full = self._accept(result, q, boxes, allowance, knot_steps)
+            if result.status is PlanStatus.ACCEPTED and result.success:
+                full = _per_step(q, result.trajectory_rad, knot_steps)  # ``accept`` has just checked it
+            else:
+                full = self._accept(result, q, boxes, allowance, knot_steps)
             if full is not None:
                 return full, False
             if result.success:
@@ -816,8 +818,7 @@ class SCPPolicy:
         first = int(np.argmax(near <= near.min() + fast.max()))
         ways = [(travelled[:first + 1][::-1], "along the path travelled"), (travelled[:1], "straight to the start")]
         for way, label in ways:
-            path, step_rad = self._retreat_along(stop, way, fast)
-            path, step_rad = np.vstack([now.q_rad, coast, path[1:]]), np.vstack([np.repeat(fast[None], len(coast), axis=0), step_rad])
+            path, step_rad = self._retreat_along(now.q_rad, coast, way, fast)
             if self._retreat_is_safe(path, now, limits.allowance_m):
                 return path, step_rad, label
         path = self._escape(now, fast, stop)
@@ -848,10 +849,13 @@ class SCPPolicy:
             path.append(np.clip(path[-1] + direction, LOWER_RAD, UPPER_RAD))
         return np.vstack(path + [path[-1]])
 
-    def _retreat_along(self, q: np.ndarray, way: np.ndarray, fast: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The retreat from q through the configurations ``way`` (its last the start) at the step
-        limit ``fast``, slowing to the planned speed over its last ``retreat_brake_knots`` knots:
-        (the path from q, the step limit of each of its knots)."""
+    def _retreat_along(self, q_now: np.ndarray, coast: np.ndarray, way: np.ndarray,
+                       fast: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The retreat from q_now: braking through ``coast`` (``_braking``), then from where the arm
+        stops through the configurations ``way`` (its last the start) at the step limit ``fast``,
+        slowing to the planned speed over its last ``retreat_brake_knots`` knots: (the path from
+        q_now, the step limit of each of its knots)."""
+        q = coast[-1] if len(coast) else q_now
         slow = self.max_step_rad
         # Knots enough to reach the start at that speed, the last ones at the start.
         extra = int(np.ceil(np.max(np.abs(way[-1] - q) / slow)))
@@ -863,8 +867,8 @@ class SCPPolicy:
         brake = max((int(there[0]) if len(there) else len(knots)) - self.config.retreat_brake_knots, 0)
         head = knots[:brake]
         tail = self._within_steps(head[-1] if brake else q, back[brake:], slow)
-        return (np.vstack([q, head, tail]),
-                np.vstack([np.repeat(fast[None], brake + 1, axis=0), np.repeat(slow[None], len(tail), axis=0)]))
+        return (np.vstack([q_now, coast, head, tail]),
+                np.vstack([np.repeat(fast[None], len(coast) + brake + 1, axis=0), np.repeat(slow[None], len(tail), axis=0)]))
 
     def _retreat_is_safe(self, full: np.ndarray, now: Observed, allowance_m: float) -> bool:
         """A retreat is taken if it keeps the collision margin from the torso and from the boxes
