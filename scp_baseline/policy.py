@@ -35,8 +35,11 @@ and reason) or hands over to the next:
 Every plan (a first plan, a replan, the rest of the last plan) is taken only if, besides keeping
 clear of the boxes where they are now, its next ``look_ahead_knots`` knots keep clear of them where
 they will be, each box moving on at its velocity over the last step (``_clearance_ahead``; the
-observation holds positions only). A retreat is taken if it keeps that margin, or failing it,
-more than holding still would keep.
+observation holds positions only). Plans are also made and checked against where the boxes will
+be: the planner's rows at each knot against each box moved on at that velocity for up to
+``prediction_steps`` steps (``PlanningProblem.obstacle_shifts_m``), and the capsules at each step
+likewise. A retreat is taken if it keeps that margin, or failing it, more than holding still would
+keep.
 
 The state (``PolicyState``) says which stage decided and why.
 """
@@ -102,6 +105,9 @@ class SCPPolicyConfig:
         planned speed.
     look_ahead_knots: a plan is taken only if its next look_ahead_knots knots keep clear of the
         boxes where they will be, each moving on at its velocity over the last step.
+    prediction_steps: where a moving box will be: it moves on at its velocity over the last step
+        for this many control steps, then stays. Plans are made (the planner's rows at each knot)
+        and checked (the capsules at each step) against the boxes where they will be then.
     brake_allowance_m: while a box moves, CHECK and REPLAN keep a plan only if the arm, braking
         now from its present speed, would keep the collision margin plus this much from the boxes
         moving on (so that a retreat, which begins by braking, stays possible).
@@ -130,6 +136,10 @@ class SCPPolicyConfig:
         keep via_clearance_m beyond the planner's rows (searched among via_samples seeded random
         configurations and the hand beside each box face), with horizons of up to via_max_knots.
     settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
+    replan_on_motion: the first decision cannot see the boxes' motion (the observation holds
+        positions only); when a box is first seen moving, a fresh plan is made for where it is
+        going (if that fails, the plan goes on, checked and replanned as before). While holding
+        still, a first plan is tried then too.
     """
 
     n_knots: int = 50
@@ -144,6 +154,7 @@ class SCPPolicyConfig:
     retreat_speed_fraction: float = 0.7
     retreat_brake_knots: int = 4
     look_ahead_knots: int = 15
+    prediction_steps: int = 15
     brake_allowance_m: float = 0.005
     moved_tolerance_m: float = 0.003
     safety_margin_m: float = 0.015
@@ -169,6 +180,7 @@ class SCPPolicyConfig:
         model="first_order", trust_region="adaptive", max_iterations=30))
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", trust_region="adaptive", max_iterations=2, check_between_knots=False))
+    replan_on_motion: bool = True
     weights: ObjectiveWeights = field(default_factory=lambda: ObjectiveWeights(
         l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
 
@@ -188,6 +200,8 @@ class SCPPolicyConfig:
                              "finite number of seconds")
         if int(self.look_ahead_knots) != self.look_ahead_knots or self.look_ahead_knots < 1:
             raise ValueError(f"look_ahead_knots={self.look_ahead_knots} must be a positive integer")
+        if int(self.prediction_steps) != self.prediction_steps or self.prediction_steps < 0:
+            raise ValueError(f"prediction_steps={self.prediction_steps} must be a non-negative integer")
         if int(self.retreat_brake_knots) != self.retreat_brake_knots or self.retreat_brake_knots < 0:
             raise ValueError(f"retreat_brake_knots={self.retreat_brake_knots} must be a non-negative integer")
         if int(self.replan_knots) != self.replan_knots or self.replan_knots < 3:
@@ -283,6 +297,7 @@ class Search:
     goal_m: np.ndarray  # (3,)
     boxes: np.ndarray  # (n, 6)
     attempts: Any  # iterator of the attempts not yet made
+    velocity: Optional[np.ndarray] = None  # (n, 3) the boxes' velocity
     tried: int = 0  # planner calls made
 
     def matches(self, now: "Observed") -> bool:
@@ -323,8 +338,10 @@ class PolicyState:
     ``retreating`` read the groups below.
     """
 
-    # PLAN: the target planned for, and the limits of the last plan tried (kept by the replans).
+    # PLAN: the target planned for, and the limits of the last plan tried (kept by the replans);
+    # whether the boxes' motion has been seen (a first plan made before it is made again once).
     goal_m: Optional[np.ndarray] = None
+    motion_seen: bool = False
     limits: Optional[PlanLimits] = None
     # The plan being followed (None while holding still).
     plan: Optional[Plan] = None
@@ -500,9 +517,26 @@ class SCPPolicy:
         boxes = boxes_to_array(self.layout.boxes_of(observation))  # ValueError on a malformed slot
         return parts.q_rad, parts.qd_rad_s, boxes
 
+    def _predicted(self, boxes: np.ndarray, velocity: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        """The boxes' centres (len(steps), n, 3) ``steps`` control steps from now: each moves on at
+        its velocity for at most ``prediction_steps`` steps, then stays."""
+        t_s = np.minimum(np.asarray(steps, dtype=float), self.config.prediction_steps) * self.control_dt_s
+        return boxes[None, :, :3] + t_s[:, None, None] * np.asarray(velocity)[None]
+
+    def _shifts(self, boxes: np.ndarray, velocity: Optional[np.ndarray], n_knots: int,
+                knot_steps: int = 1) -> Optional[np.ndarray]:
+        """The planner's ``obstacle_shifts_m`` (the boxes, then the torso) for knots ``knot_steps``
+        control steps apart: where the boxes will be (``_predicted``); None if no box moves."""
+        if velocity is None or not np.any(velocity):
+            return None
+        steps = knot_steps * np.arange(1, n_knots + 1)
+        shift = (self._predicted(boxes, velocity, steps) - boxes[None, :, :3]).transpose(1, 0, 2)  # (n, T, 3)
+        return np.concatenate([shift, np.zeros((1, n_knots, 3))])
+
     def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
                  margins: dict[str, float] | None = None, step: np.ndarray | None = None,
-                 n_knots: int | None = None, torso_from_start: bool = False) -> PlanningProblem:
+                 n_knots: int | None = None, torso_from_start: bool = False,
+                 velocity: Optional[np.ndarray] = None, knot_steps: int = 1) -> PlanningProblem:
         c = self.config
         margins = self.margins if margins is None else margins
         T = c.n_knots if n_knots is None else int(n_knots)
@@ -519,7 +553,7 @@ class SCPPolicy:
             corridors=(KnotBoxes("hand", np.where(pulled, goal - c.target_tolerance_m, -np.inf),
                                  np.where(pulled, goal + c.target_tolerance_m, np.inf),
                                  weight=c.pull_weight, soft=True),),
-            weights=c.weights)
+            weights=c.weights, obstacle_shifts_m=self._shifts(boxes, velocity, T, knot_steps))
 
     def _step_for(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
         """The per-knot step limit of a plan from q towards q_goal: the planned speed fraction,
@@ -572,9 +606,11 @@ class SCPPolicy:
             out[t] = prev
         return out
 
-    def _safe(self, full: np.ndarray, boxes: np.ndarray, allowance_m: Optional[float] = None) -> bool:
+    def _safe(self, full: np.ndarray, boxes: np.ndarray, allowance_m: Optional[float] = None,
+              velocity: Optional[np.ndarray] = None) -> bool:
         """The whole arm (its capsules) keeps the collision margin from every box and from the
-        torso along the plan, between knots too."""
+        torso along the plan (one knot per control step from now), between knots too; boxes with a
+        ``velocity`` where they will be at each step (``_predicted``)."""
         s = self.config.check_samples
         a = np.arange(s) / s
         dense = (full[:-1, None, :] * (1 - a)[:, None] + full[1:, None, :] * a[:, None]).reshape(-1, 4)
@@ -583,23 +619,30 @@ class SCPPolicy:
         margin = self.config.collision_margin_m + allowance
         # The boxes and the torso in one call (the capsules are computed once); exact decisions
         # from distance bounds (``segments_clear``), the exact distance only where they are undecided.
-        centers = np.vstack([boxes[:, :3], self._torso.center]) if len(boxes) else self._torso.center[None]
+        if velocity is not None and np.any(velocity):
+            box_centers = self._predicted(boxes, velocity, np.arange(len(dense)) / s)  # (samples, n, 3)
+        else:
+            box_centers = boxes[None, :, :3]
+        torso = np.broadcast_to(self._torso.center, (len(box_centers), 1, 3))
+        centers = np.concatenate([box_centers, torso], axis=1)  # (1 or samples, boxes + torso, 3)
         halves = np.vstack([boxes[:, 3:], self._torso.half_extents]) if len(boxes) else self._torso.half_extents[None]
         box_margin = np.append(np.full(len(boxes), margin), self.config.collision_margin_m)  # (boxes + torso,)
         start, end = capsule_segments(dense)  # (samples, capsules, 3)
         need = CAPSULE_RADII_M[None, :] + box_margin[:, None]  # (boxes + torso, capsules)
-        return bool(segments_clear(start[:, None], end[:, None], centers[None, :, None], halves[None, :, None],
+        return bool(segments_clear(start[:, None], end[:, None], centers[:, :, None], halves[None, :, None],
                                    need[None]).all())
 
     def _accept(self, result: PlanResult, q: np.ndarray, boxes: np.ndarray,
-                allowance_m: Optional[float] = None, knot_steps: int = 1) -> Optional[np.ndarray]:
+                allowance_m: Optional[float] = None, knot_steps: int = 1,
+                velocity: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
         if not result.success:
             return None
         full = _per_step(q, result.trajectory_rad, knot_steps)
-        return full if self._safe(full, boxes, allowance_m) else None
+        return full if self._safe(full, boxes, allowance_m, velocity) else None
 
     def _via_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, candidates: np.ndarray,
-                      margins: dict[str, float], allowance_m: float) -> list[Attempt]:
+                      margins: dict[str, float], allowance_m: float,
+                      velocity: Optional[np.ndarray] = None) -> list[Attempt]:
         """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``
         (``Attempt`` records), the horizon lengthened (up to ``via_max_knots``)
         if the path does not fit at the fastest planned speed. Their torso rows are relaxed to
@@ -627,21 +670,24 @@ class SCPPolicy:
             guess = path_knots(path, k * step, -(-T // k))
             if guess is not None:
                 attempts.append(Attempt(self._problem(q, goal, boxes, margins, k * step, len(guess),
-                                                      torso_from_start=True), guess, None, margins, allowance_m, step, k))
+                                                      torso_from_start=True, velocity=velocity, knot_steps=k),
+                                        guess, None, margins, allowance_m, step, k))
         return attempts
 
-    def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
+    def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
+                   velocity: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
         """Plan from scratch, keeping the first safe plan (``_plan_attempts`` in order)."""
-        attempts = self._plan_attempts(q, goal, boxes, st)
-        return None if attempts is None else self._run_attempts(attempts, q, boxes, st, None)[0]
+        attempts = self._plan_attempts(q, goal, boxes, st, velocity=velocity)
+        return None if attempts is None else self._run_attempts(attempts, q, boxes, st, None, velocity)[0]
 
     def _plan_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
-                       split_multistarts: bool = False):
+                       split_multistarts: bool = False, velocity: Optional[np.ndarray] = None):
         """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
         margins: from the straight lines to a few IK solutions (the nearest first), then from paths
         round the boxes through via configurations; in the first and last tiers then every way
         round each box (face hints) from the nearest. ``split_multistarts``: each multistart as
-        one attempt per face hint (the same plans, in steps a deadline can stop between)."""
+        one attempt per face hint (the same plans, in steps a deadline can stop between). Boxes
+        with a ``velocity`` are planned against where they will be at each knot."""
         # IK to a quarter of the target tolerance: near the joint limits the projected IK stops
         # a fraction of a millimetre short, which the terminal constraint's tolerance absorbs.
         candidates = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m,
@@ -660,25 +706,28 @@ class SCPPolicy:
         if self.tight_margins is not None:
             tiers.append((self.tight_margins, c.tight_tracking_allowance_m, True))
 
+        def posed(margins: dict[str, float], step: np.ndarray) -> PlanningProblem:
+            return self._problem(q, goal, boxes, margins, k * step, T, velocity=velocity, knot_steps=k)
+
         def attempts():  # lazily: the via paths are only searched for if the lines fail
             for margins, allowance, multistart in tiers:
                 for g, step in zip(guesses, steps):
-                    yield Attempt(self._problem(q, goal, boxes, margins, k * step, T), g, None, margins, allowance,
-                                  step, k)
-                yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance)
+                    yield Attempt(posed(margins, step), g, None, margins, allowance, step, k)
+                yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, velocity)
                 if multistart and split_multistarts:
-                    problem = self._problem(q, goal, boxes, margins, k * steps[0], T)
+                    problem = posed(margins, steps[0])
                     for hints in face_hint_starts(problem):
                         yield Attempt(problem, guesses[0], ("hints", id(problem), hints), margins, allowance,
                                       steps[0], k)
                 elif multistart:
-                    yield Attempt(self._problem(q, goal, boxes, margins, k * steps[0], T), guesses[0], "multistart",
-                                  margins, allowance, steps[0], k)
+                    yield Attempt(posed(margins, steps[0]), guesses[0], "multistart", margins, allowance,
+                                  steps[0], k)
 
         return attempts()
 
     def _run_attempts(self, attempts, q: np.ndarray, boxes: np.ndarray, st: PolicyState,
-                      deadline_s: Optional[float]) -> tuple[Optional[np.ndarray], bool]:
+                      deadline_s: Optional[float],
+                      velocity: Optional[np.ndarray] = None) -> tuple[Optional[np.ndarray], bool]:
         """Make the attempts in order until one gives a safe plan: (the plan or None, whether the
         attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), stop before the
         next attempt once it has passed; at least one attempt is made."""
@@ -690,7 +739,7 @@ class SCPPolicy:
             accept = None
             if self.config.first_safe_plan:
                 def accept(theta: np.ndarray, allowance: float = allowance, knot_steps: int = knot_steps) -> bool:
-                    return self._safe(_per_step(q, theta, knot_steps), boxes, allowance)
+                    return self._safe(_per_step(q, theta, knot_steps), boxes, allowance, velocity)
             if how == "multistart":
                 result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True, accept=accept)
             elif isinstance(how, tuple):
@@ -704,7 +753,7 @@ class SCPPolicy:
             if result.status is PlanStatus.ACCEPTED and result.success:
                 full = _per_step(q, result.trajectory_rad, knot_steps)  # ``accept`` has just checked it
             else:
-                full = self._accept(result, q, boxes, allowance, knot_steps)
+                full = self._accept(result, q, boxes, allowance, knot_steps, velocity)
             if full is not None:
                 return full, False
             if result.success:
@@ -718,14 +767,16 @@ class SCPPolicy:
         target and boxes as they are now, else begun afresh; kept in ``st.search`` while unfinished."""
         search = st.search
         if search is None or not search.matches(now):
-            attempts = self._plan_attempts(now.q_rad, now.goal_m, now.boxes, st, split_multistarts=True)
+            attempts = self._plan_attempts(now.q_rad, now.goal_m, now.boxes, st, split_multistarts=True,
+                                           velocity=now.box_velocity_m_s)
             if attempts is None:
                 st.search = None
                 return None
-            search = st.search = Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), attempts)
+            search = st.search = Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), attempts,
+                                        now.box_velocity_m_s.copy())
         before = st.n_plans
         full, exhausted = self._run_attempts(search.attempts, search.q_rad, search.boxes, st,
-                                             st.decision_start_s + self.config.planning_deadline_s)
+                                             st.decision_start_s + self.config.planning_deadline_s, search.velocity)
         search.tried += st.n_plans - before
         if full is not None or exhausted:
             st.search = None
@@ -737,20 +788,22 @@ class SCPPolicy:
     def _limits(self, st: PolicyState) -> PlanLimits:
         return self.first_limits if st.limits is None else st.limits
 
-    def _replan_horizon(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
-                        st: PolicyState) -> Optional[np.ndarray]:
+    def _replan_horizon(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
+                        velocity: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
         """Warm-started replan of the whole horizon from the previous plan shifted to the current step."""
         plan, limits = st.plan, self._limits(st)
         rest = plan.knots_rad[plan.index + 1:]
         T = self.config.n_knots
         guess = np.vstack([rest, np.repeat(plan.knots_rad[-1:], max(T - len(rest), 0), axis=0)])[:T]
         guess = self._within_steps(q, guess, limits.max_step_rad)
-        result = self.replanner.plan(self._problem(q, goal, boxes, limits.margins, limits.max_step_rad), guess)
+        result = self.replanner.plan(self._problem(q, goal, boxes, limits.margins, limits.max_step_rad,
+                                                   velocity=velocity), guess)
         st.n_plans += 1
         st.last_status = result.status.value
-        return self._accept(result, q, boxes, limits.allowance_m)
+        return self._accept(result, q, boxes, limits.allowance_m, velocity=velocity)
 
-    def _replan_window(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
+    def _replan_window(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState,
+                       velocity: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
         """Receding-horizon replan of the next ``replan_knots`` knots only, warm-started from the
         previous plan shifted to the current step: from q to the previous plan's knot
         ``replan_knots`` ahead, the rest kept as it was (if the step limits cannot reach that knot
@@ -778,7 +831,7 @@ class SCPPolicy:
                 obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(limits.margins),),
                 clearances=tuple(Clearance(p, m) for p, m in limits.margins.items()),
                 weights=replace(self.config.weights, l1_reference=self.config.replan_reference_weight),
-                reference_rad=guess)
+                reference_rad=guess, obstacle_shifts_m=self._shifts(boxes, velocity, W))
             result = self.replanner.plan(problem, guess)
             st.n_plans += 1
             st.last_status = result.status.value
@@ -791,7 +844,7 @@ class SCPPolicy:
         # The rest of the plan was checked against these very boxes: check only what changed.
         if same_boxes and len(tail):
             return full if self._safe(np.vstack([window, tail[:1]]), boxes, limits.allowance_m) else None
-        return full if self._safe(full, boxes, limits.allowance_m) else None
+        return full if self._safe(full, boxes, limits.allowance_m, velocity) else None
 
     def _retreat_path(self, now: Observed, st: PolicyState) -> Optional[tuple[np.ndarray, np.ndarray, str]]:
         """The way back to the start, at ``retreat_speed_fraction`` of the speed limits, if it is
@@ -836,7 +889,7 @@ class SCPPolicy:
         if len(now.boxes) == 0:
             return None
         later = now.boxes.copy()
-        later[:, :3] += now.box_velocity_m_s * self.config.look_ahead_knots * self.control_dt_s
+        later[:, :3] = self._predicted(now.boxes, now.box_velocity_m_s, [self.config.look_ahead_knots])[0]
         h = 1e-4
         probes = q + np.vstack([np.zeros(N_JOINTS), h * np.eye(N_JOINTS), -h * np.eye(N_JOINTS)])
         c = arm_box_clearance(probes, later[:, :3], later[:, 3:]).min(axis=-1)
@@ -876,7 +929,7 @@ class SCPPolicy:
         be (``_clearance_ahead``) either the collision margin plus ``allowance_m`` or more than
         holding still would keep."""
         margin = self.config.collision_margin_m
-        if not self._safe(full, now.boxes, 0.0):
+        if not self._safe(full, now.boxes, 0.0, now.box_velocity_m_s):
             return False
         ahead = self._clearance_ahead(full, now)
         if ahead > margin + allowance_m:
@@ -903,9 +956,8 @@ class SCPPolicy:
         a = np.arange(s) / s
         dense = np.vstack([(path[:-1, None, :] * (1 - a)[:, None] + path[1:, None, :] * a[:, None]).reshape(-1, 4),
                            path[-1:]])
-        t_s = np.arange(len(dense)) / s * self.control_dt_s
         start, end = capsule_segments(dense)  # (samples, capsules, 3)
-        centers = now.boxes[:, None, :3] + now.box_velocity_m_s[:, None, :] * t_s[None, :, None]  # (boxes, samples, 3)
+        centers = self._predicted(now.boxes, now.box_velocity_m_s, np.arange(len(dense)) / s).transpose(1, 0, 2)
         dist = segment_box_distance(start[None], end[None], centers[:, :, None, :], now.boxes[:, None, None, 3:])
         return float((dist - CAPSULE_RADII_M).min())
 
@@ -983,18 +1035,29 @@ class SCPPolicy:
         none; while retreating or holding, a fresh plan every ``retry_every`` steps. A plan is
         taken only if it keeps clear of the boxes moving on (``_clear_ahead``). Hands a plan
         forward over to CHECK, a retreat to REPLAN, a hold to HOLD."""
+        moving = bool(np.any(now.box_velocity_m_s))
+        seen_now = moving and not st.motion_seen and self.config.replan_on_motion
+        st.motion_seen |= moving
         if st.goal_m is None or not np.allclose(now.goal_m, st.goal_m, atol=1e-6):
             st.goal_m = now.goal_m.copy()
             if (full := self._fresh_plan(now, st)) is not None:
                 self._adopt(st, full, now)
                 return self._go(now, st, Stage.PLAN, "planned")
             return self._start_holding(st, Stage.PLAN, f"no safe plan ({st.last_status}): holding still")
+        if seen_now and st.plan is not None and not st.fallback.stage:
+            # The plan was made before the boxes' motion was seen: plan again where they are going
+            # (if that fails, CHECK and REPLAN go on with the plan, as for any moved box).
+            limits = st.limits
+            if (full := self._fresh_plan(now, st)) is not None:
+                self._adopt(st, full, now)
+                return self._go(now, st, Stage.PLAN, "planned again for the boxes' motion")
+            st.limits = limits
         fallback = st.fallback
         if fallback.stage is None:
             return Stage.CHECK
         fallback.steps += 1
         resume = st.search is not None and st.holding and st.search.matches(now)
-        if fallback.steps % self.config.retry_every and not resume:
+        if fallback.steps % self.config.retry_every and not resume and not seen_now:
             return Stage.HOLD if st.holding else Stage.REPLAN
         if (full := self._fresh_plan(now, st)) is not None:
             after = "holding" if st.holding else "retreating"
@@ -1004,7 +1067,7 @@ class SCPPolicy:
 
     def _fresh_plan(self, now: Observed, st: PolicyState) -> Optional[np.ndarray]:
         if self.config.planning_deadline_s is None:
-            full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st)
+            full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st, now.box_velocity_m_s)
         else:
             full = self._timed_plan(now, st)
         if full is None or self._clear_ahead(full, now, st):
@@ -1021,7 +1084,8 @@ class SCPPolicy:
         c, plan = self.config, st.plan
         if self._moved(now, plan) and plan.steps < c.replan_every:
             ahead = np.vstack([now.q_rad, plan.knots_rad[plan.index:plan.index + c.replan_knots + 1]])
-            if (self._safe(ahead, now.boxes, self._limits(st).allowance_m) and self._clear_ahead(ahead, now, st)
+            if (self._safe(ahead, now.boxes, self._limits(st).allowance_m, now.box_velocity_m_s)
+                    and self._clear_ahead(ahead, now, st)
                     and self._can_brake(now)):
                 plan.seen_boxes = now.boxes.copy()  # the whole plan was checked against plan.boxes
                 return self._go(now, st, Stage.CHECK, "box moved; the plan is still clear")
@@ -1037,7 +1101,7 @@ class SCPPolicy:
         if not (moved or st.plan.steps >= self.config.replan_every):
             return Stage.TRACK
         why = " (box moved)" if moved else ""
-        full = self._replan_window(now.q_rad, now.boxes, st)
+        full = self._replan_window(now.q_rad, now.boxes, st, now.box_velocity_m_s)
         if full is not None and self._clear_ahead(full, now, st):
             retreating = st.retreating
             self._adopt(st, full, now, st.fallback if retreating else None)
@@ -1048,11 +1112,12 @@ class SCPPolicy:
         rest = plan.knots_rad[plan.index:]  # from the knot the arm should be at now
         # Boxes that move are checked from where the arm is (it may lag behind the plan).
         ahead = np.vstack([now.q_rad, rest]) if np.any(now.box_velocity_m_s) else rest
-        if (self._safe(rest, now.boxes, self._limits(st).allowance_m) and self._clear_ahead(ahead, now, st)
+        if (self._safe(rest, now.boxes, self._limits(st).allowance_m, now.box_velocity_m_s)
+                and self._clear_ahead(ahead, now, st)
                 and self._can_brake(now)):
             plan.boxes, plan.seen_boxes, plan.steps = now.boxes.copy(), None, 0
             return self._go(now, st, Stage.REPLAN, f"replan failed ({st.last_status}): keeping the last safe plan")
-        full = self._replan_horizon(now.q_rad, now.goal_m, now.boxes, st)
+        full = self._replan_horizon(now.q_rad, now.goal_m, now.boxes, st, now.box_velocity_m_s)
         if full is not None and self._clear_ahead(full, now, st):
             self._adopt(st, full, now)
             return self._go(now, st, Stage.REPLAN, "replanned the whole horizon" + why)

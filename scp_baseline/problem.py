@@ -173,6 +173,9 @@ class PlanningProblem:
     ``reference_rad`` (T, 4) is the path of the l1 term; by default the straight line to
     ``theta_final_rad``, or theta_init held if there is no final configuration.
     ``max_step_rad`` is the paper's alpha (scalar or per joint); ``None`` means no limit.
+    ``obstacle_shifts_m`` (n_obstacles, T, 3) moves the obstacles: obstacle j's rows at knot t
+    keep clear of it displaced by ``obstacle_shifts_m[j, t - 1]`` (where a moving box is
+    predicted to be then); ``None``: the obstacles stay where they are.
     """
 
     theta_init_rad: np.ndarray
@@ -187,6 +190,7 @@ class PlanningProblem:
     clearances: tuple[Clearance, ...] = (Clearance("hand", 0.0),)
     weights: ObjectiveWeights = field(default_factory=ObjectiveWeights)
     reference_rad: Optional[np.ndarray] = None
+    obstacle_shifts_m: Optional[np.ndarray] = None
 
     def __post_init__(self) -> None:
         if isinstance(self.n_knots, bool) or not isinstance(self.n_knots, (int, np.integer)):
@@ -237,6 +241,15 @@ class PlanningProblem:
         for i, c in enumerate(self.clearances):
             if not isinstance(c, Clearance):
                 raise ValueError(f"clearances[{i}] is a {type(c).__name__}, not Clearance")
+        if self.obstacle_shifts_m is not None:
+            shifts = np.array(self.obstacle_shifts_m, dtype=float)
+            if shifts.shape != (len(self.obstacles), T, 3):
+                raise ValueError(f"obstacle_shifts_m has shape {shifts.shape}; expected "
+                                 f"({len(self.obstacles)}, {T}, 3): one shift per obstacle and knot")
+            if not np.isfinite(shifts).all():
+                raise ValueError("obstacle_shifts_m contains NaN or inf")
+            shifts.setflags(write=False)
+            object.__setattr__(self, "obstacle_shifts_m", shifts)
         if not isinstance(self.weights, ObjectiveWeights):
             raise ValueError(f"weights is a {type(self.weights).__name__}, not ObjectiveWeights")
         if self.reference_rad is not None:

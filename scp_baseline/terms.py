@@ -63,6 +63,9 @@ class ObstacleRows:
     point from the box, or the nearest exit when inside) and bounds that coordinate; a bound on
     one face implies the disjunction, so the model is conservative.
 
+    ``shifts_m`` (T, 3) moves the box: knot t's row keeps clear of it displaced by
+    ``shifts_m[t]`` (a moving box where it is predicted to be at that knot).
+
     For a point inside, the exit is the face nearest in joint space: the depth divided by the norm
     of the face's separation gradient, with the components of joints at a limit that the exit
     would push further dropped. A face that the arm cannot move towards is then not chosen.
@@ -78,25 +81,28 @@ class ObstacleRows:
         label: str,
         weight: float = 1.0,
         hint: str | None = None,
+        shifts_m: np.ndarray | None = None,
     ) -> None:
         self.point = point
         self.weight = float(weight)
         self.soft = False
-        self.lower = np.asarray(lower_m, dtype=float) - margin_m
-        self.upper = np.asarray(upper_m, dtype=float) + margin_m
+        shift = np.zeros((1, 3)) if shifts_m is None else np.asarray(shifts_m, dtype=float)
+        # (1, 3) for a box that stays, (T, 3) for one that moves: one row of bounds per knot.
+        self.lower = np.asarray(lower_m, dtype=float) - margin_m + shift
+        self.upper = np.asarray(upper_m, dtype=float) + margin_m + shift
         self.knots = np.arange(n_knots)
         self.n_rows = n_knots
         self.label = label
         # Faces: 0..2 are the lower faces (K_c <= lower_c), 3..5 the upper ones (K_c >= upper_c).
         self._face_coord = np.array([0, 1, 2, 0, 1, 2])
         self._face_sign = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
-        self._face_bound = np.concatenate([self.lower, self.upper])
+        self._face_bound = np.concatenate([self.lower, self.upper], axis=-1)  # (1 or T, 6)
         self.hint = None
         if hint is not None:
             if hint not in FACES:
                 raise ValueError(f"face hint {hint!r} is not one of {FACES}")
             self.hint = FACES.index(hint)
-            if not np.isfinite(self._face_bound[self.hint]):
+            if not np.isfinite(self._face_bound[0, self.hint]):
                 raise ValueError(f"face hint {hint!r} names a face at infinity of {label}")
 
     def separations(self, pos: np.ndarray) -> np.ndarray:
@@ -136,7 +142,8 @@ class ObstacleRows:
     def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray):
         """The coordinate, sign and bound (each (T,)) of the face each knot's row bounds."""
         face = self.choose_faces(pos, jac, theta)
-        return self._face_coord[face], self._face_sign[face], self._face_bound[face]
+        bound = np.broadcast_to(self._face_bound, (len(face), 6))[np.arange(len(face)), face]
+        return self._face_coord[face], self._face_sign[face], bound
 
 
 class ArmTerms:
@@ -287,6 +294,7 @@ def build_terms(problem: PlanningProblem, face_hints: tuple | None = None) -> Ar
                     f"obstacle[{j}].{c.point}",
                     c.weight,
                     None if face_hints is None else face_hints[j],
+                    None if problem.obstacle_shifts_m is None else problem.obstacle_shifts_m[j],
                 )
             )
     return ArmTerms(terms)

@@ -60,6 +60,15 @@ def problem(**kw):
             r"corridors\[0\] has 5 knots",
         ),
         (dict(obstacles=("box",)), r"obstacles\[0\] is a str"),
+        (
+            dict(obstacles=(ObstacleBox([0.1, -0.2, 0.0], [0.02, 0.02, 0.02]),), obstacle_shifts_m=np.zeros((1, 9, 3))),
+            r"obstacle_shifts_m has shape \(1, 9, 3\); expected \(1, 10, 3\)",
+        ),
+        (
+            dict(obstacles=(ObstacleBox([0.1, -0.2, 0.0], [0.02, 0.02, 0.02]),),
+                 obstacle_shifts_m=np.full((1, 10, 3), np.nan)),
+            r"obstacle_shifts_m contains NaN or inf",
+        ),
     ],
 )
 def test_bad_problem(kw, match):

@@ -189,6 +189,33 @@ def test_obstacle_box_is_cleared_by_face_selection():
     assert outside.all()
 
 
+def test_a_moving_obstacle_is_cleared_where_it_is_at_each_knot():
+    """``obstacle_shifts_m``: the rows of knot t keep clear of the box moved by its shift at t. A
+    box that sweeps down across the straight line's middle knots is cleared at every knot where
+    it is then; planned as if it stayed, the plan runs into it."""
+    init = PAPER_THETA_INIT_RAD
+    final = np.array([0.4, -0.2, -0.5, 0.9])
+    T = 15
+    mid = hand_position(0.5 * (init + final))
+    box = ObstacleBox(mid + np.array([0.0, 0.0, 0.06]), np.array([0.02, 0.02, 0.02]))
+    shifts = np.linspace(0.0, -0.12, T)[None, :, None] * np.array([0.0, 0.0, 1.0])  # 12 cm down over the plan
+    common = dict(theta_init_rad=init, theta_final_rad=final, n_knots=T, obstacles=(box,),
+                  clearances=(Clearance("hand", 0.01),),
+                  weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
+    moving = plan(PlanningProblem(**common, obstacle_shifts_m=shifts), PlannerSettings(max_iterations=40))
+    assert moving.status == PlanStatus.CONVERGED and moving.success
+    lower = box.lower_m[None] + shifts[0] - 0.01
+    upper = box.upper_m[None] + shifts[0] + 0.01
+
+    def inside(theta):
+        pts = hand_position(theta)
+        return ((pts > lower + 1e-6) & (pts < upper - 1e-6)).all(axis=1)
+
+    assert not inside(moving.trajectory_rad).any()
+    still = plan(PlanningProblem(**common), PlannerSettings(max_iterations=40))
+    assert still.success and inside(still.trajectory_rad).any()
+
+
 def test_terminal_workspace_target_with_step_limit():
     target = hand_position(np.array([0.2, -0.4, 0.3, 1.0]))
     problem = PlanningProblem(

@@ -87,7 +87,8 @@ def test_a_moved_box_is_checked_against_the_next_knots_and_the_whole_plan_at_the
     obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [far],
                                 "motion": [{"velocity_m_s": [0.0, 0.0, 0.01], "amplitude_m": 0.01}]})
     env.close()
-    policy = SCPPolicy(env)
+    # A unit test of CHECK: no fresh plan once the motion is first seen.
+    policy = SCPPolicy(env, SCPPolicyConfig(replan_on_motion=False))
     _, (state,) = policy.predict(obs, None, episode_start=np.array([True]))
     assert state.reason == "planned"
     planned_for = state.boxes.copy()
@@ -100,6 +101,7 @@ def test_a_moved_box_is_checked_against_the_next_knots_and_the_whole_plan_at_the
     np.testing.assert_allclose(state.seen_boxes[0, :3], moved_clear["observation"][slot])
     onto = {k: v.copy() for k, v in obs.items()}
     onto["observation"][slot] = hand_position(state.plan_rad[state.index + 4]).astype(np.float32)
+    state.last_boxes = policy._parse(onto["observation"])[1]  # it came to rest there (no motion to predict)
     _, (state,) = policy.predict(onto, (state,))
     # The box now sits on the plan: the policy replans (here the window replan fails and the
     # rest of the plan is unsafe, so it goes back the way it came) and adopts the new boxes.

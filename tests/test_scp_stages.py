@@ -85,7 +85,7 @@ def test_check_keeps_the_plan_and_hands_a_box_on_it_over_to_replan():
     obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [far],
                                 "motion": [{"velocity_m_s": [0.0, 0.0, 0.01], "amplitude_m": 0.01}]})
     env.close()
-    policy = SCPPolicy(env)
+    policy = SCPPolicy(env, SCPPolicyConfig(replan_on_motion=False))  # CHECK alone: no fresh plan for the motion
     _, (st,) = policy.predict(obs, None, episode_start=np.array([True]))
     assert st.stage is Stage.PLAN
     slot = slice(policy.layout.boxes.start, policy.layout.boxes.start + 3)  # the first box's centre
@@ -95,6 +95,7 @@ def test_check_keeps_the_plan_and_hands_a_box_on_it_over_to_replan():
     assert (st.stage, st.reason) == (Stage.CHECK, "box moved; the plan is still clear")
     onto = {k: v.copy() for k, v in obs.items()}
     onto["observation"][slot] = hand_position(st.plan_rad[st.index + 3]).astype(np.float32)
+    st.last_boxes = policy._parse(onto["observation"])[1]  # it came to rest there (no motion to predict)
     _, (st,) = policy.predict(onto, (st,))
     assert st.stage in (Stage.REPLAN, Stage.RETREAT, Stage.HOLD), st.stage
 
@@ -130,7 +131,8 @@ def test_with_failing_replans_the_policy_retreats_from_a_moving_box_and_does_not
     bad = PlannerSettings(model="first_order", trust_region="adaptive", max_iterations=2,
                           check_between_knots=False, solver_max_iter=1)
     env = gym.make("NaoReachMovingBox-v0")
-    policy = SCPPolicy(env, SCPPolicyConfig(replan_settings=bad))
+    # The first plan is made before the box's motion is seen, and is not made again once it is.
+    policy = SCPPolicy(env, SCPPolicyConfig(replan_settings=bad, replan_on_motion=False))
     for seed in (100_031, 100_148):
         steps = _episode_with_q(env, policy, seed=seed)
         start = steps[0][3]
