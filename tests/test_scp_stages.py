@@ -244,3 +244,41 @@ def test_escape_moves_the_arm_away_from_a_box_between_it_and_the_start():
     gained = arm_box_clearance(path, later, box[0, 3:])
     assert np.all(np.diff(gained[:-1]) > 0), gained
     assert policy._escape(Observed(q, hand, np.zeros((0, 6)), np.zeros((0, 3))), fast, q) is None
+
+
+def test_the_plan_check_sees_a_moving_box_where_it_will_be():
+    """``_safe`` with the boxes' velocity: a still arm beside a box's path is clear of it now but
+    not once the box arrives; a box that has already moved on from where the arm will pass keeps
+    clear of a path that the check against the box now rejects."""
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    env.close()
+    q = Q0.copy()
+    hand = hand_position(q)
+    still = np.repeat(q[None], 11, axis=0)  # 10 steps at rest
+    box = np.array([[hand[0] + 0.08, hand[1], hand[2], 0.02, 0.02, 0.02]])
+    coming = np.array([[-0.3, 0.0, 0.0]])  # 6 mm a step towards the hand
+    assert policy._safe(still, box)
+    assert not policy._safe(still, box, velocity=coming)
+    there = hand_position(Q1)
+    on_it = np.array([[there[0], there[1], there[2], 0.02, 0.02, 0.02]])  # where the hand will be
+    leaving = np.array([[0.0, 0.0, 0.5]])  # 1 cm a step up, away
+    path = np.vstack([np.linspace(q, Q1, 11), np.repeat(Q1[None], 5, axis=0)])  # there in 10 steps
+    assert not policy._safe(path, on_it)
+    assert policy._safe(path, on_it, velocity=leaving)
+
+
+@pytest.mark.parametrize("again", [True, False])
+def test_a_box_first_seen_moving_gets_a_fresh_plan_once(again):
+    """The first decision cannot see the box's motion; the next one sees it and plans afresh for
+    where the box is going (``replan_on_motion``), once; without it the plan goes on."""
+    env = gym.make("NaoReachMovingBox-v0")
+    box = {"center": [0.02, -0.3, -0.2], "half_extents": [0.02, 0.02, 0.02]}
+    policy = SCPPolicy(env, SCPPolicyConfig(replan_on_motion=again))
+    steps = _episode(env, policy, options={"start": Q0, "goal": hand_position(Q1), "obstacles": [box],
+                                           "motion": [{"velocity_m_s": [0.0, 0.0, 0.05], "amplitude_m": 0.02}]})
+    env.close()
+    fresh = [k for k, (stage, reason, _) in enumerate(steps) if reason == "planned again for the boxes' motion"
+             and stage is Stage.PLAN]
+    assert steps[0][:2] == (Stage.PLAN, "planned")
+    assert fresh == ([1] if again else []), fresh
