@@ -108,6 +108,8 @@ class SCPPolicyConfig:
     prediction_steps: where a moving box will be: it moves on at its velocity over the last step
         for this many control steps, then stays. Plans are made (the planner's rows at each knot)
         and checked (the capsules at each step) against the boxes where they will be then.
+    oscillation_forecast: a box seen to turn back twice goes to and fro between the two turning
+        points: it is forecast so, at its speed, over any number of steps (False: at its velocity).
     brake_allowance_m: while a box moves, CHECK and REPLAN keep a plan only if the arm, braking
         now from its present speed, would keep the collision margin plus this much from the boxes
         moving on (so that a retreat, which begins by braking, stays possible).
@@ -137,9 +139,10 @@ class SCPPolicyConfig:
         configurations and the hand beside each box face), with horizons of up to via_max_knots.
     settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
     replan_on_motion: the first decision cannot see the boxes' motion (the observation holds
-        positions only); when a box is first seen moving, a fresh plan is made for where it is
-        going (if that fails, the plan goes on, checked and replanned as before). While holding
-        still, a first plan is tried then too.
+        positions only); when a box is first seen moving, and when a box's two turning points
+        are first known, a fresh plan is made for where the boxes are going (if that fails, the
+        plan goes on, checked and replanned as before). While holding still or retreating, a
+        first plan is tried then too.
     """
 
     n_knots: int = 50
@@ -181,6 +184,7 @@ class SCPPolicyConfig:
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", trust_region="adaptive", max_iterations=2, check_between_knots=False))
     replan_on_motion: bool = True
+    oscillation_forecast: bool = True
     weights: ObjectiveWeights = field(default_factory=lambda: ObjectiveWeights(
         l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
 
@@ -248,6 +252,20 @@ class Decision:
     reason: str
 
 
+class Forecast(NamedTuple):
+    """Where the boxes will be: each box's velocity over the last step (n, 3), and, for a box whose
+    two turning points have been seen (it goes to and fro between them), those points (n, 2, 3),
+    NaN for the others (None: none seen)."""
+
+    velocity_m_s: np.ndarray
+    ends_m: Optional[np.ndarray] = None
+
+    @property
+    def moving(self) -> bool:
+        """Whether any box moves."""
+        return bool(np.any(self.velocity_m_s))
+
+
 @dataclass(frozen=True)
 class Observed:
     """What one decision reads from the observation (parsed once, through the env's layout)."""
@@ -257,6 +275,12 @@ class Observed:
     boxes: np.ndarray  # (n, 6) the used box slots, rows of ``Box.as_array``
     box_velocity_m_s: np.ndarray  # (n, 3) each box's centre's velocity over the last step (zero at the first)
     qd_rad_s: Optional[np.ndarray] = None  # (4,) the joints' speeds (None: at rest)
+    box_ends_m: Optional[np.ndarray] = None  # (n, 2, 3) each box's two turning points, where seen (else NaN)
+
+    @property
+    def forecast(self) -> Forecast:
+        """Where the boxes will be (``SCPPolicy._predicted``)."""
+        return Forecast(self.box_velocity_m_s, self.box_ends_m)
 
 
 @dataclass(frozen=True)
@@ -297,7 +321,7 @@ class Search:
     goal_m: np.ndarray  # (3,)
     boxes: np.ndarray  # (n, 6)
     attempts: Any  # iterator of the attempts not yet made
-    velocity: Optional[np.ndarray] = None  # (n, 3) the boxes' velocity
+    motion: Optional["Forecast"] = None  # where the boxes will be
     tried: int = 0  # planner calls made
 
     def matches(self, now: "Observed") -> bool:
@@ -339,17 +363,22 @@ class PolicyState:
     """
 
     # PLAN: the target planned for, and the limits of the last plan tried (kept by the replans);
-    # whether the boxes' motion has been seen (a first plan made before it is made again once).
+    # whether the boxes' motion has been seen and for how many boxes both turning points (a plan
+    # made before is made again once more is known).
     goal_m: Optional[np.ndarray] = None
     motion_seen: bool = False
+    ends_known: int = 0
     limits: Optional[PlanLimits] = None
     # The plan being followed (None while holding still).
     plan: Optional[Plan] = None
     # RETREAT and HOLD: the fallback in force, and the configurations of the episode so far.
     fallback: Fallback = field(default_factory=Fallback)
     visited: list = field(default_factory=list)
-    # The boxes of the last decision (their motion over a step is the boxes' velocity).
+    # The boxes of the last decision (their motion over a step is the boxes' velocity), the
+    # velocity then, and the turning points of each box seen so far (``_turning_points``).
     last_boxes: Optional[np.ndarray] = None
+    last_box_velocity: Optional[np.ndarray] = None
+    box_turns: list = field(default_factory=list)
     # PLAN under a planning deadline: the first-plan search to resume, and when this decision began.
     search: Optional[Search] = None
     decision_start_s: float = 0.0
@@ -517,26 +546,40 @@ class SCPPolicy:
         boxes = boxes_to_array(self.layout.boxes_of(observation))  # ValueError on a malformed slot
         return parts.q_rad, parts.qd_rad_s, boxes
 
-    def _predicted(self, boxes: np.ndarray, velocity: np.ndarray, steps: np.ndarray) -> np.ndarray:
-        """The boxes' centres (len(steps), n, 3) ``steps`` control steps from now: each moves on at
-        its velocity for at most ``prediction_steps`` steps, then stays."""
-        t_s = np.minimum(np.asarray(steps, dtype=float), self.config.prediction_steps) * self.control_dt_s
-        return boxes[None, :, :3] + t_s[:, None, None] * np.asarray(velocity)[None]
+    def _predicted(self, boxes: np.ndarray, motion: Forecast, steps: np.ndarray) -> np.ndarray:
+        """The boxes' centres (len(steps), n, 3) ``steps`` control steps from now: a box whose two
+        turning points have been seen goes to and fro between them at its speed; any other moves on
+        at its velocity for at most ``prediction_steps`` steps, then stays."""
+        steps = np.asarray(steps, dtype=float)
+        t_s = np.minimum(steps, self.config.prediction_steps) * self.control_dt_s
+        out = boxes[None, :, :3] + t_s[:, None, None] * np.asarray(motion.velocity_m_s)[None]
+        if motion.ends_m is None:
+            return out
+        for i in np.flatnonzero(np.isfinite(motion.ends_m[:, 0, 0])):
+            low, high = motion.ends_m[i]
+            length = float(np.linalg.norm(high - low))
+            if length <= 0.0:
+                continue
+            axis = (high - low) / length
+            s0 = float(np.clip((boxes[i, :3] - low) @ axis, 0.0, length))
+            u = (s0 + float(motion.velocity_m_s[i] @ axis) * steps * self.control_dt_s) % (2.0 * length)
+            out[:, i] = low + np.where(u <= length, u, 2.0 * length - u)[:, None] * axis
+        return out
 
-    def _shifts(self, boxes: np.ndarray, velocity: Optional[np.ndarray], n_knots: int,
+    def _shifts(self, boxes: np.ndarray, motion: Optional[Forecast], n_knots: int,
                 knot_steps: int = 1) -> Optional[np.ndarray]:
         """The planner's ``obstacle_shifts_m`` (the boxes, then the torso) for knots ``knot_steps``
         control steps apart: where the boxes will be (``_predicted``); None if no box moves."""
-        if velocity is None or not np.any(velocity):
+        if motion is None or not motion.moving:
             return None
         steps = knot_steps * np.arange(1, n_knots + 1)
-        shift = (self._predicted(boxes, velocity, steps) - boxes[None, :, :3]).transpose(1, 0, 2)  # (n, T, 3)
+        shift = (self._predicted(boxes, motion, steps) - boxes[None, :, :3]).transpose(1, 0, 2)  # (n, T, 3)
         return np.concatenate([shift, np.zeros((1, n_knots, 3))])
 
     def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
                  margins: dict[str, float] | None = None, step: np.ndarray | None = None,
                  n_knots: int | None = None, torso_from_start: bool = False,
-                 velocity: Optional[np.ndarray] = None, knot_steps: int = 1) -> PlanningProblem:
+                 motion: Optional[Forecast] = None, knot_steps: int = 1) -> PlanningProblem:
         c = self.config
         margins = self.margins if margins is None else margins
         T = c.n_knots if n_knots is None else int(n_knots)
@@ -553,7 +596,7 @@ class SCPPolicy:
             corridors=(KnotBoxes("hand", np.where(pulled, goal - c.target_tolerance_m, -np.inf),
                                  np.where(pulled, goal + c.target_tolerance_m, np.inf),
                                  weight=c.pull_weight, soft=True),),
-            weights=c.weights, obstacle_shifts_m=self._shifts(boxes, velocity, T, knot_steps))
+            weights=c.weights, obstacle_shifts_m=self._shifts(boxes, motion, T, knot_steps))
 
     def _step_for(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
         """The per-knot step limit of a plan from q towards q_goal: the planned speed fraction,
@@ -607,10 +650,10 @@ class SCPPolicy:
         return out
 
     def _safe(self, full: np.ndarray, boxes: np.ndarray, allowance_m: Optional[float] = None,
-              velocity: Optional[np.ndarray] = None) -> bool:
+              motion: Optional[Forecast] = None) -> bool:
         """The whole arm (its capsules) keeps the collision margin from every box and from the
         torso along the plan (one knot per control step from now), between knots too; boxes with a
-        ``velocity`` where they will be at each step (``_predicted``)."""
+        ``motion`` where they will be at each step (``_predicted``)."""
         s = self.config.check_samples
         a = np.arange(s) / s
         dense = (full[:-1, None, :] * (1 - a)[:, None] + full[1:, None, :] * a[:, None]).reshape(-1, 4)
@@ -619,8 +662,8 @@ class SCPPolicy:
         margin = self.config.collision_margin_m + allowance
         # The boxes and the torso in one call (the capsules are computed once); exact decisions
         # from distance bounds (``segments_clear``), the exact distance only where they are undecided.
-        if velocity is not None and np.any(velocity):
-            box_centers = self._predicted(boxes, velocity, np.arange(len(dense)) / s)  # (samples, n, 3)
+        if motion is not None and motion.moving:
+            box_centers = self._predicted(boxes, motion, np.arange(len(dense)) / s)  # (samples, n, 3)
         else:
             box_centers = boxes[None, :, :3]
         torso = np.broadcast_to(self._torso.center, (len(box_centers), 1, 3))
@@ -634,15 +677,15 @@ class SCPPolicy:
 
     def _accept(self, result: PlanResult, q: np.ndarray, boxes: np.ndarray,
                 allowance_m: Optional[float] = None, knot_steps: int = 1,
-                velocity: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+                motion: Optional[Forecast] = None) -> Optional[np.ndarray]:
         if not result.success:
             return None
         full = _per_step(q, result.trajectory_rad, knot_steps)
-        return full if self._safe(full, boxes, allowance_m, velocity) else None
+        return full if self._safe(full, boxes, allowance_m, motion) else None
 
     def _via_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, candidates: np.ndarray,
                       margins: dict[str, float], allowance_m: float,
-                      velocity: Optional[np.ndarray] = None) -> list[Attempt]:
+                      motion: Optional[Forecast] = None) -> list[Attempt]:
         """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``
         (``Attempt`` records), the horizon lengthened (up to ``via_max_knots``)
         if the path does not fit at the fastest planned speed. Their torso rows are relaxed to
@@ -670,24 +713,24 @@ class SCPPolicy:
             guess = path_knots(path, k * step, -(-T // k))
             if guess is not None:
                 attempts.append(Attempt(self._problem(q, goal, boxes, margins, k * step, len(guess),
-                                                      torso_from_start=True, velocity=velocity, knot_steps=k),
+                                                      torso_from_start=True, motion=motion, knot_steps=k),
                                         guess, None, margins, allowance_m, step, k))
         return attempts
 
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
-                   velocity: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+                   motion: Optional[Forecast] = None) -> Optional[np.ndarray]:
         """Plan from scratch, keeping the first safe plan (``_plan_attempts`` in order)."""
-        attempts = self._plan_attempts(q, goal, boxes, st, velocity=velocity)
-        return None if attempts is None else self._run_attempts(attempts, q, boxes, st, None, velocity)[0]
+        attempts = self._plan_attempts(q, goal, boxes, st, motion=motion)
+        return None if attempts is None else self._run_attempts(attempts, q, boxes, st, None, motion)[0]
 
     def _plan_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
-                       split_multistarts: bool = False, velocity: Optional[np.ndarray] = None):
+                       split_multistarts: bool = False, motion: Optional[Forecast] = None):
         """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
         margins: from the straight lines to a few IK solutions (the nearest first), then from paths
         round the boxes through via configurations; in the first and last tiers then every way
         round each box (face hints) from the nearest. ``split_multistarts``: each multistart as
         one attempt per face hint (the same plans, in steps a deadline can stop between). Boxes
-        with a ``velocity`` are planned against where they will be at each knot."""
+        with a ``motion`` are planned against where they will be at each knot."""
         # IK to a quarter of the target tolerance: near the joint limits the projected IK stops
         # a fraction of a millimetre short, which the terminal constraint's tolerance absorbs.
         candidates = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m,
@@ -707,13 +750,13 @@ class SCPPolicy:
             tiers.append((self.tight_margins, c.tight_tracking_allowance_m, True))
 
         def posed(margins: dict[str, float], step: np.ndarray) -> PlanningProblem:
-            return self._problem(q, goal, boxes, margins, k * step, T, velocity=velocity, knot_steps=k)
+            return self._problem(q, goal, boxes, margins, k * step, T, motion=motion, knot_steps=k)
 
         def attempts():  # lazily: the via paths are only searched for if the lines fail
             for margins, allowance, multistart in tiers:
                 for g, step in zip(guesses, steps):
                     yield Attempt(posed(margins, step), g, None, margins, allowance, step, k)
-                yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, velocity)
+                yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion)
                 if multistart and split_multistarts:
                     problem = posed(margins, steps[0])
                     for hints in face_hint_starts(problem):
@@ -727,7 +770,7 @@ class SCPPolicy:
 
     def _run_attempts(self, attempts, q: np.ndarray, boxes: np.ndarray, st: PolicyState,
                       deadline_s: Optional[float],
-                      velocity: Optional[np.ndarray] = None) -> tuple[Optional[np.ndarray], bool]:
+                      motion: Optional[Forecast] = None) -> tuple[Optional[np.ndarray], bool]:
         """Make the attempts in order until one gives a safe plan: (the plan or None, whether the
         attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), stop before the
         next attempt once it has passed; at least one attempt is made."""
@@ -739,7 +782,7 @@ class SCPPolicy:
             accept = None
             if self.config.first_safe_plan:
                 def accept(theta: np.ndarray, allowance: float = allowance, knot_steps: int = knot_steps) -> bool:
-                    return self._safe(_per_step(q, theta, knot_steps), boxes, allowance, velocity)
+                    return self._safe(_per_step(q, theta, knot_steps), boxes, allowance, motion)
             if how == "multistart":
                 result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True, accept=accept)
             elif isinstance(how, tuple):
@@ -753,7 +796,7 @@ class SCPPolicy:
             if result.status is PlanStatus.ACCEPTED and result.success:
                 full = _per_step(q, result.trajectory_rad, knot_steps)  # ``accept`` has just checked it
             else:
-                full = self._accept(result, q, boxes, allowance, knot_steps, velocity)
+                full = self._accept(result, q, boxes, allowance, knot_steps, motion)
             if full is not None:
                 return full, False
             if result.success:
@@ -768,15 +811,15 @@ class SCPPolicy:
         search = st.search
         if search is None or not search.matches(now):
             attempts = self._plan_attempts(now.q_rad, now.goal_m, now.boxes, st, split_multistarts=True,
-                                           velocity=now.box_velocity_m_s)
+                                           motion=now.forecast)
             if attempts is None:
                 st.search = None
                 return None
             search = st.search = Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), attempts,
-                                        now.box_velocity_m_s.copy())
+                                        now.forecast)
         before = st.n_plans
         full, exhausted = self._run_attempts(search.attempts, search.q_rad, search.boxes, st,
-                                             st.decision_start_s + self.config.planning_deadline_s, search.velocity)
+                                             st.decision_start_s + self.config.planning_deadline_s, search.motion)
         search.tried += st.n_plans - before
         if full is not None or exhausted:
             st.search = None
@@ -789,7 +832,7 @@ class SCPPolicy:
         return self.first_limits if st.limits is None else st.limits
 
     def _replan_horizon(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
-                        velocity: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+                        motion: Optional[Forecast] = None) -> Optional[np.ndarray]:
         """Warm-started replan of the whole horizon from the previous plan shifted to the current step."""
         plan, limits = st.plan, self._limits(st)
         rest = plan.knots_rad[plan.index + 1:]
@@ -797,13 +840,13 @@ class SCPPolicy:
         guess = np.vstack([rest, np.repeat(plan.knots_rad[-1:], max(T - len(rest), 0), axis=0)])[:T]
         guess = self._within_steps(q, guess, limits.max_step_rad)
         result = self.replanner.plan(self._problem(q, goal, boxes, limits.margins, limits.max_step_rad,
-                                                   velocity=velocity), guess)
+                                                   motion=motion), guess)
         st.n_plans += 1
         st.last_status = result.status.value
-        return self._accept(result, q, boxes, limits.allowance_m, velocity=velocity)
+        return self._accept(result, q, boxes, limits.allowance_m, motion=motion)
 
     def _replan_window(self, q: np.ndarray, boxes: np.ndarray, st: PolicyState,
-                       velocity: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+                       motion: Optional[Forecast] = None) -> Optional[np.ndarray]:
         """Receding-horizon replan of the next ``replan_knots`` knots only, warm-started from the
         previous plan shifted to the current step: from q to the previous plan's knot
         ``replan_knots`` ahead, the rest kept as it was (if the step limits cannot reach that knot
@@ -831,7 +874,7 @@ class SCPPolicy:
                 obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(limits.margins),),
                 clearances=tuple(Clearance(p, m) for p, m in limits.margins.items()),
                 weights=replace(self.config.weights, l1_reference=self.config.replan_reference_weight),
-                reference_rad=guess, obstacle_shifts_m=self._shifts(boxes, velocity, W))
+                reference_rad=guess, obstacle_shifts_m=self._shifts(boxes, motion, W))
             result = self.replanner.plan(problem, guess)
             st.n_plans += 1
             st.last_status = result.status.value
@@ -844,7 +887,7 @@ class SCPPolicy:
         # The rest of the plan was checked against these very boxes: check only what changed.
         if same_boxes and len(tail):
             return full if self._safe(np.vstack([window, tail[:1]]), boxes, limits.allowance_m) else None
-        return full if self._safe(full, boxes, limits.allowance_m, velocity) else None
+        return full if self._safe(full, boxes, limits.allowance_m, motion) else None
 
     def _retreat_path(self, now: Observed, st: PolicyState) -> Optional[tuple[np.ndarray, np.ndarray, str]]:
         """The way back to the start, at ``retreat_speed_fraction`` of the speed limits, if it is
@@ -889,7 +932,7 @@ class SCPPolicy:
         if len(now.boxes) == 0:
             return None
         later = now.boxes.copy()
-        later[:, :3] = self._predicted(now.boxes, now.box_velocity_m_s, [self.config.look_ahead_knots])[0]
+        later[:, :3] = self._predicted(now.boxes, now.forecast, [self.config.look_ahead_knots])[0]
         h = 1e-4
         probes = q + np.vstack([np.zeros(N_JOINTS), h * np.eye(N_JOINTS), -h * np.eye(N_JOINTS)])
         c = arm_box_clearance(probes, later[:, :3], later[:, 3:]).min(axis=-1)
@@ -929,7 +972,7 @@ class SCPPolicy:
         be (``_clearance_ahead``) either the collision margin plus ``allowance_m`` or more than
         holding still would keep."""
         margin = self.config.collision_margin_m
-        if not self._safe(full, now.boxes, 0.0, now.box_velocity_m_s):
+        if not self._safe(full, now.boxes, 0.0, now.forecast):
             return False
         ahead = self._clearance_ahead(full, now)
         if ahead > margin + allowance_m:
@@ -957,7 +1000,7 @@ class SCPPolicy:
         dense = np.vstack([(path[:-1, None, :] * (1 - a)[:, None] + path[1:, None, :] * a[:, None]).reshape(-1, 4),
                            path[-1:]])
         start, end = capsule_segments(dense)  # (samples, capsules, 3)
-        centers = self._predicted(now.boxes, now.box_velocity_m_s, np.arange(len(dense)) / s).transpose(1, 0, 2)
+        centers = self._predicted(now.boxes, now.forecast, np.arange(len(dense)) / s).transpose(1, 0, 2)
         dist = segment_box_distance(start[None], end[None], centers[:, :, None, :], now.boxes[:, None, None, 3:])
         return float((dist - CAPSULE_RADII_M).min())
 
@@ -1021,7 +1064,7 @@ class SCPPolicy:
         last = st.last_boxes
         velocity = (np.zeros((len(boxes), 3)) if last is None or len(last) != len(boxes)
                     else (boxes[:, :3] - last[:, :3]) / self.control_dt_s)
-        now = Observed(q, np.asarray(goal, dtype=float), boxes, velocity, qd)
+        now = Observed(q, np.asarray(goal, dtype=float), boxes, velocity, qd, self._turning_points(velocity, st))
         step: Stage | Decision = Stage.PLAN
         while isinstance(step, Stage):
             step = self._stages[step](now, st)
@@ -1030,14 +1073,33 @@ class SCPPolicy:
         st.last_boxes = boxes
         return step.action
 
+    def _turning_points(self, velocity: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
+        """Each box's two turning points (n, 2, 3) once both have been seen, else NaN; None if none
+        has. A box turns where its velocity reverses (``oscillation_forecast``); the centre seen
+        just before is taken as the turning point (within a step's travel of it)."""
+        last, v_last = st.last_boxes, st.last_box_velocity
+        st.last_box_velocity = velocity
+        if last is None or v_last is None or len(v_last) != len(velocity) or not self.config.oscillation_forecast:
+            return None
+        if len(st.box_turns) != len(velocity):
+            st.box_turns = [[] for _ in range(len(velocity))]
+        for i in np.flatnonzero((velocity * v_last).sum(axis=1) < 0):
+            if len(st.box_turns[i]) < 2:
+                st.box_turns[i].append(last[i, :3].copy())
+        if all(len(t) < 2 for t in st.box_turns):
+            return None
+        return np.array([np.vstack(t) if len(t) == 2 else np.full((2, 3), np.nan) for t in st.box_turns])
+
     def _plan(self, now: Observed, st: PolicyState) -> Stage | Decision:
         """PLAN: a plan from scratch (``_full_plan``) for a new target, holding still if there is
         none; while retreating or holding, a fresh plan every ``retry_every`` steps. A plan is
         taken only if it keeps clear of the boxes moving on (``_clear_ahead``). Hands a plan
         forward over to CHECK, a retreat to REPLAN, a hold to HOLD."""
         moving = bool(np.any(now.box_velocity_m_s))
-        seen_now = moving and not st.motion_seen and self.config.replan_on_motion
+        known = 0 if now.box_ends_m is None else int(np.isfinite(now.box_ends_m[:, 0, 0]).sum())
+        seen_now = self.config.replan_on_motion and moving and (not st.motion_seen or known > st.ends_known)
         st.motion_seen |= moving
+        st.ends_known = max(st.ends_known, known)
         if st.goal_m is None or not np.allclose(now.goal_m, st.goal_m, atol=1e-6):
             st.goal_m = now.goal_m.copy()
             if (full := self._fresh_plan(now, st)) is not None:
@@ -1067,7 +1129,7 @@ class SCPPolicy:
 
     def _fresh_plan(self, now: Observed, st: PolicyState) -> Optional[np.ndarray]:
         if self.config.planning_deadline_s is None:
-            full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st, now.box_velocity_m_s)
+            full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st, now.forecast)
         else:
             full = self._timed_plan(now, st)
         if full is None or self._clear_ahead(full, now, st):
@@ -1084,7 +1146,7 @@ class SCPPolicy:
         c, plan = self.config, st.plan
         if self._moved(now, plan) and plan.steps < c.replan_every:
             ahead = np.vstack([now.q_rad, plan.knots_rad[plan.index:plan.index + c.replan_knots + 1]])
-            if (self._safe(ahead, now.boxes, self._limits(st).allowance_m, now.box_velocity_m_s)
+            if (self._safe(ahead, now.boxes, self._limits(st).allowance_m, now.forecast)
                     and self._clear_ahead(ahead, now, st)
                     and self._can_brake(now)):
                 plan.seen_boxes = now.boxes.copy()  # the whole plan was checked against plan.boxes
@@ -1101,7 +1163,7 @@ class SCPPolicy:
         if not (moved or st.plan.steps >= self.config.replan_every):
             return Stage.TRACK
         why = " (box moved)" if moved else ""
-        full = self._replan_window(now.q_rad, now.boxes, st, now.box_velocity_m_s)
+        full = self._replan_window(now.q_rad, now.boxes, st, now.forecast)
         if full is not None and self._clear_ahead(full, now, st):
             retreating = st.retreating
             self._adopt(st, full, now, st.fallback if retreating else None)
@@ -1112,12 +1174,12 @@ class SCPPolicy:
         rest = plan.knots_rad[plan.index:]  # from the knot the arm should be at now
         # Boxes that move are checked from where the arm is (it may lag behind the plan).
         ahead = np.vstack([now.q_rad, rest]) if np.any(now.box_velocity_m_s) else rest
-        if (self._safe(rest, now.boxes, self._limits(st).allowance_m, now.box_velocity_m_s)
+        if (self._safe(rest, now.boxes, self._limits(st).allowance_m, now.forecast)
                 and self._clear_ahead(ahead, now, st)
                 and self._can_brake(now)):
             plan.boxes, plan.seen_boxes, plan.steps = now.boxes.copy(), None, 0
             return self._go(now, st, Stage.REPLAN, f"replan failed ({st.last_status}): keeping the last safe plan")
-        full = self._replan_horizon(now.q_rad, now.goal_m, now.boxes, st, now.box_velocity_m_s)
+        full = self._replan_horizon(now.q_rad, now.goal_m, now.boxes, st, now.forecast)
         if full is not None and self._clear_ahead(full, now, st):
             self._adopt(st, full, now)
             return self._go(now, st, Stage.REPLAN, "replanned the whole horizon" + why)

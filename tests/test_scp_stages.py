@@ -10,7 +10,7 @@ import nao_reach_env  # noqa: F401
 from nao_reach_env.kinematics import hand_position
 from scp_baseline import PlannerSettings, SCPPolicy, SCPPolicyConfig
 from nao_reach_env.geometry import arm_box_clearance
-from scp_baseline.policy import Observed, Stage
+from scp_baseline.policy import Forecast, Observed, Stage
 
 Q0 = np.array([0.3, -0.3, 0.2, 0.5])
 Q1 = np.array([-0.4, -0.8, 0.6, 1.0])
@@ -259,13 +259,13 @@ def test_the_plan_check_sees_a_moving_box_where_it_will_be():
     box = np.array([[hand[0] + 0.08, hand[1], hand[2], 0.02, 0.02, 0.02]])
     coming = np.array([[-0.3, 0.0, 0.0]])  # 6 mm a step towards the hand
     assert policy._safe(still, box)
-    assert not policy._safe(still, box, velocity=coming)
+    assert not policy._safe(still, box, motion=Forecast(coming))
     there = hand_position(Q1)
     on_it = np.array([[there[0], there[1], there[2], 0.02, 0.02, 0.02]])  # where the hand will be
     leaving = np.array([[0.0, 0.0, 0.5]])  # 1 cm a step up, away
     path = np.vstack([np.linspace(q, Q1, 11), np.repeat(Q1[None], 5, axis=0)])  # there in 10 steps
     assert not policy._safe(path, on_it)
-    assert policy._safe(path, on_it, velocity=leaving)
+    assert policy._safe(path, on_it, motion=Forecast(leaving))
 
 
 @pytest.mark.parametrize("again", [True, False])
