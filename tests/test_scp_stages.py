@@ -282,3 +282,42 @@ def test_a_box_first_seen_moving_gets_a_fresh_plan_once(again):
              and stage is Stage.PLAN]
     assert steps[0][:2] == (Stage.PLAN, "planned")
     assert fresh == ([1] if again else []), fresh
+
+
+def test_a_box_going_to_and_fro_is_forecast_between_its_turning_points():
+    """``_turning_points`` finds a box's two turning points from its observed motion (within one
+    step's travel of the true ends), and ``_predicted`` then forecasts the box bouncing between
+    them, as the env moves it (`nao_reach_env.motion.box_center_at`); before that, at constant
+    velocity."""
+    from nao_reach_env.box import Box
+    from nao_reach_env.motion import BoxMotion, box_center_at
+    from scp_baseline.policy import PolicyState
+
+    env = gym.make("NaoReachMovingBox-v0")
+    policy = SCPPolicy(env)
+    env.close()
+    dt = policy.control_dt_s
+    box = Box((0.15, -0.1, 0.05), (0.02, 0.02, 0.02))
+    direction = np.array([0.6, -0.8, 0.0])
+    motion = BoxMotion(tuple(direction), 0.06, 0.01, 0.004)
+    st, ends, k = PolicyState(), None, 0
+    while ends is None or not np.isfinite(ends).all():
+        assert k < 40, "two turning points within 40 steps of a 1 cm amplitude at 6 cm/s"
+        center = box_center_at(box, motion, k * dt)
+        velocity = np.zeros((1, 3)) if k == 0 else (center - st.last_boxes[0, :3])[None] / dt
+        ends = policy._turning_points(velocity, st)
+        st.last_boxes = np.concatenate([center, box.half_extents])[None]
+        k += 1
+    true_ends = np.array([box.center - 0.01 * direction, box.center + 0.01 * direction])
+    found = ends[0] if np.linalg.norm(ends[0, 0] - true_ends[0]) < np.linalg.norm(ends[0, 0] - true_ends[1]) \
+        else ends[0, ::-1]
+    np.testing.assert_allclose(found, true_ends, atol=0.06 * dt + 1e-9)
+    # The forecast from the last observation, with the true turning points: the env's motion.
+    now = st.last_boxes
+    exact = Forecast(velocity, true_ends[None])
+    steps = np.arange(60)
+    forecast = policy._predicted(now, exact, steps)[:, 0]
+    truth = np.array([box_center_at(box, motion, (k - 1 + j) * dt) for j in steps])
+    np.testing.assert_allclose(forecast, truth, atol=1e-9)
+    straight = policy._predicted(now, Forecast(velocity), steps)[:, 0]
+    assert np.abs(straight - truth).max() > 0.01  # at constant velocity it would fly off
