@@ -47,8 +47,13 @@ def planner_clearance(problem: PlanningProblem, extra_m: float = 0.0) -> Clearan
     For every constrained point and obstacle: the largest over the faces of the point's distance
     outside the obstacle's box inflated by the point's margin (the rows ask for one face to be
     cleared), less ``extra_m``; the least of these over points and obstacles. Positive: feasible
-    with room; +inf without obstacles. The rows are built once, for every call.
+    with room; +inf without obstacles. The rows are built once, for every call. The obstacles
+    must stay where they are (a ValueError otherwise): the initial guesses round moving boxes are
+    searched for against where the boxes are now.
     """
+    if problem.obstacle_shifts_m is not None:
+        raise ValueError("planner_clearance measures configurations at no particular time: give a problem whose "
+                         "obstacles stay (obstacle_shifts_m=None)")
     rows = [t for t in build_terms(problem).terms if isinstance(t, ObstacleRows)]
     points = tuple(sorted({r.point for r in rows}))
     index = {p: i for i, p in enumerate(points)}

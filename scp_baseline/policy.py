@@ -32,14 +32,14 @@ and reason) or hands over to the next:
 - TRACK: follow the plan, aiming at the next knot only once the arm has caught up with the
   current one, never faster than the plan.
 
-Every plan (a first plan, a replan, the rest of the last plan) is taken only if, besides keeping
-clear of the boxes where they are now, its next ``look_ahead_knots`` knots keep clear of them where
-they will be, each box moving on at its velocity over the last step (``_clearance_ahead``; the
-observation holds positions only). Plans are also made and checked against where the boxes will
-be: the planner's rows at each knot against each box moved on at that velocity for up to
-``prediction_steps`` steps (``PlanningProblem.obstacle_shifts_m``), and the capsules at each step
-likewise. A retreat is taken if it keeps that margin, or failing it, more than holding still would
-keep.
+Plans are made and checked against where the boxes will be (``_predicted``; the observation holds
+positions only): each box moves on at its velocity over the last step for up to
+``prediction_steps`` steps, or, once it has turned back twice, goes to and fro between its two
+turning points. The planner's rows at each knot keep clear of the boxes then
+(``PlanningProblem.obstacle_shifts_m``), and so do the capsules at each step of every plan (a
+first plan, a replan, the rest of the last plan), which is also taken only if its next
+``look_ahead_knots`` knots keep the tracking allowance (``_clearance_ahead``). A retreat is taken
+if it keeps that margin, or failing it, more than holding still would keep.
 
 The state (``PolicyState``) says which stage decided and why.
 """
@@ -104,7 +104,7 @@ class SCPPolicyConfig:
         coming at the arm), and its last ``retreat_brake_knots`` knots before the start at the
         planned speed.
     look_ahead_knots: a plan is taken only if its next look_ahead_knots knots keep clear of the
-        boxes where they will be, each moving on at its velocity over the last step.
+        boxes where they will be (the forecast of ``prediction_steps``).
     prediction_steps: where a moving box will be: it moves on at its velocity over the last step
         for this many control steps, then stays. Plans are made (the planner's rows at each knot)
         and checked (the capsules at each step) against the boxes where they will be then.
@@ -255,10 +255,11 @@ class Decision:
 class Forecast(NamedTuple):
     """Where the boxes will be: each box's velocity over the last step (n, 3), and, for a box whose
     two turning points have been seen (it goes to and fro between them), those points (n, 2, 3),
-    NaN for the others (None: none seen)."""
+    NaN for the others (None: none seen), and its speed (n,) (None: that of the velocity)."""
 
     velocity_m_s: np.ndarray
     ends_m: Optional[np.ndarray] = None
+    speed_m_s: Optional[np.ndarray] = None
 
     @property
     def moving(self) -> bool:
@@ -276,11 +277,12 @@ class Observed:
     box_velocity_m_s: np.ndarray  # (n, 3) each box's centre's velocity over the last step (zero at the first)
     qd_rad_s: Optional[np.ndarray] = None  # (4,) the joints' speeds (None: at rest)
     box_ends_m: Optional[np.ndarray] = None  # (n, 2, 3) each box's two turning points, where seen (else NaN)
+    box_speed_m_s: Optional[np.ndarray] = None  # (n,) each box's greatest speed seen (with box_ends_m)
 
     @property
     def forecast(self) -> Forecast:
         """Where the boxes will be (``SCPPolicy._predicted``)."""
-        return Forecast(self.box_velocity_m_s, self.box_ends_m)
+        return Forecast(self.box_velocity_m_s, self.box_ends_m, self.box_speed_m_s)
 
 
 @dataclass(frozen=True)
@@ -374,10 +376,12 @@ class PolicyState:
     # RETREAT and HOLD: the fallback in force, and the configurations of the episode so far.
     fallback: Fallback = field(default_factory=Fallback)
     visited: list = field(default_factory=list)
-    # The boxes of the last decision (their motion over a step is the boxes' velocity), the
-    # velocity then, and the turning points of each box seen so far (``_turning_points``).
+    # The boxes of the last decision (their motion over a step is the boxes' velocity), each
+    # box's last velocity that was not zero and its greatest speed, and the turning points of
+    # each box seen so far (``_turning_points``).
     last_boxes: Optional[np.ndarray] = None
     last_box_velocity: Optional[np.ndarray] = None
+    box_speed_m_s: Optional[np.ndarray] = None
     box_turns: list = field(default_factory=list)
     # PLAN under a planning deadline: the first-plan search to resume, and when this decision began.
     search: Optional[Search] = None
@@ -562,7 +566,9 @@ class SCPPolicy:
                 continue
             axis = (high - low) / length
             s0 = float(np.clip((boxes[i, :3] - low) @ axis, 0.0, length))
-            u = (s0 + float(motion.velocity_m_s[i] @ axis) * steps * self.control_dt_s) % (2.0 * length)
+            along = float(motion.velocity_m_s[i] @ axis)
+            rate = along if motion.speed_m_s is None else np.sign(along) * float(motion.speed_m_s[i])
+            u = (s0 + rate * steps * self.control_dt_s) % (2.0 * length)
             out[:, i] = low + np.where(u <= length, u, 2.0 * length - u)[:, None] * axis
         return out
 
@@ -987,8 +993,7 @@ class SCPPolicy:
     def _clearance_ahead(self, path: np.ndarray, now: Observed) -> float:
         """The smallest clearance (m) of the arm's capsules along the first ``look_ahead_knots`` knots
         of ``path`` (one knot per control step from now, densely between them) from the boxes
-        where they will be then, each box moving on at its velocity over the last step; inf
-        without boxes. With boxes that do not move it is the clearance from the boxes now."""
+        where they will be then (``_predicted``); inf without boxes. With boxes that do not move it is the clearance from the boxes now."""
         if len(now.boxes) == 0:
             return np.inf
         n = self.config.look_ahead_knots
@@ -1064,7 +1069,7 @@ class SCPPolicy:
         last = st.last_boxes
         velocity = (np.zeros((len(boxes), 3)) if last is None or len(last) != len(boxes)
                     else (boxes[:, :3] - last[:, :3]) / self.control_dt_s)
-        now = Observed(q, np.asarray(goal, dtype=float), boxes, velocity, qd, self._turning_points(velocity, st))
+        now = Observed(q, np.asarray(goal, dtype=float), boxes, velocity, qd, *self._turning_points(velocity, st))
         step: Stage | Decision = Stage.PLAN
         while isinstance(step, Stage):
             step = self._stages[step](now, st)
@@ -1073,22 +1078,29 @@ class SCPPolicy:
         st.last_boxes = boxes
         return step.action
 
-    def _turning_points(self, velocity: np.ndarray, st: PolicyState) -> Optional[np.ndarray]:
-        """Each box's two turning points (n, 2, 3) once both have been seen, else NaN; None if none
-        has. A box turns where its velocity reverses (``oscillation_forecast``); the centre seen
-        just before is taken as the turning point (within a step's travel of it)."""
+    def _turning_points(self, velocity: np.ndarray,
+                        st: PolicyState) -> tuple[Optional[np.ndarray], Optional[np.ndarray]]:
+        """Each box's two turning points (n, 2, 3) once both have been seen, else NaN (None if no
+        box's have), and each box's greatest speed seen (n,). A box turns where its velocity
+        reverses against its last velocity that was not zero (``oscillation_forecast``); the
+        centre seen just before is taken as the turning point (within a step's travel of it).
+        The speed is the greatest seen: a step in which the box turned shows less than its speed."""
         last, v_last = st.last_boxes, st.last_box_velocity
-        st.last_box_velocity = velocity
-        if last is None or v_last is None or len(v_last) != len(velocity) or not self.config.oscillation_forecast:
-            return None
-        if len(st.box_turns) != len(velocity):
+        if v_last is None or len(v_last) != len(velocity):
+            v_last, st.box_speed_m_s = np.zeros_like(velocity), np.zeros(len(velocity))
             st.box_turns = [[] for _ in range(len(velocity))]
+        speed = np.linalg.norm(velocity, axis=1)
+        st.box_speed_m_s = np.maximum(st.box_speed_m_s, speed)
+        st.last_box_velocity = np.where((speed > 0)[:, None], velocity, v_last)
+        if last is None or not self.config.oscillation_forecast:
+            return None, None
         for i in np.flatnonzero((velocity * v_last).sum(axis=1) < 0):
             if len(st.box_turns[i]) < 2:
                 st.box_turns[i].append(last[i, :3].copy())
         if all(len(t) < 2 for t in st.box_turns):
-            return None
-        return np.array([np.vstack(t) if len(t) == 2 else np.full((2, 3), np.nan) for t in st.box_turns])
+            return None, None
+        ends = np.array([np.vstack(t) if len(t) == 2 else np.full((2, 3), np.nan) for t in st.box_turns])
+        return ends, st.box_speed_m_s.copy()
 
     def _plan(self, now: Observed, st: PolicyState) -> Stage | Decision:
         """PLAN: a plan from scratch (``_full_plan``) for a new target, holding still if there is

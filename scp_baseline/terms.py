@@ -63,8 +63,8 @@ class ObstacleRows:
     point from the box, or the nearest exit when inside) and bounds that coordinate; a bound on
     one face implies the disjunction, so the model is conservative.
 
-    ``shifts_m`` (T, 3) moves the box: knot t's row keeps clear of it displaced by
-    ``shifts_m[t]`` (a moving box where it is predicted to be at that knot).
+    ``shifts_m`` (T, 3) moves the box: row r (the r-th knot of theta_1..theta_T) keeps clear of it
+    displaced by ``shifts_m[r]`` (a moving box where it is predicted to be at that knot).
 
     For a point inside, the exit is the face nearest in joint space: the depth divided by the norm
     of the face's separation gradient, with the components of joints at a limit that the exit

@@ -116,3 +116,15 @@ def test_scenarios_near_the_torso_and_near_the_joint_limits(seed):
     metrics, _ = run_episode(env, SCPPolicy(env), seed=seed)
     env.close()
     assert metrics.success and not metrics.collision, metrics
+
+
+def test_planner_clearance_refuses_moving_obstacles():
+    """The guesses' clearance has no time: a problem whose obstacles move is refused, by name."""
+    from scp_baseline import ObstacleBox, PlanningProblem
+    from scp_baseline.guesses import planner_clearance
+
+    box = ObstacleBox([0.1, -0.2, 0.0], [0.02, 0.02, 0.02])
+    problem = PlanningProblem(theta_init_rad=[1.0, 0.1, -0.4, 0.6], theta_final_rad=[0.5, -0.2, -0.5, 0.9],
+                              n_knots=5, obstacles=(box,), obstacle_shifts_m=np.zeros((1, 5, 3)))
+    with pytest.raises(ValueError, match="obstacle_shifts_m=None"):
+        planner_clearance(problem)

@@ -284,11 +284,13 @@ def test_a_box_first_seen_moving_gets_a_fresh_plan_once(again):
     assert fresh == ([1] if again else []), fresh
 
 
-def test_a_box_going_to_and_fro_is_forecast_between_its_turning_points():
+@pytest.mark.parametrize("phase_m", [0.004, 0.002, 0.001])
+def test_a_box_going_to_and_fro_is_forecast_between_its_turning_points(phase_m):
     """``_turning_points`` finds a box's two turning points from its observed motion (within one
-    step's travel of the true ends), and ``_predicted`` then forecasts the box bouncing between
-    them, as the env moves it (`nao_reach_env.motion.box_center_at`); before that, at constant
-    velocity."""
+    step's travel of the true ends) and its speed (the greatest seen: a step with a turn in it
+    shows less), and ``_predicted`` then forecasts the box bouncing between them as the env moves
+    it (`nao_reach_env.motion.box_center_at`); at constant velocity it would fly off. The phases
+    put the turns at a step (0.004), and part-way (0.002) and half-way (0.001) through one."""
     from nao_reach_env.box import Box
     from nao_reach_env.motion import BoxMotion, box_center_at
     from scp_baseline.policy import PolicyState
@@ -299,25 +301,28 @@ def test_a_box_going_to_and_fro_is_forecast_between_its_turning_points():
     dt = policy.control_dt_s
     box = Box((0.15, -0.1, 0.05), (0.02, 0.02, 0.02))
     direction = np.array([0.6, -0.8, 0.0])
-    motion = BoxMotion(tuple(direction), 0.06, 0.01, 0.004)
+    speed = 0.06
+    motion = BoxMotion(tuple(direction), speed, 0.01, phase_m)
     st, ends, k = PolicyState(), None, 0
     while ends is None or not np.isfinite(ends).all():
-        assert k < 40, "two turning points within 40 steps of a 1 cm amplitude at 6 cm/s"
+        assert k < 30, "two turning points within 30 steps of a 1 cm amplitude at 6 cm/s"
         center = box_center_at(box, motion, k * dt)
         velocity = np.zeros((1, 3)) if k == 0 else (center - st.last_boxes[0, :3])[None] / dt
-        ends = policy._turning_points(velocity, st)
+        ends, speeds = policy._turning_points(velocity, st)
         st.last_boxes = np.concatenate([center, box.half_extents])[None]
         k += 1
     true_ends = np.array([box.center - 0.01 * direction, box.center + 0.01 * direction])
     found = ends[0] if np.linalg.norm(ends[0, 0] - true_ends[0]) < np.linalg.norm(ends[0, 0] - true_ends[1]) \
         else ends[0, ::-1]
-    np.testing.assert_allclose(found, true_ends, atol=0.06 * dt + 1e-9)
-    # The forecast from the last observation, with the true turning points: the env's motion.
+    np.testing.assert_allclose(found, true_ends, atol=speed * dt + 1e-9)
+    np.testing.assert_allclose(speeds, [speed], rtol=1e-9)
     now = st.last_boxes
-    exact = Forecast(velocity, true_ends[None])
     steps = np.arange(60)
-    forecast = policy._predicted(now, exact, steps)[:, 0]
     truth = np.array([box_center_at(box, motion, (k - 1 + j) * dt) for j in steps])
-    np.testing.assert_allclose(forecast, truth, atol=1e-9)
+    forecast = policy._predicted(now, Forecast(velocity, ends, speeds), steps)[:, 0]
+    assert np.abs(forecast - truth).max() <= 2 * speed * dt, np.abs(forecast - truth).max()
+    exact = policy._predicted(now, Forecast(velocity, true_ends[None], speeds), steps)[:, 0]
+    if phase_m == 0.004:  # the last step had no turn in it: from the true ends, the env's motion itself
+        np.testing.assert_allclose(exact, truth, atol=1e-9)
     straight = policy._predicted(now, Forecast(velocity), steps)[:, 0]
-    assert np.abs(straight - truth).max() > 0.01  # at constant velocity it would fly off
+    assert np.abs(straight - truth).max() > 2 * (2 * speed * dt)
