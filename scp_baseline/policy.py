@@ -993,7 +993,8 @@ class SCPPolicy:
     def _clearance_ahead(self, path: np.ndarray, now: Observed) -> float:
         """The smallest clearance (m) of the arm's capsules along the first ``look_ahead_knots`` knots
         of ``path`` (one knot per control step from now, densely between them) from the boxes
-        where they will be then (``_predicted``); inf without boxes. With boxes that do not move it is the clearance from the boxes now."""
+        where they will be then (``_predicted``); inf without boxes. With boxes that do not move it
+        is the clearance from the boxes now."""
         if len(now.boxes) == 0:
             return np.inf
         n = self.config.look_ahead_knots

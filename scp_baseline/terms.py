@@ -97,6 +97,9 @@ class ObstacleRows:
         self._face_coord = np.array([0, 1, 2, 0, 1, 2])
         self._face_sign = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
         self._face_bound = np.concatenate([self.lower, self.upper], axis=-1)  # (1 or T, 6)
+        # The bound of face f at knot t is _knot_bounds[6 t + f] (a flat take: convexification's hot path).
+        self._knot_bounds = np.broadcast_to(self._face_bound, (n_knots, 6)).ravel().copy()
+        self._knot_offsets = 6 * np.arange(n_knots)
         self.hint = None
         if hint is not None:
             if hint not in FACES:
@@ -142,8 +145,7 @@ class ObstacleRows:
     def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray):
         """The coordinate, sign and bound (each (T,)) of the face each knot's row bounds."""
         face = self.choose_faces(pos, jac, theta)
-        bound = np.broadcast_to(self._face_bound, (len(face), 6))[np.arange(len(face)), face]
-        return self._face_coord[face], self._face_sign[face], bound
+        return self._face_coord[face], self._face_sign[face], self._knot_bounds[self._knot_offsets + face]
 
 
 class ArmTerms:
