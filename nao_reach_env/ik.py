@@ -31,13 +31,17 @@ def solve_hand_ik(target_m: np.ndarray, seeds: np.ndarray | None = None, iterati
 
 
 def hand_ik_solutions(target_m: np.ndarray, tolerance_m: float = 1e-4, distinct_rad: float = 0.1,
-                      near_rad: np.ndarray | None = None) -> np.ndarray:
+                      near_rad: np.ndarray | None = None, random_seeds: int = 0) -> np.ndarray:
     """Distinct IK solutions (k, 4) reaching ``target_m`` within ``tolerance_m``, nearest ``near_rad`` first.
 
     The hand position has a one-parameter family of solutions (elbow yaw and shoulder trade off);
-    the 16 seeds find several members, which a planner can try as different ways to the goal.
+    the 16 seeds (and ``random_seeds`` more, drawn uniformly within the limits from a fixed
+    generator) find several members, which a planner can try as different ways to the goal.
     """
     seeds = default_seeds() if near_rad is None else np.vstack([near_rad, default_seeds()])
+    if random_seeds > 0:
+        rng = np.random.default_rng(0)
+        seeds = np.vstack([seeds, LOWER_RAD + rng.random((int(random_seeds), 4)) * (UPPER_RAD - LOWER_RAD)])
     q, err = _solve_all(target_m, seeds, 60, 1e-4)
     good = q[err < tolerance_m]
     if near_rad is not None and len(good):

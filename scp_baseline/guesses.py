@@ -1,4 +1,5 @@
-"""Initial guesses that go round the boxes: joint-space paths through one via configuration.
+"""Initial guesses that go round the boxes: joint-space paths through via configurations, or grown
+by RRT-Connect.
 
 SCP is a local method: from a straight joint-space line that passes through a box it can stall
 against the box's faces (every way round looks uphill). A guess that already goes round gives it
@@ -12,9 +13,14 @@ vias are tried in two families, both checked with the arm's exact capsules:
 A path is kept if its straight segments (start to via to goal, or through two vias when no
 single one will do) keep a clearance function non-negative: :func:`planner_clearance` measures
 it with the planner's own obstacle rows (each constrained point outside each box inflated by
-its margin, along at least one axis), so the guess is feasible for the planner at every sample
-(the first segment only as feasible as the start, if the start itself is short of it). Paths come back shortest first (in the per-joint
-step-limit metric, which is the time the path takes).
+its margin, along at least one axis, or as a Euclidean distance), so the guess is feasible for the
+planner at every sample (the first segment only as feasible as the start, if the start itself
+is short of it). Paths come back shortest first (in the per-joint step-limit metric, which is
+the time the path takes).
+
+Where no via path is clear, :func:`rrt_connect` grows trees from the start and from the target's
+IK solutions through random configurations until they join, in the same clearance, and
+:func:`shortcut` then cuts the corners of the path it finds.
 """
 
 from __future__ import annotations
@@ -32,7 +38,8 @@ from .fastkin import arm_point_positions
 from .problem import PlanningProblem
 from .terms import ObstacleRows, build_terms
 
-__all__ = ["face_vias", "path_knots", "path_steps", "planner_clearance", "segment_clearance_m", "via_paths"]
+__all__ = ["face_vias", "path_knots", "path_steps", "planner_clearance", "rrt_connect", "segment_clearance_m",
+           "shortcut", "via_paths"]
 
 ClearanceFn = Callable[[np.ndarray], np.ndarray]
 
@@ -166,6 +173,96 @@ def via_paths(q_start: np.ndarray, q_goal: np.ndarray, clearance: ClearanceFn, b
         if all(np.abs(a_all[i] - p[1]).max() > 0.2 for p in paths):
             paths.append(np.vstack([q_start, a_all[i], b_all[i], q_goal]))
     return paths
+
+
+def shortcut(path: np.ndarray, clearance: ClearanceFn) -> np.ndarray:
+    """``path`` (k, 4) with its corners cut: from each kept vertex, straight on to the furthest later
+    vertex the segment to which keeps ``clearance`` >= 0, or, from a vertex short of it, gets no
+    closer than that vertex. The first and last vertices stay; the path only gets shorter."""
+    path = np.asarray(path, dtype=float)
+    kept, i = [path[0]], 0
+    while i < len(path) - 1:
+        floor = min(float(clearance(path[i])), 0.0) - 1e-9
+        ok = segment_clearance_m(clearance, path[i], path[i + 1:]) >= floor
+        ok[0] = True  # the path's own segment (already checked)
+        i += int(np.flatnonzero(ok)[-1]) + 1
+        kept.append(path[i])
+    return np.array(kept)
+
+
+def rrt_connect(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn, step_rad: np.ndarray,
+                seed: int = 0, max_samples: int = 1500, extend_steps: float = 2.0,
+                resolution_rad: float = 0.05) -> np.ndarray | None:
+    """A path (k, 4) from q_start to one of q_goals (m, 4) whose straight segments keep
+    ``clearance`` >= 0, by RRT-Connect (Kuffner and LaValle, 2000), with its corners cut
+    (:func:`shortcut`); None if ``max_samples`` random configurations grow none.
+
+    Two trees, one rooted at the start and one at every goal that is clear, grow in turn: one
+    extends a step of ``extend_steps`` control steps (per-joint ``step_rad``, the metric the
+    path's time is measured in) towards a configuration drawn within the joint limits, the other
+    then reaches straight for the new node, as far as it stays clear. Segments are sampled every
+    ``resolution_rad`` of the largest joint move. A segment from a configuration short of the
+    clearance (a start near the torso) only needs not to get closer than it. Seeded: the same
+    inputs give the same path.
+    """
+    q_start = np.asarray(q_start, dtype=float)
+    step_rad = np.broadcast_to(np.asarray(step_rad, dtype=float), (4,))
+    goals = np.asarray(q_goals, dtype=float).reshape(-1, 4)
+    goals = goals[clearance(goals) >= 0.0]
+    if len(goals) == 0:
+        return None
+    rng = np.random.default_rng(seed)
+    scale = 1.0 / step_rad  # joint angles -> control steps
+    # A tree: its nodes (n, 4), their parents (n,) and clearances (n,), in growing buffers.
+    cap = 2 * max_samples + len(goals) + 2
+    nodes = [np.empty((cap, 4)), np.empty((cap, 4))]
+    parent = [np.full(cap, -1), np.full(cap, -1)]
+    floor = [np.empty(cap), np.empty(cap)]  # how close a segment from the node may get
+    size = [1, len(goals)]
+    nodes[0][0], nodes[1][:len(goals)] = q_start, goals
+    floor[0][0], floor[1][:len(goals)] = min(float(clearance(q_start)), 0.0) - 1e-9, -1e-9
+
+    def reach(t: int, k: int, target: np.ndarray, max_steps: float) -> tuple[int, bool]:
+        """Straight from node k of tree t towards target, at most ``max_steps`` steps, as far as it
+        keeps the node's floor: (the furthest node added, or -1; whether it is the target)."""
+        a = nodes[t][k]
+        gap = float(np.abs((target - a) * scale).max())
+        end = target if gap <= max_steps else a + (target - a) * (max_steps / gap)
+        n = max(int(np.ceil(np.abs(end - a).max() / resolution_rad)), 1)
+        line = a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (end - a)
+        c = clearance(line)
+        blocked = np.flatnonzero(c < floor[t][k])
+        last = n - 1 if len(blocked) == 0 else int(blocked[0]) - 1
+        if last < 0:
+            return -1, False
+        i = size[t]
+        nodes[t][i], parent[t][i], floor[t][i] = line[last], k, min(float(c[last]), 0.0) - 1e-9
+        size[t] += 1
+        return i, last == n - 1 and gap <= max_steps
+
+    def nearest(t: int, x: np.ndarray) -> int:
+        return int(np.argmin(np.abs((nodes[t][:size[t]] - x) * scale).max(axis=1)))
+
+    def branch(t: int, k: int) -> list[np.ndarray]:
+        out = []
+        while k >= 0:
+            out.append(nodes[t][k])
+            k = int(parent[t][k])
+        return out
+
+    grow = 0  # the tree that extends this time (0: the start's)
+    for _ in range(max_samples):
+        x = LOWER_RAD + rng.random(4) * (UPPER_RAD - LOWER_RAD)
+        new, _ = reach(grow, nearest(grow, x), x, extend_steps)
+        if new >= 0:
+            other = 1 - grow
+            k, joined = reach(other, nearest(other, nodes[grow][new]), nodes[grow][new], np.inf)
+            if joined:
+                ends = (new, k) if grow == 0 else (k, new)
+                path = branch(0, ends[0])[::-1] + branch(1, ends[1])[1:]
+                return shortcut(np.array(path), clearance)
+        grow = 1 - grow
+    return None
 
 
 def path_knots(path: np.ndarray, step_rad: np.ndarray, n_knots: int) -> np.ndarray | None:

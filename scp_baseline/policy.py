@@ -13,9 +13,10 @@ and reason) or hands over to the next:
 - PLAN: a plan from scratch for a new target (holding still if there is none), and every
   ``retry_every`` steps of a retreat or a hold. A first plan tries the straight joint-space lines
   to a few IK solutions of the target as initial guesses, then paths round the boxes through one
-  or two via configurations (``guesses``), then every way round each box (the planner's
-  multistart over box faces), in tiers of decreasing margins (1.5 cm, 1 cm, then 5 mm for targets
-  close to a box). A move that would not fit in the horizon at the planned speed is planned faster.
+  or two via configurations, then a path grown by RRT-Connect (``guesses``), then every way round
+  each box (the planner's multistart over box faces), in tiers of decreasing margins (1.5 cm,
+  1 cm, then 5 mm for targets close to a box); if all fail, the tiers again with the margins
+  kept as Euclidean distances rather than along one axis (``rounded_tiers``). A move that would not fit in the horizon at the planned speed is planned faster.
   A first plan is optimised on a knot every ``first_plan_knot_steps`` control steps and followed
   one knot per step between them; its SCP loop stops at the first feasible iterate whose capsules
   pass the plan check (``first_safe_plan``: anytime; the replans refine it).
@@ -64,7 +65,7 @@ from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S,
 
 from .blas import single_threaded
 from .fastkin import arm_point_positions
-from .guesses import path_knots, path_steps, planner_clearance, via_paths
+from .guesses import ClearanceFn, path_knots, path_steps, planner_clearance, rrt_connect, via_paths
 from .arm import face_hint_starts
 from .optimizer import Planner, PlanResult, PlanStatus
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
@@ -137,6 +138,15 @@ class SCPPolicyConfig:
         via_plans plans (per tier) start from paths through one or two via configurations that
         keep via_clearance_m beyond the planner's rows (searched among via_samples seeded random
         configurations and the hand beside each box face), with horizons of up to via_max_knots.
+    rrt_samples, rrt_goal_seeds: when those fail too, one plan (per tier) starts from a path that
+        RRT-Connect grows, through rrt_samples random configurations at most, in the same
+        clearance, to any of the target's IK solutions (those found from the IK's 16 seeds and
+        rrt_goal_seeds random ones), its corners cut (``guesses.rrt_connect``); 0 samples: none.
+    rounded_tiers: when every tier fails, the tiers again (without the face hints) with the
+        planned points keeping their margins from the boxes and the torso as Euclidean distances
+        (``PlanningProblem.rounded_obstacles``), not along one axis: this opens narrow ways past
+        a box's edges, but a box's edge can then come between two planned points, so these plans
+        fail the capsule check more often and come last.
     settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
     replan_on_motion: the first decision cannot see the boxes' motion (the observation holds
         positions only); when a box is first seen moving, and when a box's two turning points
@@ -179,6 +189,9 @@ class SCPPolicyConfig:
     via_samples: int = 400
     via_clearance_m: float = 0.003
     via_max_knots: int = 100
+    rrt_samples: int = 1500
+    rrt_goal_seeds: int = 64
+    rounded_tiers: bool = True
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", trust_region="adaptive", max_iterations=30))
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
@@ -221,7 +234,7 @@ class SCPPolicyConfig:
             # A moved box is checked against the next replan_knots knots only: the arm must not
             # get further before the scheduled replan checks the whole plan.
             raise ValueError(f"replan_knots={self.replan_knots} must be >= replan_every={self.replan_every}")
-        for name in ("via_plans", "via_samples"):
+        for name in ("via_plans", "via_samples", "rrt_samples", "rrt_goal_seeds"):
             if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 0:
                 raise ValueError(f"{name}={getattr(self, name)} must be a non-negative integer")
         if int(self.via_max_knots) != self.via_max_knots or self.via_max_knots < self.n_knots:
@@ -293,6 +306,7 @@ class PlanLimits:
     margins: dict
     allowance_m: float
     max_step_rad: np.ndarray
+    rounded: bool = False  # the planned points keep Euclidean margins (PlanningProblem.rounded_obstacles)
 
 
 @dataclass
@@ -336,7 +350,9 @@ class Search:
 class Attempt(NamedTuple):
     """One planner call of a first-plan search: the problem (one knot every ``knot_steps`` control
     steps), its initial guess, how to call the planner (None: once; "multistart"; or ("hints",
-    key, face hints): one face hint of a split multistart), and the plan's limits."""
+    key, face hints): one face hint of a split multistart), the plan's limits, and where the
+    initial guess came from (``source``: "line", "via", "rrt", or "faces", the planner's ways
+    round each box)."""
 
     problem: PlanningProblem
     guess: np.ndarray
@@ -345,6 +361,7 @@ class Attempt(NamedTuple):
     allowance_m: float
     step_rad: np.ndarray  # the per-control-step limit of the plan followed
     knot_steps: int
+    source: str = "line"
 
 
 # The deceleration a braking arm is modelled with: the env's acceleration limit of the velocity command.
@@ -391,6 +408,7 @@ class PolicyState:
     stage: Optional[Stage] = None
     reason: str = "no plan yet"
     n_plans: int = 0
+    plan_sources: list = field(default_factory=list)  # of each first plan kept: its Attempt.source
     last_status: str = ""
     decision_s: list = field(default_factory=list)
 
@@ -585,7 +603,8 @@ class SCPPolicy:
     def _problem(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
                  margins: dict[str, float] | None = None, step: np.ndarray | None = None,
                  n_knots: int | None = None, torso_from_start: bool = False,
-                 motion: Optional[Forecast] = None, knot_steps: int = 1) -> PlanningProblem:
+                 motion: Optional[Forecast] = None, knot_steps: int = 1,
+                 rounded: bool = False) -> PlanningProblem:
         c = self.config
         margins = self.margins if margins is None else margins
         T = c.n_knots if n_knots is None else int(n_knots)
@@ -602,7 +621,8 @@ class SCPPolicy:
             corridors=(KnotBoxes("hand", np.where(pulled, goal - c.target_tolerance_m, -np.inf),
                                  np.where(pulled, goal + c.target_tolerance_m, np.inf),
                                  weight=c.pull_weight, soft=True),),
-            weights=c.weights, obstacle_shifts_m=self._shifts(boxes, motion, T, knot_steps))
+            weights=c.weights, obstacle_shifts_m=self._shifts(boxes, motion, T, knot_steps),
+            rounded_obstacles=rounded)
 
     def _step_for(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
         """The per-knot step limit of a plan from q towards q_goal: the planned speed fraction,
@@ -689,27 +709,63 @@ class SCPPolicy:
         full = _per_step(q, result.trajectory_rad, knot_steps)
         return full if self._safe(full, boxes, allowance_m, motion) else None
 
+    def _guess_clearance(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray,
+                         margins: dict[str, float], rounded: bool = False) -> ClearanceFn:
+        """The clearance the paths round the boxes keep: ``via_clearance_m`` beyond the planner's
+        rows of a problem with these margins (``rounded`` or not) from q, the boxes where they are
+        now (``guesses.planner_clearance``)."""
+        per_knot = MAX_SPEED_RAD_S * self.control_dt_s
+        return planner_clearance(self._problem(q, goal, boxes, margins, per_knot, torso_from_start=True,
+                                               rounded=rounded), self.config.via_clearance_m)
+
     def _via_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, candidates: np.ndarray,
                       margins: dict[str, float], allowance_m: float,
-                      motion: Optional[Forecast] = None) -> list[Attempt]:
+                      motion: Optional[Forecast] = None, rounded: bool = False) -> list[Attempt]:
         """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``
-        (``Attempt`` records), the horizon lengthened (up to ``via_max_knots``)
-        if the path does not fit at the fastest planned speed. Their torso rows are relaxed to
-        what the start configuration keeps (``_torso_for``), so that the guess starts feasible."""
+        (``Attempt`` records, see ``_path_attempts``)."""
         c = self.config
         if c.via_plans <= 0:
             return []
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
+        clearance = self._guess_clearance(q, goal, boxes, margins, rounded)
         found: list[np.ndarray] = []
-        clearance = planner_clearance(self._problem(q, goal, boxes, margins, per_knot, torso_from_start=True),
-                                      c.via_clearance_m)
         for k, q_goal in enumerate(candidates):
             found += via_paths(q, q_goal, clearance, boxes, per_knot, n_samples=c.via_samples,
                                max_paths=c.via_plans, seed=k)
-        lengths = [path_steps(p, per_knot) for p in found]  # at full speed
+        return self._path_attempts(q, goal, boxes, found, margins, allowance_m, motion, "via", rounded,
+                                   limit=c.via_plans)
+
+    def _rrt_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, margins: dict[str, float],
+                      allowance_m: float, motion: Optional[Forecast] = None,
+                      rounded: bool = False) -> list[Attempt]:
+        """A plan seeded with the path RRT-Connect grows to any of the target's IK solutions
+        (``guesses.rrt_connect``, at most ``rrt_samples`` samples), if it finds one."""
+        c = self.config
+        if c.rrt_samples <= 0:
+            return []
+        per_knot = MAX_SPEED_RAD_S * self.control_dt_s
+        q_goals = hand_ik_solutions(goal, tolerance_m=0.25 * c.target_tolerance_m, distinct_rad=0.05,
+                                    near_rad=q, random_seeds=c.rrt_goal_seeds)
+        path = rrt_connect(q, q_goals, self._guess_clearance(q, goal, boxes, margins, rounded), per_knot,
+                           max_samples=c.rrt_samples)
+        if path is None:
+            return []
+        return self._path_attempts(q, goal, boxes, [path], margins, allowance_m, motion, "rrt", rounded)
+
+    def _path_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, paths: list[np.ndarray],
+                       margins: dict[str, float], allowance_m: float,
+                       motion: Optional[Forecast] = None, source: str = "via", rounded: bool = False,
+                       limit: Optional[int] = None) -> list[Attempt]:
+        """Plans seeded with joint paths (k, 4) from q, the ``limit`` shortest (all: None): each followed at the planned
+        speed (raised if it would not end in time), the horizon lengthened up to ``via_max_knots``
+        (longer paths are dropped). Their torso rows are relaxed to what the start configuration
+        keeps (``_torso_for``), so that the guess starts feasible."""
+        c = self.config
+        per_knot = MAX_SPEED_RAD_S * self.control_dt_s
+        lengths = [path_steps(p, per_knot) for p in paths]  # at full speed
         attempts = []
-        for i in np.argsort(lengths, kind="stable")[: c.via_plans]:
-            path, length = found[i], lengths[i]
+        for i in np.argsort(lengths, kind="stable")[:limit]:
+            path, length = paths[i], lengths[i]
             frac = self._speed_fraction(length)
             step = frac * per_knot
             T = max(c.n_knots, int(np.ceil(length / frac / c.arrival_fraction)))
@@ -719,8 +775,9 @@ class SCPPolicy:
             guess = path_knots(path, k * step, -(-T // k))
             if guess is not None:
                 attempts.append(Attempt(self._problem(q, goal, boxes, margins, k * step, len(guess),
-                                                      torso_from_start=True, motion=motion, knot_steps=k),
-                                        guess, None, margins, allowance_m, step, k))
+                                                      torso_from_start=True, motion=motion, knot_steps=k,
+                                                      rounded=rounded),
+                                        guess, None, margins, allowance_m, step, k, source))
         return attempts
 
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
@@ -749,28 +806,31 @@ class SCPPolicy:
         T = -(-c.n_knots // k)  # knots of a first plan
         steps = [self._step_for(q, q_goal) for q_goal in candidates]
         guesses = [self._guess(q, q_goal, k * step, T) for q_goal, step in zip(candidates, steps)]
-        tiers = [(self.margins, c.tracking_allowance_m, True)]
+        tiers = [(self.margins, c.tracking_allowance_m, True, False)]
         if self.fallback_margins is not None:
-            tiers.append((self.fallback_margins, c.tracking_allowance_m, False))
+            tiers.append((self.fallback_margins, c.tracking_allowance_m, False, False))
         if self.tight_margins is not None:
-            tiers.append((self.tight_margins, c.tight_tracking_allowance_m, True))
+            tiers.append((self.tight_margins, c.tight_tracking_allowance_m, True, False))
+        if c.rounded_tiers:
+            tiers += [(margins, allowance, False, True) for margins, allowance, _, _ in tiers]
 
-        def posed(margins: dict[str, float], step: np.ndarray) -> PlanningProblem:
-            return self._problem(q, goal, boxes, margins, k * step, T, motion=motion, knot_steps=k)
+        def posed(margins: dict[str, float], step: np.ndarray, rounded: bool) -> PlanningProblem:
+            return self._problem(q, goal, boxes, margins, k * step, T, motion=motion, knot_steps=k, rounded=rounded)
 
         def attempts():  # lazily: the via paths are only searched for if the lines fail
-            for margins, allowance, multistart in tiers:
+            for margins, allowance, multistart, rounded in tiers:
                 for g, step in zip(guesses, steps):
-                    yield Attempt(posed(margins, step), g, None, margins, allowance, step, k)
-                yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion)
+                    yield Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k)
+                yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
+                yield from self._rrt_attempts(q, goal, boxes, margins, allowance, motion, rounded)
                 if multistart and split_multistarts:
-                    problem = posed(margins, steps[0])
+                    problem = posed(margins, steps[0], rounded)
                     for hints in face_hint_starts(problem):
                         yield Attempt(problem, guesses[0], ("hints", id(problem), hints), margins, allowance,
-                                      steps[0], k)
+                                      steps[0], k, "faces")
                 elif multistart:
-                    yield Attempt(posed(margins, steps[0]), guesses[0], "multistart", margins, allowance,
-                                  steps[0], k)
+                    yield Attempt(posed(margins, steps[0], rounded), guesses[0], "multistart", margins, allowance,
+                                  steps[0], k, "faces")
 
         return attempts()
 
@@ -781,10 +841,10 @@ class SCPPolicy:
         attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), stop before the
         next attempt once it has passed; at least one attempt is made."""
         done_multistart = None  # a split multistart whose first success was found (as plan_multistart stops)
-        for problem, guess, how, margins, allowance, step, knot_steps in attempts:
+        for problem, guess, how, margins, allowance, step, knot_steps, source in attempts:
             if isinstance(how, tuple) and how[1] == done_multistart:
                 continue
-            st.limits = PlanLimits(margins, allowance, step)
+            st.limits = PlanLimits(margins, allowance, step, problem.rounded_obstacles)
             accept = None
             if self.config.first_safe_plan:
                 def accept(theta: np.ndarray, allowance: float = allowance, knot_steps: int = knot_steps) -> bool:
@@ -804,6 +864,7 @@ class SCPPolicy:
             else:
                 full = self._accept(result, q, boxes, allowance, knot_steps, motion)
             if full is not None:
+                st.plan_sources.append(source)
                 return full, False
             if result.success:
                 st.last_status = "plan cuts a box between knots"
@@ -846,7 +907,7 @@ class SCPPolicy:
         guess = np.vstack([rest, np.repeat(plan.knots_rad[-1:], max(T - len(rest), 0), axis=0)])[:T]
         guess = self._within_steps(q, guess, limits.max_step_rad)
         result = self.replanner.plan(self._problem(q, goal, boxes, limits.margins, limits.max_step_rad,
-                                                   motion=motion), guess)
+                                                   motion=motion, rounded=limits.rounded), guess)
         st.n_plans += 1
         st.last_status = result.status.value
         return self._accept(result, q, boxes, limits.allowance_m, motion=motion)
@@ -880,7 +941,8 @@ class SCPPolicy:
                 obstacles=tuple(ObstacleBox(b[:3], b[3:]) for b in boxes) + (self._torso_for(limits.margins),),
                 clearances=tuple(Clearance(p, m) for p, m in limits.margins.items()),
                 weights=replace(self.config.weights, l1_reference=self.config.replan_reference_weight),
-                reference_rad=guess, obstacle_shifts_m=self._shifts(boxes, motion, W))
+                reference_rad=guess, obstacle_shifts_m=self._shifts(boxes, motion, W),
+                rounded_obstacles=limits.rounded)
             result = self.replanner.plan(problem, guess)
             st.n_plans += 1
             st.last_status = result.status.value

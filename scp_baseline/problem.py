@@ -176,6 +176,9 @@ class PlanningProblem:
     ``obstacle_shifts_m`` (n_obstacles, T, 3) moves the obstacles: obstacle j's rows at knot t
     keep clear of it displaced by ``obstacle_shifts_m[j, t - 1]`` (where a moving box is
     predicted to be then); ``None``: the obstacles stay where they are.
+    ``rounded_obstacles``: each point keeps its clearance margin from each obstacle as a Euclidean
+    distance (rounded edges and corners, as the arm's capsules need), rather than outside the
+    box inflated by the margin along one axis (False: the paper's box constraints).
     """
 
     theta_init_rad: np.ndarray
@@ -191,6 +194,7 @@ class PlanningProblem:
     weights: ObjectiveWeights = field(default_factory=ObjectiveWeights)
     reference_rad: Optional[np.ndarray] = None
     obstacle_shifts_m: Optional[np.ndarray] = None
+    rounded_obstacles: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.n_knots, bool) or not isinstance(self.n_knots, (int, np.integer)):
@@ -250,6 +254,8 @@ class PlanningProblem:
                 raise ValueError("obstacle_shifts_m contains NaN or inf")
             shifts.setflags(write=False)
             object.__setattr__(self, "obstacle_shifts_m", shifts)
+        if not isinstance(self.rounded_obstacles, (bool, np.bool_)):
+            raise ValueError(f"rounded_obstacles={self.rounded_obstacles!r} is not a bool")
         if not isinstance(self.weights, ObjectiveWeights):
             raise ValueError(f"weights is a {type(self.weights).__name__}, not ObjectiveWeights")
         if self.reference_rad is not None:

@@ -66,6 +66,12 @@ class ObstacleRows:
     ``shifts_m`` (T, 3) moves the box: row r (the r-th knot of theta_1..theta_T) keeps clear of it
     displaced by ``shifts_m[r]`` (a moving box where it is predicted to be at that knot).
 
+    ``rounded``: the point keeps the margin as a Euclidean distance from the box (the box inflated
+    with rounded edges and corners, as a sphere round the point would see it), not along one axis.
+    Off a face the row is that face's, as without rounding; off an edge or a corner it is the
+    distance linearised at the iterate (``corner_rows``), which lets the point pass closer to
+    the edge, as near as the margin.
+
     For a point inside, the exit is the face nearest in joint space: the depth divided by the norm
     of the face's separation gradient, with the components of joints at a limit that the exit
     would push further dropped. A face that the arm cannot move towards is then not chosen.
@@ -82,14 +88,19 @@ class ObstacleRows:
         weight: float = 1.0,
         hint: str | None = None,
         shifts_m: np.ndarray | None = None,
+        rounded: bool = False,
     ) -> None:
         self.point = point
         self.weight = float(weight)
         self.soft = False
+        self.rounded = bool(rounded)
+        self.margin_m = float(margin_m)
         shift = np.zeros((1, 3)) if shifts_m is None else np.asarray(shifts_m, dtype=float)
         # (1, 3) for a box that stays, (T, 3) for one that moves: one row of bounds per knot.
-        self.lower = np.asarray(lower_m, dtype=float) - margin_m + shift
-        self.upper = np.asarray(upper_m, dtype=float) + margin_m + shift
+        self.box_lower = np.asarray(lower_m, dtype=float) + shift
+        self.box_upper = np.asarray(upper_m, dtype=float) + shift
+        self.lower = self.box_lower - margin_m
+        self.upper = self.box_upper + margin_m
         self.knots = np.arange(n_knots)
         self.n_rows = n_knots
         self.label = label
@@ -115,7 +126,32 @@ class ObstacleRows:
         return np.where(np.isfinite(self._face_bound), sep, -np.inf)
 
     def values(self, pos: np.ndarray) -> np.ndarray:
-        return -self.separations(pos).max(axis=-1)
+        """True g (T,): the margin less the point's distance outside the box (rounded: Euclidean,
+        else along its most separating axis), or plus its depth inside."""
+        if not self.rounded:
+            return -self.separations(pos).max(axis=-1)
+        outside = pos - np.clip(pos, self.box_lower, self.box_upper)
+        dist = np.sqrt((outside * outside).sum(axis=-1))
+        # Inside: the depth to the nearest face (that of the inflated box's, less the margin).
+        return np.where(dist > 0, self.margin_m - dist, -self.separations(pos).max(axis=-1))
+
+    def corner_rows(self, pos: np.ndarray, face: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rounded rows only: where the point lies off an edge or a corner of the box (outside it
+        along two or three axes) and no hint forces a face, the knots (k,), and the linearised
+        distance there: keep n . K >= n . c + margin, with c the nearest point of the box and n
+        the unit vector from it to the point (k, 3) and that bound (k,). The distance to a box
+        is convex, so this tangent row is conservative, like a face's."""
+        nearest = np.clip(pos, self.box_lower, self.box_upper)
+        outside = pos - nearest
+        off = (np.abs(outside) > 0).sum(axis=-1) >= 2
+        if self.hint is not None:
+            off &= face != self.hint
+        knots = np.flatnonzero(off)
+        if len(knots) == 0:
+            return knots, np.zeros((0, 3)), np.zeros(0)
+        d = outside[knots]
+        n = d / np.sqrt((d * d).sum(axis=-1, keepdims=True))
+        return knots, n, (n * nearest[knots]).sum(axis=-1) + self.margin_m
 
     def choose_faces(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """The face (T,) bounded at each knot: the separating one outside, the nearest exit inside."""
@@ -144,7 +180,10 @@ class ObstacleRows:
 
     def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray):
         """The coordinate, sign and bound (each (T,)) of the face each knot's row bounds."""
-        face = self.choose_faces(pos, jac, theta)
+        return self.face_rows(self.choose_faces(pos, jac, theta))
+
+    def face_rows(self, face: np.ndarray):
+        """The coordinate, sign and bound (each (T,)) of the given face (T,) at each knot."""
         return self._face_coord[face], self._face_sign[face], self._knot_bounds[self._knot_offsets + face]
 
 
@@ -189,21 +228,31 @@ class ArmTerms:
         jac = None
         if any(t.needs_jacobian for t in self.terms):
             jac = table[:, :, JAC_INDEX, :].transpose(0, 3, 1, 2)  # (P, T, 3, 4)
-        coords, signs, bounds = [], [], []
+        coords, signs, bounds, corners = [], [], [], []
+        first = 0
         for t in self.terms:
             i = self._index[t.point]
-            c, s, b = t.select(pos[i], None if jac is None else jac[i], theta)
+            if getattr(t, "rounded", False):
+                face = t.choose_faces(pos[i], jac[i], theta)
+                c, s, b = t.face_rows(face)
+                knots, n, bound = t.corner_rows(pos[i], face)
+                if len(knots):
+                    corners.append((first + knots, n, bound))
+            else:
+                c, s, b = t.select(pos[i], None if jac is None else jac[i], theta)
             coords.append(c)
             signs.append(s)
             bounds.append(b)
+            first += t.n_rows
         c, s, b = np.concatenate(coords), np.concatenate(signs), np.concatenate(bounds)
         rows = table[self._row_point, c, :, self.knots]  # (R, 15)
-        return RowModel(
-            s * (rows[:, 0] - b),
-            s[:, None] * rows[:, JAC_INDEX],
-            s[:, None, None] * rows[:, HESS_INDEX],
-            self.knots,
-        )
+        value, grad, hess = s * (rows[:, 0] - b), s[:, None] * rows[:, JAC_INDEX], s[:, None, None] * rows[:, HESS_INDEX]
+        for r, n, bound in corners:  # g = bound - n . K, from all three coordinates of the point
+            point = table[self._row_point[r], :, :, self.knots[r]]  # (k, 3, 15)
+            value[r] = bound - np.einsum("kc,kc->k", n, point[:, :, 0])
+            grad[r] = -np.einsum("kc,kcj->kj", n, point[:, :, JAC_INDEX])
+            hess[r] = -np.einsum("kc,kcij->kij", n, point[:, :, HESS_INDEX])
+        return RowModel(value, grad, hess, self.knots)
 
     def obstacle_violation_between_knots(
         self, theta_init: np.ndarray, theta: np.ndarray, samples: int = 3
@@ -297,6 +346,7 @@ def build_terms(problem: PlanningProblem, face_hints: tuple | None = None) -> Ar
                     c.weight,
                     None if face_hints is None else face_hints[j],
                     None if problem.obstacle_shifts_m is None else problem.obstacle_shifts_m[j],
+                    problem.rounded_obstacles,
                 )
             )
     return ArmTerms(terms)

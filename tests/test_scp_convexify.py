@@ -129,3 +129,80 @@ def test_link_middle_points_are_the_middles_of_the_capsule_axes():
     pos = arm_point_positions(q, ("upper_arm_mid", "forearm_mid"))
     np.testing.assert_allclose(pos[0], 0.5 * (start[:, 0] + end[:, 0]), atol=1e-12)
     np.testing.assert_allclose(pos[1], 0.5 * (start[:, 1] + end[:, 1]), atol=1e-12)
+
+
+def _rounded_rows(margin: float = 0.03) -> "ObstacleRows":
+    from scp_baseline.terms import ObstacleRows
+
+    return ObstacleRows("hand", np.array([0.1, -0.2, 0.0]), np.array([0.16, -0.14, 0.06]), margin, 1, "box.hand",
+                        rounded=True)
+
+
+def test_rounded_rows_keep_the_margin_as_a_euclidean_distance():
+    """Off an edge or a corner, a point keeps its margin from the box itself (its true value is
+    the margin less the Euclidean distance), where the square rows ask for it along one axis;
+    off a face and inside, the two agree."""
+    from scp_baseline.terms import ObstacleRows
+
+    rows = _rounded_rows()
+    square = ObstacleRows("hand", rows.box_lower[0], rows.box_upper[0], 0.03, 1, "box.hand")
+    pts = RNG.uniform([0.0, -0.3, -0.1], [0.26, -0.04, 0.16], size=(4000, 3))
+    nearest = np.clip(pts, rows.box_lower, rows.box_upper)
+    dist = np.linalg.norm(pts - nearest, axis=1)
+    out = dist > 0
+    np.testing.assert_allclose(rows.values(pts[out, None])[:, 0], 0.03 - dist[out], atol=1e-15)
+    axes_out = (np.abs(pts - nearest) > 0).sum(axis=1)
+    face = axes_out <= 1  # inside, or off a face
+    np.testing.assert_allclose(rows.values(pts[face, None]), square.values(pts[face, None]), rtol=0, atol=1e-15)
+    edge = axes_out >= 2
+    assert np.all(rows.values(pts[edge, None]) <= square.values(pts[edge, None]) + 1e-15)
+    # A point 2.5 cm off an edge along the diagonal: clear of the rounded margin of 2.5 cm,
+    # inside the square one (1.8 cm along either axis).
+    p = np.array([0.16, -0.14, 0.03]) + 0.025 * np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
+    rows25 = _rounded_rows(0.025)
+    assert rows25.values(p[None])[0] == pytest.approx(0.0, abs=1e-12)
+    assert ObstacleRows("hand", rows.box_lower[0], rows.box_upper[0], 0.025, 1, "b").values(p[None])[0] > 0.006
+
+
+def test_corner_rows_are_tangent_and_conservative():
+    """The row off an edge or a corner is the distance linearised at the point: equal to the true
+    value there, and, the distance to a box being convex, never below it anywhere else."""
+    rows = _rounded_rows()
+    for _ in range(200):
+        p0 = RNG.uniform([0.0, -0.3, -0.1], [0.26, -0.04, 0.16])
+        knots, n, bound = rows.corner_rows(p0[None], np.zeros(1, dtype=int))
+        nearest = np.clip(p0, rows.box_lower[0], rows.box_upper[0])
+        if (np.abs(p0 - nearest) > 0).sum() < 2:
+            assert len(knots) == 0
+            continue
+        assert len(knots) == 1
+        g_row = lambda p: bound[0] - p @ n[0]  # noqa: E731  (the row, as g <= 0 in position space)
+        assert g_row(p0) == pytest.approx(rows.values(p0[None])[0], abs=1e-12)
+        others = RNG.uniform([0.0, -0.3, -0.1], [0.26, -0.04, 0.16], size=(500, 3))
+        assert np.all(g_row(others) >= rows.values(others[:, None])[:, 0] - 1e-12)
+
+
+def test_rounded_row_models_are_the_true_rows_value_and_gradient():
+    """In the convexification, a knot whose hand is off a box's edge gets the tangent row: its value
+    is the true row's and its gradient matches finite differences of it."""
+    from scp_baseline.problem import Clearance, ObstacleBox, PlanningProblem
+
+    theta0 = np.array([0.3, -0.3, 0.2, 0.5])
+    hand = point_position(theta0)  # put the box so that the hand is off one of its edges
+    center = hand - np.array([0.03, 0.03, 0.0])
+    problem = PlanningProblem(theta_init_rad=theta0, n_knots=2, theta_final_rad=theta0,
+                              obstacles=(ObstacleBox(center, np.full(3, 0.02)),),
+                              clearances=(Clearance("hand", 0.02),), rounded_obstacles=True)
+    terms = build_terms(problem)
+    theta = np.vstack([theta0, theta0])
+    model = terms.model(theta)
+    true = terms.values(theta)
+    np.testing.assert_allclose(model.value, true, atol=1e-12)
+    eps = 1e-6
+    for j in range(4):
+        step = np.zeros_like(theta)
+        step[:, j] = eps
+        fd = (terms.values(theta + step) - terms.values(theta - step)) / (2 * eps)
+        np.testing.assert_allclose(model.grad[:, j], fd, atol=1e-6)
+    with pytest.raises(ValueError, match="rounded_obstacles"):
+        PlanningProblem(theta_init_rad=theta0, n_knots=2, theta_final_rad=theta0, rounded_obstacles="yes")

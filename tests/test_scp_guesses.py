@@ -15,7 +15,8 @@ from nao_reach_env.ik import hand_ik_solutions
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
 from scp_baseline import Clearance, ObstacleBox, PlanningProblem, SCPPolicy, SCPPolicyConfig
-from scp_baseline.guesses import path_knots, path_steps, planner_clearance, segment_clearance_m, via_paths
+from scp_baseline.guesses import (path_knots, path_steps, planner_clearance, rrt_connect, segment_clearance_m, shortcut,
+                                  via_paths)
 from scp_baseline.policy import PolicyState
 
 Q = np.array([0.3, -0.3, 0.2, 0.5])
@@ -39,8 +40,9 @@ def test_problem_clearance_is_the_per_axis_distance_outside_the_inflated_box():
     assert planner_clearance(beside)(np.stack([Q, Q])[None]).shape == (1, 2)
 
 
-def _blocked_scenario(seed: int):
-    """A seeded scenario of the default env with its start, boxes and an IK goal configuration."""
+def _blocked_scenario(seed: int, rounded: bool = False):
+    """A seeded scenario of the default env with its start, boxes and an IK goal configuration,
+    and the policy's first-tier problem (``rounded``: its rows keep Euclidean margins)."""
     env = gym.make("NaoReachBox-v0")
     policy = SCPPolicy(env)
     obs, _ = env.reset(seed=seed)
@@ -48,7 +50,7 @@ def _blocked_scenario(seed: int):
     q, boxes = policy._parse(obs["observation"])
     goal = obs["desired_goal"]
     q_goal = hand_ik_solutions(goal, tolerance_m=1e-3, near_rad=q)[0]
-    problem = policy._problem(q, goal, boxes, policy.margins, STEP)
+    problem = policy._problem(q, goal, boxes, policy.margins, STEP, rounded=rounded)
     return q, q_goal, boxes, problem
 
 
@@ -80,6 +82,79 @@ def test_via_paths_go_round_a_box_the_straight_line_goes_through():
     assert all(np.array_equal(a, b) for a, b in zip(paths, again))
 
 
+def _wall_with_a_gap(theta: np.ndarray) -> np.ndarray:
+    """A clearance in joint space: a wall across joint 0 (|theta_0| <= 0.1) with a gap where
+    theta_2 > 0.5; a path from theta_0 = -1 to +1 must go through the gap."""
+    theta = np.asarray(theta, dtype=float)
+    return np.maximum(np.abs(theta[..., 0]) - 0.1, theta[..., 2] - 0.5)
+
+
+A_WALL = np.array([-1.0, -0.5, 0.0, 0.5])
+B_WALL = np.array([1.0, -0.5, 0.0, 0.5])
+
+
+def _assert_clear_path(path: np.ndarray, clearance, q_start: np.ndarray, room_m: float = 0.0) -> None:
+    """Every segment keeps the clearance (sampled five times finer than the search), each one from
+    a configuration short of it no closer than that less the search's ``room_m``; within the
+    joint limits."""
+    assert np.all(path >= LOWER_RAD) and np.all(path <= UPPER_RAD)
+    np.testing.assert_array_equal(path[0], q_start)
+    for a, b in itertools.pairwise(path):
+        fine = segment_clearance_m(clearance, a, b, resolution_rad=0.01)
+        start = float(clearance(a))
+        assert fine >= (0.0 if start >= 0 else start - room_m) - 1e-9, (a, b, fine)
+
+
+def test_rrt_connect_finds_the_gap_in_a_wall():
+    assert segment_clearance_m(_wall_with_a_gap, A_WALL, B_WALL) < 0  # the straight line is blocked
+    goals = np.array([B_WALL, [1.5, -0.5, 0.0, 0.5]])
+    path = rrt_connect(A_WALL, goals, _wall_with_a_gap, STEP, seed=3)
+    assert path is not None
+    _assert_clear_path(path, _wall_with_a_gap, A_WALL)
+    assert any(np.array_equal(path[-1], g) for g in goals)
+    through = path[np.abs(path[:, 0]) <= 0.1]  # a vertex in the wall, or a segment crossing it, is in the gap
+    assert np.all(through[:, 2] > 0.5)
+    # Seeded: the same inputs give the same path; another seed may give another.
+    np.testing.assert_array_equal(rrt_connect(A_WALL, goals, _wall_with_a_gap, STEP, seed=3), path)
+
+
+def test_rrt_connect_gives_up_when_no_goal_is_clear_or_the_samples_run_out():
+    walled_in = lambda theta: 0.2 - np.abs(np.asarray(theta)[..., 0] - B_WALL[0])  # noqa: E731  (clear only near B)
+    assert rrt_connect(A_WALL, A_WALL[None], walled_in, STEP) is None  # the goal itself is not clear
+    closed = lambda theta: np.abs(np.asarray(theta)[..., 0]) - 0.1  # noqa: E731  (a wall with no gap)
+    assert rrt_connect(A_WALL, B_WALL[None], closed, STEP, max_samples=200) is None
+
+
+def test_rrt_connect_goes_round_a_box_from_a_start_short_of_the_clearance():
+    """Seed 100,055: the straight line to the goal passes through the box, and the start is inside
+    the planner's torso rows when they keep their margins along one axis (not rounded);
+    RRT-Connect's path, searched with 3 mm of room, keeps the
+    planner's clearance, its first segments no closer than the start (less that room between
+    the search's samples)."""
+    q, q_goal, boxes, problem = _blocked_scenario(100_055, rounded=False)
+    exact = planner_clearance(problem)
+    assert exact(q) < 0
+    path = rrt_connect(q, q_goal[None], planner_clearance(problem, 0.003), STEP)
+    assert path is not None
+    _assert_clear_path(path, exact, q, room_m=0.003)
+    np.testing.assert_array_equal(path[-1], q_goal)
+
+
+def test_shortcut_cuts_corners_but_keeps_the_path_clear():
+    # A zig-zag round the wall's gap: the corners before and after the gap can be cut.
+    zigzag = np.array([A_WALL, [-0.8, -0.5, 0.3, 0.5], [-0.6, -0.5, 0.0, 0.5], [-0.3, -0.5, 0.9, 0.5],
+                       [0.0, -0.5, 0.9, 0.5], [0.3, -0.5, 0.9, 0.5], [0.6, -0.5, 0.2, 0.5], B_WALL])
+    _assert_clear_path(zigzag, _wall_with_a_gap, A_WALL)
+    cut = shortcut(zigzag, _wall_with_a_gap)
+    assert len(cut) < len(zigzag)
+    np.testing.assert_array_equal(cut[[0, -1]], zigzag[[0, -1]])
+    assert path_steps(cut, STEP) < path_steps(zigzag, STEP)
+    _assert_clear_path(cut, _wall_with_a_gap, A_WALL)
+    # Nothing to cut on a straight line.
+    np.testing.assert_array_equal(shortcut(np.array([A_WALL, B_WALL]), lambda t: np.ones(np.shape(t)[:-1])),
+                                  [A_WALL, B_WALL])
+
+
 def test_path_knots_follow_the_path_at_the_step_limit():
     path = np.array([Q, Q + [0.5, 0.0, 0.0, 0.0], Q + [0.5, -0.3, 0.0, 0.2]])
     step = np.full(4, 0.1)
@@ -99,7 +174,7 @@ def test_a_scenario_only_a_path_round_the_box_solves():
     the episode succeeds."""
     env = gym.make("NaoReachBox-v0")
     obs, _ = env.reset(seed=100_013)
-    without = SCPPolicy(env, SCPPolicyConfig(via_plans=0))
+    without = SCPPolicy(env, SCPPolicyConfig(via_plans=0, rrt_samples=0))
     q, boxes = without._parse(obs["observation"])
     assert without._full_plan(q, obs["desired_goal"], boxes, PolicyState()) is None
     metrics, _ = run_episode(env, SCPPolicy(env), seed=100_013)
@@ -128,3 +203,44 @@ def test_planner_clearance_refuses_moving_obstacles():
                               n_knots=5, obstacles=(box,), obstacle_shifts_m=np.zeros((1, 5, 3)))
     with pytest.raises(ValueError, match="obstacle_shifts_m=None"):
         planner_clearance(problem)
+
+
+def test_a_scenario_only_a_path_grown_by_rrt_connect_solves():
+    """Seed 100,044: with the first tier of margins alone, neither the straight lines, the via
+    paths nor the face hints give a safe first plan; the path RRT-Connect grows does, and with
+    the default settings the episode succeeds without collision."""
+    env = gym.make("NaoReachBox-v0")
+    obs, _ = env.reset(seed=100_044)
+    one_tier = dict(fallback_safety_margin_m=None, tight_safety_margin_m=None)
+    without = SCPPolicy(env, SCPPolicyConfig(rrt_samples=0, **one_tier))
+    q, boxes = without._parse(obs["observation"])
+    goal = obs["desired_goal"]
+    assert without._full_plan(q, goal, boxes, PolicyState()) is None
+    plan = SCPPolicy(env, SCPPolicyConfig(**one_tier))._full_plan(q, goal, boxes, PolicyState())
+    assert plan is not None
+    metrics, _ = run_episode(env, SCPPolicy(env), seed=100_044)
+    env.close()
+    assert metrics.success and not metrics.collision, metrics
+
+
+def test_a_target_only_rounded_margins_reach():
+    """Seed 100,133: the target lies so near the box's edge that no IK solution keeps the planner's
+    margins along one axis, even in the tightest tier; kept as Euclidean distances (the rounded
+    tiers, tried once every tier has failed) they are kept, and the episode succeeds without
+    collision."""
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    obs, _ = env.reset(seed=100_133)
+    q, boxes = policy._parse(obs["observation"])
+    goal = obs["desired_goal"]
+    solutions = hand_ik_solutions(goal, tolerance_m=1e-3, distinct_rad=0.05, near_rad=q, random_seeds=64)
+    assert len(solutions) >= 5
+
+    def best(rounded: bool) -> float:
+        problem = policy._problem(q, goal, boxes, policy.tight_margins, STEP, rounded=rounded)
+        return float(planner_clearance(problem)(solutions).max())
+
+    assert best(rounded=False) < 0 < best(rounded=True)
+    metrics, _ = run_episode(env, policy, seed=100_133)
+    env.close()
+    assert metrics.success and not metrics.collision, metrics

@@ -38,10 +38,11 @@ def test_policy_goes_round_the_box_the_straight_line_hits(seed):
 
 def test_safety_fallback_holds_still_when_the_planner_fails():
     """With one iteration allowed the planner cannot clear the box from the straight line or the
-    face hints (no via paths, which would start it clear): the policy must not move."""
+    face hints (no via or RRT-Connect paths, which would start it clear): the policy must not move."""
     env = gym.make("NaoReachBox-v0")
     one = PlannerSettings(model="first_order", max_iterations=1)
-    policy = SCPPolicy(env, SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0))
+    policy = SCPPolicy(env, SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0,
+                                             rrt_samples=0))
     obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [_blocking_box()]})
     state = None
     for k in range(30):

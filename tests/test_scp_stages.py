@@ -58,7 +58,8 @@ def test_no_first_plan_hands_over_to_hold_and_plan_retries():
     following steps; PLAN tries afresh every retry_every steps (and fails again)."""
     env = gym.make("NaoReachBox-v0")
     one = PlannerSettings(model="first_order", max_iterations=1)
-    config = SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0, retry_every=4)
+    config = SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0, rrt_samples=0,
+                             retry_every=4)
     policy = SCPPolicy(env, config)
     box = {"center": list(hand_position(0.5 * (Q0 + Q1))), "half_extents": [0.02, 0.02, 0.02]}
     obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [box]})
@@ -147,20 +148,20 @@ def test_with_failing_replans_the_policy_retreats_from_a_moving_box_and_does_not
 
 
 def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
-    """Seed 100,013 needs several planner calls for its first plan (the lines fail, a via path
+    """Seed 100,006 needs several planner calls for its first plan (the lines fail, a via path
     does). With a deadline too short for more than one call per decision, the arm holds still
     while the search goes on, one call a decision, and then follows the very plan the untimed
     search finds at once (a multistart, split into its face hints, gives the same plan)."""
     env = gym.make("NaoReachBox-v0")
     untimed = SCPPolicy(env)
-    obs, _ = env.reset(seed=100_013)
+    obs, _ = env.reset(seed=100_006)
     _, state = untimed.predict(obs)
     first = state[0].plan_rad.copy()
     calls = state[0].n_plans
     assert calls >= 3 and state[0].stage is Stage.PLAN
 
     timed = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=1e-9))
-    obs, _ = env.reset(seed=100_013)
+    obs, _ = env.reset(seed=100_006)
     state, held = None, 0
     for k in range(100):
         action, state = timed.predict(obs, state, episode_start=np.array([k == 0]))
