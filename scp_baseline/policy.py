@@ -146,7 +146,9 @@ class SCPPolicyConfig:
         planned points keeping their margins from the boxes and the torso as Euclidean distances
         (``PlanningProblem.rounded_obstacles``), not along one axis: this opens narrow ways past
         a box's edges, but a box's edge can then come between two planned points, so these plans
-        fail the capsule check more often and come last.
+        fail the capsule check more often and come last; their capsule check keeps the full
+        ``tracking_allowance_m`` in every tier (with the tight tier's, a rounded plan let the
+        tracking arm come within the collision margin).
     settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
     replan_on_motion: the first decision cannot see the boxes' motion (the observation holds
         positions only); when a box is first seen moving, and when a box's two turning points
@@ -811,24 +813,36 @@ class SCPPolicy:
             tiers.append((self.fallback_margins, c.tracking_allowance_m, False, False))
         if self.tight_margins is not None:
             tiers.append((self.tight_margins, c.tight_tracking_allowance_m, True, False))
+        # Each tier's lines and paths; a tier's face hints (slow, and seldom the way) after the
+        # next tier's lines and paths; then the tiers with rounded margins, without face hints.
+        order, pending = [], None
+        for tier in tiers:
+            order.append((tier, False))
+            if pending is not None:
+                order.append((pending, True))
+            pending = tier if tier[2] else None
+        if pending is not None:
+            order.append((pending, True))
         if c.rounded_tiers:
-            tiers += [(margins, allowance, False, True) for margins, allowance, _, _ in tiers]
+            order += [((margins, max(allowance, c.tracking_allowance_m), False, True), False)
+                      for (margins, allowance, _, _), faces in order if not faces]
 
         def posed(margins: dict[str, float], step: np.ndarray, rounded: bool) -> PlanningProblem:
             return self._problem(q, goal, boxes, margins, k * step, T, motion=motion, knot_steps=k, rounded=rounded)
 
         def attempts():  # lazily: the via paths are only searched for if the lines fail
-            for margins, allowance, multistart, rounded in tiers:
-                for g, step in zip(guesses, steps):
-                    yield Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k)
-                yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
-                yield from self._rrt_attempts(q, goal, boxes, margins, allowance, motion, rounded)
-                if multistart and split_multistarts:
+            for (margins, allowance, multistart, rounded), faces in order:
+                if not faces:
+                    for g, step in zip(guesses, steps):
+                        yield Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k)
+                    yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
+                    yield from self._rrt_attempts(q, goal, boxes, margins, allowance, motion, rounded)
+                elif split_multistarts:
                     problem = posed(margins, steps[0], rounded)
                     for hints in face_hint_starts(problem):
                         yield Attempt(problem, guesses[0], ("hints", id(problem), hints), margins, allowance,
                                       steps[0], k, "faces")
-                elif multistart:
+                else:
                     yield Attempt(posed(margins, steps[0], rounded), guesses[0], "multistart", margins, allowance,
                                   steps[0], k, "faces")
 

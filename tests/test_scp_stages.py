@@ -327,3 +327,32 @@ def test_a_box_going_to_and_fro_is_forecast_between_its_turning_points(phase_m):
         np.testing.assert_allclose(exact, truth, atol=1e-9)
     straight = policy._predicted(now, Forecast(velocity), steps)[:, 0]
     assert np.abs(straight - truth).max() > 2 * (2 * speed * dt)
+
+
+def test_first_plan_attempts_come_in_the_documented_order():
+    """Each tier's straight lines (then its paths), the first tier's face hints after the second
+    tier's lines, the tight tier's after its own; then every tier's lines again with rounded
+    margins, each checked with the full tracking allowance. (No via or RRT-Connect paths here, so
+    the order is the lines' and the hints'.)"""
+    from scp_baseline.policy import PolicyState
+
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env, SCPPolicyConfig(via_plans=0, rrt_samples=0))
+    obs, _ = env.reset(seed=100_000)
+    env.close()
+    q, boxes = policy._parse(obs["observation"])
+    attempts = list(policy._plan_attempts(q, obs["desired_goal"], boxes, PolicyState()))
+    tier = {id(policy.margins): "first", id(policy.fallback_margins): "fallback", id(policy.tight_margins): "tight"}
+    seen = [(tier[id(a.margins)], a.source, a.problem.rounded_obstacles) for a in attempts]
+    n = policy.config.max_ik_solutions
+    lines = lambda name, rounded=False: [(name, "line", rounded)] * n  # noqa: E731
+    assert seen == (lines("first") + lines("fallback") + [("first", "faces", False)] + lines("tight")
+                    + [("tight", "faces", False)] + lines("first", True) + lines("fallback", True)
+                    + lines("tight", True))
+    assert [a.how for a in attempts if a.source == "faces"] == ["multistart", "multistart"]
+    full = policy.config.tracking_allowance_m
+    assert all(a.allowance_m == full for a in attempts if a.problem.rounded_obstacles)
+    assert {a.allowance_m for a in attempts if a.margins is policy.tight_margins and not a.problem.rounded_obstacles} \
+        == {policy.config.tight_tracking_allowance_m}
+    without = SCPPolicy(env, SCPPolicyConfig(via_plans=0, rrt_samples=0, rounded_tiers=False))
+    assert len(list(without._plan_attempts(q, obs["desired_goal"], boxes, PolicyState()))) == 3 * n + 2
