@@ -38,6 +38,8 @@ def hand_ik_solutions(target_m: np.ndarray, tolerance_m: float = 1e-4, distinct_
     the 16 seeds (and ``random_seeds`` more, drawn uniformly within the limits from a fixed
     generator) find several members, which a planner can try as different ways to the goal.
     """
+    if isinstance(random_seeds, bool) or not isinstance(random_seeds, (int, np.integer)) or random_seeds < 0:
+        raise ValueError(f"random_seeds={random_seeds!r} must be a non-negative integer")
     seeds = default_seeds() if near_rad is None else np.vstack([near_rad, default_seeds()])
     if random_seeds > 0:
         rng = np.random.default_rng(0)

@@ -51,9 +51,10 @@ def planner_clearance(problem: PlanningProblem, extra_m: float = 0.0) -> Clearan
     """A function of configurations theta (..., 4): how far (m) they are inside the planner's
     obstacle-free set, measured by the problem's own obstacle rows (``terms.ObstacleRows``).
 
-    For every constrained point and obstacle: the largest over the faces of the point's distance
-    outside the obstacle's box inflated by the point's margin (the rows ask for one face to be
-    cleared), less ``extra_m``; the least of these over points and obstacles. Positive: feasible
+    For every constrained point and obstacle: how far the point is outside the obstacle's box
+    inflated by the point's margin (along its most separating axis, as the rows ask for one face
+    to be cleared; as a Euclidean distance if the problem's ``rounded_obstacles``), less
+    ``extra_m``; the least of these over points and obstacles. Positive: feasible
     with room; +inf without obstacles. The rows are built once, for every call. The obstacles
     must stay where they are (a ValueError otherwise): the initial guesses round moving boxes are
     searched for against where the boxes are now.
@@ -175,15 +176,18 @@ def via_paths(q_start: np.ndarray, q_goal: np.ndarray, clearance: ClearanceFn, b
     return paths
 
 
-def shortcut(path: np.ndarray, clearance: ClearanceFn) -> np.ndarray:
+def shortcut(path: np.ndarray, clearance: ClearanceFn, resolution_rad: float = 0.05) -> np.ndarray:
     """``path`` (k, 4) with its corners cut: from each kept vertex, straight on to the furthest later
     vertex the segment to which keeps ``clearance`` >= 0, or, from a vertex short of it, gets no
-    closer than that vertex. The first and last vertices stay; the path only gets shorter."""
+    closer than that vertex (segments sampled every ``resolution_rad``). The path's own segments
+    are taken as checked already. The first and last vertices stay; the path only gets shorter."""
     path = np.asarray(path, dtype=float)
+    if path.ndim != 2 or path.shape[1] != 4 or len(path) == 0:
+        raise ValueError(f"path has shape {path.shape}; expected (k >= 1, 4)")
     kept, i = [path[0]], 0
     while i < len(path) - 1:
         floor = min(float(clearance(path[i])), 0.0) - 1e-9
-        ok = segment_clearance_m(clearance, path[i], path[i + 1:]) >= floor
+        ok = segment_clearance_m(clearance, path[i], path[i + 1:], resolution_rad) >= floor
         ok[0] = True  # the path's own segment (already checked)
         i += int(np.flatnonzero(ok)[-1]) + 1
         kept.append(path[i])
@@ -194,19 +198,27 @@ def rrt_connect(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn
                 seed: int = 0, max_samples: int = 1500, extend_steps: float = 2.0,
                 resolution_rad: float = 0.05) -> np.ndarray | None:
     """A path (k, 4) from q_start to one of q_goals (m, 4) whose straight segments keep
-    ``clearance`` >= 0, by RRT-Connect (Kuffner and LaValle, 2000), with its corners cut
-    (:func:`shortcut`); None if ``max_samples`` random configurations grow none.
+    ``clearance`` >= 0 at their samples, by RRT-Connect (Kuffner and LaValle, 2000), with its
+    corners cut (:func:`shortcut`); None if ``max_samples`` random configurations grow none.
 
     Two trees, one rooted at the start and one at every goal that is clear, grow in turn: one
     extends a step of ``extend_steps`` control steps (per-joint ``step_rad``, the metric the
     path's time is measured in) towards a configuration drawn within the joint limits, the other
     then reaches straight for the new node, as far as it stays clear. Segments are sampled every
-    ``resolution_rad`` of the largest joint move. A segment from a configuration short of the
-    clearance (a start near the torso) only needs not to get closer than it. Seeded: the same
-    inputs give the same path.
+    ``resolution_rad`` of the largest joint move (between samples the clearance may dip: give it
+    some room). A segment from a configuration short of the clearance (a start near the torso)
+    only needs not to get closer than it, so nodes grown from such a start may be short of it too,
+    never more than the start. Seeded: the same inputs give the same path.
     """
     q_start = np.asarray(q_start, dtype=float)
     step_rad = np.broadcast_to(np.asarray(step_rad, dtype=float), (4,))
+    if isinstance(max_samples, bool) or not isinstance(max_samples, (int, np.integer)) or max_samples < 0:
+        raise ValueError(f"max_samples={max_samples!r} must be a non-negative integer")
+    for name, value in (("extend_steps", extend_steps), ("resolution_rad", resolution_rad)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name}={value!r} must be positive and finite")
+    if not (np.all(np.isfinite(step_rad)) and np.all(step_rad > 0)):
+        raise ValueError(f"step_rad={step_rad.tolist()} must be positive and finite")
     goals = np.asarray(q_goals, dtype=float).reshape(-1, 4)
     goals = goals[clearance(goals) >= 0.0]
     if len(goals) == 0:
@@ -260,7 +272,7 @@ def rrt_connect(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn
             if joined:
                 ends = (new, k) if grow == 0 else (k, new)
                 path = branch(0, ends[0])[::-1] + branch(1, ends[1])[1:]
-                return shortcut(np.array(path), clearance)
+                return shortcut(np.array(path), clearance, resolution_rad)
         grow = 1 - grow
     return None
 

@@ -118,8 +118,8 @@ class SCPPolicyConfig:
         collision margin (per axis, as the planner's box rows are).
     fallback_safety_margin_m: if no first plan is safe, the straight-line guesses are tried once
         more with this smaller margin (the capsule check stays as strict); None: no second try.
-    tight_safety_margin_m, tight_tracking_allowance_m: the last tier of first plans (straight
-        lines, then every way round) with these smaller margins, for targets close to a box
+    tight_safety_margin_m, tight_tracking_allowance_m: the last tier of first plans with square
+        margins (straight lines, paths, then every way round) with these smaller margins, for targets close to a box
         (the paper's final configuration keeps the forearm 1.5 cm from it); None: no such tier.
     torso_safety_margin_m: the planned points' safety margin from the torso (smaller than from
         the boxes: arms start close to it).
@@ -237,7 +237,8 @@ class SCPPolicyConfig:
             # get further before the scheduled replan checks the whole plan.
             raise ValueError(f"replan_knots={self.replan_knots} must be >= replan_every={self.replan_every}")
         for name in ("via_plans", "via_samples", "rrt_samples", "rrt_goal_seeds"):
-            if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 0:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"{name}={getattr(self, name)} must be a non-negative integer")
         if int(self.via_max_knots) != self.via_max_knots or self.via_max_knots < self.n_knots:
             raise ValueError(f"via_max_knots={self.via_max_knots} must be an integer >= n_knots={self.n_knots}")
@@ -737,17 +738,21 @@ class SCPPolicy:
         return self._path_attempts(q, goal, boxes, found, margins, allowance_m, motion, "via", rounded,
                                    limit=c.via_plans)
 
-    def _rrt_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, margins: dict[str, float],
-                      allowance_m: float, motion: Optional[Forecast] = None,
+    def _rrt_goals(self, q: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The IK solutions (k, 4) RRT-Connect may reach: those of the IK's 16 seeds and of
+        ``rrt_goal_seeds`` random ones, 0.05 rad apart."""
+        return hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m, distinct_rad=0.05,
+                                 near_rad=q, random_seeds=self.config.rrt_goal_seeds)
+
+    def _rrt_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, q_goals: np.ndarray,
+                      margins: dict[str, float], allowance_m: float, motion: Optional[Forecast] = None,
                       rounded: bool = False) -> list[Attempt]:
-        """A plan seeded with the path RRT-Connect grows to any of the target's IK solutions
+        """A plan seeded with the path RRT-Connect grows to any of ``q_goals``
         (``guesses.rrt_connect``, at most ``rrt_samples`` samples), if it finds one."""
         c = self.config
         if c.rrt_samples <= 0:
             return []
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
-        q_goals = hand_ik_solutions(goal, tolerance_m=0.25 * c.target_tolerance_m, distinct_rad=0.05,
-                                    near_rad=q, random_seeds=c.rrt_goal_seeds)
         path = rrt_connect(q, q_goals, self._guess_clearance(q, goal, boxes, margins, rounded), per_knot,
                            max_samples=c.rrt_samples)
         if path is None:
@@ -792,10 +797,12 @@ class SCPPolicy:
                        split_multistarts: bool = False, motion: Optional[Forecast] = None):
         """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
         margins: from the straight lines to a few IK solutions (the nearest first), then from paths
-        round the boxes through via configurations; in the first and last tiers then every way
-        round each box (face hints) from the nearest. ``split_multistarts``: each multistart as
-        one attempt per face hint (the same plans, in steps a deadline can stop between). Boxes
-        with a ``motion`` are planned against where they will be at each knot."""
+        round the boxes through via configurations, then from a path grown by RRT-Connect; in the
+        first and last tiers also every way round each box (face hints) from the nearest, after
+        the next tier's lines and paths; then, with ``rounded_tiers``, every tier's lines and paths
+        again with rounded margins. ``split_multistarts``: each multistart as one attempt per face
+        hint (the same plans, in steps a deadline can stop between). Boxes with a ``motion`` are
+        planned against where they will be at each knot."""
         # IK to a quarter of the target tolerance: near the joint limits the projected IK stops
         # a fraction of a millimetre short, which the terminal constraint's tolerance absorbs.
         candidates = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m,
@@ -831,12 +838,15 @@ class SCPPolicy:
             return self._problem(q, goal, boxes, margins, k * step, T, motion=motion, knot_steps=k, rounded=rounded)
 
         def attempts():  # lazily: the via paths are only searched for if the lines fail
-            for (margins, allowance, multistart, rounded), faces in order:
+            rrt_goals = None  # the IK solutions RRT-Connect may reach, once the first tree is grown
+            for (margins, allowance, _, rounded), faces in order:
                 if not faces:
                     for g, step in zip(guesses, steps):
-                        yield Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k)
+                        yield Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
                     yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
-                    yield from self._rrt_attempts(q, goal, boxes, margins, allowance, motion, rounded)
+                    if rrt_goals is None and c.rrt_samples > 0:
+                        rrt_goals = self._rrt_goals(q, goal)
+                    yield from self._rrt_attempts(q, goal, boxes, rrt_goals, margins, allowance, motion, rounded)
                 elif split_multistarts:
                     problem = posed(margins, steps[0], rounded)
                     for hints in face_hint_starts(problem):

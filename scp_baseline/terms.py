@@ -58,7 +58,7 @@ class ObstacleRows:
     """Keep an arm point outside an axis-aligned box inflated by ``margin_m``, one row per knot.
 
     The true constraint is a disjunction (outside through at least one face); its value is the
-    depth of penetration through the shallowest face, g = -max_f sep_f. The model picks, at the
+    depth of penetration through the shallowest face, g = -max_f sep_f (rounded: below). The model picks, at the
     current iterate and knot, the face with the largest separation (the one that separates the
     point from the box, or the nearest exit when inside) and bounds that coordinate; a bound on
     one face implies the disjunction, so the model is conservative.

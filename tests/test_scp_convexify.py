@@ -190,14 +190,21 @@ def test_rounded_row_models_are_the_true_rows_value_and_gradient():
     theta0 = np.array([0.3, -0.3, 0.2, 0.5])
     hand = point_position(theta0)  # put the box so that the hand is off one of its edges
     center = hand - np.array([0.03, 0.03, 0.0])
-    problem = PlanningProblem(theta_init_rad=theta0, n_knots=2, theta_final_rad=theta0,
+    theta = np.vstack([theta0, theta0 + 0.01, theta0 - 0.01])
+    # Rows of a target and of a second point before and among the box's, and a box that moves
+    # (knot 2 off a corner, knot 3 off a face), so that the tangent rows sit at offsets.
+    shifts = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, 0.035], [0.0, 0.02, 0.0]]])
+    problem = PlanningProblem(theta_init_rad=theta0, n_knots=3, target_m=hand,
                               obstacles=(ObstacleBox(center, np.full(3, 0.02)),),
-                              clearances=(Clearance("hand", 0.02),), rounded_obstacles=True)
+                              clearances=(Clearance("elbow", 0.01), Clearance("hand", 0.02)),
+                              rounded_obstacles=True, obstacle_shifts_m=shifts)
     terms = build_terms(problem)
-    theta = np.vstack([theta0, theta0])
     model = terms.model(theta)
     true = terms.values(theta)
     np.testing.assert_allclose(model.value, true, atol=1e-12)
+    hand_rows = [i for i, label in enumerate(terms.labels()) if label == "obstacle[0].hand"]
+    assert len(hand_rows) == 3 and hand_rows[0] > 0
+    assert true[hand_rows[0]] > 0  # knot 1: the hand within its margin of the edge
     eps = 1e-6
     for j in range(4):
         step = np.zeros_like(theta)

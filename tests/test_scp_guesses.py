@@ -216,8 +216,9 @@ def test_a_scenario_only_a_path_grown_by_rrt_connect_solves():
     q, boxes = without._parse(obs["observation"])
     goal = obs["desired_goal"]
     assert without._full_plan(q, goal, boxes, PolicyState()) is None
-    plan = SCPPolicy(env, SCPPolicyConfig(**one_tier))._full_plan(q, goal, boxes, PolicyState())
-    assert plan is not None
+    st = PolicyState()
+    plan = SCPPolicy(env, SCPPolicyConfig(**one_tier))._full_plan(q, goal, boxes, st)
+    assert plan is not None and st.plan_sources == ["rrt"] and not st.limits.rounded
     metrics, _ = run_episode(env, SCPPolicy(env), seed=100_044)
     env.close()
     assert metrics.success and not metrics.collision, metrics
@@ -241,6 +242,24 @@ def test_a_target_only_rounded_margins_reach():
         return float(planner_clearance(problem)(solutions).max())
 
     assert best(rounded=False) < 0 < best(rounded=True)
+    st = PolicyState()
+    assert policy._full_plan(q, goal, boxes, st) is not None and st.limits.rounded
     metrics, _ = run_episode(env, policy, seed=100_133)
     env.close()
     assert metrics.success and not metrics.collision, metrics
+
+
+def test_bad_search_settings_are_refused_by_name():
+    for kwargs, name in (({"max_samples": -1}, "max_samples"), ({"max_samples": 2.5}, "max_samples"),
+                         ({"extend_steps": 0.0}, "extend_steps"), ({"resolution_rad": float("nan")}, "resolution_rad")):
+        with pytest.raises(ValueError, match=name):
+            rrt_connect(A_WALL, B_WALL[None], _wall_with_a_gap, STEP, **kwargs)
+    with pytest.raises(ValueError, match="step_rad"):
+        rrt_connect(A_WALL, B_WALL[None], _wall_with_a_gap, np.zeros(4))
+    with pytest.raises(ValueError, match="path has shape"):
+        shortcut(np.zeros((0, 4)), _wall_with_a_gap)
+    with pytest.raises(ValueError, match="random_seeds"):
+        hand_ik_solutions(hand_position(Q), random_seeds=-1)
+    for bad in (10.0, -1, True):
+        with pytest.raises(ValueError, match="rrt_samples"):
+            SCPPolicyConfig(rrt_samples=bad)
