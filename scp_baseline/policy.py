@@ -798,8 +798,8 @@ class SCPPolicy:
         """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
         margins: from the straight lines to a few IK solutions (the nearest first), then from paths
         round the boxes through via configurations, then from a path grown by RRT-Connect; in the
-        first and last tiers also every way round each box (face hints) from the nearest, after
-        the next tier's lines and paths; then, with ``rounded_tiers``, every tier's lines and paths
+        first and last tiers then every way round each box (face hints) from the nearest; then,
+        with ``rounded_tiers``, every tier's lines and paths
         again with rounded margins. ``split_multistarts``: each multistart as one attempt per face
         hint (the same plans, in steps a deadline can stop between). Boxes with a ``motion`` are
         planned against where they will be at each knot."""
@@ -820,16 +820,9 @@ class SCPPolicy:
             tiers.append((self.fallback_margins, c.tracking_allowance_m, False, False))
         if self.tight_margins is not None:
             tiers.append((self.tight_margins, c.tight_tracking_allowance_m, True, False))
-        # Each tier's lines and paths; a tier's face hints (slow, and seldom the way) after the
-        # next tier's lines and paths; then the tiers with rounded margins, without face hints.
-        order, pending = [], None
-        for tier in tiers:
-            order.append((tier, False))
-            if pending is not None:
-                order.append((pending, True))
-            pending = tier if tier[2] else None
-        if pending is not None:
-            order.append((pending, True))
+        # Each tier's lines and paths, then its face hints (if it has them); then the tiers with
+        # rounded margins, without face hints.
+        order = [(tier, faces) for tier in tiers for faces in (False, True) if not faces or tier[2]]
         if c.rounded_tiers:
             order += [((margins, max(allowance, c.tracking_allowance_m), False, True), False)
                       for (margins, allowance, _, _), faces in order if not faces]

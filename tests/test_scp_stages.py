@@ -330,8 +330,8 @@ def test_a_box_going_to_and_fro_is_forecast_between_its_turning_points(phase_m):
 
 
 def test_first_plan_attempts_come_in_the_documented_order():
-    """Each tier's straight lines (then its paths), the first tier's face hints after the second
-    tier's lines, the tight tier's after its own; then every tier's lines again with rounded
+    """Each tier's straight lines (then its paths), then its face hints (the first and the tight
+    tier have them); then every tier's lines again with rounded
     margins, each checked with the full tracking allowance. (No via or RRT-Connect paths here, so
     the order is the lines' and the hints'.)"""
     from scp_baseline.policy import PolicyState
@@ -346,7 +346,7 @@ def test_first_plan_attempts_come_in_the_documented_order():
     seen = [(tier[id(a.margins)], a.source, a.problem.rounded_obstacles) for a in attempts]
     n = policy.config.max_ik_solutions
     lines = lambda name, rounded=False: [(name, "line", rounded)] * n  # noqa: E731
-    assert seen == (lines("first") + lines("fallback") + [("first", "faces", False)] + lines("tight")
+    assert seen == (lines("first") + [("first", "faces", False)] + lines("fallback") + lines("tight")
                     + [("tight", "faces", False)] + lines("first", True) + lines("fallback", True)
                     + lines("tight", True))
     assert [a.how for a in attempts if a.source == "faces"] == ["multistart", "multistart"]
