@@ -242,11 +242,15 @@ def test_a_target_only_rounded_margins_reach():
         return float(planner_clearance(problem)(solutions).max())
 
     assert best(rounded=False) < 0 < best(rounded=True)
-    st = PolicyState()
-    assert policy._full_plan(q, goal, boxes, st) is not None and st.limits.rounded
-    metrics, _ = run_episode(env, policy, seed=100_133)
+    state, done, collided, k = None, False, False, 0
+    while not done:
+        action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
+        if k == 0:
+            assert state[0].plan_rad is not None and state[0].limits.rounded  # planned in a rounded tier
+        obs, _, terminated, truncated, info = env.step(action)
+        done, collided, k = terminated or truncated, collided or info["collision"], k + 1
     env.close()
-    assert metrics.success and not metrics.collision, metrics
+    assert info["is_success"] and not collided, info
 
 
 def test_bad_search_settings_are_refused_by_name():

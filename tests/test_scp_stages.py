@@ -148,20 +148,20 @@ def test_with_failing_replans_the_policy_retreats_from_a_moving_box_and_does_not
 
 
 def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
-    """Seed 100,006 needs several planner calls for its first plan (the lines fail, a via path
+    """Seed 100,013 needs several planner calls for its first plan (the lines fail, a via path
     does). With a deadline too short for more than one call per decision, the arm holds still
     while the search goes on, one call a decision, and then follows the very plan the untimed
     search finds at once (a multistart, split into its face hints, gives the same plan)."""
     env = gym.make("NaoReachBox-v0")
     untimed = SCPPolicy(env)
-    obs, _ = env.reset(seed=100_006)
+    obs, _ = env.reset(seed=100_013)
     _, state = untimed.predict(obs)
     first = state[0].plan_rad.copy()
     calls = state[0].n_plans
     assert calls >= 3 and state[0].stage is Stage.PLAN
 
     timed = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=1e-9))
-    obs, _ = env.reset(seed=100_006)
+    obs, _ = env.reset(seed=100_013)
     state, held = None, 0
     for k in range(100):
         action, state = timed.predict(obs, state, episode_start=np.array([k == 0]))
