@@ -815,24 +815,24 @@ class SCPPolicy:
         T = -(-c.n_knots // k)  # knots of a first plan
         steps = [self._step_for(q, q_goal) for q_goal in candidates]
         guesses = [self._guess(q, q_goal, k * step, T) for q_goal, step in zip(candidates, steps)]
-        tiers = [(self.margins, c.tracking_allowance_m, True, False)]
+        # (margins, capsule-check allowance, rounded rows, with face hints), in the order tried:
+        # each square tier's lines and paths, then its face hints; then, with rounded rows and the
+        # full allowance, every tier's lines and paths again.
+        square = [(self.margins, c.tracking_allowance_m, True)]
         if self.fallback_margins is not None:
-            tiers.append((self.fallback_margins, c.tracking_allowance_m, False, False))
+            square.append((self.fallback_margins, c.tracking_allowance_m, False))
         if self.tight_margins is not None:
-            tiers.append((self.tight_margins, c.tight_tracking_allowance_m, True, False))
-        # Each tier's lines and paths, then its face hints (if it has them); then the tiers with
-        # rounded margins, without face hints.
-        order = [(tier, faces) for tier in tiers for faces in (False, True) if not faces or tier[2]]
+            square.append((self.tight_margins, c.tight_tracking_allowance_m, True))
+        order = [(m, a, False, faces) for m, a, hinted in square for faces in (False, True) if hinted or not faces]
         if c.rounded_tiers:
-            order += [((margins, max(allowance, c.tracking_allowance_m), False, True), False)
-                      for (margins, allowance, _, _), faces in order if not faces]
+            order += [(m, max(a, c.tracking_allowance_m), True, False) for m, a, _ in square]
 
         def posed(margins: dict[str, float], step: np.ndarray, rounded: bool) -> PlanningProblem:
             return self._problem(q, goal, boxes, margins, k * step, T, motion=motion, knot_steps=k, rounded=rounded)
 
         def attempts():  # lazily: the via paths are only searched for if the lines fail
             rrt_goals = None  # the IK solutions RRT-Connect may reach, once the first tree is grown
-            for (margins, allowance, _, rounded), faces in order:
+            for margins, allowance, rounded, faces in order:
                 if not faces:
                     for g, step in zip(guesses, steps):
                         yield Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")

@@ -49,9 +49,9 @@ class PointBoundRows:
 
     needs_jacobian = False
 
-    def select(self, pos: np.ndarray, jac, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The coordinate, sign and bound (each (R,)) each row bounds at this iterate."""
-        return self.coords, self.signs, self.bounds
+    def select(self, pos: np.ndarray, jac, theta: np.ndarray):
+        """The coordinate, sign and bound (each (R,)) each row bounds at this iterate; no tangent rows."""
+        return self.coords, self.signs, self.bounds, None
 
 
 class ObstacleRows:
@@ -179,12 +179,11 @@ class ObstacleRows:
     needs_jacobian = True
 
     def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray):
-        """The coordinate, sign and bound (each (T,)) of the face each knot's row bounds."""
-        return self.face_rows(self.choose_faces(pos, jac, theta))
-
-    def face_rows(self, face: np.ndarray):
-        """The coordinate, sign and bound (each (T,)) of the given face (T,) at each knot."""
-        return self._face_coord[face], self._face_sign[face], self._knot_bounds[self._knot_offsets + face]
+        """The coordinate, sign and bound (each (T,)) of the face each knot's row bounds, and, for
+        rounded rows, the knots whose row is a tangent instead (``corner_rows``; else None)."""
+        face = self.choose_faces(pos, jac, theta)
+        tangents = self.corner_rows(pos, face) if self.rounded else None
+        return self._face_coord[face], self._face_sign[face], self._knot_bounds[self._knot_offsets + face], tangents
 
 
 class ArmTerms:
@@ -232,14 +231,9 @@ class ArmTerms:
         first = 0
         for t in self.terms:
             i = self._index[t.point]
-            if getattr(t, "rounded", False):
-                face = t.choose_faces(pos[i], jac[i], theta)
-                c, s, b = t.face_rows(face)
-                knots, n, bound = t.corner_rows(pos[i], face)
-                if len(knots):
-                    corners.append((first + knots, n, bound))
-            else:
-                c, s, b = t.select(pos[i], None if jac is None else jac[i], theta)
+            c, s, b, tangents = t.select(pos[i], None if jac is None else jac[i], theta)
+            if tangents is not None and len(tangents[0]):
+                corners.append((first + tangents[0], tangents[1], tangents[2]))
             coords.append(c)
             signs.append(s)
             bounds.append(b)
