@@ -35,27 +35,31 @@ class DemoWorker:
     """Records episodes of one policy on one env, built once and reused."""
 
     def __init__(self, env_id: str, spec: Any, action_noise_std: float = 0.0,
-                 env_kwargs: Optional[dict] = None) -> None:
+                 env_kwargs: Optional[dict] = None, actor: Any = None, expert_wrapper: Any = None) -> None:
         import gymnasium as gym
 
         import nao_reach_env  # noqa: F401  (registers the envs)
         from nao_reach_compare.policies import build_policy
 
-        if spec.kind == "agent":
+        if spec.kind == "agent" or actor is not None:
             import torch
 
             torch.set_num_threads(1)  # the same arithmetic, so the same actions, in every process
         self.env_id, self.spec, self.action_noise_std = env_id, spec, float(action_noise_std)
         self.env_kwargs = dict(env_kwargs or {})
+        self.actor = actor
         self.env = gym.make(env_id, **self.env_kwargs)
         self.policy = build_policy(spec, self.env)
+        if expert_wrapper is not None:
+            self.policy = expert_wrapper(self.policy)
 
     def run(self, seed: int) -> TransitionDataset:
         """The episode of scenario ``seed``, recorded."""
         if hasattr(self.policy, "seed_episode"):
             self.policy.seed_episode(int(seed))
         return record_episodes(self.env, self.policy, [int(seed)], env_id=self.env_id, env_kwargs=self.env_kwargs,
-                               policy_name=policy_name(self.spec), action_noise_std=self.action_noise_std)
+                               policy_name=policy_name(self.spec), action_noise_std=self.action_noise_std,
+                               actor=self.actor)
 
     def run_with_seed(self, seed: int) -> tuple[int, TransitionDataset]:
         """``(seed, run(seed))``: a Ray actor's result carries its seed, as results arrive out of order."""
@@ -68,14 +72,19 @@ class DemoWorker:
 
 def record_demos(env_id: str, spec: Any, seeds: Iterable[int], *, action_noise_std: float = 0.0,
                  env_kwargs: Optional[dict] = None, workers: int = 1, backend: str = "auto",
-                 progress: Optional[Callable[[Iterator], Iterable]] = None) -> TransitionDataset:
+                 progress: Optional[Callable[[Iterator], Iterable]] = None, actor: Any = None,
+                 expert_wrapper: Any = None) -> TransitionDataset:
     """One recorded episode per seed of the policy ``spec`` (a ``nao_reach_compare.policies.PolicySpec``), joined
     in the order of ``seeds`` (``concatenate_datasets``).
 
     backend: ``serial``, ``process`` (``workers`` spawned processes), ``ray`` (``workers`` actors, or
     one per cluster CPU for 0, on the connected Ray instance) or ``auto`` (serial for one worker,
     else processes). ``progress`` wraps the stream of finished episodes (for instance
-    ``lambda it: nao_reach_env.cli.progress(it, total=n, desc="episodes")``).
+    ``lambda it: nao_reach_env.cli.progress(it, total=n, desc="episodes")``). With an ``actor`` (a
+    picklable object with SB3's ``predict``, such as a learner's ``LoadedAgent``) the actor drives
+    each episode and ``spec``'s choices are recorded as ``expert_action`` (DAgger's relabelling);
+    ``expert_wrapper`` (a picklable callable, such as `agents.dagger.FreshPlanExpert`) wraps each
+    worker's policy.
     """
     seeds = [int(s) for s in seeds]
     if not seeds:
@@ -88,7 +97,7 @@ def record_demos(env_id: str, spec: Any, seeds: Iterable[int], *, action_noise_s
         backend = "serial" if workers <= 1 else "process"
     if backend == "process" and workers < 1:
         raise ValueError(f"workers={workers} must be at least 1")
-    args = (env_id, spec, float(action_noise_std), dict(env_kwargs or {}))
+    args = (env_id, spec, float(action_noise_std), dict(env_kwargs or {}), actor, expert_wrapper)
     stream = run_worker_tasks(DemoWorker, args, seeds, workers, backend, method="run_with_seed")
     episodes = dict(stream if progress is None else progress(stream))
     return concatenate_datasets([episodes[s] for s in seeds])

@@ -85,6 +85,10 @@ class TrainConfig:
     bc_epochs: int = 30
     bc_learning_rate: float = 1e-3
     critic_warmup_steps: int = 2000
+    dagger_rounds: int = 0  # DAgger rounds after the cloning (agents/dagger.py), each refitting on all labels
+    dagger_episodes: int = 100  # the learner's episodes per round, relabelled by the SCP expert
+    dagger_workers: int = 1  # processes for those episodes
+    dagger_expert: str = "scp"  # the labelling expert: a built-in policy of the comparison
     eval_every: int = 10_000
     eval_episodes: int = 50
     final_eval_episodes: int = 200
@@ -132,6 +136,22 @@ class TrainConfig:
             bad("demos", f"demos={str(self.demos)!r} is not a file")
         if self.demos is not None and self.bc_epochs < 0:
             bad("bc_epochs", f"bc_epochs={self.bc_epochs} must be non-negative")
+        for name in ("dagger_rounds",):
+            if getattr(self, name) < 0:
+                bad(name, f"{name}={getattr(self, name)} must be >= 0")
+        for name in ("dagger_episodes", "dagger_workers"):
+            if getattr(self, name) < 1:
+                bad(name, f"{name}={getattr(self, name)} must be at least 1")
+        if self.dagger_rounds and (self.demos is None or self.bc_epochs < 1):
+            bad("dagger_rounds", f"dagger_rounds={self.dagger_rounds} needs demos and bc_epochs >= 1: DAgger refits "
+                                 f"the cloned actor")
+        from nao_reach_compare.policies import BUILTIN_POLICIES
+
+        if self.dagger_expert not in BUILTIN_POLICIES:
+            bad("dagger_expert", f"dagger_expert={self.dagger_expert!r} is not one of {sorted(BUILTIN_POLICIES)}")
+        if self.dagger_rounds * self.dagger_episodes > RANGE_SIZE:
+            bad("dagger_rounds", f"dagger_rounds={self.dagger_rounds} x dagger_episodes={self.dagger_episodes} "
+                                 f"episodes exceed the DAgger seed range of {RANGE_SIZE}")
         if self.hyperparams_file is not None and not Path(self.hyperparams_file).is_file():
             bad("hyperparams_file", f"hyperparams_file={str(self.hyperparams_file)!r} is not a file")
         out = Path(self.out)
@@ -686,9 +706,17 @@ def write_evaluations_npz(path: Path, history: list[dict]) -> None:
     atomic_write(path, write)
 
 
+def dagger_seeds(config: TrainConfig) -> list[list[int]]:
+    """The scenario seeds of each DAgger round of ``config``: consecutive blocks of the ``dagger`` range, from an
+    offset the training seed fixes (so that runs of seeds 0, 1, 2... relabel disjoint scenarios)."""
+    n = config.dagger_rounds * config.dagger_episodes
+    seeds = seed_range("dagger", n, (config.seed * n) % (RANGE_SIZE - n + 1))
+    return [seeds[r * config.dagger_episodes:(r + 1) * config.dagger_episodes] for r in range(config.dagger_rounds)]
+
+
 def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: dict, data: TransitionDataset,
                       transform: Any = None) -> dict[str, Any]:
-    """Behaviour cloning of the actor, then (off-policy) demos in the buffer and a critic warm-up."""
+    """Behaviour cloning of the actor, DAgger's rounds, then (off-policy) demos in the buffer and a critic warm-up."""
     demos = _demo_arrays(data, config.demos_successful_only)
     demos["action"] = demos["action"].clip(-1.0, 1.0)  # what the env applied
     # The expert's choice is the label (it differs from the action taken if that was perturbed).
@@ -704,11 +732,41 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: di
         obs = norm.normalize_obs(obs)
     losses = bc_pretrain(model, obs, labels, epochs=config.bc_epochs,
                          learning_rate=config.bc_learning_rate, seed=config.seed) if config.bc_epochs else []
+    rollouts: list[TransitionDataset] = []
+    dagger_info = None
+    if config.dagger_rounds:
+        from nao_reach_compare.policies import BUILTIN_POLICIES, PolicySpec
+
+        from .dagger import dagger, learner_actor
+
+        inputs, targets = [obs], [labels]
+
+        def fit(round_data: TransitionDataset) -> list[float]:
+            # The normalisation keeps the demos' statistics while DAgger runs, as the learner's snapshots do.
+            seen = round_data.observations()
+            seen = transform(seen) if transform is not None else seen
+            inputs.append(norm.normalize_obs(seen) if norm is not None and norm.norm_obs else seen)
+            targets.append(round_data.expert_actions().clip(-1.0, 1.0))
+            return bc_pretrain(model, {k: np.concatenate([o[k] for o in inputs]) for k in inputs[0]},
+                               np.concatenate(targets), epochs=config.bc_epochs,
+                               learning_rate=config.bc_learning_rate, seed=config.seed + len(inputs))
+
+        t0 = time.perf_counter()
+        rollouts, rounds = dagger(fit, lambda: learner_actor(model, norm, transform),
+                                  PolicySpec(config.dagger_expert, config.dagger_expert,
+                                             BUILTIN_POLICIES[config.dagger_expert]), config.env_id, dagger_seeds(config),
+                                  env_kwargs=env_kwargs, workers=config.dagger_workers,
+                                  say=lambda message: _say(config, message))
+        dagger_info = {"rounds": rounds, "episodes": sum(r["episodes"] for r in rounds),
+                       "env_steps": sum(r["env_steps"] for r in rounds),
+                       "wall_time_s": round(time.perf_counter() - t0, 1), "expert": config.dagger_expert}
     added = 0
     if hasattr(model, "replay_buffer"):
         env = gym.make(config.env_id, **env_kwargs)
         try:
             added = _add_demos_to_buffer(model, demos, env, transform)
+            for round_data in rollouts:  # the learner's own transitions, with the actions it took
+                added += _add_demos_to_buffer(model, dict(round_data.arrays), env, transform)
         finally:
             env.close()
         if config.critic_warmup_steps:
@@ -718,4 +776,4 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: di
             "episodes": int(len(np.unique(demos["episode"]))), "successful_only": config.demos_successful_only,
             "bc_epochs": config.bc_epochs, "bc_loss_first": losses[0] if losses else None,
             "bc_loss_last": losses[-1] if losses else None, "buffer_transitions": added,
-            "critic_warmup_steps": config.critic_warmup_steps if added else 0}
+            "critic_warmup_steps": config.critic_warmup_steps if added else 0, "dagger": dagger_info}

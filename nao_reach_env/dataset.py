@@ -18,6 +18,8 @@ One row per transition, episodes back to back. Arrays (N transitions, D observat
 Recording with ``action_noise_std > 0`` perturbs the action taken with seeded Gaussian noise while
 ``expert_action`` keeps what the expert chose (DART, Laskey et al. 2017): the expert is then seen
 correcting from states a little off its own path, the states a cloned policy drifts into.
+Recording with an ``actor`` lets another policy (a learner) drive the episode while the expert's
+choice in each state it visits is recorded as ``expert_action`` (DAgger, Ross et al. 2011).
 ``action`` is always what the env applied, so the transitions stay valid for a replay buffer.
 
 Observations follow the env's Dict layout (see the README); ``load_dataset`` checks the schema.
@@ -79,30 +81,40 @@ class TransitionDataset:
 def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str = "",
                     env_kwargs: dict | None = None, policy_name: str = "",
                     action_noise_std: float = 0.0,
-                    progress: Callable[[list[int]], Iterable[int]] | None = None) -> TransitionDataset:
+                    progress: Callable[[list[int]], Iterable[int]] | None = None,
+                    actor: Any = None) -> TransitionDataset:
     """Run ``policy`` (SB3's ``predict``) for one episode per seed and record every transition.
 
     With ``action_noise_std`` > 0 the action taken is the policy's plus Gaussian noise of that
     standard deviation (clipped to [-1, 1], seeded by the episode's seed) and the policy's own
-    action is recorded as ``expert_action``. ``progress`` wraps the list of seeds as they are run
-    (for instance ``lambda s: nao_reach_env.cli.progress(s, desc="episodes")``).
+    action is recorded as ``expert_action``. With an ``actor`` (SB3's ``predict`` too) the action
+    taken is the actor's (plus the noise, if any) and ``policy`` is only asked for its choice, which
+    is recorded as ``expert_action``. ``progress`` wraps the list of seeds as they are run (for
+    instance ``lambda s: nao_reach_env.cli.progress(s, desc="episodes")``).
     """
     if not (np.isfinite(action_noise_std) and action_noise_std >= 0):
         raise ValueError(f"action_noise_std={action_noise_std} must be a non-negative number")
-    keys = dict(_ARRAYS, **(_OPTIONAL_ARRAYS if action_noise_std > 0 else {}))
+    if actor is not None and not callable(getattr(actor, "predict", None)):
+        raise ValueError(f"actor={actor!r} has no predict method")
+    relabelled = action_noise_std > 0 or actor is not None
+    keys = dict(_ARRAYS, **(_OPTIONAL_ARRAYS if relabelled else {}))
     rows: dict[str, list] = {k: [] for k in keys}
     seeds = [int(s) for s in seeds]
     for episode, seed in enumerate(seeds if progress is None else progress(seeds)):
         obs, _ = env.reset(seed=seed)
         rng = np.random.default_rng(seed)
-        state, start, done = None, True, False
+        state, actor_state, start, done = None, None, True, False
         while not done:
             expert, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
-            start = False
             action = expert
+            if actor is not None:
+                action, actor_state = actor.predict(obs, state=actor_state, episode_start=np.array([start]),
+                                                    deterministic=True)
+            start = False
             if action_noise_std > 0:
-                noise = rng.normal(0.0, action_noise_std, np.shape(expert))
-                action = np.clip(np.asarray(expert, dtype=np.float64) + noise, -1.0, 1.0).astype(np.float32)
+                noise = rng.normal(0.0, action_noise_std, np.shape(action))
+                action = np.clip(np.asarray(action, dtype=np.float64) + noise, -1.0, 1.0).astype(np.float32)
+            if relabelled:
                 rows["expert_action"].append(np.asarray(expert, dtype=np.float32))
             next_obs, reward, terminated, truncated, info = env.step(action)
             for key in ("observation", "achieved_goal", "desired_goal"):
@@ -120,6 +132,8 @@ def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str
     arrays = {k: np.asarray(v, dtype=keys[k]) for k, v in rows.items()}
     metadata = {"schema_version": SCHEMA_VERSION, "env_id": env_id, "env_kwargs": env_kwargs or {},
                 "seeds": seeds, "policy": policy_name, "action_noise_std": float(action_noise_std)}
+    if actor is not None:
+        metadata["actor"] = str(getattr(actor, "name", type(actor).__name__))
     return TransitionDataset(arrays, metadata)
 
 

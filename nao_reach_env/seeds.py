@@ -15,6 +15,7 @@ SEED_STARTS = {
     "scp_runs": 100_000,  # scripts/run_scp.py and the policy benchmark
     "demos": 200_000,  # expert demonstrations for behaviour cloning
     "agent_eval": 300_000,  # periodic and final evaluation while training agents
+    "dagger": 400_000,  # a learner's own episodes, relabelled by the expert (agents/dagger.py)
     "comparison": 1_000_000,  # the comparison's scenario suite
 }
 

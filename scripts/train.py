@@ -2,7 +2,8 @@
 """Train an SB3 agent on NaoReach, with periodic evaluation on held-apart seeds and checkpoints.
 
     python scripts/train.py --algo sac --timesteps N --seed S --out DIR [--env ID] [--demos PATH]
-                            [--resume] [--conf-file FILE] [--quiet]
+                            [--bc-epochs E] [--dagger-rounds R --dagger-episodes N] [--resume]
+                            [--conf-file FILE] [--quiet]
 
 Every argument is checked (the hyperparameter file read, with the Zoo's features it supports and
 a clear error for the others, the demonstrations loaded, the checkpoint to resume from found)
@@ -26,7 +27,10 @@ from agents.training import TrainConfig, TrainConfigError, train  # noqa: E402
 # The command-line flag of each TrainConfig field, for error messages.
 _FLAGS = {"algo": "--algo", "out": "--out", "env_id": "--env", "timesteps": "--timesteps", "seed": "--seed",
           "hyperparams_file": "--conf-file", "n_envs": "--n-envs", "demos": "--demos", "bc_epochs": "--bc-epochs",
-          "critic_warmup_steps": "--critic-warmup", "eval_every": "--eval-every", "eval_episodes": "--eval-episodes",
+          "critic_warmup_steps": "--critic-warmup",
+          "dagger_rounds": "--dagger-rounds", "dagger_episodes": "--dagger-episodes", "dagger_workers": "--dagger-workers",
+          "dagger_expert": "--dagger-expert",
+          "eval_every": "--eval-every", "eval_episodes": "--eval-episodes",
           "final_eval_episodes": "--final-eval-episodes", "checkpoint_every": "--checkpoint-every",
           "resume": "--resume", "progress_interval_s": "--progress-interval"}
 
@@ -49,6 +53,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bc-epochs", type=non_negative_int, default=30, help="behaviour-cloning epochs")
     parser.add_argument("--critic-warmup", type=non_negative_int, default=2000,
                         help="critic gradient steps on the demos before RL (off-policy)")
+    parser.add_argument("--dagger-rounds", type=non_negative_int, default=0,
+                        help="DAgger rounds after the cloning (with --demos): the learner drives, the SCP policy "
+                             "labels its states, the actor is fitted again on all labels")
+    parser.add_argument("--dagger-episodes", type=positive_int, default=100, help="the learner's episodes per DAgger round")
+    parser.add_argument("--dagger-workers", type=positive_int, default=1, help="processes for the DAgger episodes")
+    parser.add_argument("--dagger-expert", default="scp", help="the policy that labels the DAgger states (scp, "
+                                                                "scp_paper, line)")
     parser.add_argument("--eval-every", type=positive_int, default=10_000, help="environment steps between evaluations")
     parser.add_argument("--eval-episodes", type=positive_int, default=50, help="episodes per periodic evaluation")
     parser.add_argument("--final-eval-episodes", type=positive_int, default=200,
@@ -70,7 +81,9 @@ def main(argv: list[str] | None = None) -> int:
         algo=args.algo, out=args.out, env_id=args.env, timesteps=args.timesteps, seed=args.seed,
         hyperparams_file=args.conf_file, n_envs=args.n_envs, demos=args.demos,
         demos_successful_only=not args.all_demos, bc_epochs=args.bc_epochs,
-        critic_warmup_steps=args.critic_warmup, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+        critic_warmup_steps=args.critic_warmup, dagger_rounds=args.dagger_rounds,
+        dagger_episodes=args.dagger_episodes, dagger_workers=args.dagger_workers,
+        dagger_expert=args.dagger_expert, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
         final_eval_episodes=args.final_eval_episodes, checkpoint_every=args.checkpoint_every,
         resume=args.resume, progress=not (args.quiet or args.no_progress), progress_interval_s=args.progress_interval)
     try:

@@ -18,7 +18,7 @@ import nao_reach_env  # noqa: F401
 from agents.artifacts import evaluation_env, export_agent, load_agent, read_metadata
 from agents.bc import bc_pretrain, deterministic_actions
 from agents.hyperparams import load_hyperparams, parse_zoo_value
-from agents.training import FINAL_EVAL_SEED_OFFSET, TrainConfig, evaluate_policy_on_seeds, train
+from agents.training import FINAL_EVAL_SEED_OFFSET, TrainConfig, dagger_seeds, evaluate_policy_on_seeds, train
 from nao_reach_env.dataset import load_dataset, record_episodes, save_dataset
 from nao_reach_env.features import feature_size
 from nao_reach_env.reference_policies import JointSpaceLinePolicy
@@ -538,3 +538,140 @@ def test_seed_summary_is_the_mean_of_the_runs_last_models(tmp_path):
     bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "summarise_seeds.py"), str(tmp_path / "nothing")],
                          cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "metadata.json" in bad.stderr and not bad.stdout
+
+
+class _Still:
+    """An actor that never moves the arm."""
+
+    name = "still"
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.zeros(4, dtype=np.float32), state
+
+
+def test_an_actor_drives_the_episode_and_the_expert_labels_its_states():
+    """DAgger's recording: the actions taken are the actor's; the labels are the expert's choices in those states."""
+    env = gym.make("NaoReachBox-v0")
+    seeds = seed_range("dagger", 2, offset=99_000)
+    try:
+        data = record_episodes(env, JointSpaceLinePolicy(), seeds, env_id="NaoReachBox-v0", policy_name="line",
+                               actor=_Still())
+        with pytest.raises(ValueError, match="has no predict"):
+            record_episodes(env, JointSpaceLinePolicy(), seeds, actor=object())
+    finally:
+        env.close()
+    assert data.metadata["actor"] == "still"
+    np.testing.assert_array_equal(data.arrays["action"], 0.0)
+    # The arm held still, so every state of an episode has the start's joint angles.
+    q = data.arrays["observation"][:, :4]
+    first = q[np.searchsorted(data.arrays["episode"], data.arrays["episode"])]
+    np.testing.assert_allclose(q, first, atol=2e-3)
+    again, _ = JointSpaceLinePolicy().predict(data.observations())
+    np.testing.assert_allclose(data.arrays["expert_action"], again, atol=1e-6)
+    assert np.abs(data.arrays["expert_action"]).max() > 0.5  # the expert would have moved
+
+
+def test_dagger_seeds_are_disjoint_between_rounds_and_training_seeds(tmp_path):
+    configs = [replace(_config(tmp_path, "sac", 100, dagger_rounds=3, dagger_episodes=40), seed=s) for s in (0, 1, 2)]
+    runs = [dagger_seeds(config) for config in configs]
+    flat = [seed for rounds in runs for seeds in rounds for seed in seeds]
+    assert all(len(rounds) == 3 and all(len(seeds) == 40 for seeds in rounds) for rounds in runs)
+    assert len(set(flat)) == len(flat) == 360
+    assert set(flat) <= set(seed_range("dagger", 100_000))
+
+
+@pytest.mark.parametrize("changes,message", [
+    ({"dagger_rounds": -1, "demos": None}, "dagger_rounds=-1"),
+    ({"dagger_rounds": 2, "demos": None}, "dagger_rounds=2 needs demos"),
+    ({"dagger_rounds": 2, "bc_epochs": 0}, "dagger_rounds=2 needs demos and bc_epochs"),
+    ({"dagger_rounds": 2, "dagger_episodes": 0}, "dagger_episodes=0"),
+    ({"dagger_rounds": 2, "dagger_workers": 0}, "dagger_workers=0"),
+    ({"dagger_rounds": 2, "dagger_expert": "oracle"}, "dagger_expert='oracle'"),
+    ({"dagger_rounds": 1000, "dagger_episodes": 200}, "exceed the DAgger seed range"),
+])
+def test_bad_dagger_settings_name_the_field(tmp_path, line_demos, changes, message):
+    config = _config(tmp_path, "sac", 100, demos=line_demos, demos_successful_only=False, bc_epochs=2)
+    for key, value in changes.items():
+        setattr(config, key, value)
+    with pytest.raises(ValueError, match=message):
+        train(config)
+    assert not (tmp_path / "sac").exists()
+
+
+def test_dagger_relabels_the_learners_states_and_refits_on_all_labels(tmp_path, line_demos, monkeypatch):
+    """Two rounds with the line policy as expert: each round's episodes are the learner's (its snapshot acts as
+    the model does), labelled by the expert; the actor is fitted on demos plus labels; the buffer gets them all."""
+    import agents.training as training
+    from agents import dagger as dagger_module
+
+    fits, snapshots = [], []
+    real_fit, real_actor = training.bc_pretrain, dagger_module.learner_actor
+
+    def spy_fit(model, observations, actions, **kw):
+        fits.append(len(actions))
+        return real_fit(model, observations, actions, **kw)
+
+    def spy_actor(model, normalizer=None, transform=None):
+        agent = real_actor(model, normalizer, transform)
+        snapshots.append(agent)
+        return agent
+
+    monkeypatch.setattr(training, "bc_pretrain", spy_fit)
+    monkeypatch.setattr(dagger_module, "learner_actor", spy_actor)
+    config = _config(tmp_path, "sac", 100, demos=line_demos, demos_successful_only=False, bc_epochs=3,
+                     critic_warmup_steps=0, dagger_rounds=2, dagger_episodes=3, dagger_expert="line")
+    out = train(config)
+    info = read_metadata(out)["demos"]
+    rounds = info["dagger"]["rounds"]
+    n_demos = len(load_dataset(line_demos))
+    assert [r["episodes"] for r in rounds] == [3, 3] and info["dagger"]["expert"] == "line"
+    steps = [r["env_steps"] for r in rounds]
+    assert fits == [n_demos, n_demos + steps[0], n_demos + steps[0] + steps[1]]
+    assert info["dagger"]["env_steps"] == sum(steps) and info["buffer_transitions"] == n_demos + sum(steps)
+    # Each round's snapshot is frozen: the first acts as the once-cloned actor, not as the final one.
+    env = gym.make("NaoReachBox-v0")
+    try:
+        first = record_episodes(env, JointSpaceLinePolicy(), dagger_seeds(config)[0], actor=snapshots[0])
+        final = load_agent(out)
+        obs = first.observations()
+        assert np.abs(snapshots[0].predict(obs)[0] - final.predict(obs)[0]).max() > 1e-4
+    finally:
+        env.close()
+    assert len(first) == steps[0]  # the round's episodes, replayed from the snapshot
+
+
+class _Push:
+    """An actor that drives the shoulder at full speed, off any plan."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), state
+
+
+def test_the_fresh_plan_expert_plans_from_scratch_when_the_scp_policy_loses_its_plan():
+    from agents.dagger import FreshPlanExpert
+    from scp_baseline import SCPPolicy
+
+    env = gym.make("NaoReachBox-v0")
+    seed = seed_range("dagger", 1, offset=99_500)[0]
+    try:
+        plain = SCPPolicy(env)
+        lost_steps = []
+
+        class _Spy:
+            def predict(self, observation, state=None, episode_start=None, deterministic=True):
+                action, state = plain.predict(observation, state=state, episode_start=episode_start)
+                lost_steps.append(FreshPlanExpert.lost(state))
+                return action, state
+
+        record_episodes(env, _Spy(), [seed], actor=_Push())
+        expert = FreshPlanExpert(SCPPolicy(env), min_steps=3)
+        data = record_episodes(env, expert, [seed], actor=_Push())
+        with pytest.raises(ValueError, match="min_steps=0"):
+            FreshPlanExpert(plain, min_steps=0)
+    finally:
+        env.close()
+    assert any(lost_steps)  # pushed off its plan, the plain policy's replans fail
+    steps = expert.fresh_plan_steps
+    assert steps and expert.fresh_plans == len(steps) and np.all(np.diff(steps) >= 3)
+    # The same states as the plain run (the actor drives), with other labels where it planned afresh.
+    assert len(data) == len(lost_steps)
