@@ -136,9 +136,8 @@ class TrainConfig:
             bad("demos", f"demos={str(self.demos)!r} is not a file")
         if self.demos is not None and self.bc_epochs < 0:
             bad("bc_epochs", f"bc_epochs={self.bc_epochs} must be non-negative")
-        for name in ("dagger_rounds",):
-            if getattr(self, name) < 0:
-                bad(name, f"{name}={getattr(self, name)} must be >= 0")
+        if self.dagger_rounds < 0:
+            bad("dagger_rounds", f"dagger_rounds={self.dagger_rounds} must be >= 0")
         for name in ("dagger_episodes", "dagger_workers"):
             if getattr(self, name) < 1:
                 bad(name, f"{name}={getattr(self, name)} must be at least 1")
