@@ -47,7 +47,6 @@ class FreshPlanExpert:
         if not (isinstance(min_steps, int) and min_steps >= 1):
             raise ValueError(f"min_steps={min_steps!r} must be a positive integer")
         self.policy, self.min_steps = policy, min_steps
-        self.fresh_plans = 0  # in all episodes
         self.fresh_plan_steps: list[int] = []  # the current episode's steps that planned afresh
         self._step = 0
 
@@ -70,7 +69,6 @@ class FreshPlanExpert:
             action, state = self.policy.predict(observation, state=None, episode_start=np.array([True]),
                                                 deterministic=deterministic)
             self.fresh_plan_steps.append(self._step)
-            self.fresh_plans += 1
         self._step += 1
         return action, state
 

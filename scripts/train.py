@@ -23,6 +23,7 @@ from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, env_
 
 from agents.artifacts import ALGORITHMS  # noqa: E402  (after nao_reach_env: PyBullet's banner off stdout)
 from agents.training import TrainConfig, TrainConfigError, train  # noqa: E402
+from nao_reach_compare.policies import BUILTIN_POLICIES  # noqa: E402
 
 # The command-line flag of each TrainConfig field, for error messages.
 _FLAGS = {"algo": "--algo", "out": "--out", "env_id": "--env", "timesteps": "--timesteps", "seed": "--seed",
@@ -58,8 +59,8 @@ def main(argv: list[str] | None = None) -> int:
                              "labels its states, the actor is fitted again on all labels")
     parser.add_argument("--dagger-episodes", type=positive_int, default=100, help="the learner's episodes per DAgger round")
     parser.add_argument("--dagger-workers", type=positive_int, default=1, help="processes for the DAgger episodes")
-    parser.add_argument("--dagger-expert", default="scp", help="the policy that labels the DAgger states (scp, "
-                                                                "scp_paper, line)")
+    parser.add_argument("--dagger-expert", default="scp", choices=sorted(BUILTIN_POLICIES),
+                        help="the built-in policy that labels the DAgger states")
     parser.add_argument("--eval-every", type=positive_int, default=10_000, help="environment steps between evaluations")
     parser.add_argument("--eval-episodes", type=positive_int, default=50, help="episodes per periodic evaluation")
     parser.add_argument("--final-eval-episodes", type=positive_int, default=200,

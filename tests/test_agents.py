@@ -672,6 +672,6 @@ def test_the_fresh_plan_expert_plans_from_scratch_when_the_scp_policy_loses_its_
         env.close()
     assert any(lost_steps)  # pushed off its plan, the plain policy's replans fail
     steps = expert.fresh_plan_steps
-    assert steps and expert.fresh_plans == len(steps) and np.all(np.diff(steps) >= 3)
+    assert steps and np.all(np.diff(steps) >= 3)
     # The same states as the plain run (the actor drives), with other labels where it planned afresh.
     assert len(data) == len(lost_steps)
