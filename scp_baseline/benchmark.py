@@ -30,6 +30,7 @@ BACKENDS: dict[str, dict] = {
     "cvxpy_scs_socp": dict(interface="cvxpy", solver="scs"),
     "clarabel_direct_qp": dict(model="first_order", solver="clarabel"),
     "osqp_direct_qp": dict(model="first_order", solver="osqp", solver_tol=1e-3, proximal_weight=0.1),
+    "piqp_direct_qp": dict(model="first_order", solver="piqp"),
 }
 DEFAULT_BACKEND = "clarabel_direct_socp"
 
@@ -111,13 +112,13 @@ def planner_benchmark(repeats: int = 20) -> dict:
         paper = {name: _run_backend(kw, 15, repeats) for name, kw in BACKENDS.items()}
         t50 = {
             name: _run_backend(BACKENDS[name], 50, repeats)
-            for name in ("clarabel_direct_socp", "clarabel_direct_qp", "osqp_direct_qp")
+            for name in ("clarabel_direct_socp", "clarabel_direct_qp", "osqp_direct_qp", "piqp_direct_qp")
         }
         adaptive = dict(trust_region="adaptive", stop_on_convergence=True, max_iterations=30)
         adapt = {
             f"{name}_T{T}": _run_backend({**BACKENDS[name], **adaptive}, T, repeats)
             for T in (15, 50)
-            for name in ("clarabel_direct_socp", "clarabel_direct_qp")
+            for name in ("clarabel_direct_socp", "clarabel_direct_qp", "piqp_direct_qp")
         }
         naive = _run_backend(dict(interface="cvxpy_rebuild", solver="clarabel"), 15, max(1, min(repeats, 5)))
         conv15 = _convexify_ms(15, repeats)

@@ -195,9 +195,10 @@ class SCPPolicyConfig:
     rrt_goal_seeds: int = 64
     rounded_tiers: bool = True
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
-        model="first_order", trust_region="adaptive", max_iterations=30))
+        model="first_order", solver="piqp", trust_region="adaptive", max_iterations=30))
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
-        model="first_order", trust_region="adaptive", max_iterations=2, check_between_knots=False))
+        model="first_order", solver="piqp", trust_region="adaptive", max_iterations=2,
+        check_between_knots=False))
     replan_on_motion: bool = True
     oscillation_forecast: bool = True
     weights: ObjectiveWeights = field(default_factory=lambda: ObjectiveWeights(

@@ -617,7 +617,7 @@ def test_importing_and_running_the_env_imports_no_heavy_package():
     code = ("import importlib, sys, gymnasium as gym, nao_reach_env\n"
             f"for name in {modules!r}.split(): importlib.import_module('nao_reach_env.' + name)\n"
             "env = gym.make('NaoReachBox-v0'); env.reset(seed=0); env.step(env.action_space.sample()); env.close()\n"
-            "heavy = ('torch', 'cvxpy', 'matplotlib', 'tqdm', 'stable_baselines3', 'rich', 'ray', 'yaml', 'osqp')\n"
+            "heavy = ('torch', 'cvxpy', 'matplotlib', 'tqdm', 'stable_baselines3', 'rich', 'ray', 'yaml', 'osqp', 'piqp')\n"
             "print(sorted(m for m in heavy if m in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
@@ -631,7 +631,7 @@ def test_the_core_install_is_the_env_and_the_extras_hold_the_rest():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert _names(project["dependencies"]) == {"gymnasium", "pybullet", "numpy", "scipy"}
     extras = project["optional-dependencies"]
-    assert _names(extras["planner"]) >= {"cvxpy", "osqp", "clarabel", "ecos", "scs"}
+    assert _names(extras["planner"]) >= {"cvxpy", "osqp", "clarabel", "piqp", "ecos", "scs"}
     assert _names(extras["agents"]) >= {"torch", "stable-baselines3", "sb3-contrib", "rl-zoo3", "tensorboard",
                                         "pyyaml", "tqdm"}
     assert "torch==2.13.0" in extras["agents"]

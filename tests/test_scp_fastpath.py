@@ -10,7 +10,9 @@ from scp_baseline.arm import subproblem_shape
 from scp_baseline.paper import PAPER_OBSTACLE, PAPER_THETA_INIT_RAD, paper_problem, paper_settings
 from scp_baseline.solvers.clarabel_direct import ClarabelSolver, problem_size
 from scp_baseline.solvers.cvxpy_reference import CvxpySolver
+from scp_baseline.solvers.base import inactive_rows
 from scp_baseline.solvers.osqp_direct import OsqpSolver
+from scp_baseline.solvers.piqp_direct import PiqpSolver
 from scp_baseline.terms import build_terms
 
 RNG = np.random.default_rng(7)
@@ -60,13 +62,15 @@ def test_direct_clarabel_socp_matches_cvxpy(make):
             np.testing.assert_allclose(direct.theta, ref.theta, atol=2e-4)
 
 
-@pytest.mark.parametrize("solver", ["clarabel", "osqp"])
+@pytest.mark.parametrize("solver", ["clarabel", "osqp", "piqp"])
 def test_direct_first_order_matches_cvxpy(solver):
     problem = target_problem()
     shape, data, _ = subproblem(problem, "first_order", proximal=1e-2)
-    direct = (
-        ClarabelSolver(shape) if solver == "clarabel" else OsqpSolver(shape, tol=1e-8, max_iter=50000)
-    ).solve(data)
+    direct = {
+        "clarabel": lambda: ClarabelSolver(shape),
+        "osqp": lambda: OsqpSolver(shape, tol=1e-8, max_iter=50000),
+        "piqp": lambda: PiqpSolver(shape, tol=1e-8),
+    }[solver]().solve(data)
     ref = CvxpySolver(shape, solver="clarabel").solve(data)
     assert direct.status == ref.status == "optimal"
     assert model_objective(problem, shape, data, direct) == pytest.approx(
@@ -114,3 +118,46 @@ def test_problem_size_of_the_paper_subproblem():
     assert size["soc_constraints"] == R
     assert size["equalities"] == n
     assert size["linear_inequalities"] == 2 * n * (T - 1) + R + 2 * n * T
+
+
+def test_rows_screened_out_cannot_bind_and_the_rest_can():
+    """A row called inactive keeps a negative model at every corner of the subproblem's box, so at
+    every feasible theta; every other row reaches at least -margin at its worst corner."""
+    problem = target_problem()
+    for radius in (0.02, 0.1, 0.4):
+        shape, data, _ = subproblem(problem, "first_order", radius=radius)
+        out = inactive_rows(shape, data)
+        knots = np.asarray(shape.row_knots)
+        lo, hi = data.lower[knots] - data.theta_bar[knots], data.upper[knots] - data.theta_bar[knots]
+        corners = np.where(data.row_grad > 0, hi, lo)  # the worst corner of each row's box
+        worst = data.row_value + np.einsum("rj,rj->r", data.row_grad, corners)
+        np.testing.assert_array_equal(out, worst < -1e-9)
+        # Random feasible points never violate a screened row.
+        d = RNG.uniform(lo[None], hi[None], size=(200, *lo.shape))
+        values = data.row_value + np.einsum("rj,krj->kr", data.row_grad, d)
+        assert (values[:, out] < 0).all()
+    assert 0 < out.sum() < out.size  # this problem has rows of both kinds at some radius
+    with pytest.raises(ValueError, match="shape.second_order=True"):
+        inactive_rows(*subproblem(problem, "second_order")[:2])
+
+
+@pytest.mark.parametrize("use_l1", [False, True])
+def test_piqp_with_rows_screened_out_gives_the_full_qps_optimum(use_l1):
+    """PIQP solves the QP without the rows that cannot bind; its optimum is Clarabel's on the
+    whole QP, and the left-out rows' slacks are zero."""
+    problem = target_problem(l1=0.3 if use_l1 else 0.0)
+    shape, data, _ = subproblem(problem, "first_order", radius=0.05)
+    screened = inactive_rows(shape, data)
+    assert screened.any()
+    piqp = PiqpSolver(shape, tol=1e-9)
+    sol = piqp.solve(data)
+    ref = ClarabelSolver(shape, tol=1e-9).solve(data)
+    assert sol.status == ref.status == "optimal"
+    assert piqp.last_rows_kept == (~screened).sum()
+    assert (sol.slack[screened] == 0).all()
+    assert model_objective(problem, shape, data, sol) == pytest.approx(
+        model_objective(problem, shape, data, ref), rel=1e-6, abs=1e-7)
+    # The velocity cost is flat along a few directions the active rows leave free: the minimisers
+    # agree to about 1e-5 rad, the objectives to 1e-6.
+    np.testing.assert_allclose(sol.theta, ref.theta, atol=1e-4)
+    assert (sol.theta >= data.lower - 1e-8).all() and (sol.theta <= data.upper + 1e-8).all()

@@ -96,7 +96,7 @@ def _solve(problem: PointAndBalls, interface: str, solver: str, model: str, **kw
 # The planner's back ends, on blocks of 2 variables (the direct Clarabel SOCP's cones are of
 # dimension n + 2, so it serves any block size).
 BACKENDS_2D = [("direct", "clarabel", "first_order"), ("direct", "clarabel", "second_order"),
-               ("direct", "osqp", "first_order"),
+               ("direct", "osqp", "first_order"), ("direct", "piqp", "first_order"),
                ("cvxpy", "clarabel", "second_order"), ("cvxpy", "clarabel", "first_order")]
 
 

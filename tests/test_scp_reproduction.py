@@ -57,6 +57,7 @@ def test_planner_benchmark_reports_every_key():
         "cvxpy_scs_socp",
         "clarabel_direct_qp",
         "osqp_direct_qp",
+        "piqp_direct_qp",
     }
     assert r["T50"]["median_ms"] > 0 and r["naive_rebuild"]["median_ms"] > 0
     assert r["convexify_15_knots_ms"] > 0

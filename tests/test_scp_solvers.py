@@ -105,7 +105,7 @@ def test_discovered_backends_are_what_planner_settings_accept():
     assert available_solvers() == {
         "cvxpy": ("clarabel", "ecos", "osqp", "scs"),
         "cvxpy_rebuild": ("clarabel", "ecos", "osqp", "scs"),
-        "direct": ("clarabel", "osqp"),
+        "direct": ("clarabel", "osqp", "piqp"),
     }
 
 
@@ -130,8 +130,8 @@ def test_discovery_imports_no_solver_package():
         "import sys\n"
         "from scp_baseline.solvers import backends, make_solver\n"
         "from scp_baseline.solvers.base import SubproblemShape\n"
-        "assert len(backends()) == 10\n"
-        "assert not {'cvxpy', 'clarabel', 'osqp'} & set(sys.modules), 'imported on discovery'\n"
+        "assert len(backends()) == 11\n"
+        "assert not {'cvxpy', 'clarabel', 'osqp', 'piqp'} & set(sys.modules), 'imported on discovery'\n"
         "make_solver(SubproblemShape(3, 4, (1,), False, False, False, 1.0, True), 'direct', 'clarabel')\n"
         "assert 'clarabel' in sys.modules and 'cvxpy' not in sys.modules\n"
     )

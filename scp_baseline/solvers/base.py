@@ -42,6 +42,7 @@ __all__ = [
     "CooMatrix",
     "objective_hessian",
     "linear_cost",
+    "inactive_rows",
 ]
 
 # The constraint models a back end may solve (PlannerSettings.model's values).
@@ -168,6 +169,27 @@ class VariableLayout:
         self.slack = self.N + np.arange(R)
         self.epi = self.N + R + np.arange(self.N).reshape(T, n) if shape.use_l1 else None
         self.n_var = self.N + R + (self.N if shape.use_l1 else 0)
+
+
+def inactive_rows(shape: SubproblemShape, data: SubproblemData, margin: float = 1e-9) -> np.ndarray:
+    """(R,) bool: the first-order rows that cannot bind in this subproblem.
+
+    Row r's model ``c_r + g_r . (theta_{t_r} - theta_bar_{t_r})`` is largest over the subproblem's
+    box ``lower <= theta <= upper`` at one of its corners; where even that is below ``-margin``, the
+    row holds with a zero slack for every feasible theta, so leaving it and its slack out does not
+    change the optimum. (Only for the first-order model: a second-order row adds a convex term.)
+    """
+    if shape.second_order:
+        raise ValueError(f"shape.second_order={shape.second_order}: the screening is for first-order rows")
+    knots = np.asarray(shape.row_knots, dtype=int)
+    lo = data.lower[knots] - data.theta_bar[knots]
+    hi = data.upper[knots] - data.theta_bar[knots]
+    if shape.fixed_final:
+        last = knots == shape.n_knots - 1
+        lo[last] = hi[last] = (data.theta_final - data.theta_bar[-1])
+    g = data.row_grad
+    worst = data.row_value + np.maximum(g * lo, g * hi).sum(axis=1)
+    return worst < -margin
 
 
 def linear_cost(shape: SubproblemShape, lay: VariableLayout, data: SubproblemData) -> np.ndarray:

@@ -1,0 +1,175 @@
+"""The first-order subproblem as a QP on PIQP directly, posed afresh each solve with only the rows
+that can be active.
+
+Serves interface ``"direct"``, solver ``"piqp"``, the first-order model only.
+
+Two things make it cheaper than the same QP on Clarabel:
+- The joint limits, the trust box and the slacks' signs are variable bounds, which PIQP keeps
+  apart from its constraint rows, and the step limits are two-sided rows (one row a bound pair).
+- A row whose linear model stays negative over the whole box of the subproblem
+  (:func:`~.base.inactive_rows`) cannot bind: its slack is zero at the optimum, so the row and its
+  slack are left out. The optimum is the same. Most rows of a first plan are such rows: the arm's
+  points far from every box.
+
+The row set changes between solves, so the solver is set up each time (no warm start; PIQP, an
+interior-point method, would gain little from one).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from .base import (
+    Backend,
+    SubproblemData,
+    SubproblemShape,
+    SubproblemSolution,
+    VariableLayout,
+    inactive_rows,
+    linear_cost,
+    objective_hessian,
+)
+
+__all__ = ["PiqpSolver", "BACKENDS"]
+
+
+class PiqpSolver:
+    """The first-order (linearised) subproblem as a QP on PIQP, with the rows that cannot bind
+    left out."""
+
+    name = "piqp"
+
+    def __init__(self, shape: SubproblemShape, tol: float = 1e-7, max_iter: int = 200) -> None:
+        import piqp
+
+        if shape.second_order:
+            raise ValueError(
+                f"shape.second_order={shape.second_order}: PiqpSolver solves the first-order model only"
+            )
+        self._piqp = piqp
+        self.shape = shape
+        self.tol = tol
+        self.max_iter = max_iter
+        T, n = shape.n_knots, shape.n_joints
+        self.lay = VariableLayout(shape)
+        self._knots = np.asarray(shape.row_knots, dtype=int)
+        P = objective_hessian(shape, self.lay.n_var).tocsc()[: self.lay.N, : self.lay.N]
+        self._P_theta = (P.data, P.indices, P.indptr)
+        # Step rows theta_t - theta_{t-1} (theta_{-1} = theta_init) in CSR form, on the theta columns.
+        N = T * n
+        if shape.has_step_limit:
+            cols = np.stack([np.arange(N) - n, np.arange(N)], axis=1)
+            vals = np.tile([-1.0, 1.0], (N, 1))
+            first = slice(0, n)
+            self._step_csr = (
+                np.concatenate([vals[first, 1:], vals[n:]], axis=None),
+                np.concatenate([cols[first, 1:], cols[n:]], axis=None),
+                np.concatenate([[0], np.arange(1, n + 1), n + 2 * np.arange(1, N - n + 1)]),
+            )
+        self.n_soc = 0
+        self.n_equalities = n if shape.fixed_final else 0
+        self.last_rows_kept = shape.n_rows
+
+    def _pose(self, data: SubproblemData):
+        """P, c, A, b, G, h_l, h_u, x_l, x_u and the kept rows, for this solve."""
+        shape, lay = self.shape, self.lay
+        T, n, N = shape.n_knots, shape.n_joints, lay.N
+        keep = np.flatnonzero(~inactive_rows(shape, data))
+        K = keep.size
+        n_epi = N if shape.use_l1 else 0
+        n_var = N + K + n_epi
+        full_q = linear_cost(shape, lay, data)
+        c = np.concatenate([full_q[:N], full_q[lay.slack[keep]], full_q[lay.epi.ravel()] if n_epi else []])
+        p_data, p_ind, p_ptr = self._P_theta
+        P = sp.csc_matrix((p_data, p_ind, np.concatenate([p_ptr, np.full(n_var - N, p_ptr[-1])])),
+                          shape=(n_var, n_var))
+        x_l = np.concatenate([data.lower.ravel(), np.zeros(K), np.full(n_epi, -np.inf)])
+        x_u = np.concatenate([data.upper.ravel(), np.full(K + n_epi, np.inf)])
+        A = b = None
+        if shape.fixed_final:
+            # The final knot is pinned by equalities; its bounds are left open, as Clarabel's are.
+            x_l[N - n:N] = -np.inf
+            x_u[N - n:N] = np.inf
+            A = sp.csc_matrix((np.ones(n), (np.arange(n), np.arange(N - n, N))), shape=(n, n_var))
+            b = np.asarray(data.theta_final, dtype=float)
+        # G in CSR pieces (data, indices, indptr), stacked by hand: scipy's block helpers cost more
+        # than the solve on problems this size.
+        pieces, lo, hi = [], [], []
+        if shape.has_step_limit:
+            pieces.append(self._step_csr)
+            step = np.tile(data.max_step, T)
+            offset = np.zeros(N)
+            offset[:n] = data.theta_init
+            lo.append(offset - step)
+            hi.append(offset + step)
+        if K:
+            g = data.row_grad[keep]
+            knots = self._knots[keep]
+            cols = np.concatenate([lay.theta[knots], (N + np.arange(K))[:, None]], axis=1)
+            vals = np.concatenate([g, -np.ones((K, 1))], axis=1)
+            pieces.append((vals.ravel(), cols.ravel(), (n + 1) * np.arange(K + 1)))
+            lo.append(np.full(K, -np.inf))
+            hi.append(np.einsum("rj,rj->r", g, data.theta_bar[knots]) - data.row_value[keep])
+        if n_epi:
+            ref = data.reference.ravel()
+            epi = N + K + np.arange(N)
+            for sign in (-1.0, 1.0):  # theta - e <= ref <= theta + e
+                pieces.append((np.tile([1.0, sign], N), np.stack([np.arange(N), epi], axis=1).ravel(),
+                               2 * np.arange(N + 1)))
+            lo += [np.full(N, -np.inf), ref]
+            hi += [ref, np.full(N, np.inf)]
+        G = h_l = h_u = None
+        if pieces:
+            ptrs, total = [], 0
+            for _, ind, ptr in pieces:
+                ptrs.append(ptr[:-1] + total)
+                total += ptr[-1]
+            ptrs.append([total])
+            G = sp.csr_matrix(
+                (np.concatenate([p[0] for p in pieces]), np.concatenate([p[1] for p in pieces]),
+                 np.concatenate(ptrs)),
+                shape=(sum(len(p[2]) - 1 for p in pieces), n_var),
+            ).tocsc()
+            h_l, h_u = np.concatenate(lo), np.concatenate(hi)
+        return P, c, A, b, G, h_l, h_u, x_l, x_u, keep
+
+    def solve(self, data: SubproblemData) -> SubproblemSolution:
+        P, c, A, b, G, h_l, h_u, x_l, x_u, keep = self._pose(data)
+        self.last_rows_kept = keep.size
+        t0 = time.perf_counter()
+        solver = self._piqp.SparseSolver()
+        st = solver.settings
+        st.verbose = False
+        st.eps_abs = self.tol
+        st.eps_rel = self.tol
+        st.max_iter = self.max_iter
+        solver.setup(P, c, A=A, b=b, G=G, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
+        code = solver.solve()
+        dt = time.perf_counter() - t0
+        piqp = self._piqp
+        status = {
+            piqp.PIQP_SOLVED: "optimal",
+            piqp.PIQP_PRIMAL_INFEASIBLE: "infeasible",
+            piqp.PIQP_DUAL_INFEASIBLE: "unbounded",
+        }.get(code, "failed")
+        res = solver.result
+        iterations = int(res.info.iter)
+        if status == "optimal":
+            x = np.asarray(res.x)
+            N = self.lay.N
+            slack = np.zeros(self.shape.n_rows)
+            slack[keep] = x[N:N + keep.size]
+            theta = x[:N].reshape(self.shape.n_knots, self.shape.n_joints)
+            return SubproblemSolution(status, str(code), theta, slack, None, dt, iterations)
+        cert = np.asarray(res.z_u) if status == "infeasible" else None
+        return SubproblemSolution(status, str(code), None, None, cert, dt, iterations)
+
+
+def _make(shape: SubproblemShape, tol: float, max_iter: int) -> PiqpSolver:
+    return PiqpSolver(shape, tol=tol, max_iter=min(max_iter, 200))
+
+
+BACKENDS = (Backend("direct", "piqp", ("first_order",), _make),)
