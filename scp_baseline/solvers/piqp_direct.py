@@ -58,20 +58,31 @@ class PiqpSolver:
         self._knots = np.asarray(shape.row_knots, dtype=int)
         P = objective_hessian(shape, self.lay.n_var).tocsc()[: self.lay.N, : self.lay.N]
         self._P_theta = (P.data, P.indices, P.indptr)
-        # Step rows theta_t - theta_{t-1} (theta_{-1} = theta_init) in CSR form, on the theta columns.
+        self._fixed = {}  # n_var -> (P, A): the matrices that do not change with the values
+        # Step rows theta_t - theta_{t-1} (theta_{-1} = theta_init) as COO triplets on theta.
         N = T * n
         if shape.has_step_limit:
-            cols = np.stack([np.arange(N) - n, np.arange(N)], axis=1)
-            vals = np.tile([-1.0, 1.0], (N, 1))
-            first = slice(0, n)
-            self._step_csr = (
-                np.concatenate([vals[first, 1:], vals[n:]], axis=None),
-                np.concatenate([cols[first, 1:], cols[n:]], axis=None),
-                np.concatenate([[0], np.arange(1, n + 1), n + 2 * np.arange(1, N - n + 1)]),
-            )
+            rows = np.concatenate([np.arange(N), np.arange(n, N)])
+            cols = np.concatenate([np.arange(N), np.arange(N - n)])
+            vals = np.concatenate([np.ones(N), -np.ones(N - n)])
+            self._step_coo = (rows, cols, vals)
         self.n_soc = 0
         self.n_equalities = n if shape.fixed_final else 0
         self.last_rows_kept = shape.n_rows
+
+    def _fixed_matrices(self, n_var: int):
+        """P (the velocity cost on theta, nothing on the rest) and A (the final knot pinned), for
+        ``n_var`` variables."""
+        if n_var not in self._fixed:
+            N, n = self.lay.N, self.shape.n_joints
+            p_data, p_ind, p_ptr = self._P_theta
+            P = sp.csc_matrix((p_data, p_ind, np.concatenate([p_ptr, np.full(n_var - N, p_ptr[-1])])),
+                              shape=(n_var, n_var))
+            A = None
+            if self.shape.fixed_final:
+                A = sp.csc_matrix((np.ones(n), (np.arange(n), np.arange(N - n, N))), shape=(n, n_var))
+            self._fixed[n_var] = (P, A)
+        return self._fixed[n_var]
 
     def _pose(self, data: SubproblemData):
         """P, c, A, b, G, h_l, h_u, x_l, x_u and the kept rows, for this solve."""
@@ -83,56 +94,55 @@ class PiqpSolver:
         n_var = N + K + n_epi
         full_q = linear_cost(shape, lay, data)
         c = np.concatenate([full_q[:N], full_q[lay.slack[keep]], full_q[lay.epi.ravel()] if n_epi else []])
-        p_data, p_ind, p_ptr = self._P_theta
-        P = sp.csc_matrix((p_data, p_ind, np.concatenate([p_ptr, np.full(n_var - N, p_ptr[-1])])),
-                          shape=(n_var, n_var))
+        P, A = self._fixed_matrices(n_var)
         x_l = np.concatenate([data.lower.ravel(), np.zeros(K), np.full(n_epi, -np.inf)])
         x_u = np.concatenate([data.upper.ravel(), np.full(K + n_epi, np.inf)])
-        A = b = None
+        b = None
         if shape.fixed_final:
             # The final knot is pinned by equalities; its bounds are left open, as Clarabel's are.
             x_l[N - n:N] = -np.inf
             x_u[N - n:N] = np.inf
-            A = sp.csc_matrix((np.ones(n), (np.arange(n), np.arange(N - n, N))), shape=(n, n_var))
             b = np.asarray(data.theta_final, dtype=float)
-        # G in CSR pieces (data, indices, indptr), stacked by hand: scipy's block helpers cost more
-        # than the solve on problems this size.
-        pieces, lo, hi = [], [], []
+        # G as COO triplets, sorted once into CSC: scipy's block helpers cost more than the solve
+        # on problems this size.
+        rows, cols, vals, lo, hi = [], [], [], [], []
+        m = 0  # rows of G so far
         if shape.has_step_limit:
-            pieces.append(self._step_csr)
+            r, k, v = self._step_coo
+            rows.append(r)
+            cols.append(k)
+            vals.append(v)
             step = np.tile(data.max_step, T)
             offset = np.zeros(N)
             offset[:n] = data.theta_init
             lo.append(offset - step)
             hi.append(offset + step)
+            m += N
         if K:
             g = data.row_grad[keep]
             knots = self._knots[keep]
-            cols = np.concatenate([lay.theta[knots], (N + np.arange(K))[:, None]], axis=1)
-            vals = np.concatenate([g, -np.ones((K, 1))], axis=1)
-            pieces.append((vals.ravel(), cols.ravel(), (n + 1) * np.arange(K + 1)))
+            rows.append(m + np.repeat(np.arange(K), n + 1))
+            cols.append(np.concatenate([lay.theta[knots], (N + np.arange(K))[:, None]], axis=1).ravel())
+            vals.append(np.concatenate([g, -np.ones((K, 1))], axis=1).ravel())
             lo.append(np.full(K, -np.inf))
             hi.append(np.einsum("rj,rj->r", g, data.theta_bar[knots]) - data.row_value[keep])
+            m += K
         if n_epi:
             ref = data.reference.ravel()
             epi = N + K + np.arange(N)
             for sign in (-1.0, 1.0):  # theta - e <= ref <= theta + e
-                pieces.append((np.tile([1.0, sign], N), np.stack([np.arange(N), epi], axis=1).ravel(),
-                               2 * np.arange(N + 1)))
+                rows.append(m + np.repeat(np.arange(N), 2))
+                cols.append(np.stack([np.arange(N), epi], axis=1).ravel())
+                vals.append(np.tile([1.0, sign], N))
+                m += N
             lo += [np.full(N, -np.inf), ref]
             hi += [ref, np.full(N, np.inf)]
         G = h_l = h_u = None
-        if pieces:
-            ptrs, total = [], 0
-            for _, ind, ptr in pieces:
-                ptrs.append(ptr[:-1] + total)
-                total += ptr[-1]
-            ptrs.append([total])
-            G = sp.csr_matrix(
-                (np.concatenate([p[0] for p in pieces]), np.concatenate([p[1] for p in pieces]),
-                 np.concatenate(ptrs)),
-                shape=(sum(len(p[2]) - 1 for p in pieces), n_var),
-            ).tocsc()
+        if m:
+            rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+            order = np.lexsort((rows, cols))
+            indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=n_var))])
+            G = sp.csc_matrix((vals[order], rows[order], indptr), shape=(m, n_var))
             h_l, h_u = np.concatenate(lo), np.concatenate(hi)
         return P, c, A, b, G, h_l, h_u, x_l, x_u, keep
 
