@@ -48,7 +48,7 @@ The state (``PolicyState``) says which stage decided and why.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from enum import Enum
 from typing import Any, NamedTuple, Optional
 
@@ -343,6 +343,7 @@ class Search:
     attempts: Any  # iterator of the attempts not yet made
     motion: Optional["Forecast"] = None  # where the boxes will be
     tried: int = 0  # planner calls made
+    failed: set = field(default_factory=set)  # ``_attempt_key`` of attempts that never reached a feasible iterate
 
     def matches(self, now: "Observed") -> bool:
         """Whether the arm, the target and the boxes are still those it plans for."""
@@ -459,6 +460,35 @@ def _point_margins(safety_margin_m: float, collision_margin_m: float) -> dict[st
     return {"hand": radius["RWrist"] + extra, "wrist": max(radius["RWrist"], radius["RForeArm"]) + extra,
             "elbow": max(radius["RBicep"], radius["RForeArm"]) + extra,
             "upper_arm_mid": radius["RBicep"] + extra, "forearm_mid": radius["RForeArm"] + extra}
+
+
+def _attempt_key(problem: PlanningProblem, guess: Optional[np.ndarray], face_hints: Optional[tuple]) -> tuple:
+    """An attempt's problem, initial guess and face hints as a hashable value: equal for equal
+    attempts (arrays by dtype, shape and bytes)."""
+    return _canonical((problem, guess, face_hints))
+
+
+def _canonical(x: Any) -> Any:
+    """A hashable value equal for equal dataclasses, arrays, sequences and dicts of them."""
+    if isinstance(x, np.ndarray):
+        return ("array", x.dtype.str, x.shape, np.ascontiguousarray(x).tobytes())
+    if is_dataclass(x) and not isinstance(x, type):
+        return (type(x).__name__,) + tuple((f.name, _canonical(getattr(x, f.name))) for f in fields(x))
+    if isinstance(x, (tuple, list)):
+        return tuple(_canonical(v) for v in x)
+    if isinstance(x, dict):
+        return tuple(sorted((k, _canonical(v)) for k, v in x.items()))
+    if isinstance(x, Enum):
+        return (type(x).__name__, x.value)
+    return x
+
+
+def _never_feasible(result: PlanResult, settings: PlannerSettings) -> bool:
+    """No iterate of the plan was feasible within the settings' tolerances (so the loop never asked
+    its ``accept``), and the plan failed."""
+    bound = settings.feasibility_tol_m + settings.limit_tol_rad
+    return (not result.success and result.initial_infeasibility > bound
+            and all(h.true_infeasibility > bound for h in result.history))
 
 
 def _per_step(q: np.ndarray, knots_rad: np.ndarray, knot_steps: int) -> np.ndarray:
@@ -790,8 +820,10 @@ class SCPPolicy:
 
     def _full_plan(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
                    motion: Optional[Forecast] = None) -> Optional[np.ndarray]:
-        """Plan from scratch, keeping the first safe plan (``_plan_attempts`` in order)."""
-        attempts = self._plan_attempts(q, goal, boxes, st, motion=motion)
+        """Plan from scratch, keeping the first safe plan (``_plan_attempts`` in order; a multistart
+        as one attempt per face hint, so that its unhinted start, the tier's first line again, is
+        skipped if that failed)."""
+        attempts = self._plan_attempts(q, goal, boxes, st, split_multistarts=True, motion=motion)
         return None if attempts is None else self._run_attempts(attempts, q, boxes, st, None, motion)[0]
 
     def _plan_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
@@ -853,14 +885,23 @@ class SCPPolicy:
         return attempts()
 
     def _run_attempts(self, attempts, q: np.ndarray, boxes: np.ndarray, st: PolicyState,
-                      deadline_s: Optional[float],
-                      motion: Optional[Forecast] = None) -> tuple[Optional[np.ndarray], bool]:
+                      deadline_s: Optional[float], motion: Optional[Forecast] = None,
+                      failed: Optional[set] = None) -> tuple[Optional[np.ndarray], bool]:
         """Make the attempts in order until one gives a safe plan: (the plan or None, whether the
         attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), stop before the
-        next attempt once it has passed; at least one attempt is made."""
+        next attempt once it has passed; at least one attempt is made.
+
+        An attempt with the very problem and guess of one that never reached a feasible iterate
+        is skipped (``failed``: the keys of those, kept across a resumed search): its loop never
+        asked ``accept``, so its result did not depend on the capsule-check allowance, the one
+        thing tiers with the same margins change, and it would fail again."""
         done_multistart = None  # a split multistart whose first success was found (as plan_multistart stops)
+        failed = set() if failed is None else failed
         for problem, guess, how, margins, allowance, step, knot_steps, source in attempts:
             if isinstance(how, tuple) and how[1] == done_multistart:
+                continue
+            key = None if how == "multistart" else _attempt_key(problem, guess, how[2] if how else None)
+            if key is not None and key in failed:
                 continue
             st.limits = PlanLimits(margins, allowance, step, problem.rounded_obstacles)
             accept = None
@@ -875,6 +916,8 @@ class SCPPolicy:
                     done_multistart = how[1]
             else:
                 result = self.planner.plan(problem, guess, accept=accept)
+                if key is not None and _never_feasible(result, self.planner.settings):
+                    failed.add(key)
             st.n_plans += 1
             st.last_status = result.status.value
             if result.status is PlanStatus.ACCEPTED and result.success:
@@ -904,7 +947,8 @@ class SCPPolicy:
                                         now.forecast)
         before = st.n_plans
         full, exhausted = self._run_attempts(search.attempts, search.q_rad, search.boxes, st,
-                                             st.decision_start_s + self.config.planning_deadline_s, search.motion)
+                                             st.decision_start_s + self.config.planning_deadline_s, search.motion,
+                                             search.failed)
         search.tried += st.n_plans - before
         if full is not None or exhausted:
             st.search = None

@@ -388,3 +388,35 @@ def test_with_no_safe_retreat_the_arm_takes_the_least_close_way_out_of_a_box_swe
     assert path.shape[0] == step_rad.shape[0] and np.all(path[0] == q)
     slow = Observed(q, hand, box, -0.1 * way[None], np.zeros(4))
     assert policy._retreat_path(slow, st)[2] == "along the path travelled"
+
+
+def test_a_first_plan_search_skips_an_attempt_that_already_failed_and_finds_the_same_plan(monkeypatch):
+    """Two boxes, seed 100,002: the first tier's lines never reach a feasible iterate, and its
+    multistart's unhinted start is the same problem and guess as the first line. The search skips
+    it (``failed``): one planner call fewer, no call repeated, and the plan the search without the
+    skip finds."""
+    import scp_baseline.policy as policy_module
+
+    env = gym.make("NaoReachBox-v0", n_obstacles=2)
+    policy = SCPPolicy(env)
+    calls = []
+    plan = policy.planner.plan
+
+    def counted(problem, guess=None, face_hints=None, accept=None):
+        calls.append(policy_module._attempt_key(problem, guess, face_hints))
+        return plan(problem, guess, face_hints=face_hints, accept=accept)
+
+    monkeypatch.setattr(policy.planner, "plan", counted)
+    runs = []
+    for skip in (True, False):
+        if not skip:  # every attempt its own key: nothing is ever skipped
+            monkeypatch.setattr(policy_module, "_attempt_key", lambda *attempt: object())
+        calls.clear()
+        obs, _ = env.reset(seed=100_002)
+        _, (st,) = policy.predict(obs)
+        runs.append((st.plan_rad, st.n_plans, list(calls)))
+    env.close()
+    (with_skip, n_with, keys), (without, n_without, _) = runs
+    assert with_skip is not None and np.array_equal(with_skip, without)
+    assert n_with == len(keys) == n_without - 1
+    assert len(set(keys)) == len(keys)  # no attempt made twice
