@@ -1031,12 +1031,7 @@ class SCPPolicy:
         forward again) cut, starting at the earliest configuration travelled that is as near to
         the arm as any (within a step); the straight joint-space line to the start (a box that
         moved on may now lie across the path travelled); and, if the box lies between the arm and
-        the start, away from the boxes (``_escape``).
-
-        If none of them is safe but holding still is forecast to bring a box within the collision
-        margin, the way that keeps the most clearance from where the boxes will be is taken, if it
-        keeps more than holding still and keeps the torso's margin: it is labelled "the least close
-        way". Holding still inside a box's sweep is the one choice known to be worse."""
+        the start, away from the boxes (``_escape``)."""
         if not st.visited:
             return None
         limits = self._limits(st)
@@ -1048,35 +1043,16 @@ class SCPPolicy:
         near = np.abs(travelled - stop).max(axis=1)
         first = int(np.argmax(near <= near.min() + fast.max()))
         ways = [(travelled[:first + 1][::-1], "along the path travelled"), (travelled[:1], "straight to the start")]
-        tried = []
         for way, label in ways:
             path, step_rad = self._retreat_along(now.q_rad, coast, way, fast)
             if self._retreat_is_safe(path, now, limits.allowance_m):
                 return path, step_rad, label
-            tried.append((path, step_rad, label))
         path = self._escape(now, fast, stop)
         if path is not None:
             path = np.vstack([now.q_rad, coast, path[1:]])
-            step_rad = np.repeat(fast[None], len(path), axis=0)
             if self._retreat_is_safe(path, now, limits.allowance_m):
-                return path, step_rad, "away from the box"
-            tried.append((path, step_rad, "away from the box"))
-        return self._least_close(tried, now)
-
-    def _least_close(self, tried: list, now: Observed) -> Optional[tuple[np.ndarray, np.ndarray, str]]:
-        """Of retreats none of which is safe, the one that keeps the most clearance from where the
-        boxes will be (``_clearance_ahead``), if holding still would come within the collision
-        margin of a box and this way keeps more than holding still, and the torso's margin; else
-        None."""
-        hold = self._clearance_ahead(self._hold_path(now), now)
-        if not tried or hold > self.config.collision_margin_m:
-            return None
-        ahead = [self._clearance_ahead(path, now) for path, _, _ in tried]
-        best = int(np.argmax(ahead))
-        path, step_rad, label = tried[best]
-        if ahead[best] <= hold or not self._safe(path, np.zeros((0, 6)), 0.0):
-            return None
-        return path, step_rad, f"{label}, the least close way"
+                return path, np.repeat(fast[None], len(path), axis=0), "away from the box"
+        return None
 
     def _escape(self, now: Observed, fast: np.ndarray, q: np.ndarray, knots: int = 5) -> Optional[np.ndarray]:
         """From q, ``knots`` steps of at most ``fast`` along the joint-space direction in which the

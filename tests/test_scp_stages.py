@@ -358,38 +358,6 @@ def test_first_plan_attempts_come_in_the_documented_order():
     assert len(list(without._plan_attempts(q, obs["desired_goal"], boxes, PolicyState()))) == 3 * n + 2
 
 
-def test_with_no_safe_retreat_the_arm_takes_the_least_close_way_out_of_a_box_sweep():
-    """A box comes at a still arm too fast for any retreat to keep the collision margin from it,
-    and holding still lets it run into the arm. ``_retreat_path`` then takes the way that keeps the
-    most clearance from where the box will be (here back along the path travelled), not None,
-    which would hold the arm still in the box's way. A slower box leaves a safe retreat, taken as
-    before."""
-    from scp_baseline.policy import PolicyState
-
-    env = gym.make("NaoReachMovingBox-v0")
-    policy = SCPPolicy(env)
-    env.close()
-    start, q = np.array([0.3, -0.3, 0.2, 0.5]), np.array([0.3, -0.3, 0.2, 1.2])
-    st = PolicyState()
-    st.visited = list(np.linspace(start, q, 12))
-    hand = hand_position(q)
-    way = (hand - hand_position(start)) / np.linalg.norm(hand - hand_position(start))
-    box = np.array([[*(hand + 0.06 * way), 0.01, 0.01, 0.01]])
-    margin = policy.config.collision_margin_m
-    fast = Observed(q, hand, box, -0.3 * way[None], np.zeros(4))
-    hold = policy._clearance_ahead(policy._hold_path(fast), fast)
-    assert hold < 0  # held still, the arm is hit
-    path, step_rad, label = policy._retreat_path(fast, st)
-    assert label == "along the path travelled, the least close way", label
-    ahead = policy._clearance_ahead(path, fast)
-    assert hold < ahead <= margin  # better than holding still, yet short of the margin
-    assert not policy._retreat_is_safe(path, fast, policy._limits(st).allowance_m)
-    assert policy._safe(path, np.zeros((0, 6)), 0.0)  # clear of the torso
-    assert path.shape[0] == step_rad.shape[0] and np.all(path[0] == q)
-    slow = Observed(q, hand, box, -0.1 * way[None], np.zeros(4))
-    assert policy._retreat_path(slow, st)[2] == "along the path travelled"
-
-
 def test_a_first_plan_search_skips_an_attempt_that_already_failed_and_finds_the_same_plan(monkeypatch):
     """Two boxes, seed 100,002: the first tier's lines never reach a feasible iterate, and its
     multistart's unhinted start is the same problem and guess as the first line. The search skips
