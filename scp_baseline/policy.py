@@ -68,6 +68,7 @@ from .fastkin import arm_point_positions
 from .guesses import ClearanceFn, path_knots, path_steps, planner_clearance, rrt_connect, via_paths
 from .arm import face_hint_starts
 from .optimizer import Planner, PlanResult, PlanStatus
+from .solvers import backends
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
 __all__ = ["SCPPolicyConfig", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "Attempt",
@@ -343,7 +344,7 @@ class Search:
     attempts: Any  # iterator of the attempts not yet made
     motion: Optional["Forecast"] = None  # where the boxes will be
     tried: int = 0  # planner calls made
-    failed: set = field(default_factory=set)  # ``_attempt_key`` of attempts that never reached a feasible iterate
+    failed: set[tuple] = field(default_factory=set)  # ``_attempt_key``s of attempts never feasible
 
     def matches(self, now: "Observed") -> bool:
         """Whether the arm, the target and the boxes are still those it plans for."""
@@ -893,17 +894,24 @@ class SCPPolicy:
 
         An attempt with the very problem and guess of one that never reached a feasible iterate
         is skipped (``failed``: the keys of those, kept across a resumed search): its loop never
-        asked ``accept``, so its result did not depend on the capsule-check allowance, the one
-        thing tiers with the same margins change, and it would fail again."""
+        asked ``accept``, so its result did not depend on the capsule-check allowance, and it would
+        fail again. Not with a back end whose answer depends on what it solved before
+        (``Backend.warm_started``)."""
         done_multistart = None  # a split multistart whose first success was found (as plan_multistart stops)
         failed = set() if failed is None else failed
+        s = self.planner.settings
+        skipping = not backends()[(s.interface, s.solver)].warm_started
+        made = False  # a planner call made in this call
         for problem, guess, how, margins, allowance, step, knot_steps, source in attempts:
             if isinstance(how, tuple) and how[1] == done_multistart:
                 continue
-            key = None if how == "multistart" else _attempt_key(problem, guess, how[2] if how else None)
-            if key is not None and key in failed:
-                continue
             st.limits = PlanLimits(margins, allowance, step, problem.rounded_obstacles)
+            key = None if how == "multistart" or not skipping else _attempt_key(problem, guess, how[2] if how else None)
+            if key is not None and key in failed:
+                if made and deadline_s is not None and time.perf_counter() >= deadline_s:
+                    return None, False
+                continue
+            made = True
             accept = None
             if self.config.first_safe_plan:
                 def accept(theta: np.ndarray, allowance: float = allowance, knot_steps: int = knot_steps) -> bool:

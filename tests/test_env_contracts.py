@@ -617,7 +617,8 @@ def test_importing_and_running_the_env_imports_no_heavy_package():
     code = ("import importlib, sys, gymnasium as gym, nao_reach_env\n"
             f"for name in {modules!r}.split(): importlib.import_module('nao_reach_env.' + name)\n"
             "env = gym.make('NaoReachBox-v0'); env.reset(seed=0); env.step(env.action_space.sample()); env.close()\n"
-            "heavy = ('torch', 'cvxpy', 'matplotlib', 'tqdm', 'stable_baselines3', 'rich', 'ray', 'yaml', 'osqp', 'piqp')\n"
+            "heavy = ('torch', 'cvxpy', 'matplotlib', 'tqdm', 'stable_baselines3', 'rich', 'ray', 'yaml',\n"
+            "         'osqp', 'piqp')\n"
             "print(sorted(m for m in heavy if m in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -120,32 +120,43 @@ def test_problem_size_of_the_paper_subproblem():
     assert size["linear_inequalities"] == 2 * n * (T - 1) + R + 2 * n * T
 
 
-def test_rows_screened_out_cannot_bind_and_the_rest_can():
-    """A row called inactive keeps a negative model at every corner of the subproblem's box, so at
-    every feasible theta; every other row reaches at least -margin at its worst corner."""
-    problem = target_problem()
+@pytest.mark.parametrize("make", [target_problem, paper_problem])
+def test_rows_screened_out_cannot_bind_and_the_rest_can(make):
+    """A row called inactive keeps a negative model at every corner of the subproblem's box (a
+    row at the paper problem's pinned final knot at that knot), so at every feasible theta; every
+    other row reaches at least -margin at its worst corner. Both kinds occur."""
+    problem = make()
+    kinds = set()
     for radius in (0.02, 0.1, 0.4):
         shape, data, _ = subproblem(problem, "first_order", radius=radius)
         out = inactive_rows(shape, data)
         knots = np.asarray(shape.row_knots)
         lo, hi = data.lower[knots] - data.theta_bar[knots], data.upper[knots] - data.theta_bar[knots]
-        corners = np.where(data.row_grad > 0, hi, lo)  # the worst corner of each row's box
-        worst = data.row_value + np.einsum("rj,rj->r", data.row_grad, corners)
+        if shape.fixed_final:
+            last = knots == shape.n_knots - 1
+            lo[last] = hi[last] = data.theta_final - data.theta_bar[-1]
+        # The worst corner of each row's box, by brute force over all 16 corners.
+        corners = np.array(np.meshgrid(*[[0, 1]] * lo.shape[1], indexing="ij")).reshape(lo.shape[1], -1).T
+        at = np.where(corners[:, None, :] == 1, hi[None], lo[None])  # (16, R, n)
+        worst = (data.row_value + np.einsum("rj,krj->kr", data.row_grad, at)).max(axis=0)
         np.testing.assert_array_equal(out, worst < -1e-9)
+        kinds |= set(out.tolist())
         # Random feasible points never violate a screened row.
         d = RNG.uniform(lo[None], hi[None], size=(200, *lo.shape))
         values = data.row_value + np.einsum("rj,krj->kr", data.row_grad, d)
         assert (values[:, out] < 0).all()
-    assert 0 < out.sum() < out.size  # this problem has rows of both kinds at some radius
+    assert kinds == {True, False}
     with pytest.raises(ValueError, match="shape.second_order=True"):
         inactive_rows(*subproblem(problem, "second_order")[:2])
+    with pytest.raises(ValueError, match="margin=-0.1 must be >= 0"):
+        inactive_rows(shape, data, margin=-0.1)
 
 
-@pytest.mark.parametrize("use_l1", [False, True])
-def test_piqp_with_rows_screened_out_gives_the_full_qps_optimum(use_l1):
-    """PIQP solves the QP without the rows that cannot bind; its optimum is Clarabel's on the
-    whole QP, and the left-out rows' slacks are zero."""
-    problem = target_problem(l1=0.3 if use_l1 else 0.0)
+@pytest.mark.parametrize("make", [lambda: target_problem(l1=0.0), target_problem, paper_problem])
+def test_piqp_with_rows_screened_out_gives_the_full_qps_optimum(make):
+    """PIQP solves the QP without the rows that cannot bind (with and without the l1 term, with a
+    pinned final knot); its optimum is Clarabel's on the whole QP."""
+    problem = make()
     shape, data, _ = subproblem(problem, "first_order", radius=0.05)
     screened = inactive_rows(shape, data)
     assert screened.any()

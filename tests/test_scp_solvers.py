@@ -137,3 +137,12 @@ def test_discovery_imports_no_solver_package():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def test_only_back_ends_that_warm_start_say_so():
+    """The SCP policy skips an attempt made before only on back ends whose answer does not depend
+    on what they solved before (``Backend.warm_started`` False)."""
+    warm = {key for key, backend in backends().items() if backend.warm_started}
+    assert warm == {("direct", "osqp"), ("cvxpy", "clarabel"), ("cvxpy", "ecos"), ("cvxpy", "osqp"),
+                    ("cvxpy", "scs")}
+

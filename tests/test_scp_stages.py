@@ -151,7 +151,7 @@ def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
     """Seed 100,013 needs several planner calls for its first plan (the lines fail, a via path
     does). With a deadline too short for more than one call per decision, the arm holds still
     while the search goes on, one call a decision, and then follows the very plan the untimed
-    search finds at once (a multistart, split into its face hints, gives the same plan)."""
+    search finds at once, with the same planner calls."""
     env = gym.make("NaoReachBox-v0")
     untimed = SCPPolicy(env)
     obs, _ = env.reset(seed=100_013)
@@ -173,8 +173,8 @@ def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
         held += 1
         obs, *_ = env.step(action)
     env.close()
-    # A multistart is one call of the untimed search and one call per face hint of the timed one.
-    assert held == st.n_plans - 1 and st.n_plans >= calls
+    # Both searches make the same calls, a multistart one per face hint.
+    assert held == st.n_plans - 1 and st.n_plans == calls
     np.testing.assert_array_equal(st.plan_rad, first)
     assert st.search is None
 

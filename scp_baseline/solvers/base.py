@@ -131,12 +131,15 @@ class SolverFactory(Protocol):
 
 @dataclass(frozen=True)
 class Backend:
-    """One (interface, solver) pair a back-end module serves, the models it solves, its factory."""
+    """One (interface, solver) pair a back-end module serves, the models it solves, its factory,
+    and whether its answer can depend on what it solved before (``warm_started``: a warm start
+    changes the iterates of a method that stops at a tolerance)."""
 
     interface: str
     solver: str
     models: tuple[str, ...]
     build: SolverFactory
+    warm_started: bool = False
 
     def __post_init__(self) -> None:
         unknown = [m for m in self.models if m not in MODELS]
@@ -175,12 +178,16 @@ def inactive_rows(shape: SubproblemShape, data: SubproblemData, margin: float = 
     """(R,) bool: the first-order rows that cannot bind in this subproblem.
 
     Row r's model ``c_r + g_r . (theta_{t_r} - theta_bar_{t_r})`` is largest over the subproblem's
-    box ``lower <= theta <= upper`` at one of its corners; where even that is below ``-margin``, the
-    row holds with a zero slack for every feasible theta, so leaving it and its slack out does not
-    change the optimum. (Only for the first-order model: a second-order row adds a convex term.)
+    box ``lower <= theta <= upper`` at one of its corners (rows at a pinned final knot at
+    ``theta_final``); where even that is below ``-margin``, the row holds with a zero slack for
+    every feasible theta, so with a non-negative slack weight leaving it and its slack out does not
+    change the optimum. First-order rows only: a second-order row's largest value over the box is
+    still at a corner, but no longer the sum of one term per joint.
     """
     if shape.second_order:
         raise ValueError(f"shape.second_order={shape.second_order}: the screening is for first-order rows")
+    if not margin >= 0:
+        raise ValueError(f"margin={margin!r} must be >= 0: a negative one would drop rows that can bind")
     knots = np.asarray(shape.row_knots, dtype=int)
     lo = data.lower[knots] - data.theta_bar[knots]
     hi = data.upper[knots] - data.theta_bar[knots]
@@ -188,7 +195,8 @@ def inactive_rows(shape: SubproblemShape, data: SubproblemData, margin: float = 
         last = knots == shape.n_knots - 1
         lo[last] = hi[last] = (data.theta_final - data.theta_bar[-1])
     g = data.row_grad
-    worst = data.row_value + np.maximum(g * lo, g * hi).sum(axis=1)
+    with np.errstate(invalid="ignore"):  # a zero gradient times an open bound adds nothing
+        worst = data.row_value + np.where(g > 0, g * hi, np.where(g < 0, g * lo, 0.0)).sum(axis=1)
     return worst < -margin
 
 

@@ -181,7 +181,8 @@ _MODELS = {
 }
 
 BACKENDS = tuple(
-    Backend(interface, solver, models, partial(_make, solver=solver, rebuild=interface == "cvxpy_rebuild"))
+    Backend(interface, solver, models, partial(_make, solver=solver, rebuild=interface == "cvxpy_rebuild"),
+            warm_started=interface == "cvxpy")
     for interface in ("cvxpy", "cvxpy_rebuild")
     for solver, models in _MODELS.items()
 )

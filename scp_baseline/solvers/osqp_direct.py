@@ -157,4 +157,4 @@ def _make(shape: SubproblemShape, tol: float, max_iter: int) -> OsqpSolver:
     return OsqpSolver(shape, tol=max(tol, 1e-5), max_iter=max_iter)
 
 
-BACKENDS = (Backend("direct", "osqp", ("first_order",), _make),)
+BACKENDS = (Backend("direct", "osqp", ("first_order",), _make, warm_started=True),)

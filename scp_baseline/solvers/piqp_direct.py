@@ -8,11 +8,13 @@ Two things make it cheaper than the same QP on Clarabel:
   apart from its constraint rows, and the step limits are two-sided rows (one row a bound pair).
 - A row whose linear model stays negative over the whole box of the subproblem
   (:func:`~.base.inactive_rows`) cannot bind: its slack is zero at the optimum, so the row and its
-  slack are left out. The optimum is the same. Most rows of a first plan are such rows: the arm's
-  points far from every box.
+  slack are left out. The optimum is the same. In the SCP policy's first plans most rows are
+  such rows (a median of three quarters on one-box scenarios): the arm's points far from every box.
 
 The row set changes between solves, so the solver is set up each time (no warm start; PIQP, an
-interior-point method, would gain little from one).
+interior-point method, would gain little from one). PIQP's duality-gap tolerances stay at its
+defaults; ``tol`` sets its primal and dual residual tolerances. An infeasible subproblem comes
+without a certificate: PIQP's multipliers are of the rows of that one solve.
 """
 
 from __future__ import annotations
@@ -174,8 +176,8 @@ class PiqpSolver:
             slack[keep] = x[N:N + keep.size]
             theta = x[:N].reshape(self.shape.n_knots, self.shape.n_joints)
             return SubproblemSolution(status, str(code), theta, slack, None, dt, iterations)
-        cert = np.asarray(res.z_u) if status == "infeasible" else None
-        return SubproblemSolution(status, str(code), None, None, cert, dt, iterations)
+        # PIQP's multipliers are of this solve's rows only (the kept ones vary), so no certificate.
+        return SubproblemSolution(status, str(code), None, None, None, dt, iterations)
 
 
 def _make(shape: SubproblemShape, tol: float, max_iter: int) -> PiqpSolver:
