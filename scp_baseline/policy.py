@@ -355,8 +355,8 @@ class Search:
 
 class Attempt(NamedTuple):
     """One planner call of a first-plan search: the problem (one knot every ``knot_steps`` control
-    steps), its initial guess, how to call the planner (None: once; "multistart"; or ("hints",
-    key, face hints): one face hint of a split multistart), the plan's limits, and where the
+    steps), its initial guess, how to call the planner (None: once; or ("hints", key, face hints):
+    one face hint of a multistart, whose attempts share the key), the plan's limits, and where the
     initial guess came from (``source``: "line", "via", "rrt", or "faces", the planner's ways
     round each box)."""
 
@@ -824,19 +824,20 @@ class SCPPolicy:
         """Plan from scratch, keeping the first safe plan (``_plan_attempts`` in order; a multistart
         as one attempt per face hint, so that its unhinted start, the tier's first line again, is
         skipped if that failed)."""
-        attempts = self._plan_attempts(q, goal, boxes, st, split_multistarts=True, motion=motion)
+        attempts = self._plan_attempts(q, goal, boxes, st, motion=motion)
         return None if attempts is None else self._run_attempts(attempts, q, boxes, st, None, motion)[0]
 
     def _plan_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
-                       split_multistarts: bool = False, motion: Optional[Forecast] = None):
+                       motion: Optional[Forecast] = None):
         """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
         margins: from the straight lines to a few IK solutions (the nearest first), then from paths
         round the boxes through via configurations, then from a path grown by RRT-Connect; in the
         first and last tiers then every way round each box (face hints) from the nearest; then,
         with ``rounded_tiers``, every tier's lines and paths
-        again with rounded margins. ``split_multistarts``: each multistart as one attempt per face
-        hint (the same plans, in steps a deadline can stop between). Boxes with a ``motion`` are
-        planned against where they will be at each knot."""
+        again with rounded margins. A multistart comes as one attempt per face hint (in steps a
+        deadline can stop between; ``_run_attempts`` ends it at its first success, as
+        ``Planner.plan_multistart`` does). Boxes with a ``motion`` are planned against where they
+        will be at each knot."""
         # IK to a quarter of the target tolerance: near the joint limits the projected IK stops
         # a fraction of a millimetre short, which the terminal constraint's tolerance absorbs.
         candidates = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m,
@@ -874,14 +875,11 @@ class SCPPolicy:
                     if rrt_goals is None and c.rrt_samples > 0:
                         rrt_goals = self._rrt_goals(q, goal)
                     yield from self._rrt_attempts(q, goal, boxes, rrt_goals, margins, allowance, motion, rounded)
-                elif split_multistarts:
+                else:
                     problem = posed(margins, steps[0], rounded)
                     for hints in face_hint_starts(problem):
                         yield Attempt(problem, guesses[0], ("hints", id(problem), hints), margins, allowance,
                                       steps[0], k, "faces")
-                else:
-                    yield Attempt(posed(margins, steps[0], rounded), guesses[0], "multistart", margins, allowance,
-                                  steps[0], k, "faces")
 
         return attempts()
 
@@ -897,7 +895,7 @@ class SCPPolicy:
         asked ``accept``, so its result did not depend on the capsule-check allowance, and it would
         fail again. Not with a back end whose answer depends on what it solved before
         (``Backend.warm_started``)."""
-        done_multistart = None  # a split multistart whose first success was found (as plan_multistart stops)
+        done_multistart = None  # a multistart whose first success was found (as plan_multistart stops)
         failed = set() if failed is None else failed
         s = self.planner.settings
         skipping = not backends()[(s.interface, s.solver)].warm_started
@@ -906,7 +904,7 @@ class SCPPolicy:
             if isinstance(how, tuple) and how[1] == done_multistart:
                 continue
             st.limits = PlanLimits(margins, allowance, step, problem.rounded_obstacles)
-            key = None if how == "multistart" or not skipping else _attempt_key(problem, guess, how[2] if how else None)
+            key = _attempt_key(problem, guess, how[2] if how else None) if skipping else None
             if key is not None and key in failed:
                 if made and deadline_s is not None and time.perf_counter() >= deadline_s:
                     return None, False
@@ -916,9 +914,7 @@ class SCPPolicy:
             if self.config.first_safe_plan:
                 def accept(theta: np.ndarray, allowance: float = allowance, knot_steps: int = knot_steps) -> bool:
                     return self._safe(_per_step(q, theta, knot_steps), boxes, allowance, motion)
-            if how == "multistart":
-                result = self.planner.plan_multistart(problem, guess, stop_at_first_success=True, accept=accept)
-            elif isinstance(how, tuple):
+            if how is not None:
                 result = self.planner.plan(problem, guess, face_hints=how[2], accept=accept)
                 if result.success:
                     done_multistart = how[1]
@@ -946,7 +942,7 @@ class SCPPolicy:
         target and boxes as they are now, else begun afresh; kept in ``st.search`` while unfinished."""
         search = st.search
         if search is None or not search.matches(now):
-            attempts = self._plan_attempts(now.q_rad, now.goal_m, now.boxes, st, split_multistarts=True,
+            attempts = self._plan_attempts(now.q_rad, now.goal_m, now.boxes, st,
                                            motion=now.forecast)
             if attempts is None:
                 st.search = None

@@ -334,6 +334,7 @@ def test_first_plan_attempts_come_in_the_documented_order():
     tier have them); then every tier's lines again with rounded
     margins, each checked with the full tracking allowance. (No via or RRT-Connect paths here, so
     the order is the lines' and the hints'.)"""
+    from scp_baseline.arm import face_hint_starts
     from scp_baseline.policy import PolicyState
 
     env = gym.make("NaoReachBox-v0")
@@ -346,16 +347,23 @@ def test_first_plan_attempts_come_in_the_documented_order():
     seen = [(tier[id(a.margins)], a.source, a.problem.rounded_obstacles) for a in attempts]
     n = policy.config.max_ik_solutions
     lines = lambda name, rounded=False: [(name, "line", rounded)] * n  # noqa: E731
-    assert seen == (lines("first") + [("first", "faces", False)] + lines("fallback") + lines("tight")
-                    + [("tight", "faces", False)] + lines("first", True) + lines("fallback", True)
+    # The attempts of a multistart: faces chosen freely, then each face of each box and of the torso.
+    m = len(face_hint_starts(next(a for a in attempts if a.source == "faces").problem))
+    assert m == 1 + 6 * (len(boxes) + 1)
+    assert seen == (lines("first") + [("first", "faces", False)] * m + lines("fallback") + lines("tight")
+                    + [("tight", "faces", False)] * m + lines("first", True) + lines("fallback", True)
                     + lines("tight", True))
-    assert [a.how for a in attempts if a.source == "faces"] == ["multistart", "multistart"]
+    faces = [a for a in attempts if a.source == "faces"]
+    # A multistart of the first and of the tight tier, one attempt per face hint, sharing one key.
+    assert [a.how[2] for a in faces] == face_hint_starts(faces[0].problem) + face_hint_starts(faces[m].problem)
+    assert len({a.how[1] for a in faces[:m]}) == len({a.how[1] for a in faces[m:]}) == 1
+    assert faces[0].how[1] != faces[m].how[1]
     full = policy.config.tracking_allowance_m
     assert all(a.allowance_m == full for a in attempts if a.problem.rounded_obstacles)
     assert {a.allowance_m for a in attempts if a.margins is policy.tight_margins and not a.problem.rounded_obstacles} \
         == {policy.config.tight_tracking_allowance_m}
     without = SCPPolicy(env, SCPPolicyConfig(via_plans=0, rrt_samples=0, rounded_tiers=False))
-    assert len(list(without._plan_attempts(q, obs["desired_goal"], boxes, PolicyState()))) == 3 * n + 2
+    assert len(list(without._plan_attempts(q, obs["desired_goal"], boxes, PolicyState()))) == 3 * n + 2 * m
 
 
 def test_a_first_plan_search_skips_an_attempt_that_already_failed_and_finds_the_same_plan(monkeypatch):

@@ -68,8 +68,6 @@ class PiqpSolver:
             cols = np.concatenate([np.arange(N), np.arange(N - n)])
             vals = np.concatenate([np.ones(N), -np.ones(N - n)])
             self._step_coo = (rows, cols, vals)
-        self.n_soc = 0
-        self.n_equalities = n if shape.fixed_final else 0
         self.last_rows_kept = shape.n_rows
 
     def _fixed_matrices(self, n_var: int):
