@@ -40,6 +40,30 @@ def test_problem_clearance_is_the_per_axis_distance_outside_the_inflated_box():
     assert planner_clearance(beside)(np.stack([Q, Q])[None]).shape == (1, 2)
 
 
+@pytest.mark.parametrize("rounded", [False, True])
+def test_problem_clearance_is_the_least_of_the_obstacle_rows_true_values(rounded):
+    # The vectorised clearance against its definition: the rows' own values, row by row, on
+    # configurations inside, beside and far from the boxes and the torso (three boxes).
+    from scp_baseline.fastkin import arm_point_positions
+    from scp_baseline.terms import ObstacleRows, build_terms
+    env = gym.make("NaoReachBox-v0", n_obstacles=3)
+    policy = SCPPolicy(env)
+    obs, _ = env.reset(seed=100_007)
+    env.close()
+    q, boxes = policy._parse(obs["observation"])
+    problem = policy._problem(q, obs["desired_goal"], boxes, policy.margins, STEP, rounded=rounded)
+    rows = [t for t in build_terms(problem).terms if isinstance(t, ObstacleRows)]
+    assert len({r.point for r in rows}) > 1 and any(r.rounded for r in rows) == rounded
+    theta = LOWER_RAD + np.random.default_rng(3).random((400, 4)) * (UPPER_RAD - LOWER_RAD)
+    expected = np.full(len(theta), np.inf)
+    for r in rows:
+        pos = arm_point_positions(theta, (r.point,))[0]
+        expected = np.minimum(expected, -r.values(pos))
+    got = planner_clearance(problem, extra_m=0.002)(theta)
+    assert (got < 0).any() and (got > 0).any()  # both sides of the rows are exercised
+    np.testing.assert_allclose(got, expected - 0.002, rtol=0, atol=1e-12)
+
+
 def _blocked_scenario(seed: int, rounded: bool = False):
     """A seeded scenario of the default env with its start, boxes and an IK goal configuration,
     and the policy's first-tier problem (``rounded``: its rows keep Euclidean margins)."""
