@@ -36,7 +36,7 @@ from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
 from .fastkin import arm_point_positions
 from .problem import PlanningProblem
-from .terms import ObstacleRows, build_terms
+from .terms import ObstacleBatch, ObstacleRows, build_terms
 
 __all__ = ["face_vias", "path_knots", "path_steps", "planner_clearance", "rrt_connect", "segment_clearance_m",
            "shortcut", "via_paths"]
@@ -64,29 +64,16 @@ def planner_clearance(problem: PlanningProblem, extra_m: float = 0.0) -> Clearan
                          "obstacles stay (obstacle_shifts_m=None)")
     rows = [t for t in build_terms(problem).terms if isinstance(t, ObstacleRows)]
     points = tuple(sorted({r.point for r in rows}))
-    # Every row at once (the hot path of the via and RRT searches): row r bounds point p[r]
-    # against the box [lo[r], hi[r]], inflated (square rows) or kept at margin[r] (rounded ones).
+    batch = ObstacleBatch(rows) if rows else None  # every row at once: the via and RRT searches' hot path
     p = np.array([points.index(r.point) for r in rows], dtype=int)
-    rounded = np.array([r.rounded for r in rows], dtype=bool)
-    lo = np.array([r.lower[0] for r in rows]).reshape(-1, 1, 3)  # the inflated box
-    hi = np.array([r.upper[0] for r in rows]).reshape(-1, 1, 3)
-    box_lo = np.array([r.box_lower[0] for r in rows]).reshape(-1, 1, 3)
-    box_hi = np.array([r.box_upper[0] for r in rows]).reshape(-1, 1, 3)
-    margin = np.array([r.margin_m for r in rows]).reshape(-1, 1)
 
     def clearance(theta: np.ndarray) -> np.ndarray:
         theta = np.asarray(theta, dtype=float)
-        if not rows:
+        if batch is None:
             return np.full(theta.shape[:-1], np.inf)
-        pos = arm_point_positions(theta.reshape(-1, 4), points)[p]  # (R, K, 3)
-        # Outside the inflated box along the most separating axis (a face at infinity: -inf).
-        sep = np.maximum(lo - pos, pos - hi).max(axis=-1)  # (R, K)
-        inside = -sep  # depth past the margin (ObstacleRows.values)
-        if rounded.any():
-            outside = pos - np.clip(pos, box_lo, box_hi)
-            dist = np.sqrt((outside * outside).sum(axis=-1))
-            inside = np.where(rounded[:, None] & (dist > 0), margin - dist, inside)
-        return (-inside.max(axis=0) - extra_m).reshape(theta.shape[:-1])
+        pos = arm_point_positions(theta.reshape(-1, 4), points)[p]  # (A, K, 3)
+        inside = batch.values(pos).max(axis=0)  # depth past the margin
+        return (-inside - extra_m).reshape(theta.shape[:-1])
 
     return clearance
 

@@ -18,7 +18,7 @@ from .fastkin import HESS_INDEX, JAC_INDEX, arm_point_positions, arm_point_table
 from .problem import PlanningProblem
 from .scp import RowModel
 
-__all__ = ["PointBoundRows", "ObstacleRows", "ArmTerms", "RowModel", "build_terms", "FACES"]
+__all__ = ["PointBoundRows", "ObstacleRows", "ObstacleBatch", "ArmTerms", "RowModel", "build_terms", "FACES"]
 
 # Obstacle faces by name: "-x" is the face at the box's lower x (pass with K_x <= lower), and so on.
 FACES = ("-x", "-y", "-z", "+x", "+y", "+z")
@@ -108,9 +108,6 @@ class ObstacleRows:
         self._face_coord = np.array([0, 1, 2, 0, 1, 2])
         self._face_sign = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
         self._face_bound = np.concatenate([self.lower, self.upper], axis=-1)  # (1 or T, 6)
-        # The bound of face f at knot t is _knot_bounds[6 t + f] (a flat take: convexification's hot path).
-        self._knot_bounds = np.broadcast_to(self._face_bound, (n_knots, 6)).ravel().copy()
-        self._knot_offsets = 6 * np.arange(n_knots)
         self.hint = None
         if hint is not None:
             if hint not in FACES:
@@ -119,21 +116,17 @@ class ObstacleRows:
             if not np.isfinite(self._face_bound[0, self.hint]):
                 raise ValueError(f"face hint {hint!r} names a face at infinity of {label}")
 
+        self._one = ObstacleBatch([self])
+
+    # Each of these is ObstacleBatch's, for this one row's point and box.
     def separations(self, pos: np.ndarray) -> np.ndarray:
         """Signed distance (T, 6) of the point outside each face; infinite faces give -inf."""
-        with np.errstate(invalid="ignore"):
-            sep = np.concatenate([self.lower - pos, pos - self.upper], axis=-1)
-        return np.where(np.isfinite(self._face_bound), sep, -np.inf)
+        return self._one.separations(pos[None])[0]
 
     def values(self, pos: np.ndarray) -> np.ndarray:
         """True g (T,): the margin less the point's distance outside the box (rounded: Euclidean,
         else along its most separating axis), or plus its depth inside."""
-        if not self.rounded:
-            return -self.separations(pos).max(axis=-1)
-        outside = pos - np.clip(pos, self.box_lower, self.box_upper)
-        dist = np.sqrt((outside * outside).sum(axis=-1))
-        # Inside: the depth to the nearest face (that of the inflated box's, less the margin).
-        return np.where(dist > 0, self.margin_m - dist, -self.separations(pos).max(axis=-1))
+        return self._one.values(pos[None])[0]
 
     def corner_rows(self, pos: np.ndarray, face: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rounded rows only: where the point lies off an edge or a corner of the box (outside it
@@ -141,49 +134,116 @@ class ObstacleRows:
         distance there: keep n . K >= n . c + margin, with c the nearest point of the box and n
         the unit vector from it to the point (k, 3) and that bound (k,). The distance to a box
         is convex, so this tangent row is conservative, like a face's."""
-        nearest = np.clip(pos, self.box_lower, self.box_upper)
-        outside = pos - nearest
-        off = (np.abs(outside) > 0).sum(axis=-1) >= 2
-        if self.hint is not None:
-            off &= face != self.hint
-        knots = np.flatnonzero(off)
-        if len(knots) == 0:
-            return knots, np.zeros((0, 3)), np.zeros(0)
-        d = outside[knots]
-        n = d / np.sqrt((d * d).sum(axis=-1, keepdims=True))
-        return knots, n, (n * nearest[knots]).sum(axis=-1) + self.margin_m
+        _, knots, n, bound = self._one.corner_rows(pos[None], face[None])
+        return knots, n, bound
 
     def choose_faces(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """The face (T,) bounded at each knot: the separating one outside, the nearest exit inside."""
-        sep = self.separations(pos)  # (T, 6)
-        face = sep.argmax(axis=-1)
-        inside = sep[np.arange(len(sep)), face] <= 0
-        if inside.any():
-            # d sep_f / d theta = -sign_f * dK_c / d theta.
-            grad = -self._face_sign[None, :, None] * jac[:, self._face_coord, :]  # (T, 6, 4)
-            at_up = theta >= UPPER_RAD - 1e-9
-            at_lo = theta <= LOWER_RAD + 1e-9
-            blocked = (at_up[:, None, :] & (grad > 0)) | (at_lo[:, None, :] & (grad < 0))
-            norm = np.sqrt(np.where(blocked, 0.0, grad * grad).sum(-1))  # (T, 6)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                cost = np.where(np.isfinite(sep) & (norm > 1e-9), -sep / norm, np.inf)
-            best = cost.argmin(axis=-1)
-            ok = np.isfinite(cost[np.arange(len(cost)), best])
-            face = np.where(inside & ok, best, face)
-        if self.hint is not None:
-            # Pass by the hinted face wherever the point is inside or that face separates it.
-            use = inside | (sep[:, self.hint] > 0)
-            face = np.where(use, self.hint, face)
-        return face
+        return self._one.choose_faces(pos[None], jac[None], theta)[0]
 
     needs_jacobian = True
 
     def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray):
         """The coordinate, sign and bound (each (T,)) of the face each knot's row bounds, and, for
         rounded rows, the knots whose row is a tangent instead (``corner_rows``; else None)."""
-        face = self.choose_faces(pos, jac, theta)
-        tangents = self.corner_rows(pos, face) if self.rounded else None
-        return self._face_coord[face], self._face_sign[face], self._knot_bounds[self._knot_offsets + face], tangents
+        c, sg, b, tangents = self._one.select(pos[None], jac[None], theta)
+        return c[0], sg[0], b[0], None if tangents is None else tangents[1:]
+
+
+class ObstacleBatch:
+    """Many :class:`ObstacleRows` (each a point and a box, over the same knots) as one: their
+    arrays stacked along a leading axis, so that each operation is a few array operations for all
+    of them (the convexification's hot path). Arrays of points are (A, T, ...) for A rows' points
+    at T knots (or T configurations, for boxes that stay)."""
+
+    def __init__(self, rows: list[ObstacleRows]) -> None:
+        if not rows or len({r.n_rows for r in rows}) != 1:
+            raise ValueError("an ObstacleBatch needs one or more ObstacleRows over the same knots")
+        self.rows = rows
+        self.n_knots = rows[0].n_rows
+        k = max(r._face_bound.shape[0] for r in rows)  # 1 if every box stays, else T
+
+        def stack(name: str) -> np.ndarray:
+            return np.stack([np.broadcast_to(getattr(r, name), (k,) + getattr(r, name).shape[1:]) for r in rows])
+
+        self.lower, self.upper = stack("lower"), stack("upper")  # (A, k, 3): the inflated boxes
+        self.box_lower, self.box_upper = stack("box_lower"), stack("box_upper")
+        self.face_bound = stack("_face_bound")  # (A, k, 6)
+        self._finite = np.isfinite(self.face_bound)
+        self.margin = np.array([r.margin_m for r in rows])[:, None]  # (A, 1)
+        self.rounded = np.array([r.rounded for r in rows])
+        self.hint = np.array([-1 if r.hint is None else r.hint for r in rows])  # (A,), -1: no hint
+        self._hinted = self.hint >= 0
+        self._face_coord = np.array([0, 1, 2, 0, 1, 2])
+        self._face_sign = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
+
+    def separations(self, pos: np.ndarray) -> np.ndarray:
+        """Signed distance (A, T, 6) of each row's point outside each face of its inflated box;
+        infinite faces give -inf."""
+        with np.errstate(invalid="ignore"):
+            sep = np.concatenate([self.lower - pos, pos - self.upper], axis=-1)
+        return np.where(self._finite, sep, -np.inf)
+
+    def values(self, pos: np.ndarray, sep: np.ndarray | None = None) -> np.ndarray:
+        """True g (A, T) of every row (``ObstacleRows.values``); ``sep``: their separations, if known."""
+        square = -(self.separations(pos) if sep is None else sep).max(axis=-1)
+        if not self.rounded.any():
+            return square
+        outside = pos - np.clip(pos, self.box_lower, self.box_upper)
+        dist = np.sqrt((outside * outside).sum(axis=-1))
+        # Inside: the depth to the nearest face (that of the inflated box's, less the margin).
+        return np.where(self.rounded[:, None] & (dist > 0), self.margin - dist, square)
+
+    def corner_rows(self, pos: np.ndarray, face: np.ndarray):
+        """The rounded rows' tangents (``ObstacleRows.corner_rows``): the rows a (k,) and knots t
+        (k,) off an edge or a corner where no hint forces a face, their unit normals n (k, 3) and
+        bounds (k,)."""
+        nearest = np.clip(pos, self.box_lower, self.box_upper)
+        outside = pos - nearest
+        off = ((np.abs(outside) > 0).sum(axis=-1) >= 2) & self.rounded[:, None]
+        off &= ~(self._hinted[:, None] & (face == self.hint[:, None]))
+        a, t = np.nonzero(off)
+        if len(a) == 0:
+            return a, t, np.zeros((0, 3)), np.zeros(0)
+        d = outside[a, t]
+        n = d / np.sqrt((d * d).sum(axis=-1, keepdims=True))
+        return a, t, n, (n * nearest[a, t]).sum(axis=-1) + self.margin[a, 0]
+
+    def choose_faces(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray,
+                     sep: np.ndarray | None = None) -> np.ndarray:
+        """The face (A, T) each row bounds at each knot: the separating one outside, the nearest
+        exit inside (jac (A, T, 3, 4), theta (T, 4)); a hint's face wherever it separates the
+        point or the point is inside."""
+        sep = self.separations(pos) if sep is None else sep  # (A, T, 6)
+        face = sep.argmax(axis=-1)
+        inside = np.take_along_axis(sep, face[..., None], axis=-1)[..., 0] <= 0
+        if inside.any():
+            # d sep_f / d theta = -sign_f * dK_c / d theta.
+            grad = -self._face_sign[:, None] * jac[:, :, self._face_coord, :]  # (A, T, 6, 4)
+            at_up = (theta >= UPPER_RAD - 1e-9)[None, :, None, :]
+            at_lo = (theta <= LOWER_RAD + 1e-9)[None, :, None, :]
+            blocked = (at_up & (grad > 0)) | (at_lo & (grad < 0))
+            norm = np.sqrt(np.where(blocked, 0.0, grad * grad).sum(-1))  # (A, T, 6)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cost = np.where(np.isfinite(sep) & (norm > 1e-9), -sep / norm, np.inf)
+            best = cost.argmin(axis=-1)
+            ok = np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0])
+            face = np.where(inside & ok, best, face)
+        if self._hinted.any():
+            h = np.maximum(self.hint, 0)[:, None]  # (A, 1)
+            at_hint = np.take_along_axis(sep, np.broadcast_to(h[..., None], sep.shape[:2] + (1,)), axis=-1)[..., 0]
+            use = self._hinted[:, None] & (inside | (at_hint > 0))
+            face = np.where(use, h, face)
+        return face
+
+    def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray):
+        """The coordinate, sign and bound (each (A, T)) of the face each row bounds at each knot,
+        and the rounded rows' tangents (``corner_rows``), or None if no row is rounded."""
+        sep = self.separations(pos)
+        face = self.choose_faces(pos, jac, theta, sep)
+        tangents = self.corner_rows(pos, face) if self.rounded.any() else None
+        bound = np.take_along_axis(np.broadcast_to(self.face_bound, face.shape + (6,)), face[..., None], axis=-1)[..., 0]
+        return self._face_coord[face], self._face_sign[face], bound, tangents
 
 
 class ArmTerms:
@@ -210,13 +270,28 @@ class ArmTerms:
         self.row_weights = (
             np.concatenate([np.full(t.n_rows, t.weight) for t in terms]) if terms else np.zeros(0)
         )
+        # The terms in order, each run of obstacle rows over the same knots as one ObstacleBatch:
+        # (first row, the term or batch, the index of its point or (A,) of its rows' points).
+        self._parts: list[tuple[int, object, object]] = []
+        first = 0
+        for t in terms:
+            last = self._parts[-1] if self._parts else None
+            if (isinstance(t, ObstacleRows) and last is not None and isinstance(last[1], list)
+                    and last[1][0].n_rows == t.n_rows):
+                last[1].append(t)
+            else:
+                self._parts.append((first, [t] if isinstance(t, ObstacleRows) else t, None))
+            first += t.n_rows
+        self._parts = [(f, ObstacleBatch(t), np.array([self._index[r.point] for r in t])) if isinstance(t, list)
+                       else (f, t, self._index[t.point]) for f, t, _ in self._parts]
+        self._batches = [(b, i) for _, b, i in self._parts if isinstance(b, ObstacleBatch)]
 
     def values(self, theta: np.ndarray) -> np.ndarray:
         """True g (R,) at a trajectory theta (T, 4)."""
         if not self.terms:
             return np.zeros(0)
         pos = arm_point_positions(theta, self.points)
-        return np.concatenate([t.values(pos[self._index[t.point]]) for t in self.terms])
+        return np.concatenate([t.values(pos[i]).ravel() for _, t, i in self._parts])
 
     def model(self, theta: np.ndarray) -> RowModel:
         """Value, gradient and Hessian of every row at theta (T, 4); each row's block is its knot."""
@@ -225,19 +300,16 @@ class ArmTerms:
         table = arm_point_table(theta, self.points)  # (P, 3, 15, T)
         pos = table[:, :, 0, :].transpose(0, 2, 1)  # (P, T, 3)
         jac = None
-        if any(t.needs_jacobian for t in self.terms):
+        if self._batches:
             jac = table[:, :, JAC_INDEX, :].transpose(0, 3, 1, 2)  # (P, T, 3, 4)
         coords, signs, bounds, corners = [], [], [], []
-        first = 0
-        for t in self.terms:
-            i = self._index[t.point]
+        for first, t, i in self._parts:
             c, s, b, tangents = t.select(pos[i], None if jac is None else jac[i], theta)
-            if tangents is not None and len(tangents[0]):
-                corners.append((first + tangents[0], tangents[1], tangents[2]))
-            coords.append(c)
-            signs.append(s)
-            bounds.append(b)
-            first += t.n_rows
+            if tangents is not None and len(tangents[0]):  # (rows a, knots t, normals, bounds)
+                corners.append((first + tangents[0] * t.n_knots + tangents[1], tangents[2], tangents[3]))
+            coords.append(np.ravel(c))
+            signs.append(np.ravel(s))
+            bounds.append(np.ravel(b))
         c, s, b = np.concatenate(coords), np.concatenate(signs), np.concatenate(bounds)
         rows = table[self._row_point, c, :, self.knots]  # (R, 15)
         value, grad, hess = s * (rows[:, 0] - b), s[:, None] * rows[:, JAC_INDEX], s[:, None, None] * rows[:, HESS_INDEX]
@@ -256,18 +328,16 @@ class ArmTerms:
         The rows constrain the knots only; a large step can carry a point through an obstacle
         between two knots. This measures that at ``samples`` evenly spaced interior fractions.
         """
-        obstacles = [t for t in self.terms if isinstance(t, ObstacleRows)]
-        if not obstacles:
+        if not self._batches:
             return 0.0
         full = np.vstack([theta_init, theta])
+        a = (np.arange(1, samples + 1) / (samples + 1))[:, None, None]
+        mid = ((1 - a) * full[:-1] + a * full[1:]).reshape(-1, 4)  # (samples * T, 4), sample-major
+        pos = arm_point_positions(mid, self.points).reshape(len(self.points), samples, -1, 3)
         total = 0.0
-        points = tuple(sorted({t.point for t in obstacles}))
-        idx = {p: i for i, p in enumerate(points)}
-        for a in np.arange(1, samples + 1) / (samples + 1):
-            mid = (1 - a) * full[:-1] + a * full[1:]
-            pos = arm_point_positions(mid, points)
-            for t in obstacles:
-                total += float(np.maximum(t.values(pos[idx[t.point]]), 0).sum())
+        for batch, i in self._batches:
+            for k in range(samples):
+                total += float(np.maximum(batch.values(pos[i, k]), 0).sum())
         return total
 
     def violation_by_term(self, theta: np.ndarray) -> dict[str, float]:

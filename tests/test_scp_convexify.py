@@ -213,3 +213,34 @@ def test_rounded_row_models_are_the_true_rows_value_and_gradient():
         np.testing.assert_allclose(model.grad[:, j], fd, atol=1e-6)
     with pytest.raises(ValueError, match="rounded_obstacles"):
         PlanningProblem(theta_init_rad=theta0, n_knots=2, theta_final_rad=theta0, rounded_obstacles="yes")
+
+
+@pytest.mark.parametrize("rounded", [False, True])
+@pytest.mark.parametrize("moving", [False, True])
+def test_obstacle_rows_batched_equal_each_row_on_its_own(rounded, moving):
+    # ArmTerms evaluates and convexifies all its obstacle rows as one ObstacleBatch; each term on
+    # its own must give the same rows: three boxes, face hints on two of them, points inside and
+    # outside, square and rounded rows, boxes that stay and boxes that move.
+    from scp_baseline import Clearance, ObstacleBox, PlanningProblem
+    from scp_baseline.terms import ArmTerms, ObstacleRows
+    rng = np.random.default_rng(7)
+    theta = rng.uniform(LOWER_RAD, UPPER_RAD, size=(12, 4))
+    hand = point_position(theta, ARM_POINTS["hand"])
+    boxes = tuple(ObstacleBox(hand[k] + rng.normal(0, 0.01, 3), np.full(3, 0.04)) for k in (2, 6, 9))
+    shifts = rng.normal(0, 0.02, (3, 12, 3)) if moving else None
+    problem = PlanningProblem(theta_init_rad=theta[0], n_knots=12, target_m=hand[-1], obstacles=boxes,
+                              clearances=(Clearance("hand", 0.01), Clearance("elbow", 0.02), Clearance("wrist", 0.015)),
+                              obstacle_shifts_m=shifts, rounded_obstacles=rounded)
+    terms = build_terms(problem, face_hints=("+z", None, "-y"))
+    assert sum(isinstance(t, ObstacleRows) for t in terms.terms) == 9
+    alone = [ArmTerms([t]) for t in terms.terms]
+    together = terms.model(theta)
+    values = np.concatenate([a.values(theta) for a in alone])
+    assert (values > 0).any() and (values < 0).any()  # inside some boxes, outside others
+    # (Each alone evaluates the kinematics of its own point set: equal to rounding.)
+    np.testing.assert_allclose(terms.values(theta), values, rtol=0, atol=1e-12)
+    for field in ("value", "grad", "hess"):
+        np.testing.assert_allclose(getattr(together, field),
+                                   np.concatenate([getattr(a.model(theta), field) for a in alone]), rtol=0, atol=1e-12)
+    expected = sum(a.obstacle_violation_between_knots(theta[0], theta) for a in alone)
+    assert terms.obstacle_violation_between_knots(theta[0], theta) == pytest.approx(expected, rel=1e-12, abs=1e-15)
