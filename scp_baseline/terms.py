@@ -116,7 +116,14 @@ class ObstacleRows:
             if not np.isfinite(self._face_bound[0, self.hint]):
                 raise ValueError(f"face hint {hint!r} names a face at infinity of {label}")
 
-        self._one = ObstacleBatch([self])
+        self._batch = None
+
+    @property
+    def _one(self) -> "ObstacleBatch":
+        """This term as a batch of one (made when first needed: ArmTerms batches its terms itself)."""
+        if self._batch is None:
+            self._batch = ObstacleBatch([self])
+        return self._batch
 
     # Each of these is ObstacleBatch's, for this one row's point and box.
     def separations(self, pos: np.ndarray) -> np.ndarray:
@@ -164,7 +171,10 @@ class ObstacleBatch:
         k = max(r._face_bound.shape[0] for r in rows)  # 1 if every box stays, else T
 
         def stack(name: str) -> np.ndarray:
-            return np.stack([np.broadcast_to(getattr(r, name), (k,) + getattr(r, name).shape[1:]) for r in rows])
+            arrays = [getattr(r, name) for r in rows]
+            if any(a.shape[0] != k for a in arrays):  # boxes that stay beside boxes that move
+                arrays = [np.broadcast_to(a, (k,) + a.shape[1:]) for a in arrays]
+            return np.stack(arrays)
 
         self.lower, self.upper = stack("lower"), stack("upper")  # (A, k, 3): the inflated boxes
         self.box_lower, self.box_upper = stack("box_lower"), stack("box_upper")
