@@ -102,6 +102,11 @@ class SCPPolicyConfig:
         (its rows at those knots), then followed at one knot per step, linearly between them; the
         capsule check is of that path. Fewer knots, smaller subproblems (2 halves the time, but the
         arm then overshoots sharper corners of its plan: kept at 1).
+    catch_up_fraction: TRACK aims at the next knot once the arm is within this fraction of a
+        step of the present one.
+    brake_before_turns: TRACK slows each joint in time to stop at the knot where the plan stops
+        it or turns it back (the env changes a joint's commanded speed by at most its
+        acceleration limit per step: at 5 rad/s an arm overshoots such a knot by 0.25 rad).
     retreat_speed_fraction: a retreat goes back at this fraction of the speed limits (a box may be
         coming at the arm), and its last ``retreat_brake_knots`` knots before the start at the
         planned speed.
@@ -151,6 +156,9 @@ class SCPPolicyConfig:
         ``tracking_allowance_m`` in every tier (with the tight tier's, a rounded plan let the
         tracking arm come within the collision margin).
     settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
+        A first plan takes rows met to within 0.5 mm in all (``feasibility_tol_m``), a tenth of
+        the tight tier's margin: the capsule check then decides, and the replans refine (at
+        1e-5 m the loop spent half its iterations on the last 0.1 mm).
     replan_on_motion: the first decision cannot see the boxes' motion (the observation holds
         positions only); when a box is first seen moving, and when a box's two turning points
         are first known, a fresh plan is made for where the boxes are going (if that fails, the
@@ -183,6 +191,7 @@ class SCPPolicyConfig:
     replan_knots: int = 15
     replan_reference_weight: float = 1.0
     catch_up_fraction: float = 1.0
+    brake_before_turns: bool = True
     tracking_allowance_m: float = 0.01
     tight_safety_margin_m: Optional[float] = 0.005
     torso_safety_margin_m: float = 0.002
@@ -196,7 +205,8 @@ class SCPPolicyConfig:
     rrt_goal_seeds: int = 64
     rounded_tiers: bool = True
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
-        model="first_order", solver="piqp", trust_region="adaptive", max_iterations=30))
+        model="first_order", solver="piqp", trust_region="adaptive", max_iterations=30,
+        feasibility_tol_m=5e-4))
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", solver="piqp", trust_region="adaptive", max_iterations=2,
         check_between_knots=False))
@@ -1380,5 +1390,29 @@ class SCPPolicy:
         if plan.step_rad is not None:
             step = plan.step_rad[plan.index]
         move = np.clip(plan.knots_rad[plan.index] - now.q_rad, -step, step)
+        if self.config.brake_before_turns:
+            move = self._braked(move, plan, now)
         return Decision(stage, np.clip(move / self.control_dt_s / self.speed_scale, -1.0, 1.0).astype(np.float32),
                         reason)
+
+    def _braked(self, move: np.ndarray, plan: Plan, now: Observed) -> np.ndarray:
+        """``move`` with each joint's step towards where the plan stops or turns that joint
+        bounded so that it can brake there: the env lowers a joint's commanded speed by at most
+        its acceleration limit each step, so a joint sent at speed to a knot where the plan turns
+        it back overshoots it (by 0.25 rad from 5 rad/s). A joint that is at rest, or that
+        moves away from its direction of travel, is left as it is."""
+        if now.qd_rad_s is None:
+            return move
+        sign = np.sign(now.qd_rad_s)
+        knots = plan.knots_rad[plan.index:]
+        # The first knot from the present one after which the plan stops moving each joint on
+        # in its direction of travel (the last knot if it never does).
+        onward = (np.diff(knots, axis=0) * sign) > 1e-9  # (k - 1, 4)
+        stop = np.where(onward.all(axis=0), len(knots) - 1, np.argmin(onward, axis=0)) if len(onward) else np.zeros(4, int)
+        room = np.maximum((knots[stop, np.arange(N_JOINTS)] - now.q_rad) * sign, 0.0)  # rad left before it
+        # The highest speed v from which braking by a = the acceleration limit, one step at a
+        # time (v dt, then (v - a dt) dt, ...), stops within room: v^2 / 2a + v dt / 2 <= room.
+        a, dt = _BRAKE_RAD_S2, self.control_dt_s
+        v_max = -0.5 * a * dt + np.sqrt((0.5 * a * dt) ** 2 + 2.0 * a * room)
+        onwards = (move * sign) > 0
+        return np.where(onwards, sign * np.minimum(np.abs(move), v_max * dt), move)

@@ -141,9 +141,11 @@ def test_with_failing_replans_the_policy_retreats_from_a_moving_box_and_does_not
         assert not any(r.startswith("replanned") for r in reasons), sorted(set(reasons))  # no replan succeeded
         first = next(k for k, (stage, *_) in enumerate(steps) if stage is Stage.RETREAT)
         assert "retreating along the path travelled" in reasons[first]
-        # The retreat takes the arm most of the way back to where it started.
+        # The retreat takes the arm most of the way back to where it started, within 30 steps
+        # (a retreat first brakes, up to 5 steps from full speed, and tracking slows each joint
+        # before it turns: seed 100,148 gets there in 24).
         away = [float(np.abs(q - start).max()) for *_, q in steps]
-        assert min(away[first:first + 20]) < 0.3 * away[first], (seed, away[first:first + 20])
+        assert min(away[first:first + 30]) < 0.3 * away[first], (seed, away[first:first + 30])
     env.close()
 
 
@@ -396,3 +398,51 @@ def test_a_first_plan_search_skips_an_attempt_that_already_failed_and_finds_the_
     assert with_skip is not None and np.array_equal(with_skip, without)
     assert n_with == len(keys) == n_without - 1
     assert len(set(keys)) == len(keys)  # no attempt made twice
+
+
+def test_tracking_brakes_before_the_knot_where_the_plan_stops_a_joint():
+    """The env lowers a joint's commanded speed by at most its acceleration limit per step, so an
+    arm sent at speed to the knot where its plan stops overshoots it; with ``brake_before_turns``
+    TRACK slows each joint in time (``_braked``), on the real physics. Joints at rest, and moves
+    against a joint's direction of travel, are left as they are."""
+    from nao_reach_env.robot_spec import MAX_SPEED_RAD_S
+    from scp_baseline.policy import Plan, PolicyState
+    options = {"start": [0.3, -0.3, -1.0, 0.5], "goal": [0.15, -0.1, 0.05],
+               "obstacles": [{"center": [0.5, -0.5, 0.5], "half_extents": [0.01, 0.01, 0.01]}]}
+    overshoot = {}
+    for brake in (False, True):
+        env = gym.make("NaoReachBox-v0")
+        obs, _ = env.reset(options=options)
+        policy = SCPPolicy(env, config=SCPPolicyConfig(brake_before_turns=brake))
+        q0, _, boxes = policy._parse_all(obs["observation"])
+        step = np.array([0.0, 0.0, 0.8 * MAX_SPEED_RAD_S[2] * policy.control_dt_s, 0.0])  # elbow yaw
+        knots = np.vstack([q0 + step * min(k, 12) for k in range(40)])  # 12 steps on, then stop
+        st = PolicyState()
+        st.plan = Plan(knots_rad=knots, boxes=boxes)
+        path = []
+        for _ in range(38):
+            q, qd, b = policy._parse_all(obs["observation"])
+            decision = policy._go(Observed(q, obs["desired_goal"], b, np.zeros((len(b), 3)), qd), st, Stage.TRACK, "")
+            obs, _, terminated, truncated, info = env.step(decision.action)
+            assert not (terminated or truncated)
+            path.append(float(obs["observation"][2]))
+        env.close()
+        overshoot[brake] = max(path) - knots[-1, 2]
+        assert abs(path[-1] - knots[-1, 2]) < 2e-3  # both arrive
+    assert overshoot[False] > 0.02 and overshoot[True] < 0.005, overshoot
+    # The bound itself: a joint moving on towards the knot where the plan stops it, with room r
+    # left, steps at most v dt with v^2 / 2a + v dt / 2 = r; the others keep their moves.
+    from scp_baseline.policy import _BRAKE_RAD_S2
+    dt = policy.control_dt_s
+    q = np.array([0.0, 0.0, 0.0, 0.0])
+    knots = np.array([[0.02, 0.05, -0.05, 0.0], [0.04, 0.1, -0.1, 0.0], [0.04, 0.2, -0.1, 0.0]])
+    plan = Plan(knots_rad=knots, boxes=np.zeros((0, 6)))
+    qd = np.array([4.0, 4.0, 4.0, 0.0])  # joint 2 moves against its plan, joint 3 is at rest
+    move = np.array([0.05, 0.05, -0.05, 0.01])
+    got = policy._braked(move, plan, Observed(q, np.zeros(3), np.zeros((0, 6)), np.zeros((0, 3)), qd))
+    room = 0.04  # joint 0 stops at the second knot; joint 1 goes on to 0.2
+    v = -0.5 * _BRAKE_RAD_S2 * dt + np.sqrt((0.5 * _BRAKE_RAD_S2 * dt) ** 2 + 2 * _BRAKE_RAD_S2 * room)
+    assert got[0] == pytest.approx(min(0.05, v * dt)) and got[0] < 0.05
+    v1 = -0.5 * _BRAKE_RAD_S2 * dt + np.sqrt((0.5 * _BRAKE_RAD_S2 * dt) ** 2 + 2 * _BRAKE_RAD_S2 * 0.2)
+    assert got[1] == pytest.approx(min(0.05, v1 * dt))
+    assert got[2] == -0.05 and got[3] == 0.01
