@@ -107,6 +107,8 @@ class SCPPolicyConfig:
     brake_before_turns: TRACK slows each joint in time to stop at the knot where the plan stops
         it or turns it back (the env changes a joint's commanded speed by at most its
         acceleration limit per step: at 5 rad/s an arm overshoots such a knot by 0.25 rad).
+    coast_only_to_turn: a retreat starts where the arm stops if it brakes now, unless each of its
+        moving joints already goes towards the start (a retreat begun again): then straight on.
     retreat_speed_fraction: a retreat goes back at this fraction of the speed limits (a box may be
         coming at the arm), and its last ``retreat_brake_knots`` knots before the start at the
         planned speed.
@@ -192,6 +194,7 @@ class SCPPolicyConfig:
     replan_reference_weight: float = 1.0
     catch_up_fraction: float = 1.0
     brake_before_turns: bool = True
+    coast_only_to_turn: bool = True
     tracking_allowance_m: float = 0.01
     tight_safety_margin_m: Optional[float] = 0.005
     torso_safety_margin_m: float = 0.002
@@ -1050,10 +1053,15 @@ class SCPPolicy:
             return None
         limits = self._limits(st)
         fast = np.maximum(limits.max_step_rad, self.retreat_step_rad)
-        # A moving arm brakes before it can turn back (``_braking``): every way starts where it stops.
-        coast = self._braking(now)
-        stop = coast[-1] if len(coast) else now.q_rad
         travelled = np.array(st.visited)
+        # A moving arm brakes before it can turn back (``_braking``): every way starts where it
+        # stops. Not an arm already on its way back (each moving joint going towards the start):
+        # braking it would only let a box that comes on catch up with it.
+        coast = self._braking(now)
+        if self.config.coast_only_to_turn and now.qd_rad_s is not None and np.all(
+                (np.abs(now.qd_rad_s) < 1e-3) | (np.sign(now.qd_rad_s) == np.sign(travelled[0] - now.q_rad))):
+            coast = coast[:0]
+        stop = coast[-1] if len(coast) else now.q_rad
         near = np.abs(travelled - stop).max(axis=1)
         first = int(np.argmax(near <= near.min() + fast.max()))
         ways = [(travelled[:first + 1][::-1], "along the path travelled"), (travelled[:1], "straight to the start")]

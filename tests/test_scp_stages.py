@@ -446,3 +446,33 @@ def test_tracking_brakes_before_the_knot_where_the_plan_stops_a_joint():
     v1 = -0.5 * _BRAKE_RAD_S2 * dt + np.sqrt((0.5 * _BRAKE_RAD_S2 * dt) ** 2 + 2 * _BRAKE_RAD_S2 * 0.2)
     assert got[1] == pytest.approx(min(0.05, v1 * dt))
     assert got[2] == -0.05 and got[3] == 0.01
+
+
+def test_a_retreat_brakes_first_only_an_arm_that_must_turn_back():
+    """A retreat goes back along the path travelled from where the arm stops if it brakes now
+    (``_braking``): an arm moving away from the start must stop before it can turn. An arm whose
+    moving joints already go towards the start (a retreat begun again as the box comes on) goes
+    straight on back (``coast_only_to_turn``): braking it first would let the box catch up."""
+    from scp_baseline.policy import PolicyState
+    env = gym.make("NaoReachMovingBox-v0")
+    policies = {flag: SCPPolicy(env, SCPPolicyConfig(coast_only_to_turn=flag)) for flag in (True, False)}
+    env.close()
+    start = np.array([0.3, -0.6, 0.4, 0.9])
+    q = start + np.array([0.4, 0.0, -0.3, 0.1])
+    st = PolicyState()
+    st.visited = [start + a * (q - start) for a in np.linspace(0.0, 1.0, 9)]
+    far = np.array([[0.5, -0.5, 0.5, 0.01, 0.01, 0.01]])
+    paths = {}
+    for name, qd in (("toward", -2.0 * np.sign(q - start)), ("away", 2.0 * np.sign(q - start))):
+        now = Observed(q, hand_position(q), far, np.zeros((1, 3)), qd)
+        coast = policies[True]._braking(now)
+        for flag, policy in policies.items():
+            path, _, way = policy._retreat_path(now, st)
+            assert way == "along the path travelled"
+            paths[name, flag] = path
+        # Away from the start: both brake first (the first knots are the braking's).
+        if name == "away":
+            np.testing.assert_allclose(paths[name, True][1:1 + len(coast)], coast)
+            np.testing.assert_array_equal(paths[name, True], paths[name, False])
+    arrive = {flag: int(np.argmax(np.all(np.abs(paths["toward", flag] - start) < 1e-9, axis=1))) for flag in (True, False)}
+    assert 0 < arrive[True] < arrive[False], arrive  # on its way back, it gets there sooner unbraked
