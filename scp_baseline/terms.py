@@ -356,8 +356,11 @@ class ArmTerms:
         if not self.terms:
             return out
         g = np.maximum(self.values(theta), 0)
-        for label, v in zip(self.labels(), g):
-            out[label] = out.get(label, 0.0) + float(v)
+        # Each term's rows summed in order, as one pass over the rows would (np.bincount adds them
+        # one by one), then the terms of one label.
+        term_of_row = np.repeat(np.arange(len(self.terms)), [t.n_rows for t in self.terms])
+        for t, v in zip(self.terms, np.bincount(term_of_row, weights=g, minlength=len(self.terms))):
+            out[t.label] = out.get(t.label, 0.0) + float(v)
         return out
 
     def labels(self) -> list[str]:
