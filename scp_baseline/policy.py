@@ -104,9 +104,10 @@ class SCPPolicyConfig:
         arm then overshoots sharper corners of its plan: kept at 1).
     catch_up_fraction: TRACK aims at the next knot once the arm is within this fraction of a
         step of the present one.
-    brake_before_turns: TRACK slows each joint in time to stop at the knot where the plan stops
-        it or turns it back (the env changes a joint's commanded speed by at most its
-        acceleration limit per step: at 5 rad/s an arm overshoots such a knot by 0.25 rad).
+    brake_before_turns: a stage that follows a plan (``_go``: TRACK, and PLAN, CHECK, REPLAN and
+        RETREAT as they start one) slows each joint in time to stop at the knot where the plan
+        stops it or turns it back (the env changes a joint's commanded speed by at most its
+        acceleration limit per step: from 5 rad/s a joint runs on about 0.3 rad).
     coast_only_to_turn: a retreat starts where the arm stops if it brakes now, unless each of its
         moving joints already goes towards the start (a retreat begun again): then straight on.
     retreat_speed_fraction: a retreat goes back at this fraction of the speed limits (a box may be
@@ -160,7 +161,8 @@ class SCPPolicyConfig:
     settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
         A first plan takes rows met to within 0.5 mm in all (``feasibility_tol_m``), a tenth of
         the tight tier's margin: the capsule check then decides, and the replans refine (at
-        1e-5 m the loop spent half its iterations on the last 0.1 mm).
+        1e-5 m the loop spent half its iterations on the last 0.1 mm). The same tolerance says
+        which attempts never reached a feasible iterate (``_never_feasible``).
     replan_on_motion: the first decision cannot see the boxes' motion (the observation holds
         positions only); when a box is first seen moving, and when a box's two turning points
         are first known, a fresh plan is made for where the boxes are going (if that fails, the
@@ -1407,8 +1409,11 @@ class SCPPolicy:
         """``move`` with each joint's step towards where the plan stops or turns that joint
         bounded so that it can brake there: the env lowers a joint's commanded speed by at most
         its acceleration limit each step, so a joint sent at speed to a knot where the plan turns
-        it back overshoots it (by 0.25 rad from 5 rad/s). A joint that is at rest, or that
-        moves away from its direction of travel, is left as it is."""
+        it back runs past it (about 0.3 rad from 5 rad/s; 0.28 rad measured in seed 100,098).
+        The stopping distance counts the step taken at the present speed (v^2 / 2a + v dt / 2:
+        the bound must hold from the step being commanded), where ``_braking`` starts slowing at
+        once. A joint that is at rest, or that moves away from its direction of travel, is left
+        as it is."""
         if now.qd_rad_s is None:
             return move
         sign = np.sign(now.qd_rad_s)

@@ -22,6 +22,10 @@ __all__ = ["PointBoundRows", "ObstacleRows", "ObstacleBatch", "ArmTerms", "RowMo
 
 # Obstacle faces by name: "-x" is the face at the box's lower x (pass with K_x <= lower), and so on.
 FACES = ("-x", "-y", "-z", "+x", "+y", "+z")
+# Face f bounds coordinate _FACE_COORD[f] of the point: K_c <= lower_c (sign +1) for the lower
+# faces 0..2, K_c >= upper_c (sign -1) for the upper ones 3..5.
+_FACE_COORD = np.array([0, 1, 2, 0, 1, 2])
+_FACE_SIGN = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
 
 
 class PointBoundRows:
@@ -46,8 +50,6 @@ class PointBoundRows:
     def values(self, pos: np.ndarray) -> np.ndarray:
         """True g (R,) from the point's positions (T, 3)."""
         return self.signs * (pos[self.knots, self.coords] - self.bounds)
-
-    needs_jacobian = False
 
     def select(self, pos: np.ndarray, jac, theta: np.ndarray):
         """The coordinate, sign and bound (each (R,)) each row bounds at this iterate; no tangent rows."""
@@ -104,9 +106,6 @@ class ObstacleRows:
         self.knots = np.arange(n_knots)
         self.n_rows = n_knots
         self.label = label
-        # Faces: 0..2 are the lower faces (K_c <= lower_c), 3..5 the upper ones (K_c >= upper_c).
-        self._face_coord = np.array([0, 1, 2, 0, 1, 2])
-        self._face_sign = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
         self._face_bound = np.concatenate([self.lower, self.upper], axis=-1)  # (1 or T, 6)
         self.hint = None
         if hint is not None:
@@ -148,8 +147,6 @@ class ObstacleRows:
         """The face (T,) bounded at each knot: the separating one outside, the nearest exit inside."""
         return self._one.choose_faces(pos[None], jac[None], theta)[0]
 
-    needs_jacobian = True
-
     def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray):
         """The coordinate, sign and bound (each (T,)) of the face each knot's row bounds, and, for
         rounded rows, the knots whose row is a tangent instead (``corner_rows``; else None)."""
@@ -184,8 +181,6 @@ class ObstacleBatch:
         self.rounded = np.array([r.rounded for r in rows])
         self.hint = np.array([-1 if r.hint is None else r.hint for r in rows])  # (A,), -1: no hint
         self._hinted = self.hint >= 0
-        self._face_coord = np.array([0, 1, 2, 0, 1, 2])
-        self._face_sign = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
 
     def separations(self, pos: np.ndarray) -> np.ndarray:
         """Signed distance (A, T, 6) of each row's point outside each face of its inflated box;
@@ -204,7 +199,8 @@ class ObstacleBatch:
         # Inside: the depth to the nearest face (that of the inflated box's, less the margin).
         return np.where(self.rounded[:, None] & (dist > 0), self.margin - dist, square)
 
-    def corner_rows(self, pos: np.ndarray, face: np.ndarray):
+    def corner_rows(self, pos: np.ndarray, face: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The rounded rows' tangents (``ObstacleRows.corner_rows``): the rows a (k,) and knots t
         (k,) off an edge or a corner where no hint forces a face, their unit normals n (k, 3) and
         bounds (k,)."""
@@ -229,7 +225,7 @@ class ObstacleBatch:
         inside = np.take_along_axis(sep, face[..., None], axis=-1)[..., 0] <= 0
         if inside.any():
             # d sep_f / d theta = -sign_f * dK_c / d theta.
-            grad = -self._face_sign[:, None] * jac[:, :, self._face_coord, :]  # (A, T, 6, 4)
+            grad = -_FACE_SIGN[:, None] * jac[:, :, _FACE_COORD, :]  # (A, T, 6, 4)
             at_up = (theta >= UPPER_RAD - 1e-9)[None, :, None, :]
             at_lo = (theta <= LOWER_RAD + 1e-9)[None, :, None, :]
             blocked = (at_up & (grad > 0)) | (at_lo & (grad < 0))
@@ -246,14 +242,15 @@ class ObstacleBatch:
             face = np.where(use, h, face)
         return face
 
-    def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray):
+    def select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple | None]:
         """The coordinate, sign and bound (each (A, T)) of the face each row bounds at each knot,
         and the rounded rows' tangents (``corner_rows``), or None if no row is rounded."""
         sep = self.separations(pos)
         face = self.choose_faces(pos, jac, theta, sep)
         tangents = self.corner_rows(pos, face) if self.rounded.any() else None
         bound = np.take_along_axis(np.broadcast_to(self.face_bound, face.shape + (6,)), face[..., None], axis=-1)[..., 0]
-        return self._face_coord[face], self._face_sign[face], bound, tangents
+        return _FACE_COORD[face], _FACE_SIGN[face], bound, tangents
 
 
 class ArmTerms:

@@ -244,3 +244,26 @@ def test_obstacle_rows_batched_equal_each_row_on_its_own(rounded, moving):
                                    np.concatenate([getattr(a.model(theta), field) for a in alone]), rtol=0, atol=1e-12)
     expected = sum(a.obstacle_violation_between_knots(theta[0], theta) for a in alone)
     assert terms.obstacle_violation_between_knots(theta[0], theta) == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
+def test_an_obstacle_batch_of_a_staying_and_a_moving_box_by_hand():
+    # Two rows in one ObstacleBatch, the unit box [0, 1]^3 with a 0.1 margin: one staying, one
+    # moved +1 m along x at the second knot. Values are the margin less the distance outside
+    # along the most separating axis (or plus the depth inside); a point inside leaves by the
+    # face nearest in joint space (here the Jacobian is the identity on the first three joints).
+    from scp_baseline.terms import ObstacleBatch, ObstacleRows
+    lo, hi = np.zeros(3), np.ones(3)
+    staying = ObstacleRows("hand", lo, hi, 0.1, 2, "staying")
+    moving = ObstacleRows("hand", lo, hi, 0.1, 2, "moving", shifts_m=np.array([[0.0, 0, 0], [1.0, 0, 0]]))
+    batch = ObstacleBatch([staying, moving])
+    pos = np.array([[[2.0, 0.5, 0.5], [0.5, 0.5, 0.5]],    # beside it, then at its centre
+                    [[2.0, 0.5, 0.5], [2.0, 0.5, 0.5]]])   # beside it, then inside the moved box
+    np.testing.assert_allclose(batch.values(pos), [[-0.9, 0.6], [-0.9, 0.1]], atol=1e-12)
+    jac = np.broadcast_to(np.eye(3, 4), (2, 2, 3, 4))
+    coord, sign, bound, tangents = batch.select(pos, jac, np.zeros((2, 4)))
+    assert tangents is None
+    # +x (K_x >= 1.1) beside; at the centre every face is 0.6 away: the first, -x (K_x <= -0.1);
+    # inside the moved box, 0.1 from its +x face (K_x >= 2.1).
+    np.testing.assert_array_equal(coord, [[0, 0], [0, 0]])
+    np.testing.assert_array_equal(sign, [[-1, 1], [-1, -1]])
+    np.testing.assert_allclose(bound, [[1.1, -0.1], [1.1, 2.1]], atol=1e-12)

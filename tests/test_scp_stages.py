@@ -142,8 +142,8 @@ def test_with_failing_replans_the_policy_retreats_from_a_moving_box_and_does_not
         first = next(k for k, (stage, *_) in enumerate(steps) if stage is Stage.RETREAT)
         assert "retreating along the path travelled" in reasons[first]
         # The retreat takes the arm most of the way back to where it started, within 30 steps
-        # (a retreat first brakes, up to 5 steps from full speed, and tracking slows each joint
-        # before it turns: seed 100,148 gets there in 24).
+        # (a retreat first brakes, at 1 rad/s a step: 5 steps from seed 100,148's 4.6 rad/s, and
+        # tracking slows each joint before it turns: that seed gets there in 24).
         away = [float(np.abs(q - start).max()) for *_, q in steps]
         assert min(away[first:first + 30]) < 0.3 * away[first], (seed, away[first:first + 30])
     env.close()
