@@ -47,6 +47,7 @@ The state (``PolicyState``) says which stage decided and why.
 
 from __future__ import annotations
 
+import ast
 import time
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from enum import Enum
@@ -71,7 +72,7 @@ from .optimizer import Planner, PlanResult, PlanStatus
 from .solvers import backends
 from .problem import Clearance, KnotBoxes, ObjectiveWeights, ObstacleBox, PlannerSettings, PlanningProblem
 
-__all__ = ["SCPPolicyConfig", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "Attempt",
+__all__ = ["SCPPolicyConfig", "override_config", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "Attempt",
            "PolicyState",
            "SCPPolicy"]
 
@@ -263,6 +264,48 @@ class SCPPolicyConfig:
                      "via_clearance_m", "brake_allowance_m"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name}={getattr(self, name)} must be non-negative")
+
+
+def override_config(config: SCPPolicyConfig, assignments: list[str] | tuple[str, ...]) -> SCPPolicyConfig:
+    """``config`` with each ``FIELD=VALUE`` of ``assignments`` set, in order: a field of
+    ``SCPPolicyConfig``, or one of its settings' (``settings.trust_radius_rad=0.15``,
+    ``replan_settings.solver=clarabel``, ``weights.velocity=2``). VALUE is a Python literal
+    (``2``, ``5e-4``, ``False``, ``None``), else taken as a string. ``ValueError`` naming the
+    assignment on a malformed one, an unknown field, a value of the wrong type, or one the
+    settings refuse; ``config`` is left as it was."""
+    for item in assignments:
+        name, eq, text = str(item).partition("=")
+        name = name.strip()
+        if not eq or not name:
+            raise ValueError(f"{item!r} is not FIELD=VALUE")
+        try:
+            value = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError):
+            value = {"true": True, "false": False, "none": None}.get(text.strip().lower(), text.strip())
+        *outer, last = name.split(".")
+        if len(outer) > 1:
+            raise ValueError(f"{item!r}: {name!r} is nested too deep (FIELD or SETTINGS.FIELD)")
+        owner = config if not outer else getattr(config, outer[0], None)
+        names = {f.name for f in fields(owner)} if is_dataclass(owner) else set()
+        if not names or last not in names:
+            where = type(config).__name__ if not outer else f"{type(config).__name__}.{outer[0]}"
+            raise ValueError(f"{item!r}: {where} has no field {last!r}"
+                             + (f" (fields: {', '.join(sorted(names))})" if names else ""))
+        current = getattr(owner, last)
+        if isinstance(current, bool) or isinstance(value, bool):
+            ok = isinstance(current, bool) == isinstance(value, bool) or current is None or value is None
+        elif isinstance(current, float) and isinstance(value, int):
+            value, ok = float(value), True
+        else:
+            ok = current is None or value is None or isinstance(value, type(current))
+        if not ok:
+            raise ValueError(f"{item!r}: {name} takes {type(current).__name__} values, not {value!r}")
+        try:
+            changed = replace(owner, **{last: value})
+            config = changed if not outer else replace(config, **{outer[0]: changed})
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{item!r}: {err}") from None
+    return config
 
 
 class Stage(str, Enum):

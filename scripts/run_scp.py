@@ -26,6 +26,7 @@ from nao_reach_env.evaluation import run_episode, summarise  # noqa: E402
 from nao_reach_env.fileio import atomic_write, atomic_write_json  # noqa: E402
 from nao_reach_env.seeds import SEED_STARTS  # noqa: E402
 from scp_baseline import SCPPolicy, SCPPolicyConfig  # noqa: E402
+from scp_baseline.policy import override_config  # noqa: E402
 from scp_baseline.benchmark import DecisionLog  # noqa: E402
 
 # Scenario seeds of this script's default suite (apart from the seeds training uses).
@@ -44,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--planning-deadline", type=positive_float, default=None, metavar="SECONDS",
                         help="SCPPolicyConfig.planning_deadline_s: bound each decision's first-plan search "
                              "and resume it at the next steps (default: none, untimed)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="an SCPPolicyConfig field, or one of its settings' (settings.trust_radius_rad=0.15, "
+                             "replan_settings.solver=clarabel), for this run; repeatable")
     add_out(parser, None, "write the summary and every episode to this JSON file")
     parser.add_argument("--render", action="store_true", help="show the PyBullet GUI (needs a display)")
     parser.add_argument("--video", type=Path, help="save the first episode as an animated GIF")
@@ -53,6 +57,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--video={args.video} cannot be recorded with --render (the GUI renders no frames)")
     if args.render and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
         parser.error("--render=True needs a display (DISPLAY is not set)")
+    try:
+        config = override_config(SCPPolicyConfig(planning_deadline_s=args.planning_deadline), args.set)
+    except ValueError as err:
+        parser.error(f"--set {err}")
     check_output_path(parser, args.out)
     check_output_path(parser, args.video, arg="--video")
     say = echo(args.quiet)
@@ -63,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         env = gym.make(args.env, render_mode=render_mode, **kwargs)
     except (TypeError, ValueError) as err:
         parser.error(f"--n-obstacles={args.n_obstacles} does not suit --env={args.env}: {err}")
-    policy = DecisionLog(SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=args.planning_deadline)))
+    policy = DecisionLog(SCPPolicy(env, config))
     episodes = []
     seeds = range(args.seed_start, args.seed_start + args.episodes)
     try:
@@ -92,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                 say(f"{what}: {s['median']:.1f} ms median, {s['p95']:.1f} ms p95, {s['max']:.0f} ms at most")
     if args.out is not None:
         atomic_write_json(args.out, {"env": args.env, "n_obstacles": env.unwrapped.n_obstacles,
-                                     "planning_deadline_s": args.planning_deadline,
+                                     "planning_deadline_s": args.planning_deadline, "config_overrides": args.set,
                                      "seeds": [e.seed for e in episodes], "summary": summary,
                                      "episodes": [e.__dict__ for e in episodes]})
         say(f"wrote {args.out}")

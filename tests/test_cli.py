@@ -290,7 +290,11 @@ def test_run_scp_refuses_bad_input(capsys, tmp_path, under_a_file):
                         (["--planning-deadline", "0"], ("--planning-deadline", "0")),
                         (["--n-obstacles", "0"], ("--n-obstacles", "0")), (["--n-obstacles", "9"], ("--n-obstacles", "9")),
                         (["--planning-deadline", "nan"], ("--planning-deadline", "nan")),
-                        (["--render", "--video", str(tmp_path / "v.gif")], ("--video",))):
+                        (["--render", "--video", str(tmp_path / "v.gif")], ("--video",)),
+                        (["--set", "nosuch=1"], ("--set", "nosuch")),
+                        (["--set", "settings.trust_radius_rad=-1"], ("--set", "trust_radius_rad", "-1")),
+                        (["--set", "brake_before_turns=2"], ("--set", "brake_before_turns", "2")),
+                        (["--set", "first_plan_knot_steps"], ("--set", "first_plan_knot_steps"))):
         _refuses(capsys, "run_scp", argv + ["--out", str(out)], *names, untouched=(out,))
     _refuses(capsys, "run_scp", ["--episodes", "1", "--out", str(under_a_file)], "--out",
              untouched=(under_a_file.parent,))
@@ -481,6 +485,7 @@ def test_run_scp_writes_its_summary(capsys, tmp_path):
     assert "slowest decision of each episode" in captured.out
     # With a deadline the same scenario is planned (the search resumes while the arm holds).
     assert _script("run_scp").main(["--episodes", "1", "--seed-start", "100003", "--planning-deadline", "0.05",
-                                    "--out", str(out)]) == 0
+                                    "--set", "brake_before_turns=False", "--out", str(out)]) == 0
     timed = json.loads(out.read_text())
     assert timed["planning_deadline_s"] == 0.05 and timed["summary"]["success_rate"] == saved["summary"]["success_rate"]
+    assert saved["config_overrides"] == [] and timed["config_overrides"] == ["brake_before_turns=False"]

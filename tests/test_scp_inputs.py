@@ -164,3 +164,26 @@ def test_policy_refuses_malformed_observations():
     action, _ = policy.predict(obs)  # the policy is still usable
     assert action.shape == (4,) and np.isfinite(action).all()
     env.close()
+
+
+def test_override_config_sets_fields_and_refuses_bad_ones_by_name():
+    from scp_baseline import SCPPolicyConfig
+    from scp_baseline.policy import override_config
+    base = SCPPolicyConfig()
+    c = override_config(base, ["first_plan_knot_steps=2", "settings.trust_radius_rad=0.15",
+                               "replan_settings.solver=clarabel", "brake_before_turns=false",
+                               "weights.velocity=2", "tight_safety_margin_m=None"])
+    assert (c.first_plan_knot_steps, c.settings.trust_radius_rad, c.replan_settings.solver) == (2, 0.15, "clarabel")
+    assert c.brake_before_turns is False and c.weights.velocity == 2.0 and c.tight_safety_margin_m is None
+    assert c.settings.solver == base.settings.solver and base.first_plan_knot_steps == 1  # the rest, and base, as they were
+    assert override_config(base, []) == base
+    for item, names in (("nosuch=1", ("nosuch", "SCPPolicyConfig")), ("settings.nosuch=1", ("nosuch", "settings")),
+                        ("first_plan_knot_steps=abc", ("first_plan_knot_steps", "abc")),
+                        ("brake_before_turns=2", ("brake_before_turns", "2")),
+                        ("settings.trust_radius_rad=-1", ("trust_radius_rad", "-1")),
+                        ("settings.solver=nosuch", ("solver", "nosuch")), ("n_knots=1", ("n_knots",)),
+                        ("a.b.c=1", ("a.b.c",)), ("noequals", ("noequals",))):
+        with pytest.raises(ValueError) as info:
+            override_config(base, ["n_knots=20", item])
+        for name in names:
+            assert name in str(info.value), (item, str(info.value))
