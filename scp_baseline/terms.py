@@ -10,6 +10,8 @@ rows. Robot specifics live here and in ``arm.py``.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
@@ -281,16 +283,13 @@ class ArmTerms:
         # (first row, the term or batch, the index of its point or (A,) of its rows' points).
         self._parts: list[tuple[int, object, object]] = []
         first = 0
-        for t in terms:
-            last = self._parts[-1] if self._parts else None
-            if (isinstance(t, ObstacleRows) and last is not None and isinstance(last[1], list)
-                    and last[1][0].n_rows == t.n_rows):
-                last[1].append(t)
+        for _, run in itertools.groupby(terms, key=lambda t: t.n_rows if isinstance(t, ObstacleRows) else id(t)):
+            run = list(run)
+            if isinstance(run[0], ObstacleRows):
+                self._parts.append((first, ObstacleBatch(run), np.array([self._index[r.point] for r in run])))
             else:
-                self._parts.append((first, [t] if isinstance(t, ObstacleRows) else t, None))
-            first += t.n_rows
-        self._parts = [(f, ObstacleBatch(t), np.array([self._index[r.point] for r in t])) if isinstance(t, list)
-                       else (f, t, self._index[t.point]) for f, t, _ in self._parts]
+                self._parts.append((first, run[0], self._index[run[0].point]))
+            first += sum(t.n_rows for t in run)
         self._batches = [(b, i) for _, b, i in self._parts if isinstance(b, ObstacleBatch)]
 
     def values(self, theta: np.ndarray) -> np.ndarray:
