@@ -146,8 +146,6 @@ def test_rows_screened_out_cannot_bind_and_the_rest_can(make):
         values = data.row_value + np.einsum("rj,krj->kr", data.row_grad, d)
         assert (values[:, out] < 0).all()
     assert kinds == {True, False}
-    with pytest.raises(ValueError, match="shape.second_order=True"):
-        inactive_rows(*subproblem(problem, "second_order")[:2])
     with pytest.raises(ValueError, match="margin=-0.1 must be >= 0"):
         inactive_rows(shape, data, margin=-0.1)
 
@@ -162,7 +160,7 @@ def test_piqp_with_rows_screened_out_gives_the_full_qps_optimum(make):
     assert screened.any()
     piqp = PiqpSolver(shape, tol=1e-9)
     sol = piqp.solve(data)
-    ref = ClarabelSolver(shape, tol=1e-9).solve(data)
+    ref = ClarabelSolver(shape, tol=1e-9, screen=False).solve(data)
     assert sol.status == ref.status == "optimal"
     assert piqp.last_rows_kept == (~screened).sum()
     assert (sol.slack[screened] == 0).all()
@@ -172,3 +170,65 @@ def test_piqp_with_rows_screened_out_gives_the_full_qps_optimum(make):
     # agree to about 1e-5 rad, the objectives to 1e-6.
     np.testing.assert_allclose(sol.theta, ref.theta, atol=1e-4)
     assert (sol.theta >= data.lower - 1e-8).all() and (sol.theta <= data.upper + 1e-8).all()
+
+
+def _box_offsets(shape, data):
+    """The smallest and largest offset d = theta - theta_bar of each row's knot (R, n)."""
+    knots = np.asarray(shape.row_knots)
+    lo, hi = data.lower[knots] - data.theta_bar[knots], data.upper[knots] - data.theta_bar[knots]
+    if shape.fixed_final:
+        last = knots == shape.n_knots - 1
+        lo[last] = hi[last] = data.theta_final - data.theta_bar[-1]
+    return lo, hi
+
+
+@pytest.mark.parametrize("make", [target_problem, paper_problem])
+def test_second_order_rows_screened_out_cannot_bind(make):
+    """A second-order row called inactive is negative at every corner of its box, where its convex
+    model is largest, and at random feasible points; the bound is conservative, so it screens out
+    a subset of the rows the corners would, and some of them at a radius where rows bind."""
+    problem = make()
+    n_out = []
+    for radius in (0.02, 0.1, 0.4):
+        shape, data, _ = subproblem(problem, "second_order", radius=radius)
+        out = inactive_rows(shape, data)
+        lo, hi = _box_offsets(shape, data)
+        L = data.row_sqrt_hess
+
+        def model(d):  # (k, R, n) -> (k, R)
+            return (data.row_value + np.einsum("rj,krj->kr", data.row_grad, d)
+                    + (np.einsum("rij,krj->kri", L, d) ** 2).sum(axis=-1))
+
+        corners = np.array(np.meshgrid(*[[0, 1]] * lo.shape[1], indexing="ij")).reshape(lo.shape[1], -1).T
+        worst = model(np.where(corners[:, None, :] == 1, hi[None], lo[None])).max(axis=0)
+        assert (worst[out] < -1e-9).all()
+        assert (model(RNG.uniform(lo[None], hi[None], size=(200, *lo.shape)))[:, out] < 0).all()
+        n_out.append((out.sum(), (worst < -1e-9).sum(), out.size))
+    assert any(0 < k for k, _, _ in n_out) and all(k <= exact for k, exact, _ in n_out)
+    assert any(exact < size for _, exact, size in n_out)
+
+
+@pytest.mark.parametrize("model", ["second_order", "first_order"])
+@pytest.mark.parametrize("make", [target_problem, paper_problem])
+def test_clarabel_with_rows_screened_out_gives_the_full_problems_optimum(make, model):
+    """Clarabel solves without the rows that cannot bind; its optimum is that of the whole
+    subproblem, the rows left out have zero slacks, and a solver reused on another subproblem
+    (another set of kept rows) answers as a fresh one."""
+    problem = make()
+    shape, data, _ = subproblem(problem, model, radius=0.05)
+    screened = inactive_rows(shape, data)
+    assert screened.any()
+    solver = ClarabelSolver(shape, tol=1e-9)
+    sol = solver.solve(data)
+    ref = ClarabelSolver(shape, tol=1e-9, screen=False).solve(data)
+    assert sol.status == ref.status == "optimal"
+    assert solver.last_rows_kept == (~screened).sum()
+    assert (sol.slack[screened] == 0).all()
+    assert model_objective(problem, shape, data, sol) == pytest.approx(
+        model_objective(problem, shape, data, ref), rel=1e-6, abs=1e-7)
+    np.testing.assert_allclose(sol.theta, ref.theta, atol=1e-4)
+    _, other, _ = subproblem(problem, model, radius=0.3)
+    assert (inactive_rows(shape, other) != screened).any()
+    np.testing.assert_allclose(solver.solve(other).theta, ClarabelSolver(shape, tol=1e-9).solve(other).theta,
+                               atol=1e-7)
+    np.testing.assert_allclose(solver.solve(data).theta, sol.theta, atol=1e-7)

@@ -175,17 +175,16 @@ class VariableLayout:
 
 
 def inactive_rows(shape: SubproblemShape, data: SubproblemData, margin: float = 1e-9) -> np.ndarray:
-    """(R,) bool: the first-order rows that cannot bind in this subproblem.
+    """(R,) bool: the rows that cannot bind in this subproblem.
 
-    Row r's model ``c_r + g_r . (theta_{t_r} - theta_bar_{t_r})`` is largest over the subproblem's
-    box ``lower <= theta <= upper`` at one of its corners (rows at a pinned final knot at
-    ``theta_final``); where even that is below ``-margin``, the row holds with a zero slack for
-    every feasible theta, so with a non-negative slack weight leaving it and its slack out does not
-    change the optimum. First-order rows only: a second-order row's largest value over the box is
-    still at a corner, but no longer the sum of one term per joint.
+    Over the subproblem's box ``lower <= theta <= upper`` (rows at a pinned final knot at
+    ``theta_final``), row r's model is bounded above by its linear part's largest value, at one of
+    the box's corners, plus, for the second-order model, ``(sum_j m_j |L_r[:, j]|)^2 >= |L_r d|^2``
+    with ``m_j`` the box's largest ``|d_j|``. Where that bound is below ``-margin``, the row holds
+    with a zero slack for every feasible theta, so with a non-negative slack weight leaving it and
+    its slack out does not change the optimum. The first-order bound is exact (the worst corner);
+    the second-order one is conservative, so it keeps some rows that cannot bind.
     """
-    if shape.second_order:
-        raise ValueError(f"shape.second_order={shape.second_order}: the screening is for first-order rows")
     if not margin >= 0:
         raise ValueError(f"margin={margin!r} must be >= 0: a negative one would drop rows that can bind")
     knots = np.asarray(shape.row_knots, dtype=int)
@@ -197,6 +196,10 @@ def inactive_rows(shape: SubproblemShape, data: SubproblemData, margin: float = 
     g = data.row_grad
     with np.errstate(invalid="ignore"):  # a zero gradient times an open bound adds nothing
         worst = data.row_value + np.where(g > 0, g * hi, np.where(g < 0, g * lo, 0.0)).sum(axis=1)
+        if shape.second_order:
+            reach = np.maximum(np.abs(lo), np.abs(hi))  # (R, n) the largest |d_j| in the box
+            columns = np.sqrt(np.einsum("rij,rij->rj", data.row_sqrt_hess, data.row_sqrt_hess))
+            worst = worst + np.where(columns > 0, columns * reach, 0.0).sum(axis=1) ** 2
     return worst < -margin
 
 
@@ -221,6 +224,7 @@ class CooMatrix:
         self.cols: list[np.ndarray] = []
         self.vals: list[np.ndarray] = []
         self.n = 0
+        self._n_entries = 0
 
     def add(self, rows, cols, vals) -> None:
         """Append entries (broadcast together)."""
@@ -230,6 +234,7 @@ class CooMatrix:
         self.rows.append(rows.ravel())
         self.cols.append(cols.ravel())
         self.vals.append(vals.ravel())
+        self._n_entries += vals.size
 
     def block(self, n_rows: int) -> np.ndarray:
         """Indices of ``n_rows`` new rows."""
@@ -239,7 +244,7 @@ class CooMatrix:
 
     def n_entries(self) -> int:
         """How many entries have been added so far (the COO position of the next one)."""
-        return int(sum(v.size for v in self.vals))
+        return self._n_entries
 
     def to_csc(self, n_cols: int) -> tuple[sp.csc_matrix, np.ndarray, int]:
         """The CSC matrix with explicit zeros kept, and the CSC position of every COO entry."""

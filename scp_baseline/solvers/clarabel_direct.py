@@ -2,6 +2,12 @@
 
 Serves interface ``"direct"``, solver ``"clarabel"``, both models (an SOCP or a QP). Also
 :func:`problem_size`, the subproblem's size as this formulation poses it (the paper's counts).
+
+The rows that cannot bind in a subproblem (:func:`~.base.inactive_rows`) are left out of the solve:
+their slack is zero at the optimum, so the optimum is the same. Their cones are what an
+interior-point iteration pays for: in the paper policy's replans, about two thirds of the arm's
+second-order rows (the points far from every box) are such rows. A solver is kept for the last set
+of kept rows and updated in place while that set stays the same.
 """
 
 from __future__ import annotations
@@ -9,6 +15,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import scipy.sparse as sp
 
 from .base import (
     Backend,
@@ -17,6 +24,7 @@ from .base import (
     SubproblemShape,
     SubproblemSolution,
     VariableLayout,
+    inactive_rows,
     linear_cost,
     objective_hessian,
 )
@@ -24,16 +32,23 @@ from .base import (
 __all__ = ["ClarabelSolver", "problem_size", "BACKENDS"]
 
 
+# Factor rows with a smaller squared norm (an eigenvalue below 2e-18) are left out of the cones:
+# they change the model by less than 1e-18 times |d|^2.
+_FACTOR_ROW_TOL = 1e-18
+
+
 class ClarabelSolver:
     """The subproblem on Clarabel, matrices assembled once and updated in place.
 
-    Second-order rows become second-order cones of dimension n + 2 (6 for the arm's 4 joints)
-    ``|(2 L d, w - 1)| <= w + 1`` with ``w = s - c - g.d``, which is ``|L d|^2 <= w``.
+    Second-order rows become second-order cones ``|(2 L d, w - 1)| <= w + 1`` with
+    ``w = s - c - g.d``, which is ``|L d|^2 <= w``: of dimension n + 2 (6 for the arm's 4 joints)
+    as posed, and of 2 + the Hessian's number of positive eigenvalues as solved.
     """
 
     name = "clarabel"
 
-    def __init__(self, shape: SubproblemShape, tol: float = 1e-7, max_iter: int = 200) -> None:
+    def __init__(self, shape: SubproblemShape, tol: float = 1e-7, max_iter: int = 200,
+                 screen: bool = True) -> None:
         import clarabel
 
         self._clarabel = clarabel
@@ -109,6 +124,19 @@ class ClarabelSolver:
         self._coo_vals = np.concatenate(coo.vals)
         self.b = np.zeros(coo.n)
         self.cones = cones
+        # The rows of each nonconvex row's constraint (R, rows per row), after every other row.
+        self._row_rows = self._soc_rows if shape.second_order else self._lin_rows[:, None]
+        self._n_fixed_rows = int(self._row_rows.min()) if R else coo.n
+        self._n_fixed_nonneg = self._n_fixed_rows - (n if shape.fixed_final else 0)
+        # The CSR order of A's entries, to take a subset of its rows without scipy's indexing.
+        order = sp.csc_matrix((np.arange(self.A.nnz, dtype=float), self.A.indices, self.A.indptr),
+                              shape=self.A.shape).tocsr()
+        self._csr_order = order.data.astype(np.int64)
+        self._csr_indices = order.indices
+        self._csr_indptr = order.indptr
+        self.screen = bool(screen)
+        self._kept_key: bytes | None = None
+        self.last_rows_kept = R
         self.P = objective_hessian(shape, lay.n_var)
         self.settings = clarabel.DefaultSettings()
         self.settings.verbose = False
@@ -170,14 +198,68 @@ class ClarabelSolver:
         a_data[self._pos] = vals
         return a_data, b, linear_cost(shape, lay, data)
 
+    def _pose_rows(self, keep: np.ndarray, factor_rows: np.ndarray | None) -> None:
+        """Set up the matrices' structure, the rows, columns and cones of a solve with the kept
+        rows' constraints and slacks only, and of the second-order rows' factors only the rows
+        ``factor_rows`` (R, n) marks."""
+        shape, clarabel, lay = self.shape, self._clarabel, self.lay
+        fixed = np.ones(self._n_fixed_rows, dtype=bool)
+        fixed[self._slack_rows[~keep]] = False  # the sign rows of the slacks left out
+        if shape.second_order:
+            in_cone = np.concatenate([np.ones((keep.size, 2), dtype=bool), factor_rows], axis=1)[keep]
+            row_rows = self._soc_rows[keep][in_cone]
+            cone_dims = in_cone.sum(axis=1)
+        else:
+            row_rows = self._lin_rows[keep]
+        rows = np.concatenate([np.flatnonzero(fixed), row_rows])
+        cols = np.concatenate([lay.theta.ravel(), lay.slack[keep]] + ([lay.epi.ravel()] if shape.use_l1 else []))
+        new_col = np.full(lay.n_var, -1, dtype=np.int64)
+        new_col[cols] = np.arange(cols.size)
+        start = self._csr_indptr[rows]
+        length = self._csr_indptr[rows + 1] - start
+        indptr = np.concatenate([[0], np.cumsum(length)])
+        take = np.repeat(start - indptr[:-1], length) + np.arange(indptr[-1])
+        # The kept rows touch only kept columns. The sub-matrix's entries carry their index into
+        # A's data through the CSR-to-CSC sort.
+        sub = sp.csr_matrix((self._csr_order[take].astype(float), new_col[self._csr_indices[take]], indptr),
+                            shape=(rows.size, cols.size)).tocsc()
+        self._sub_map = sub.data.astype(np.int64)
+        self._sub_A = sub
+        # P acts on theta alone, the first columns, which are all kept.
+        P = self.P
+        p_ptr = np.concatenate([P.indptr[: lay.N + 1], np.full(cols.size - lay.N, P.indptr[lay.N])])
+        self._sub_P = sp.csc_matrix((P.data, P.indices, p_ptr), shape=(cols.size, cols.size))
+        self._sub_rows, self._sub_cols = rows, cols
+        K = int(keep.sum())
+        cones = [clarabel.ZeroConeT(shape.n_joints)] if shape.fixed_final else []
+        n_nonneg = self._n_fixed_nonneg - int((~keep).sum())
+        if shape.second_order:
+            cones.append(clarabel.NonnegativeConeT(n_nonneg))
+            cones += [clarabel.SecondOrderConeT(int(d)) for d in cone_dims]
+        else:
+            cones.append(clarabel.NonnegativeConeT(n_nonneg + K))
+        self._sub_cones = cones
+        self.last_rows_kept = K
+
     def solve(self, data: SubproblemData) -> SubproblemSolution:
         a_data, b, q = self._fill(data)
         t0 = time.perf_counter()
-        if self._solver is None:
-            self.A.data[:] = a_data
-            self._solver = self._clarabel.DefaultSolver(self.P, q, self.A, b, self.cones, self.settings)
+        keep = ~inactive_rows(self.shape, data) if self.screen else np.ones(self.shape.n_rows, dtype=bool)
+        factor_rows = None
+        if self.shape.second_order:
+            # A factor's row is sqrt(lambda / 2) times an eigenvector: the rows of the Hessian's
+            # non-positive eigenvalues are zero, and add nothing to the cone but its size.
+            factor_rows = np.einsum("rij,rij->ri", data.row_sqrt_hess, data.row_sqrt_hess) > _FACTOR_ROW_TOL
+        key = keep.tobytes() + (b"" if factor_rows is None else factor_rows.tobytes())
+        if self._solver is None or key != self._kept_key:
+            self._solver = self._kept_key = None
+            self._pose_rows(keep, factor_rows)
+            self._sub_A.data[:] = a_data[self._sub_map]
+            self._solver = self._clarabel.DefaultSolver(
+                self._sub_P, q[self._sub_cols], self._sub_A, b[self._sub_rows], self._sub_cones, self.settings)
+            self._kept_key = key
         else:
-            self._solver.update(q=q, A=a_data, b=b)
+            self._solver.update(q=q[self._sub_cols], A=a_data[self._sub_map], b=b[self._sub_rows])
         sol = self._solver.solve()
         raw = str(sol.status)
         if raw in ("InsufficientProgress", "NumericalError"):
@@ -194,13 +276,15 @@ class ClarabelSolver:
                 ):
                     setattr(self._retry_settings, name, getattr(self.settings, name))
                 self._retry_settings.equilibrate_enable = True
-            A = self.A.copy()
-            A.data[:] = a_data
-            sol = self._clarabel.DefaultSolver(self.P, q, A, b, self.cones, self._retry_settings).solve()
+            A = self._sub_A.copy()
+            A.data[:] = a_data[self._sub_map]
+            sol = self._clarabel.DefaultSolver(
+                self._sub_P, q[self._sub_cols], A, b[self._sub_rows], self._sub_cones, self._retry_settings).solve()
             raw = f"{sol.status} (after {raw}, retried with equilibration)"
             self.retries += 1
         dt = time.perf_counter() - t0
-        x = np.asarray(sol.x)
+        x = np.zeros(self.lay.n_var)
+        x[self._sub_cols] = sol.x  # a slack left out is zero: its row holds at every feasible theta
         status = {
             "Solved": "optimal",
             "AlmostSolved": "inaccurate",
@@ -210,10 +294,16 @@ class ClarabelSolver:
             "AlmostDualInfeasible": "unbounded",
         }.get(str(sol.status), "failed")
         if status in ("optimal", "inaccurate"):
-            return SubproblemSolution(
-                status, raw, x[self.lay.theta], x[self.lay.slack], None, dt, sol.iterations
-            )
-        cert = np.asarray(sol.z) if status == "infeasible" else (x if status == "unbounded" else None)
+            return SubproblemSolution(status, raw, x[self.lay.theta], x[self.lay.slack], None, dt,
+                                      sol.iterations)
+        cert = None
+        if status == "infeasible":
+            # The multipliers of the rows left out are zero: a certificate of the rows solved is
+            # one of all of them.
+            cert = np.zeros(self.b.size)
+            cert[self._sub_rows] = np.asarray(sol.z)
+        elif status == "unbounded":
+            cert = x
         return SubproblemSolution(status, raw, None, None, cert, dt, sol.iterations)
 
 
