@@ -11,7 +11,8 @@ Each decision runs stages (``Stage``) from PLAN on; each either decides (a ``Dec
 and reason) or hands over to the next:
 
 - PLAN: a plan from scratch for a new target (holding still if there is none), and every
-  ``retry_every`` steps of a retreat or a hold. A first plan tries the straight joint-space lines
+  ``retry_every`` steps of a retreat or a hold (not while the arm, the target and the boxes, all
+  still, are those of a search that found nothing). A first plan tries the straight joint-space lines
   to a few IK solutions of the target as initial guesses, then paths round the boxes through one
   or two via configurations, then a path grown by RRT-Connect (``guesses``), then every way round
   each box (the planner's multistart over box faces), in tiers of decreasing margins (1.5 cm,
@@ -90,7 +91,8 @@ class SCPPolicyConfig:
     replan_every: replan after this many steps (receding horizon); also when a box moved more
         than ``moved_tolerance_m`` since the plan was made or last checked and the plan's next
         ``replan_knots`` knots no longer keep clear of it.
-    retry_every: while holding still for want of a safe plan, or retreating, plan afresh this often.
+    retry_every: while holding still for want of a safe plan, or retreating, plan afresh this often
+        (a hold does not repeat a search that found nothing while nothing has changed since).
     planning_deadline_s: None (the default) plans each first plan to the end within one decision,
         so that episodes do not depend on the machine's speed. A number of seconds bounds the
         first-plan search of each decision: it stops between planner calls once this much time has
@@ -466,6 +468,9 @@ class PolicyState:
     box_turns: list = field(default_factory=list)
     # PLAN under a planning deadline: the first-plan search to resume, and when this decision began.
     search: Optional[Search] = None
+    # The inputs of the last first-plan search that ran to its end without a plan, among boxes
+    # that stand still: the same search again would fail again (it is deterministic).
+    futile: Optional[Search] = None
     decision_start_s: float = 0.0
     # The record: the stage that made the last decision and why, planner calls, the last
     # planner status, the wall time of each decision.
@@ -1332,10 +1337,19 @@ class SCPPolicy:
         return Stage.HOLD if st.holding else Stage.TRACK
 
     def _fresh_plan(self, now: Observed, st: PolicyState) -> Optional[np.ndarray]:
+        """A first plan from where the arm is, or None. A search is not run again while the arm
+        (within ``SEARCH_HOLD_TOL_RAD``), the target and the boxes, standing still, are those of
+        the last one that ended without a plan: it would end the same way."""
+        still = not np.any(now.box_velocity_m_s)
+        if still and st.futile is not None and st.futile.matches(now):
+            st.last_status = "no plan from here, and nothing has changed since the search"
+            return None
         if self.config.planning_deadline_s is None:
             full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st, now.forecast)
         else:
             full = self._timed_plan(now, st)
+        if full is None and still and st.search is None:
+            st.futile = Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), attempts=None)
         if full is None or self._clear_ahead(full, now, st):
             return full
         st.last_status = "plan runs into a moving box"

@@ -53,9 +53,12 @@ def test_plan_then_track_with_a_replan_every_replan_every_steps():
             assert reason == why
 
 
-def test_no_first_plan_hands_over_to_hold_and_plan_retries():
+def test_no_first_plan_hands_over_to_hold_and_plan_retries_once_something_changed():
     """A planner that cannot clear the box: PLAN finds no plan and holds still; HOLD decides the
-    following steps; PLAN tries afresh every retry_every steps (and fails again)."""
+    following steps. Every retry_every steps PLAN would try afresh, but while the held arm, the
+    target and the box are those of the search that failed, the search is not run again (it is
+    deterministic). The step the box is seen moving, PLAN searches for the motion; the next retry,
+    the box standing still where no search was made, searches again; the one after does not."""
     env = gym.make("NaoReachBox-v0")
     one = PlannerSettings(model="first_order", max_iterations=1)
     config = SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0, rrt_samples=0,
@@ -63,9 +66,13 @@ def test_no_first_plan_hands_over_to_hold_and_plan_retries():
     policy = SCPPolicy(env, config)
     box = {"center": list(hand_position(0.5 * (Q0 + Q1))), "half_extents": [0.02, 0.02, 0.02]}
     obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [box]})
+    slot = slice(policy.layout.boxes.start, policy.layout.boxes.start + 3)  # the box's centre
     state, plans = None, []
-    for k in range(9):
-        action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
+    for k in range(18):
+        seen = {key: value.copy() for key, value in obs.items()}
+        if k >= 10:  # the box as seen moves 5 mm at step 10 and stays there
+            seen["observation"][slot] += np.array([0.0, 0.0, 0.005], dtype=np.float32)
+        action, state = policy.predict(seen, state, episode_start=np.array([k == 0]))
         st = state[0]
         assert np.all(action == 0.0) and st.holding and st.plan_rad is None
         assert st.stage is (Stage.PLAN if k == 0 else Stage.HOLD), (k, st.stage)
@@ -73,9 +80,11 @@ def test_no_first_plan_hands_over_to_hold_and_plan_retries():
         obs, *_ = env.step(action)
     env.close()
     assert state[0].reason.startswith("no safe plan") and state[0].reason.endswith("holding still")
-    # Planner calls are made at the first step and at the retries (steps 4 and 8), none between.
-    grew = [k for k in range(1, 9) if plans[k] > plans[k - 1]]
-    assert grew == [4, 8], plans
+    # Planner calls at the first step, at the step the box moved (10) and at the retry after it
+    # (12); none at the retries of steps 4, 8 and 16, and none between.
+    grew = [k for k in range(1, 18) if plans[k] > plans[k - 1]]
+    assert plans[0] > 0 and grew == [10, 12], plans
+    assert state[0].last_status == "no plan from here, and nothing has changed since the search"
 
 
 def test_check_keeps_the_plan_and_hands_a_box_on_it_over_to_replan():
