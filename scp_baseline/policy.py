@@ -49,6 +49,7 @@ The state (``PolicyState``) says which stage decided and why.
 from __future__ import annotations
 
 import ast
+import itertools
 import time
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from enum import Enum
@@ -116,6 +117,10 @@ class SCPPolicyConfig:
     retreat_speed_fraction: a retreat goes back at this fraction of the speed limits (a box may be
         coming at the arm), and its last ``retreat_brake_knots`` knots before the start at the
         planned speed.
+    evade: when a box comes at the arm held still and no way back is safe, move out of its way:
+        of 24 straight moves at ``retreat_speed_fraction`` of the speed limits (each joint alone,
+        and all four at once), the one that keeps farthest from the boxes over the next
+        ``look_ahead_knots`` steps (``_evade_path``). False: hold still.
     look_ahead_knots: a plan is taken only if its next look_ahead_knots knots keep clear of the
         boxes where they will be (the forecast of ``prediction_steps``).
     prediction_steps: where a moving box will be: it moves on at its velocity over the last step
@@ -183,6 +188,7 @@ class SCPPolicyConfig:
     first_safe_plan: bool = True
     first_plan_knot_steps: int = 1
     retreat_speed_fraction: float = 0.7
+    evade: bool = True
     retreat_brake_knots: int = 4
     look_ahead_knots: int = 15
     prediction_steps: int = 15
@@ -432,6 +438,10 @@ class Attempt(NamedTuple):
 
 # The deceleration a braking arm is modelled with: the env's acceleration limit of the velocity command.
 _BRAKE_RAD_S2 = ServoLimits().max_acceleration_rad_s2
+# The directions (24, 4) of the ways out of a box's way (``SCPPolicy._evade_path``): each joint
+# alone, either way, and all four at once, in every combination of signs.
+_EVADE_DIRECTIONS = np.vstack([np.eye(N_JOINTS), -np.eye(N_JOINTS),
+                               np.array(list(itertools.product((-1.0, 1.0), repeat=N_JOINTS)))])
 
 
 # How far the held arm may be from where a resumed search plans from (the hold drifts by about
@@ -1414,13 +1424,58 @@ class SCPPolicy:
         """HOLD: stay still (PLAN retries), unless a box is coming at the arm: then retreat if
         that is safe (``_retreat_path``)."""
         if not st.holding:
-            return self._start_holding(st, Stage.HOLD,
+            hold = self._start_holding(st, Stage.HOLD,
                                        f"replan failed ({st.last_status}), last plan unsafe: holding still")
+            # The caller has just found no safe way back: move away if the box comes at the arm.
+            return self._evade(now, st) or hold
         if not self._clear_ahead(self._hold_path(now), now, st):
             retreat = self._start_retreat(now, st, "a box is coming at the arm held still")
             if retreat is not None:
                 return retreat
+            if (evade := self._evade(now, st)) is not None:
+                return evade
         return Decision(Stage.HOLD, self._still(), st.reason)
+
+    def _evade(self, now: Observed, st: PolicyState) -> Optional[Decision]:
+        """HOLD, when a box comes at the arm and no way back is safe (``SCPPolicyConfig.evade``): the
+        speed command of the way out (``_evade_path``) that keeps farthest from the boxes as they
+        come on, if it keeps farther than holding still; None otherwise, or while the boxes leave
+        the arm held still clear."""
+        if not self.config.evade or self._clear_ahead(self._hold_path(now), now, st):
+            return None
+        if (way := self._evade_path(now)) is None:
+            return None
+        return Decision(Stage.HOLD, np.clip(way / self.speed_scale, -1.0, 1.0).astype(np.float32),
+                        "a box is coming at the arm and no way back is safe: moving out of its way")
+
+    def _evade_path(self, now: Observed) -> Optional[np.ndarray]:
+        """The joint speeds (4,) of the best way out of a box's way, or None. The candidates are
+        straight moves at ``retreat_speed_fraction`` of the speed limits, each joint alone either
+        way and all four at once in each of the 16 combinations of directions, reached from the
+        arm's speed at the env's acceleration limit and stopped at the joint limits. Each is
+        scored by its clearance from the boxes where they will be over the next
+        ``look_ahead_knots`` steps (``_clearance_ahead``), and must keep clear of the torso; the
+        best is taken if it beats braking to rest by 1 mm."""
+        dt, n = self.control_dt_s, self.config.look_ahead_knots
+        dv = _BRAKE_RAD_S2 * dt
+        v0 = np.zeros(N_JOINTS) if now.qd_rad_s is None else np.asarray(now.qd_rad_s, dtype=float)
+        speed = self.config.retreat_speed_fraction * MAX_SPEED_RAD_S
+        best, best_m = None, self._clearance_ahead(self._hold_path(now), now) + 1e-3
+        for d in _EVADE_DIRECTIONS:
+            target = d * speed
+            v, q, path = v0.copy(), now.q_rad.astype(float), [now.q_rad.astype(float)]
+            for _ in range(n):
+                v_next = v + np.clip(target - v, -dv, dv)
+                q_next = np.clip(q + 0.5 * (v + v_next) * dt, LOWER_RAD, UPPER_RAD)
+                v = np.where((q_next == LOWER_RAD) | (q_next == UPPER_RAD), 0.0, v_next)
+                q = q_next
+                path.append(q)
+            path = np.array(path)
+            if not self._safe(path, np.zeros((0, 6))):  # the torso alone
+                continue
+            if (m := self._clearance_ahead(path, now)) > best_m:
+                best, best_m = target, m
+        return best
 
     def _track(self, now: Observed, st: PolicyState) -> Decision:
         """TRACK: follow the plan, for the reason it was made for."""

@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 
 import nao_reach_env  # noqa: F401
+from nao_reach_env.controller import ServoLimits
 from nao_reach_env.kinematics import hand_position
+from nao_reach_env.robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
 from scp_baseline import PlannerSettings, SCPPolicy, SCPPolicyConfig
 from nao_reach_env.geometry import arm_box_clearance
-from scp_baseline.policy import Forecast, Observed, Stage
+from scp_baseline.policy import Forecast, Observed, PolicyState, Stage
 
 Q0 = np.array([0.3, -0.3, 0.2, 0.5])
 Q1 = np.array([-0.4, -0.8, 0.6, 1.0])
@@ -485,3 +487,55 @@ def test_a_retreat_brakes_first_only_an_arm_that_must_turn_back():
             np.testing.assert_array_equal(paths[name, True], paths[name, False])
     arrive = {flag: int(np.argmax(np.all(np.abs(paths["toward", flag] - start) < 1e-9, axis=1))) for flag in (True, False)}
     assert 0 < arrive[True] < arrive[False], arrive  # on its way back, it gets there sooner unbraked
+
+
+def test_a_still_arm_with_no_way_back_moves_out_of_the_way_of_a_box_coming_at_it():
+    """The way out (``_evade_path``) of a box coming at the still hand at 0.2 m/s from 3 cm: its
+    clearance from the box over the look-ahead beats holding still's by more than 1 mm, it keeps
+    clear of the torso, and it is one of the candidate moves at the retreat speed. A box moving
+    away needs no way out (``_evade`` leaves the hold as it is), nor does one that stays; and
+    with ``evade=False`` the policy does not move."""
+    env = gym.make("NaoReachMovingBox-v0")
+    policy = SCPPolicy(env)
+    env.close()
+    q = Q0.copy()
+    hand = hand_position(q)
+    box = np.array([[hand[0] + 0.05, hand[1], hand[2], 0.02, 0.02, 0.02]])
+    coming = Observed(q, hand, box, np.array([[-0.2, 0.0, 0.0]]), qd_rad_s=np.zeros(4))
+    st = PolicyState()
+    hold = policy._clearance_ahead(policy._hold_path(coming), coming)
+    way = policy._evade_path(coming)
+    assert way is not None
+    speed = policy.config.retreat_speed_fraction * MAX_SPEED_RAD_S
+    assert np.allclose(np.abs(way), speed * np.abs(np.sign(way))), way
+    decision = policy._evade(coming, st)
+    assert decision is not None and decision.stage is Stage.HOLD and np.any(decision.action != 0)
+    assert decision.reason.endswith("moving out of its way")
+    # Where the arm goes at that command (the env's acceleration limit from rest): clearer.
+    dt, accel = policy.control_dt_s, ServoLimits().max_acceleration_rad_s2
+    v, path, qk = np.zeros(4), [q], q.copy()
+    for _ in range(policy.config.look_ahead_knots):
+        v_next = v + np.clip(way - v, -accel * dt, accel * dt)
+        qk = np.clip(qk + 0.5 * (v + v_next) * dt, LOWER_RAD, UPPER_RAD)
+        v = v_next
+        path.append(qk)
+    path = np.array(path)
+    assert policy._clearance_ahead(path, coming) > hold + 1e-3
+    assert policy._safe(path, np.zeros((0, 6)))
+    leaving = Observed(q, hand, box, np.array([[0.2, 0.0, 0.0]]), qd_rad_s=np.zeros(4))
+    assert policy._evade(leaving, st) is None
+    staying = Observed(q, hand, box, np.zeros((1, 3)), qd_rad_s=np.zeros(4))
+    assert policy._evade(staying, st) is None
+    still = SCPPolicy(gym.make("NaoReachMovingBox-v0"), SCPPolicyConfig(evade=False))
+    assert still._evade(coming, PolicyState()) is None
+
+
+def test_seed_100214_the_arm_moves_out_of_the_way_of_the_box_and_does_not_collide():
+    """Seed 100,214 of NaoReachMovingBox-v0: the replans fail while the box comes at the upper
+    arm, the retreat along the path travelled is abandoned, and no way back is safe. Holding
+    still there, the box hit the upper arm (step 18); the arm now moves out of its way, and
+    ``_episode`` fails on a collision."""
+    env = gym.make("NaoReachMovingBox-v0")
+    steps = _episode(env, SCPPolicy(env), seed=100_214)
+    env.close()
+    assert any(reason.endswith("moving out of its way") for _, reason, _ in steps)
