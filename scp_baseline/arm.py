@@ -167,11 +167,14 @@ def subproblem_shape(problem: PlanningProblem, settings: PlannerSettings, terms:
     )
 
 
-def face_hint_starts(problem: PlanningProblem) -> list[Optional[tuple]]:
+def face_hint_starts(problem: PlanningProblem, hinted: Optional[int] = None) -> list[Optional[tuple]]:
     """The face hints of a multistart: None (faces chosen freely), then one finite face of one
-    obstacle at a time."""
+    obstacle at a time, of the first ``hinted`` obstacles (all: None)."""
+    n = len(problem.obstacles) if hinted is None else int(hinted)
+    if not 0 <= n <= len(problem.obstacles):
+        raise ValueError(f"hinted={hinted!r} is not a count of the problem's {len(problem.obstacles)} obstacles")
     starts: list = [None]
-    for j, obs in enumerate(problem.obstacles):
+    for j, obs in enumerate(problem.obstacles[:n]):
         for f, name in enumerate(FACES):
             bound = (obs.lower_m if f < 3 else obs.upper_m)[f % 3]
             if np.isfinite(bound):

@@ -905,7 +905,8 @@ class SCPPolicy:
         """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
         margins: from the straight lines to a few IK solutions (the nearest first), then from paths
         round the boxes through via configurations, then from a path grown by RRT-Connect; in the
-        first and last tiers then every way round each box (face hints) from the nearest; then,
+        first and last tiers then every way round each box (face hints on the boxes, not on the
+        torso) from the nearest; then,
         with ``rounded_tiers``, every tier's lines and paths
         again with rounded margins. A multistart comes as one attempt per face hint (in steps a
         deadline can stop between; ``_run_attempts`` ends it at its first success, as
@@ -950,7 +951,9 @@ class SCPPolicy:
                     yield from self._rrt_attempts(q, goal, boxes, rrt_goals, margins, allowance, motion, rounded)
                 else:
                     problem = posed(margins, steps[0], rounded)
-                    for hints in face_hint_starts(problem):
+                    # The boxes' faces only: a hint on the torso's (the last obstacle) won no
+                    # first plan of 300 static scenarios, and cost up to 0.7 s in those that failed.
+                    for hints in face_hint_starts(problem, hinted=len(boxes)):
                         yield Attempt(problem, guesses[0], ("hints", id(problem), hints), margins, allowance,
                                       steps[0], k, "faces")
 

@@ -156,6 +156,9 @@ def test_multistart_tries_every_finite_face_of_each_box_in_turn():
     assert starts[0] is None and len(starts) == 1 + 6 + 2
     assert starts[1:7] == [(f, None) for f in ("-x", "-y", "-z", "+x", "+y", "+z")]
     assert starts[7:] == [(None, "-y"), (None, "+y")]
+    assert face_hint_starts(two, hinted=1) == starts[:7] and face_hint_starts(two, hinted=0) == [None]
+    with pytest.raises(ValueError, match="hinted=3 is not a count of the problem's 2 obstacles"):
+        face_hint_starts(two, hinted=3)
 
 
 def test_the_between_knots_check_can_be_left_to_the_caller():

@@ -360,15 +360,17 @@ def test_first_plan_attempts_come_in_the_documented_order():
     seen = [(tier[id(a.margins)], a.source, a.problem.rounded_obstacles) for a in attempts]
     n = policy.config.max_ik_solutions
     lines = lambda name, rounded=False: [(name, "line", rounded)] * n  # noqa: E731
-    # The attempts of a multistart: faces chosen freely, then each face of each box and of the torso.
-    m = len(face_hint_starts(next(a for a in attempts if a.source == "faces").problem))
-    assert m == 1 + 6 * (len(boxes) + 1)
+    # The attempts of a multistart: faces chosen freely, then each face of each box (not the torso's).
+    m = len(face_hint_starts(next(a for a in attempts if a.source == "faces").problem, hinted=len(boxes)))
+    assert m == 1 + 6 * len(boxes)
     assert seen == (lines("first") + [("first", "faces", False)] * m + lines("fallback") + lines("tight")
                     + [("tight", "faces", False)] * m + lines("first", True) + lines("fallback", True)
                     + lines("tight", True))
     faces = [a for a in attempts if a.source == "faces"]
     # A multistart of the first and of the tight tier, one attempt per face hint, sharing one key.
-    assert [a.how[2] for a in faces] == face_hint_starts(faces[0].problem) + face_hint_starts(faces[m].problem)
+    assert [a.how[2] for a in faces] == (face_hint_starts(faces[0].problem, hinted=len(boxes))
+                                         + face_hint_starts(faces[m].problem, hinted=len(boxes)))
+    assert all(h is None or h[-1] is None for h in (a.how[2] for a in faces))  # none on the torso
     assert len({a.how[1] for a in faces[:m]}) == len({a.how[1] for a in faces[m:]}) == 1
     assert faces[0].how[1] != faces[m].how[1]
     full = policy.config.tracking_allowance_m
