@@ -170,8 +170,8 @@ def subproblem_shape(problem: PlanningProblem, settings: PlannerSettings, terms:
 def face_hint_starts(problem: PlanningProblem, hinted: Optional[int] = None) -> list[Optional[tuple]]:
     """The face hints of a multistart: None (faces chosen freely), then one finite face of one
     obstacle at a time, of the first ``hinted`` obstacles (all: None)."""
-    n = len(problem.obstacles) if hinted is None else int(hinted)
-    if not 0 <= n <= len(problem.obstacles):
+    n = len(problem.obstacles) if hinted is None else hinted
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 0 <= n <= len(problem.obstacles):
         raise ValueError(f"hinted={hinted!r} is not a count of the problem's {len(problem.obstacles)} obstacles")
     starts: list = [None]
     for j, obs in enumerate(problem.obstacles[:n]):

@@ -99,7 +99,7 @@ class SCPPolicyConfig:
         first-plan search of each decision: it stops between planner calls once this much time has
         passed (a decision overruns it by at most one planner call, or one search for via paths), the arm
         holds still, and the next decisions resume the search where it stopped, while the arm, the
-        target and the boxes stay as they were. The plan found is the one the untimed search finds.
+        target and the boxes stay as they were (moving, or standing, as they were). The plan found is the one the untimed search finds.
     first_safe_plan: a first plan's SCP loop stops at its first feasible iterate whose capsules
         pass the plan check (anytime: the receding-horizon replans refine it); False: at the optimum.
     first_plan_knot_steps: a first plan is optimised with one knot every this many control steps
@@ -398,11 +398,13 @@ class Fallback:
 
     stage: Optional[Stage] = None  # Stage.RETREAT, Stage.HOLD, or None: following a plan forward
     steps: int = 0  # steps since it began (PLAN tries a fresh plan every retry_every)
+    reason: str = ""  # why the arm holds (HOLD's decisions to stay still give it)
 
 
 @dataclass
 class Search:
-    """A first-plan search under way (``planning_deadline_s``): what it plans from and its attempts."""
+    """A first-plan search under way (``planning_deadline_s``): what it plans from and its
+    attempts; or, as ``PolicyState.futile``, the inputs of one that ran out (no attempts)."""
 
     q_rad: np.ndarray  # (4,) the configuration it plans from
     goal_m: np.ndarray  # (3,)
@@ -413,10 +415,12 @@ class Search:
     failed: set[tuple] = field(default_factory=set)  # ``_attempt_key``s of attempts never feasible
 
     def matches(self, now: "Observed") -> bool:
-        """Whether the arm, the target and the boxes are still those it plans for."""
+        """Whether the arm, the target and the boxes are still those it plans for, the boxes
+        moving or standing as they were."""
+        moving = self.motion is not None and self.motion.moving
         return (now.boxes.shape == self.boxes.shape and np.abs(now.q_rad - self.q_rad).max() <= SEARCH_HOLD_TOL_RAD
                 and np.allclose(now.goal_m, self.goal_m, atol=1e-6, rtol=0.0)
-                and np.allclose(now.boxes, self.boxes, atol=1e-6, rtol=0.0))
+                and np.allclose(now.boxes, self.boxes, atol=1e-6, rtol=0.0) and now.forecast.moving == moving)
 
 
 class Attempt(NamedTuple):
@@ -478,8 +482,9 @@ class PolicyState:
     box_turns: list = field(default_factory=list)
     # PLAN under a planning deadline: the first-plan search to resume, and when this decision began.
     search: Optional[Search] = None
-    # The inputs of the last first-plan search that ran to its end without a plan, among boxes
-    # that stand still: the same search again would fail again (it is deterministic).
+    # The inputs (arm, target, boxes; no attempts) of the last first-plan search that ran to its
+    # end without a plan, among boxes that stand still: the same search again would fail again
+    # (it is deterministic, ``_note_futile``).
     futile: Optional[Search] = None
     decision_start_s: float = 0.0
     # The record: the stage that made the last decision and why, planner calls, the last
@@ -1030,12 +1035,21 @@ class SCPPolicy:
                                              st.decision_start_s + self.config.planning_deadline_s, search.motion,
                                              search.failed)
         search.tried += st.n_plans - before
+        if full is None and exhausted and not (search.motion is not None and search.motion.moving):
+            self._note_futile(st, search)  # its own inputs: where it planned from, boxes standing
         if full is not None or exhausted:
             st.search = None
         else:
             st.last_status = (f"planning deadline of {self.config.planning_deadline_s:g} s reached after "
                               f"{search.tried} planner calls; resuming")
         return full
+
+    def _note_futile(self, st: PolicyState, search: Search) -> None:
+        """Record ``search``, which ran out without a plan among boxes standing still, as not to
+        be made again (``_fresh_plan``), if the planner's answers depend on the problem alone."""
+        s = self.planner.settings
+        if not backends()[(s.interface, s.solver)].warm_started:
+            st.futile = Search(search.q_rad, search.goal_m, search.boxes, None)
 
     def _limits(self, st: PolicyState) -> PlanLimits:
         return self.first_limits if st.limits is None else st.limits
@@ -1352,17 +1366,19 @@ class SCPPolicy:
     def _fresh_plan(self, now: Observed, st: PolicyState) -> Optional[np.ndarray]:
         """A first plan from where the arm is, or None. A search is not run again while the arm
         (within ``SEARCH_HOLD_TOL_RAD``), the target and the boxes, standing still, are those of
-        the last one that ended without a plan: it would end the same way."""
+        the last one, among boxes standing still, that ended without a plan: it would end the same
+        way (not with a back end whose answer depends on what it solved before,
+        ``Backend.warm_started``)."""
         still = not np.any(now.box_velocity_m_s)
         if still and st.futile is not None and st.futile.matches(now):
             st.last_status = "no plan from here, and nothing has changed since the search"
             return None
         if self.config.planning_deadline_s is None:
             full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st, now.forecast)
+            if full is None and still:
+                self._note_futile(st, Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), None))
         else:
             full = self._timed_plan(now, st)
-        if full is None and still and st.search is None:
-            st.futile = Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), attempts=None)
         if full is None or self._clear_ahead(full, now, st):
             return full
         st.last_status = "plan runs into a moving box"
@@ -1437,33 +1453,35 @@ class SCPPolicy:
                 return retreat
             if (evade := self._evade(now, st)) is not None:
                 return evade
-        return Decision(Stage.HOLD, self._still(), st.reason)
+        return Decision(Stage.HOLD, self._still(), st.fallback.reason or st.reason)
 
     def _evade(self, now: Observed, st: PolicyState) -> Optional[Decision]:
         """HOLD, when a box comes at the arm and no way back is safe (``SCPPolicyConfig.evade``): the
         speed command of the way out (``_evade_path``) that keeps farthest from the boxes as they
         come on, if it keeps farther than holding still; None otherwise, or while the boxes leave
         the arm held still clear."""
-        if not self.config.evade or self._clear_ahead(self._hold_path(now), now, st):
+        if not self.config.evade:
             return None
-        if (way := self._evade_path(now)) is None:
+        hold = self._hold_path(now)
+        if self._clear_ahead(hold, now, st) or (way := self._evade_path(now, hold)) is None:
             return None
         return Decision(Stage.HOLD, np.clip(way / self.speed_scale, -1.0, 1.0).astype(np.float32),
                         "a box is coming at the arm and no way back is safe: moving out of its way")
 
-    def _evade_path(self, now: Observed) -> Optional[np.ndarray]:
+    def _evade_path(self, now: Observed, hold: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
         """The joint speeds (4,) of the best way out of a box's way, or None. The candidates are
         straight moves at ``retreat_speed_fraction`` of the speed limits, each joint alone either
         way and all four at once in each of the 16 combinations of directions, reached from the
         arm's speed at the env's acceleration limit and stopped at the joint limits. Each is
         scored by its clearance from the boxes where they will be over the next
         ``look_ahead_knots`` steps (``_clearance_ahead``), and must keep clear of the torso; the
-        best is taken if it beats braking to rest by 1 mm."""
+        best is taken if it beats braking to rest (``hold``: ``_hold_path``) by 1 mm."""
         dt, n = self.control_dt_s, self.config.look_ahead_knots
         dv = _BRAKE_RAD_S2 * dt
         v0 = np.zeros(N_JOINTS) if now.qd_rad_s is None else np.asarray(now.qd_rad_s, dtype=float)
         speed = self.config.retreat_speed_fraction * MAX_SPEED_RAD_S
-        best, best_m = None, self._clearance_ahead(self._hold_path(now), now) + 1e-3
+        hold = self._hold_path(now) if hold is None else hold
+        best, best_m = None, self._clearance_ahead(hold, now) + 1e-3
         for d in _EVADE_DIRECTIONS:
             target = d * speed
             v, q, path = v0.copy(), now.q_rad.astype(float), [now.q_rad.astype(float)]
@@ -1494,7 +1512,7 @@ class SCPPolicy:
 
     def _start_holding(self, st: PolicyState, stage: Stage, reason: str) -> Decision:
         if not st.holding:
-            st.fallback = Fallback(Stage.HOLD)
+            st.fallback = Fallback(Stage.HOLD, reason=reason)
         st.plan = None
         return Decision(stage, self._still(), reason)
 

@@ -188,9 +188,10 @@ def test_second_order_rows_screened_out_cannot_bind(make):
     model is largest, and at random feasible points; the bound is conservative, so it screens out
     a subset of the rows the corners would, and some of them at a radius where rows bind."""
     problem = make()
+    rng = np.random.default_rng(11)  # its own stream: the data do not depend on the tests run before
     n_out = []
     for radius in (0.02, 0.1, 0.4):
-        shape, data, _ = subproblem(problem, "second_order", radius=radius)
+        shape, data, _ = subproblem_at(problem, "second_order", radius, 0.0, rng)
         out = inactive_rows(shape, data)
         lo, hi = _box_offsets(shape, data)
         L = data.row_sqrt_hess
@@ -202,7 +203,7 @@ def test_second_order_rows_screened_out_cannot_bind(make):
         corners = np.array(np.meshgrid(*[[0, 1]] * lo.shape[1], indexing="ij")).reshape(lo.shape[1], -1).T
         worst = model(np.where(corners[:, None, :] == 1, hi[None], lo[None])).max(axis=0)
         assert (worst[out] < -1e-9).all()
-        assert (model(RNG.uniform(lo[None], hi[None], size=(200, *lo.shape)))[:, out] < 0).all()
+        assert (model(rng.uniform(lo[None], hi[None], size=(200, *lo.shape)))[:, out] < 0).all()
         n_out.append((out.sum(), (worst < -1e-9).sum(), out.size))
     assert any(0 < k for k, _, _ in n_out) and all(k <= exact for k, exact, _ in n_out)
     assert any(exact < size for _, exact, size in n_out)
@@ -215,20 +216,21 @@ def test_clarabel_with_rows_screened_out_gives_the_full_problems_optimum(make, m
     subproblem, the rows left out have zero slacks, and a solver reused on another subproblem
     (another set of kept rows) answers as a fresh one."""
     problem = make()
-    shape, data, _ = subproblem(problem, model, radius=0.05)
+    rng = np.random.default_rng(13)  # its own stream: the data do not depend on the tests run before
+    shape, data, _ = subproblem_at(problem, model, 0.05, 0.0, rng)
     screened = inactive_rows(shape, data)
     assert screened.any()
-    solver = ClarabelSolver(shape, tol=1e-9)
+    solver = ClarabelSolver(shape, tol=1e-8)
     sol = solver.solve(data)
-    ref = ClarabelSolver(shape, tol=1e-9, screen=False).solve(data)
+    ref = ClarabelSolver(shape, tol=1e-8, screen=False).solve(data)
     assert sol.status == ref.status == "optimal"
     assert solver.last_rows_kept == (~screened).sum()
     assert (sol.slack[screened] == 0).all()
     assert model_objective(problem, shape, data, sol) == pytest.approx(
         model_objective(problem, shape, data, ref), rel=1e-6, abs=1e-7)
     np.testing.assert_allclose(sol.theta, ref.theta, atol=1e-4)
-    _, other, _ = subproblem(problem, model, radius=0.3)
+    _, other, _ = subproblem_at(problem, model, 0.3, 0.0, rng)
     assert (inactive_rows(shape, other) != screened).any()
-    np.testing.assert_allclose(solver.solve(other).theta, ClarabelSolver(shape, tol=1e-9).solve(other).theta,
+    np.testing.assert_allclose(solver.solve(other).theta, ClarabelSolver(shape, tol=1e-8).solve(other).theta,
                                atol=1e-7)
     np.testing.assert_allclose(solver.solve(data).theta, sol.theta, atol=1e-7)

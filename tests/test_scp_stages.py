@@ -528,7 +528,9 @@ def test_a_still_arm_with_no_way_back_moves_out_of_the_way_of_a_box_coming_at_it
     assert policy._evade(leaving, st) is None
     staying = Observed(q, hand, box, np.zeros((1, 3)), qd_rad_s=np.zeros(4))
     assert policy._evade(staying, st) is None
-    still = SCPPolicy(gym.make("NaoReachMovingBox-v0"), SCPPolicyConfig(evade=False))
+    env = gym.make("NaoReachMovingBox-v0")
+    still = SCPPolicy(env, SCPPolicyConfig(evade=False))
+    env.close()
     assert still._evade(coming, PolicyState()) is None
 
 
@@ -540,4 +542,35 @@ def test_seed_100214_the_arm_moves_out_of_the_way_of_the_box_and_does_not_collid
     env = gym.make("NaoReachMovingBox-v0")
     steps = _episode(env, SCPPolicy(env), seed=100_214)
     env.close()
-    assert any(reason.endswith("moving out of its way") for _, reason, _ in steps)
+    evading = [moved for _, reason, moved in steps if reason.endswith("moving out of its way")]
+    assert evading and all(evading), evading  # it moves, and a still decision does not say it evades
+
+
+def test_under_a_deadline_a_search_made_for_moving_boxes_is_not_resumed_once_they_stand():
+    """With a deadline (one planner call a decision), the box seen moving at step 10 starts a
+    search for its motion; once it stands (step 11 on), that search no longer matches, and the
+    retry at step 12 begins one for the box standing. Only that one, run out, is recorded as not
+    to be made again; the retries after it make no planner call."""
+    env = gym.make("NaoReachBox-v0")
+    one = PlannerSettings(model="first_order", max_iterations=1)
+    config = SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0, rrt_samples=0,
+                             retry_every=4, planning_deadline_s=1e-9)
+    policy = SCPPolicy(env, config)
+    box = {"center": list(hand_position(0.5 * (Q0 + Q1))), "half_extents": [0.02, 0.02, 0.02]}
+    obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [box]})
+    slot = slice(policy.layout.boxes.start, policy.layout.boxes.start + 3)
+    state, searches, plans = None, {}, []
+    for k in range(50):
+        seen = {key: value.copy() for key, value in obs.items()}
+        if k >= 10:
+            seen["observation"][slot] += np.array([0.0, 0.0, 0.005], dtype=np.float32)
+        action, state = policy.predict(seen, state, episode_start=np.array([k == 0]))
+        searches[k], plans = state[0].search, plans + [state[0].n_plans]
+        obs, *_ = env.step(action)
+    env.close()
+    st = state[0]
+    assert searches[10] is not None and searches[10].motion.moving
+    assert searches[12] is not None and searches[12] is not searches[10] and not searches[12].motion.moving
+    assert st.futile is not None and st.futile.q_rad is searches[12].q_rad
+    ran_out = next(k for k in range(13, 50) if searches[k] is None)
+    assert plans[-1] == plans[ran_out], plans  # no planner call after the static search ran out

@@ -49,6 +49,9 @@ class ClarabelSolver:
 
     def __init__(self, shape: SubproblemShape, tol: float = 1e-7, max_iter: int = 200,
                  screen: bool = True) -> None:
+        """``screen``: leave out the rows that cannot bind and the cones' zero factor rows;
+        False: solve the whole subproblem as posed (the reference the screened solve is tested
+        against)."""
         import clarabel
 
         self._clarabel = clarabel
@@ -123,10 +126,11 @@ class ClarabelSolver:
         self.A, self._pos, _ = coo.to_csc(lay.n_var)
         self._coo_vals = np.concatenate(coo.vals)
         self.b = np.zeros(coo.n)
-        self.cones = cones
         # The rows of each nonconvex row's constraint (R, rows per row), after every other row.
-        self._row_rows = self._soc_rows if shape.second_order else self._lin_rows[:, None]
-        self._n_fixed_rows = int(self._row_rows.min()) if R else coo.n
+        # Every row but the nonconvex rows' own comes first; theirs are the last.
+        row_rows = self._soc_rows if shape.second_order else self._lin_rows[:, None]
+        self._n_fixed_rows = int(row_rows.min()) if R else coo.n
+        assert not R or row_rows.max() == coo.n - 1 and row_rows.size == coo.n - self._n_fixed_rows
         self._n_fixed_nonneg = self._n_fixed_rows - (n if shape.fixed_final else 0)
         # The CSR order of A's entries, to take a subset of its rows without scipy's indexing.
         order = sp.csc_matrix((np.arange(self.A.nnz, dtype=float), self.A.indices, self.A.indptr),
@@ -246,11 +250,13 @@ class ClarabelSolver:
         t0 = time.perf_counter()
         keep = ~inactive_rows(self.shape, data) if self.screen else np.ones(self.shape.n_rows, dtype=bool)
         factor_rows = None
-        if self.shape.second_order:
+        if self.shape.second_order and not self.screen:
+            factor_rows = np.ones((self.shape.n_rows, self.shape.n_joints), dtype=bool)  # the whole cones
+        elif self.shape.second_order:
             # A factor's row is sqrt(lambda / 2) times an eigenvector: the rows of the Hessian's
             # non-positive eigenvalues are zero, and add nothing to the cone but its size.
             factor_rows = np.einsum("rij,rij->ri", data.row_sqrt_hess, data.row_sqrt_hess) > _FACTOR_ROW_TOL
-        key = keep.tobytes() + (b"" if factor_rows is None else factor_rows.tobytes())
+        key = keep.tobytes() + (b"" if factor_rows is None else factor_rows[keep].tobytes())
         if self._solver is None or key != self._kept_key:
             self._solver = self._kept_key = None
             self._pose_rows(keep, factor_rows)
