@@ -7,7 +7,8 @@ from conftest import subproblem_at
 from nao_reach_env.kinematics import hand_position
 from scp_baseline import Clearance, ObjectiveWeights, Planner, PlanningProblem
 from scp_baseline.arm import subproblem_shape
-from scp_baseline.paper import PAPER_OBSTACLE, PAPER_THETA_INIT_RAD, paper_problem, paper_settings
+from scp_baseline.paper import (PAPER_OBSTACLE, PAPER_THETA_FINAL_RAD, PAPER_THETA_INIT_RAD, paper_problem,
+                                paper_settings)
 from scp_baseline.solvers.clarabel_direct import ClarabelSolver, problem_size
 from scp_baseline.solvers.cvxpy_reference import CvxpySolver
 from scp_baseline.solvers.base import inactive_rows
@@ -210,7 +211,7 @@ def test_second_order_rows_screened_out_cannot_bind(make):
 
 
 @pytest.mark.parametrize("model", ["second_order", "first_order"])
-@pytest.mark.parametrize("make", [target_problem, paper_problem])
+@pytest.mark.parametrize("make", [target_problem, lambda: target_problem(l1=0.0), paper_problem])
 def test_clarabel_with_rows_screened_out_gives_the_full_problems_optimum(make, model):
     """Clarabel solves without the rows that cannot bind; its optimum is that of the whole
     subproblem, the rows left out have zero slacks, and a solver reused on another subproblem
@@ -234,3 +235,27 @@ def test_clarabel_with_rows_screened_out_gives_the_full_problems_optimum(make, m
     np.testing.assert_allclose(solver.solve(other).theta, ClarabelSolver(shape, tol=1e-8).solve(other).theta,
                                atol=1e-7)
     np.testing.assert_allclose(solver.solve(data).theta, sol.theta, atol=1e-7)
+
+
+@pytest.mark.parametrize("model", ["second_order", "first_order"])
+def test_a_certificate_with_rows_left_out_certifies_the_whole_subproblem(model):
+    """2 rad of shoulder pitch in 5 steps of at most 0.1 rad cannot be done. Solved with rows
+    left out, the certificate, zero on their rows, is one of the whole subproblem: A^T z = 0,
+    b^T z < 0, and z in the dual cone (non-negative on the linear rows)."""
+    problem = PlanningProblem(
+        theta_init_rad=PAPER_THETA_INIT_RAD, theta_final_rad=PAPER_THETA_FINAL_RAD, n_knots=5, max_step_rad=0.1,
+        obstacles=(PAPER_OBSTACLE.as_box(),), clearances=(Clearance("hand", 0.01), Clearance("elbow", 0.03)))
+    shape, data, _ = subproblem_at(problem, model, 0.05, 0.0, np.random.default_rng(17))
+    solver = ClarabelSolver(shape, tol=1e-8)
+    sol = solver.solve(data)
+    assert sol.status == "infeasible" and solver.last_rows_kept < shape.n_rows
+    z = sol.certificate
+    a_data, b, _ = solver._fill(data)
+    A = solver.A.copy()
+    A.data[:] = a_data
+    assert z.shape == (A.shape[0],)
+    assert np.abs(A.T @ z).max() <= 1e-6 * np.abs(z).max()
+    assert b @ z < 0
+    n_eq = shape.n_joints  # the pinned final knot's equalities come first
+    linear = z[n_eq:solver._n_fixed_rows] if model == "second_order" else z[n_eq:]
+    assert linear.min() >= -1e-9 * np.abs(z).max()
