@@ -151,6 +151,19 @@ def test_rows_screened_out_cannot_bind_and_the_rest_can(make):
         inactive_rows(shape, data, margin=-0.1)
 
 
+def _assert_screened_optimum(problem, shape, data, screened, solver, sol, ref) -> None:
+    """``sol``, solved without the ``screened`` rows, has the optimum of ``ref``, the whole
+    subproblem's, with zero slacks on the rows left out."""
+    assert sol.status == ref.status == "optimal"
+    assert solver.last_rows_kept == (~screened).sum()
+    assert (sol.slack[screened] == 0).all()
+    assert model_objective(problem, shape, data, sol) == pytest.approx(
+        model_objective(problem, shape, data, ref), rel=1e-6, abs=1e-7)
+    # The velocity cost is flat along a few directions the active rows leave free: the minimisers
+    # agree to about 1e-5 rad, the objectives to 1e-6.
+    np.testing.assert_allclose(sol.theta, ref.theta, atol=1e-4)
+
+
 @pytest.mark.parametrize("make", [lambda: target_problem(l1=0.0), target_problem, paper_problem])
 def test_piqp_with_rows_screened_out_gives_the_full_qps_optimum(make):
     """PIQP solves the QP without the rows that cannot bind (with and without the l1 term, with a
@@ -162,14 +175,7 @@ def test_piqp_with_rows_screened_out_gives_the_full_qps_optimum(make):
     piqp = PiqpSolver(shape, tol=1e-9)
     sol = piqp.solve(data)
     ref = ClarabelSolver(shape, tol=1e-9, screen=False).solve(data)
-    assert sol.status == ref.status == "optimal"
-    assert piqp.last_rows_kept == (~screened).sum()
-    assert (sol.slack[screened] == 0).all()
-    assert model_objective(problem, shape, data, sol) == pytest.approx(
-        model_objective(problem, shape, data, ref), rel=1e-6, abs=1e-7)
-    # The velocity cost is flat along a few directions the active rows leave free: the minimisers
-    # agree to about 1e-5 rad, the objectives to 1e-6.
-    np.testing.assert_allclose(sol.theta, ref.theta, atol=1e-4)
+    _assert_screened_optimum(problem, shape, data, screened, piqp, sol, ref)
     assert (sol.theta >= data.lower - 1e-8).all() and (sol.theta <= data.upper + 1e-8).all()
 
 
@@ -224,12 +230,7 @@ def test_clarabel_with_rows_screened_out_gives_the_full_problems_optimum(make, m
     solver = ClarabelSolver(shape, tol=1e-8)
     sol = solver.solve(data)
     ref = ClarabelSolver(shape, tol=1e-8, screen=False).solve(data)
-    assert sol.status == ref.status == "optimal"
-    assert solver.last_rows_kept == (~screened).sum()
-    assert (sol.slack[screened] == 0).all()
-    assert model_objective(problem, shape, data, sol) == pytest.approx(
-        model_objective(problem, shape, data, ref), rel=1e-6, abs=1e-7)
-    np.testing.assert_allclose(sol.theta, ref.theta, atol=1e-4)
+    _assert_screened_optimum(problem, shape, data, screened, solver, sol, ref)
     _, other, _ = subproblem_at(problem, model, 0.3, 0.0, rng)
     assert (inactive_rows(shape, other) != screened).any()
     np.testing.assert_allclose(solver.solve(other).theta, ClarabelSolver(shape, tol=1e-8).solve(other).theta,

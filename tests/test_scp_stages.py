@@ -112,15 +112,20 @@ def test_check_keeps_the_plan_and_hands_a_box_on_it_over_to_replan():
     assert st.stage in (Stage.REPLAN, Stage.RETREAT, Stage.HOLD), st.stage
 
 
+def _policy_and_a_box_by_the_hand(env_id: str, dx_m: float):
+    """A default policy for ``env_id``, the arm at Q0, its hand, and a 4 cm box ``dx_m`` along x
+    from the hand (one row of ``Box.as_array``)."""
+    env = gym.make(env_id)
+    policy = SCPPolicy(env)
+    env.close()
+    hand = hand_position(Q0)
+    return policy, Q0.copy(), hand, np.array([[hand[0] + dx_m, hand[1], hand[2], 0.02, 0.02, 0.02]])
+
+
 def test_clearance_ahead_sees_a_box_coming_at_a_still_arm():
     """The look-ahead clearance of a still arm: the clearance now for a box that stays where it
     is, less for one moving at it (by about its travel over the look_ahead_knots steps)."""
-    env = gym.make("NaoReachBox-v0")
-    policy = SCPPolicy(env)
-    env.close()
-    q = Q0.copy()
-    hand = hand_position(q)
-    box = np.array([[hand[0] + 0.06, hand[1], hand[2], 0.02, 0.02, 0.02]])
+    policy, q, hand, box = _policy_and_a_box_by_the_hand("NaoReachBox-v0", 0.06)
     still = np.repeat(q[None], 2, axis=0)
     now = float(arm_box_clearance(q, box[0, :3], box[0, 3:])[0])
     static = Observed(q, hand, box, np.zeros((1, 3)))
@@ -497,12 +502,7 @@ def test_a_still_arm_with_no_way_back_moves_out_of_the_way_of_a_box_coming_at_it
     clear of the torso, and it is one of the candidate moves at the retreat speed. A box moving
     away needs no way out (``_evade`` leaves the hold as it is), nor does one that stays; and
     with ``evade=False`` the policy does not move."""
-    env = gym.make("NaoReachMovingBox-v0")
-    policy = SCPPolicy(env)
-    env.close()
-    q = Q0.copy()
-    hand = hand_position(q)
-    box = np.array([[hand[0] + 0.05, hand[1], hand[2], 0.02, 0.02, 0.02]])
+    policy, q, hand, box = _policy_and_a_box_by_the_hand("NaoReachMovingBox-v0", 0.05)
     coming = Observed(q, hand, box, np.array([[-0.2, 0.0, 0.0]]), qd_rad_s=np.zeros(4))
     st = PolicyState()
     hold = policy._clearance_ahead(policy._hold_path(coming), coming)
