@@ -30,7 +30,8 @@ and reason) or hands over to the next:
 - RETREAT: no plan forward is safe: back to the start, fast, along the path travelled or else
   straight, if that is safe; if neither is, away from the boxes. The region a moving box sweeps
   keeps clear of the start (the env's guarantee), and a box can run into an arm that holds still.
-- HOLD: nothing safe to follow: stay still; if a box comes at the still arm, retreat if that is safe.
+- HOLD: nothing safe to follow: stay still; if a box comes at the still arm, retreat if that is
+  safe, and if no way back is, move out of the box's way (``evade``).
 - TRACK: follow the plan, aiming at the next knot only once the arm has caught up with the
   current one, never faster than the plan.
 
