@@ -415,13 +415,17 @@ class Search:
     tried: int = 0  # planner calls made
     failed: set[tuple] = field(default_factory=set)  # ``_attempt_key``s of attempts never feasible
 
+    @property
+    def moving(self) -> bool:
+        """Whether it plans for boxes that move."""
+        return self.motion is not None and self.motion.moving
+
     def matches(self, now: "Observed") -> bool:
         """Whether the arm, the target and the boxes are still those it plans for, the boxes
         moving or standing as they were."""
-        moving = self.motion is not None and self.motion.moving
         return (now.boxes.shape == self.boxes.shape and np.abs(now.q_rad - self.q_rad).max() <= SEARCH_HOLD_TOL_RAD
                 and np.allclose(now.goal_m, self.goal_m, atol=1e-6, rtol=0.0)
-                and np.allclose(now.boxes, self.boxes, atol=1e-6, rtol=0.0) and now.forecast.moving == moving)
+                and np.allclose(now.boxes, self.boxes, atol=1e-6, rtol=0.0) and now.forecast.moving == self.moving)
 
 
 class Attempt(NamedTuple):
@@ -1036,8 +1040,8 @@ class SCPPolicy:
                                              st.decision_start_s + self.config.planning_deadline_s, search.motion,
                                              search.failed)
         search.tried += st.n_plans - before
-        if full is None and exhausted and not (search.motion is not None and search.motion.moving):
-            self._note_futile(st, search)  # its own inputs: where it planned from, boxes standing
+        if full is None and exhausted and not search.moving:
+            self._note_futile(st, search.q_rad, search.goal_m, search.boxes)  # its own inputs
         if full is not None or exhausted:
             st.search = None
         else:
@@ -1045,12 +1049,13 @@ class SCPPolicy:
                               f"{search.tried} planner calls; resuming")
         return full
 
-    def _note_futile(self, st: PolicyState, search: Search) -> None:
-        """Record ``search``, which ran out without a plan among boxes standing still, as not to
-        be made again (``_fresh_plan``), if the planner's answers depend on the problem alone."""
+    def _note_futile(self, st: PolicyState, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray) -> None:
+        """Record the search from ``q`` to ``goal`` among ``boxes``, which ran out without a plan
+        with the boxes standing still, as not to be made again (``_fresh_plan``), if the
+        planner's answers depend on the problem alone."""
         s = self.planner.settings
         if not backends()[(s.interface, s.solver)].warm_started:
-            st.futile = Search(search.q_rad, search.goal_m, search.boxes, None)
+            st.futile = Search(q, goal, boxes, None)
 
     def _limits(self, st: PolicyState) -> PlanLimits:
         return self.first_limits if st.limits is None else st.limits
@@ -1370,14 +1375,13 @@ class SCPPolicy:
         the last one, among boxes standing still, that ended without a plan: it would end the same
         way (not with a back end whose answer depends on what it solved before,
         ``Backend.warm_started``)."""
-        still = not np.any(now.box_velocity_m_s)
-        if still and st.futile is not None and st.futile.matches(now):
+        if st.futile is not None and st.futile.matches(now):  # it matches boxes standing only
             st.last_status = "no plan from here, and nothing has changed since the search"
             return None
         if self.config.planning_deadline_s is None:
             full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st, now.forecast)
-            if full is None and still:
-                self._note_futile(st, Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), None))
+            if full is None and not now.forecast.moving:
+                self._note_futile(st, now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy())
         else:
             full = self._timed_plan(now, st)
         if full is None or self._clear_ahead(full, now, st):
@@ -1442,34 +1446,32 @@ class SCPPolicy:
 
     def _hold(self, now: Observed, st: PolicyState) -> Decision:
         """HOLD: stay still (PLAN retries), unless a box is coming at the arm: then retreat if
-        that is safe (``_retreat_path``)."""
+        that is safe (``_retreat_path``), or else move out of its way (``_evade``)."""
+        hold = self._hold_path(now)
+        coming = not self._clear_ahead(hold, now, st)
         if not st.holding:
-            hold = self._start_holding(st, Stage.HOLD,
-                                       f"replan failed ({st.last_status}), last plan unsafe: holding still")
-            # The caller has just found no safe way back: move away if the box comes at the arm.
-            return self._evade(now, st) or hold
-        if not self._clear_ahead(self._hold_path(now), now, st):
+            still = self._start_holding(st, Stage.HOLD,
+                                        f"replan failed ({st.last_status}), last plan unsafe: holding still")
+            # The caller has just found no safe way back.
+            return (self._evade(now, hold) if coming else None) or still
+        if coming:
             retreat = self._start_retreat(now, st, "a box is coming at the arm held still")
             if retreat is not None:
                 return retreat
-            if (evade := self._evade(now, st)) is not None:
+            if (evade := self._evade(now, hold)) is not None:
                 return evade
         return Decision(Stage.HOLD, self._still(), st.fallback.reason or st.reason)
 
-    def _evade(self, now: Observed, st: PolicyState) -> Optional[Decision]:
+    def _evade(self, now: Observed, hold: np.ndarray) -> Optional[Decision]:
         """HOLD, when a box comes at the arm and no way back is safe (``SCPPolicyConfig.evade``): the
         speed command of the way out (``_evade_path``) that keeps farthest from the boxes as they
-        come on, if it keeps farther than holding still; None otherwise, or while the boxes leave
-        the arm held still clear."""
-        if not self.config.evade:
-            return None
-        hold = self._hold_path(now)
-        if self._clear_ahead(hold, now, st) or (way := self._evade_path(now, hold)) is None:
+        come on, if it keeps farther than holding still (``hold``: ``_hold_path``); None otherwise."""
+        if not self.config.evade or (way := self._evade_path(now, hold)) is None:
             return None
         return Decision(Stage.HOLD, np.clip(way / self.speed_scale, -1.0, 1.0).astype(np.float32),
                         "a box is coming at the arm and no way back is safe: moving out of its way")
 
-    def _evade_path(self, now: Observed, hold: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+    def _evade_path(self, now: Observed, hold: np.ndarray) -> Optional[np.ndarray]:
         """The joint speeds (4,) of the best way out of a box's way, or None. The candidates are
         straight moves at ``retreat_speed_fraction`` of the speed limits, each joint alone either
         way and all four at once in each of the 16 combinations of directions, reached from the
@@ -1481,7 +1483,6 @@ class SCPPolicy:
         dv = _BRAKE_RAD_S2 * dt
         v0 = np.zeros(N_JOINTS) if now.qd_rad_s is None else np.asarray(now.qd_rad_s, dtype=float)
         speed = self.config.retreat_speed_fraction * MAX_SPEED_RAD_S
-        hold = self._hold_path(now) if hold is None else hold
         best, best_m = None, self._clearance_ahead(hold, now) + 1e-3
         for d in _EVADE_DIRECTIONS:
             target = d * speed

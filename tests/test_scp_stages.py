@@ -497,22 +497,21 @@ def test_a_retreat_brakes_first_only_an_arm_that_must_turn_back():
 
 
 def test_a_still_arm_with_no_way_back_moves_out_of_the_way_of_a_box_coming_at_it():
-    """The way out (``_evade_path``) of a box coming at the still hand at 0.2 m/s from 3 cm: its
-    clearance from the box over the look-ahead beats holding still's by more than 1 mm, it keeps
-    clear of the torso, and it is one of the candidate moves at the retreat speed. A box moving
-    away needs no way out (``_evade`` leaves the hold as it is), nor does one that stays; and
-    with ``evade=False`` the policy does not move."""
+    """HOLD taking over with no way back (``_hold``, the arm not yet held), a box coming at the
+    still hand at 0.2 m/s from 3 cm: it commands the way out (``_evade_path``), one of the
+    candidate moves at the retreat speed, whose clearance from the box over the look-ahead beats
+    holding still's by more than 1 mm and which keeps clear of the torso. A box moving away, or
+    one that stays, leaves the arm held still; so does ``evade=False``."""
     policy, q, hand, box = _policy_and_a_box_by_the_hand("NaoReachMovingBox-v0", 0.05)
     coming = Observed(q, hand, box, np.array([[-0.2, 0.0, 0.0]]), qd_rad_s=np.zeros(4))
-    st = PolicyState()
     hold = policy._clearance_ahead(policy._hold_path(coming), coming)
-    way = policy._evade_path(coming)
+    way = policy._evade_path(coming, policy._hold_path(coming))
     assert way is not None
     speed = policy.config.retreat_speed_fraction * MAX_SPEED_RAD_S
     assert np.allclose(np.abs(way), speed * np.abs(np.sign(way))), way
-    decision = policy._evade(coming, st)
-    assert decision is not None and decision.stage is Stage.HOLD and np.any(decision.action != 0)
-    assert decision.reason.endswith("moving out of its way")
+    decision = policy._hold(coming, PolicyState())
+    assert decision.stage is Stage.HOLD and decision.reason.endswith("moving out of its way")
+    np.testing.assert_array_equal(decision.action, np.clip(way / policy.speed_scale, -1, 1).astype(np.float32))
     # Where the arm goes at that command (the env's acceleration limit from rest): clearer.
     dt, accel = policy.control_dt_s, ServoLimits().max_acceleration_rad_s2
     v, path, qk = np.zeros(4), [q], q.copy()
@@ -524,14 +523,15 @@ def test_a_still_arm_with_no_way_back_moves_out_of_the_way_of_a_box_coming_at_it
     path = np.array(path)
     assert policy._clearance_ahead(path, coming) > hold + 1e-3
     assert policy._safe(path, np.zeros((0, 6)))
-    leaving = Observed(q, hand, box, np.array([[0.2, 0.0, 0.0]]), qd_rad_s=np.zeros(4))
-    assert policy._evade(leaving, st) is None
-    staying = Observed(q, hand, box, np.zeros((1, 3)), qd_rad_s=np.zeros(4))
-    assert policy._evade(staying, st) is None
+    for velocity in ([[0.2, 0.0, 0.0]], np.zeros((1, 3))):  # leaving, staying
+        other = Observed(q, hand, box, np.array(velocity), qd_rad_s=np.zeros(4))
+        decision = policy._hold(other, PolicyState())
+        assert not np.any(decision.action) and decision.reason.endswith("holding still"), decision
     env = gym.make("NaoReachMovingBox-v0")
     still = SCPPolicy(env, SCPPolicyConfig(evade=False))
     env.close()
-    assert still._evade(coming, PolicyState()) is None
+    decision = still._hold(coming, PolicyState())
+    assert not np.any(decision.action) and decision.reason.endswith("holding still"), decision
 
 
 def test_seed_100214_the_arm_moves_out_of_the_way_of_the_box_and_does_not_collide():

@@ -126,8 +126,7 @@ class ClarabelSolver:
         self.A, self._pos, _ = coo.to_csc(lay.n_var)
         self._coo_vals = np.concatenate(coo.vals)
         self.b = np.zeros(coo.n)
-        # The rows of each nonconvex row's constraint (R, rows per row), after every other row.
-        # Every row but the nonconvex rows' own comes first; theirs are the last.
+        # The nonconvex rows' own constraint rows come last, after every other row.
         row_rows = self._soc_rows if shape.second_order else self._lin_rows[:, None]
         self._n_fixed_rows = int(row_rows.min()) if R else coo.n
         assert not R or row_rows.max() == coo.n - 1 and row_rows.size == coo.n - self._n_fixed_rows
