@@ -469,8 +469,9 @@ def check_training(config: TrainConfig) -> TrainingPlan:
     if "policy" in model_kwargs:
         model_kwargs["policy"] = zoo_policy(params, config.algo)  # checked above
     if model_kwargs.get("replay_buffer_class") == "HerReplayBuffer":
-        from stable_baselines3 import HerReplayBuffer
-        model_kwargs["replay_buffer_class"] = HerReplayBuffer
+        # SB3's buffer, storing only the reward's info keys and sampling them without deep copies.
+        from .replay import RewardInfoHerReplayBuffer
+        model_kwargs["replay_buffer_class"] = RewardInfoHerReplayBuffer
     if "noise_type" in run:
         model_kwargs["action_noise"] = NormalActionNoise(np.zeros(4), float(run["noise_std"]) * np.ones(4))
     if config.demos is not None and config.algo != "ppo":

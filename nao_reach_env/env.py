@@ -23,7 +23,7 @@ from .scenarios import SamplerConfig, Scenario, sample_scenarios, scenario_from_
 from .simulation import ArmSimulation
 
 __all__ = ["NaoReachEnv", "NaoReachMovingEnv", "JOINT_LIMIT_EXCURSION_RAD", "JOINT_SPEED_BOUND_RAD_S",
-           "DEFAULT_EPISODE_STEPS"]
+           "DEFAULT_EPISODE_STEPS", "REWARD_INFO_KEYS"]
 
 # How far past a position limit the observation space lets a joint angle go. PyBullet's joint
 # limits are stiff constraints, not rigid ones. Measured on 20,000-60,000 steps of bang-bang
@@ -38,6 +38,8 @@ JOINT_LIMIT_EXCURSION_RAD = 0.75
 JOINT_SPEED_BOUND_RAD_S = 100.0
 # The time limit of the registered envs, and of a moving env made without gym.make.
 DEFAULT_EPISODE_STEPS = 100
+# The keys of a step's info that `NaoReachEnv.compute_reward` reads (missing: 0).
+REWARD_INFO_KEYS = ("collision", "action_cost", "proximity_cost")
 
 _RENDER_SIZE_RANGE = (16, 4096)
 _CONTROL_DT_RANGE_S = (1e-3, 0.1)
@@ -562,8 +564,7 @@ def _info_number(info: dict, key: str, where: str) -> float:
 
 def _info_numbers(info: dict, where: str) -> tuple[float, float, float]:
     """collision, action_cost and proximity_cost of one info dict, as floats."""
-    return (_info_number(info, "collision", where), _info_number(info, "action_cost", where),
-            _info_number(info, "proximity_cost", where))
+    return tuple(_info_number(info, key, where) for key in REWARD_INFO_KEYS)
 
 
 def _info_arrays(info: Any, shape: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -575,8 +576,13 @@ def _info_arrays(info: Any, shape: tuple) -> tuple[np.ndarray, np.ndarray, np.nd
     infos = info if isinstance(info, np.ndarray) else np.array(info, dtype=object)
     if infos.shape != shape:
         raise ValueError(f"info has shape {infos.shape}; expected a dict or an array of dicts of shape {shape}")
+    flat = infos.ravel()
+    if all(isinstance(entry, dict) for entry in flat):
+        columns = [[entry.get(key, 0.0) for entry in flat] for key in REWARD_INFO_KEYS]
+        if set().union(*(map(type, column) for column in columns)) <= {float, bool, int}:  # the usual case, at once
+            return tuple(np.array(column, dtype=float).reshape(shape) for column in columns)
     values = np.empty((3, infos.size))
-    for k, entry in enumerate(infos.flat):
+    for k, entry in enumerate(flat):
         if not isinstance(entry, dict):
             raise ValueError(f"info[{k}]={entry!r} is not a dict")
         values[:, k] = _info_numbers(entry, f"info[{k}]")

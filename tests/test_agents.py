@@ -422,6 +422,62 @@ def test_her_relabelled_rewards_keep_the_collision_penalty():
     env.close()
 
 
+def test_reward_info_buffer_samples_what_sb3s_buffer_samples():
+    """The training's HER buffer: SB3's samples and rewards, keeping only the reward keys of each
+    info, which a sample shares instead of copying."""
+    import copy
+
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.replay import RewardInfoHerReplayBuffer
+    from nao_reach_env.env import REWARD_INFO_KEYS
+
+    venv = DummyVecEnv([lambda: gym.make("NaoReachBox-v0", reward_type="sparse", proximity_penalty=2.0)])
+    kwargs = dict(goal_selection_strategy="future", n_sampled_goal=4, copy_info_dict=True)
+    ours, sb3s = (cls(600, venv.observation_space, venv.action_space, venv, **kwargs)
+                  for cls in (RewardInfoHerReplayBuffer, HerReplayBuffer))
+    venv.seed(3)
+    obs = venv.reset()
+    rng = np.random.default_rng(3)
+    ends = 0
+    for _ in range(400):
+        action = rng.uniform(-1.0, 1.0, size=(1, 4)).astype(np.float32)
+        nxt, reward, done, infos = venv.step(action)
+        ends += int(done[0])  # the info of an episode's end holds its terminal observation
+        for buffer in (ours, sb3s):
+            buffer.add(obs, nxt, action, reward, done, infos)
+        obs = nxt
+    assert ends >= 2
+    stored = ours.infos[: ours.pos, 0]
+    assert all(set(info) <= set(REWARD_INFO_KEYS) and "proximity_cost" in info for info in stored)
+    assert any(info["collision"] for info in stored) and any(info["proximity_cost"] > 0 for info in stored)
+    assert copy.deepcopy(ours.infos[np.arange(5), np.zeros(5, dtype=int)])[0] is ours.infos[0, 0]
+    for _ in range(3):
+        np.random.seed(11)
+        a = ours.sample(256)
+        np.random.seed(11)
+        b = sb3s.sample(256)
+        for key in a.observations:
+            np.testing.assert_array_equal(a.observations[key].numpy(), b.observations[key].numpy())
+            np.testing.assert_array_equal(a.next_observations[key].numpy(), b.next_observations[key].numpy())
+        np.testing.assert_array_equal(a.rewards.numpy(), b.rewards.numpy())
+        np.testing.assert_array_equal(a.actions.numpy(), b.actions.numpy())
+        np.testing.assert_array_equal(a.dones.numpy(), b.dones.numpy())
+    assert len(np.unique(a.rewards.numpy())) >= 3  # success, steps short of it and penalised steps
+    venv.close()
+
+
+def test_training_samples_from_the_reward_info_buffer(tmp_path):
+    from agents.replay import RewardInfoHerReplayBuffer
+
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    out = train(_config(tmp_path, "sac", 120))
+    data, _, _ = load_from_zip_file(out / "model.zip")
+    assert data["replay_buffer_class"] is RewardInfoHerReplayBuffer
+
+
 def test_noisy_demos_record_the_expert_action_and_train_on_it(tmp_path, line_demos, monkeypatch):
     """DART-style recording: the action taken is perturbed, the expert's is kept as the label;
     shards with and without noise concatenate; training from them clones the expert's labels."""

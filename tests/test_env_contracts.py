@@ -75,6 +75,12 @@ def test_one_transition_and_batch_rewards_are_bit_identical(kwargs):
         shared = env.compute_reward(achieved, desired, infos[0])
         one_info = np.array([env.compute_reward(a, d, infos[0]) for a, d in zip(achieved, desired)])
         np.testing.assert_array_equal(shared.view(np.int64), one_info.view(np.int64))
+        # NumPy numbers in some infos (the entry-by-entry path) give the same rewards.
+        mixed = infos.copy()
+        mixed[::7] = [{**i, "collision": np.bool_(i["collision"]), "action_cost": np.float64(i["action_cost"])}
+                      for i in infos[::7]]
+        np.testing.assert_array_equal(env.compute_reward(achieved, desired, mixed).view(np.int64),
+                                      singles.view(np.int64))
         # Lists of floats are goals too.
         assert env.compute_reward(achieved[0].tolist(), desired[0].tolist(), infos[0]) == singles[0]
     env.close()
