@@ -1,13 +1,14 @@
 #!/usr/bin/env python
 """Benchmarks: env throughput and limits, planner timings and the SCP policy, written to a JSON file.
 
-    python scripts/benchmark.py [--out results/benchmark.json] [--only env|planner|policy] [--quick]
+    python scripts/benchmark.py [--out results/benchmark.json] [--only env|planner|policy|training] [--quick]
                                 [--policy-episodes 20] [--quiet]
 
 The env part also runs a stress test of the joint limits (200,000 steps of random, bang-bang and
 alternating actions), reporting the largest measured speed and position excursion, the hold test
 (1,000 starts: the fastest joint and the furthest drift over 2 s after 0.2 s of zero actions) and
-the throughput of ``gym.make_vec`` with 2 async workers. Stdout gets every number
+the throughput of ``gym.make_vec`` with 2 async workers. The training part times a HER batch
+(SB3's buffer and the training's) and a SAC gradient step. Stdout gets every number
 of the result as a flat ``part.key: value`` list; the whole result goes to --out.
 """
 
@@ -25,7 +26,7 @@ from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, make
 
 from nao_reach_env.fileio import atomic_write_json  # noqa: E402
 
-PARTS = ("env", "planner", "policy")
+PARTS = ("env", "planner", "policy", "training")
 
 
 def flatten_numbers(tree: Any, prefix: str = "") -> Iterator[tuple[str, float | int]]:
@@ -63,9 +64,13 @@ def main(argv: list[str] | None = None) -> int:
             from scp_baseline.benchmark import planner_suite
 
             return planner_suite(quick=args.quick)
-        from scp_baseline.benchmark import policy_suite
+        if part == "policy":
+            from scp_baseline.benchmark import policy_suite
 
-        return policy_suite(quick=args.quick, episodes=args.policy_episodes)
+            return policy_suite(quick=args.quick, episodes=args.policy_episodes)
+        from agents.benchmark import training_suite
+
+        return training_suite(quick=args.quick)
 
     result: dict = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
                                 "cpus": os.cpu_count()}, "quick": args.quick}

@@ -731,3 +731,12 @@ def test_the_fresh_plan_expert_plans_from_scratch_when_the_scp_policy_loses_its_
     assert steps and np.all(np.diff(steps) >= 3)
     # The same states as the plain run (the actor drives), with other labels where it planned afresh.
     assert len(data) == len(lost_steps)
+
+
+def test_training_benchmark_times_both_buffers_and_a_gradient_step():
+    from agents.benchmark import training_suite
+
+    result = training_suite(quick=True)
+    assert set(result["her_sample_ms"]) == {"sb3", "reward_info"}
+    assert all(0 < v < 1e4 for v in result["her_sample_ms"].values()) and 0 < result["sac_gradient_step_ms"] < 1e4
+    assert result["buffer_transitions"] == 600 and result["batch_size"] == 256
