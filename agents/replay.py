@@ -7,6 +7,11 @@ numbers of each info (`REWARD_INFO_KEYS`). The copies were a third of a SAC grad
 a batch of 256 relabels about 205 transitions, and an info with a terminal observation takes tens
 of microseconds to copy. `RewardInfoHerReplayBuffer` keeps only those three numbers of each info,
 in an array that a deep copy shares: the samples and rewards are SB3's.
+
+`DemoMixHerReplayBuffer` keeps demonstrations in a buffer of their own and draws a fixed fraction
+of every batch from it, the rest from the agent's own transitions: RLPD's symmetric sampling
+(Ball et al. 2023, half and half), where one shared buffer lets the demos' share of a batch fall
+as the agent's transitions pile up.
 """
 
 from __future__ import annotations
@@ -14,11 +19,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import torch as th
 from stable_baselines3 import HerReplayBuffer
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from nao_reach_env.env import REWARD_INFO_KEYS
 
-__all__ = ["RewardInfoHerReplayBuffer"]
+__all__ = ["RewardInfoHerReplayBuffer", "DemoMixHerReplayBuffer"]
 
 
 class _SharedInfos(np.ndarray):
@@ -47,3 +55,47 @@ class RewardInfoHerReplayBuffer(HerReplayBuffer):
         if self.copy_info_dict:
             for env_idx, info in enumerate(infos):
                 self.infos[pos, env_idx] = {k: info[k] for k in REWARD_INFO_KEYS if k in info}
+
+
+class DemoMixHerReplayBuffer(RewardInfoHerReplayBuffer):
+    """The agent's transitions here, demonstrations in ``self.demos``; a batch draws ``demo_fraction``
+    of its transitions from the demos (all of them until the agent has a whole episode, none
+    while there are no demos), each part with HER's relabelling.
+
+    ``demo_buffer_size``: the demo buffer's capacity in transitions; the other arguments are
+    `RewardInfoHerReplayBuffer`'s, for both buffers. Demos go in through ``self.demos.add``.
+    """
+
+    def __init__(self, buffer_size: int, observation_space: Any, action_space: Any, env: VecEnv, *args: Any,
+                 demo_fraction: float = 0.5, demo_buffer_size: int = 1, **kwargs: Any) -> None:
+        if not 0.0 < float(demo_fraction) < 1.0:
+            raise ValueError(f"demo_fraction={demo_fraction!r} must lie strictly between 0 and 1")
+        if int(demo_buffer_size) < 1:
+            raise ValueError(f"demo_buffer_size={demo_buffer_size!r} must be at least 1")
+        super().__init__(buffer_size, observation_space, action_space, env, *args, **kwargs)
+        self.demo_fraction = float(demo_fraction)
+        self.demos = RewardInfoHerReplayBuffer(int(demo_buffer_size), observation_space, action_space, env,
+                                               *args, **kwargs)
+
+    def set_env(self, env: VecEnv) -> None:
+        """Set the env of both buffers (after unpickling)."""
+        super().set_env(env)
+        self.demos.set_env(env)
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
+        """``round(demo_fraction * batch_size)`` demo transitions, then the agent's."""
+        with_demos, with_own = bool((self.demos.ep_length > 0).any()), bool((self.ep_length > 0).any())
+        if not with_demos:
+            return super().sample(batch_size, env)
+        n_demos = batch_size if not with_own else min(batch_size - 1, max(1, round(self.demo_fraction * batch_size)))
+        demos = self.demos.sample(n_demos, env)
+        if n_demos == batch_size:
+            return demos
+        own = super().sample(batch_size - n_demos, env)
+        return DictReplayBufferSamples(
+            observations={k: th.cat([demos.observations[k], own.observations[k]]) for k in own.observations},
+            actions=th.cat([demos.actions, own.actions]),
+            next_observations={k: th.cat([demos.next_observations[k], own.next_observations[k]])
+                               for k in own.next_observations},
+            dones=th.cat([demos.dones, own.dones]),
+            rewards=th.cat([demos.rewards, own.rewards]))

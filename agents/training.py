@@ -85,6 +85,9 @@ class TrainConfig:
     bc_epochs: int = 30
     bc_learning_rate: float = 1e-3
     critic_warmup_steps: int = 2000
+    # The share of each batch drawn from the demos, kept in a buffer of their own (RLPD's symmetric
+    # sampling; agents/replay.py); None: the demos join the agent's transitions in one buffer.
+    demo_fraction: float | None = None
     dagger_rounds: int = 0  # DAgger rounds after the cloning (agents/dagger.py), each refitting on all labels
     dagger_episodes: int = 100  # the learner's episodes per round, relabelled by the SCP expert
     dagger_workers: int = 1  # processes for those episodes
@@ -136,6 +139,11 @@ class TrainConfig:
             bad("demos", f"demos={str(self.demos)!r} is not a file")
         if self.demos is not None and self.bc_epochs < 0:
             bad("bc_epochs", f"bc_epochs={self.bc_epochs} must be non-negative")
+        if self.demo_fraction is not None:
+            if not (isinstance(self.demo_fraction, (int, float)) and 0.0 < self.demo_fraction < 1.0):
+                bad("demo_fraction", f"demo_fraction={self.demo_fraction!r} must lie strictly between 0 and 1")
+            if self.demos is None or self.algo == "ppo":
+                bad("demo_fraction", f"demo_fraction={self.demo_fraction}: needs demos and an off-policy algorithm")
         if self.dagger_rounds < 0:
             bad("dagger_rounds", f"dagger_rounds={self.dagger_rounds} must be >= 0")
         for name in ("dagger_episodes", "dagger_workers"):
@@ -355,7 +363,7 @@ def _add_demos_to_buffer(model: Any, demos: dict[str, np.ndarray], env: gym.Env,
     """Append demo transitions (raw observations), episode by episode, with rewards recomputed by the
     training env and observations transformed as the training env's wrapper does."""
     unwrapped = env.unwrapped
-    buffer = model.replay_buffer
+    buffer = getattr(model.replay_buffer, "demos", model.replay_buffer)  # a buffer of their own, if it has one
     n = len(demos["action"])
     for i in range(n):
         obs = {k: demos[k][i:i + 1] for k in ("observation", "achieved_goal", "desired_goal")}
@@ -468,10 +476,15 @@ def check_training(config: TrainConfig) -> TrainingPlan:
     model_kwargs = zoo_schedules(model_kwargs)
     if "policy" in model_kwargs:
         model_kwargs["policy"] = zoo_policy(params, config.algo)  # checked above
+    if config.demo_fraction is not None and model_kwargs.get("replay_buffer_class") != "HerReplayBuffer":
+        raise TrainConfigError("demo_fraction", f"demo_fraction={config.demo_fraction}: the hyperparameter file "
+                                                f"{str(conf)!r} must use replay_buffer_class: HerReplayBuffer")
     if model_kwargs.get("replay_buffer_class") == "HerReplayBuffer":
         # SB3's buffer, storing only the reward's info keys and sampling them without deep copies.
-        from .replay import RewardInfoHerReplayBuffer
+        from .replay import DemoMixHerReplayBuffer, RewardInfoHerReplayBuffer
         model_kwargs["replay_buffer_class"] = RewardInfoHerReplayBuffer
+        if config.demo_fraction is not None:  # the demo buffer's size is set once the demos are read, below
+            model_kwargs["replay_buffer_class"] = DemoMixHerReplayBuffer
     if "noise_type" in run:
         model_kwargs["action_noise"] = NormalActionNoise(np.zeros(4), float(run["noise_std"]) * np.ones(4))
     if config.demos is not None and config.algo != "ppo":
@@ -508,9 +521,16 @@ def check_training(config: TrainConfig) -> TrainingPlan:
         if not len(demos):
             raise TrainConfigError("demos", f"demos={str(config.demos)!r} holds no transition")
         try:
-            _demo_arrays(demos, config.demos_successful_only)
+            kept = _demo_arrays(demos, config.demos_successful_only)
         except ValueError as err:
             raise TrainConfigError("demos", f"demos={str(config.demos)!r}: {err}") from None
+        if config.demo_fraction is not None:
+            if config.dagger_rounds:
+                raise TrainConfigError("demo_fraction", f"demo_fraction={config.demo_fraction} with dagger_rounds="
+                                                        f"{config.dagger_rounds}: DAgger's transitions have no buffer")
+            model_kwargs["replay_buffer_kwargs"] = {**model_kwargs.get("replay_buffer_kwargs", {}),
+                                                    "demo_fraction": float(config.demo_fraction),
+                                                    "demo_buffer_size": len(kept["action"])}
     return TrainingPlan(params, total, n_envs, env_kwargs, env_wrapper, wrapper, norm_kwargs, model_kwargs, latest, demos,
                         callbacks)
 
@@ -776,4 +796,5 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: di
             "episodes": int(len(np.unique(demos["episode"]))), "successful_only": config.demos_successful_only,
             "bc_epochs": config.bc_epochs, "bc_loss_first": losses[0] if losses else None,
             "bc_loss_last": losses[-1] if losses else None, "buffer_transitions": added,
+            "demo_fraction": config.demo_fraction,
             "critic_warmup_steps": config.critic_warmup_steps if added else 0, "dagger": dagger_info}

@@ -28,7 +28,7 @@ from nao_reach_compare.policies import BUILTIN_POLICIES  # noqa: E402
 # The command-line flag of each TrainConfig field, for error messages.
 _FLAGS = {"algo": "--algo", "out": "--out", "env_id": "--env", "timesteps": "--timesteps", "seed": "--seed",
           "hyperparams_file": "--conf-file", "n_envs": "--n-envs", "demos": "--demos", "bc_epochs": "--bc-epochs",
-          "critic_warmup_steps": "--critic-warmup",
+          "critic_warmup_steps": "--critic-warmup", "demo_fraction": "--demo-fraction",
           "dagger_rounds": "--dagger-rounds", "dagger_episodes": "--dagger-episodes", "dagger_workers": "--dagger-workers",
           "dagger_expert": "--dagger-expert",
           "eval_every": "--eval-every", "eval_episodes": "--eval-episodes",
@@ -54,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bc-epochs", type=non_negative_int, default=30, help="behaviour-cloning epochs")
     parser.add_argument("--critic-warmup", type=non_negative_int, default=2000,
                         help="critic gradient steps on the demos before RL (off-policy)")
+    parser.add_argument("--demo-fraction", type=positive_float,
+                        help="keep the demos in a buffer of their own and draw this share of every batch from it "
+                             "(RLPD's 0.5; off-policy, with --demos; default: one buffer for all)")
     parser.add_argument("--dagger-rounds", type=non_negative_int, default=0,
                         help="DAgger rounds after the cloning (with --demos): the learner drives, the SCP policy "
                              "labels its states, the actor is fitted again on all labels")
@@ -76,13 +79,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.all_demos and args.demos is None:
         parser.error("--all-demos=True needs --demos")
+    if args.demo_fraction is not None and args.demos is None:
+        parser.error(f"--demo-fraction={args.demo_fraction} needs --demos")
     check_output_path(parser, args.out, directory=True)
     say = echo(args.quiet)
     config = TrainConfig(
         algo=args.algo, out=args.out, env_id=args.env, timesteps=args.timesteps, seed=args.seed,
         hyperparams_file=args.conf_file, n_envs=args.n_envs, demos=args.demos,
         demos_successful_only=not args.all_demos, bc_epochs=args.bc_epochs,
-        critic_warmup_steps=args.critic_warmup, dagger_rounds=args.dagger_rounds,
+        critic_warmup_steps=args.critic_warmup, demo_fraction=args.demo_fraction, dagger_rounds=args.dagger_rounds,
         dagger_episodes=args.dagger_episodes, dagger_workers=args.dagger_workers,
         dagger_expert=args.dagger_expert, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
         final_eval_episodes=args.final_eval_episodes, checkpoint_every=args.checkpoint_every,

@@ -468,6 +468,75 @@ def test_reward_info_buffer_samples_what_sb3s_buffer_samples():
     venv.close()
 
 
+def _filled_mix_buffer(own_steps: int, demo_steps: int, demo_fraction: float = 0.5):
+    """A DemoMixHerReplayBuffer with ``demo_steps`` demo transitions (actions +0.5) and ``own_steps``
+    of the agent's (actions -0.5), in episodes of 10 steps."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.replay import DemoMixHerReplayBuffer
+
+    venv = DummyVecEnv([lambda: gym.make("NaoReachBox-v0", reward_type="sparse")])
+    buffer = DemoMixHerReplayBuffer(100, venv.observation_space, venv.action_space, venv,
+                                    demo_fraction=demo_fraction, demo_buffer_size=60, copy_info_dict=True,
+                                    goal_selection_strategy="future", n_sampled_goal=4)
+    venv.seed(5)
+    obs = venv.reset()
+    for target, steps, sign in ((buffer.demos, demo_steps, 1.0), (buffer, own_steps, -1.0)):
+        for t in range(steps):
+            action = np.full((1, 4), 0.5 * sign, dtype=np.float32)
+            nxt, reward, _, infos = venv.step(action * 0.0)  # the arm holds still: no episode ends early
+            target.add(obs, nxt, action, reward, np.array([t % 10 == 9]), infos)
+            obs = nxt
+    return buffer, venv
+
+
+def test_demo_mix_buffer_draws_its_share_of_each_batch_from_the_demos():
+    import pickle
+
+    buffer, venv = _filled_mix_buffer(own_steps=40, demo_steps=30)
+    batch = buffer.sample(64)
+    signs = np.sign(batch.actions.numpy()[:, 0])
+    assert (signs[:32] == 1).all() and (signs[32:] == -1).all()
+    assert batch.observations["desired_goal"].shape == (64, 3) and batch.rewards.shape == (64, 1)
+    quarter = _filled_mix_buffer(own_steps=40, demo_steps=30, demo_fraction=0.25)[0].sample(64)
+    assert (np.sign(quarter.actions.numpy()[:, 0]) == 1).sum() == 16
+    # Before the agent has a whole episode every transition is a demo; with no demos, none is.
+    early, _ = _filled_mix_buffer(own_steps=5, demo_steps=30)
+    assert (early.sample(32).actions.numpy() > 0).all()
+    alone, _ = _filled_mix_buffer(own_steps=40, demo_steps=0)
+    assert (alone.sample(32).actions.numpy() < 0).all()
+    # Saved and loaded as a checkpoint's buffer is: both parts, the env set again on both.
+    loaded = pickle.loads(pickle.dumps(buffer))
+    loaded.set_env(venv)
+    assert loaded.demos.env is venv and loaded.demos.pos == 30 and loaded.pos == 40
+    assert (np.sign(loaded.sample(8).actions.numpy()[:, 0]) == [1] * 4 + [-1] * 4).all()
+    with pytest.raises(ValueError, match="demo_fraction=1.0"):
+        type(buffer)(10, venv.observation_space, venv.action_space, venv, demo_fraction=1.0)
+    venv.close()
+
+
+def test_training_with_a_demo_fraction_keeps_the_demos_apart(tmp_path, line_demos, capsys):
+    import pickle
+
+    config = _config(tmp_path, "sac", 200, demos=line_demos, demos_successful_only=False, bc_epochs=2,
+                     critic_warmup_steps=10, demo_fraction=0.5, checkpoint_every=200)
+    out = train(config)
+    n = len(load_dataset(line_demos))
+    assert read_metadata(out)["demos"]["demo_fraction"] == 0.5
+    with open(out / "checkpoints" / "rl_model_replay_buffer_200_steps.pkl", "rb") as f:
+        buffer = pickle.load(f)
+    assert buffer.demos.full and buffer.demos.buffer_size == n  # exactly the demos
+    assert buffer.pos == 199  # the agent's own steps only (SB3 checkpoints before storing the 200th)
+    for field, value, message in (("demo_fraction", 1.5, "demo_fraction=1.5"), ("demos", None, "needs demos")):
+        bad = replace(config, out=tmp_path / "bad", **{field: value})
+        with pytest.raises(ValueError, match=message):
+            train(bad)
+        assert not bad.out.exists()
+    with pytest.raises(SystemExit, match="2"):
+        _script("train").main(["--algo", "sac", "--out", str(tmp_path / "cli"), "--demo-fraction", "0.5"])
+    assert "--demo-fraction=0.5 needs --demos" in capsys.readouterr().err
+
+
 def test_training_samples_from_the_reward_info_buffer(tmp_path):
     from agents.replay import RewardInfoHerReplayBuffer
 
