@@ -3,9 +3,8 @@
 With ``copy_info_dict=True``, SB3's `HerReplayBuffer` keeps each step's whole info dict and
 deep-copies those of the relabelled transitions of every batch it samples, so that
 ``compute_reward`` may change them. NaoReach's ``compute_reward`` changes nothing, and reads three
-numbers of each info (`REWARD_INFO_KEYS`). The copies were a third of a SAC gradient step's time:
-a batch of 256 relabels about 205 transitions, and an info with a terminal observation takes tens
-of microseconds to copy. `RewardInfoHerReplayBuffer` keeps only those three numbers of each info,
+numbers of each info (`REWARD_INFO_KEYS`). A batch of 256 relabels 204 transitions, and an info
+with a terminal observation takes tens of microseconds to copy. `RewardInfoHerReplayBuffer` keeps only those three numbers of each info,
 in an array that a deep copy shares: the samples and rewards are SB3's.
 
 `DemoMixHerReplayBuffer` keeps demonstrations in a buffer of their own and draws a fixed fraction
@@ -30,7 +29,10 @@ __all__ = ["RewardInfoHerReplayBuffer", "DemoMixHerReplayBuffer"]
 
 
 class _SharedInfos(np.ndarray):
-    """The buffer's array of info dicts, which a deep copy (of it, or of rows picked from it) shares."""
+    """The buffer's array of info dicts, which a deep copy (of it, or of rows picked from it) shares.
+
+    So a deep copy of the whole buffer shares its infos too: they are written once, by ``add``.
+    """
 
     def __deepcopy__(self, memo: dict) -> "_SharedInfos":
         return self
@@ -62,7 +64,7 @@ class DemoMixHerReplayBuffer(RewardInfoHerReplayBuffer):
     of its transitions from the demos (all of them until the agent has a whole episode, none
     while there are no demos), each part with HER's relabelling.
 
-    ``demo_buffer_size``: the demo buffer's capacity in transitions; the other arguments are
+    ``demo_buffer_size``: how many demo transitions it holds; the other arguments are
     `RewardInfoHerReplayBuffer`'s, for both buffers. Demos go in through ``self.demos.add``.
     """
 
@@ -74,7 +76,9 @@ class DemoMixHerReplayBuffer(RewardInfoHerReplayBuffer):
             raise ValueError(f"demo_buffer_size={demo_buffer_size!r} must be at least 1")
         super().__init__(buffer_size, observation_space, action_space, env, *args, **kwargs)
         self.demo_fraction = float(demo_fraction)
-        self.demos = RewardInfoHerReplayBuffer(int(demo_buffer_size), observation_space, action_space, env,
+        # One slot more than the demos: SB3 measures an episode that ends where the buffer wraps, at
+        # the slot it began in, as empty, so a buffer filled by exactly one episode could never sample.
+        self.demos = RewardInfoHerReplayBuffer(int(demo_buffer_size) + 1, observation_space, action_space, env,
                                                *args, **kwargs)
 
     def set_env(self, env: VecEnv) -> None:
@@ -83,7 +87,9 @@ class DemoMixHerReplayBuffer(RewardInfoHerReplayBuffer):
         self.demos.set_env(env)
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
-        """``round(demo_fraction * batch_size)`` demo transitions, then the agent's."""
+        """``round(demo_fraction * batch_size)`` demo transitions (at least one, and one short of the
+        batch), then the agent's."""
+        self.demos.device = self.device  # SB3's load_replay_buffer moves the outer buffer only
         with_demos, with_own = bool((self.demos.ep_length > 0).any()), bool((self.ep_length > 0).any())
         if not with_demos:
             return super().sample(batch_size, env)

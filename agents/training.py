@@ -507,6 +507,13 @@ def check_training(config: TrainConfig) -> TrainingPlan:
                                              f"(incomplete checkpoint)")
         if not zipfile.is_zipfile(path):
             raise TrainConfigError("resume", f"resume: checkpoint {str(path)!r} is not a readable model file")
+        if config.demo_fraction is not None:  # the checkpoint's buffer goes on as it was made
+            state = ckpt_dir / f"train_state_{steps}_steps.json"
+            saved = json.loads(state.read_text()) if state.is_file() else {}
+            started = (saved.get("demos") or {}).get("demo_fraction")
+            if started != config.demo_fraction:
+                raise TrainConfigError("demo_fraction", f"demo_fraction={config.demo_fraction}: the run resumed was "
+                                                        f"started with demo_fraction={started}; give the same or none")
 
     demos = None
     if config.demos is not None:

@@ -2,7 +2,7 @@
 """Train an SB3 agent on NaoReach, with periodic evaluation on held-apart seeds and checkpoints.
 
     python scripts/train.py --algo sac --timesteps N --seed S --out DIR [--env ID] [--demos PATH]
-                            [--bc-epochs E] [--dagger-rounds R --dagger-episodes N] [--resume]
+                            [--bc-epochs E] [--demo-fraction F] [--dagger-rounds R --dagger-episodes N] [--resume]
                             [--conf-file FILE] [--quiet]
 
 Every argument is checked (the hyperparameter file read, with the Zoo's features it supports and

@@ -468,7 +468,7 @@ def test_reward_info_buffer_samples_what_sb3s_buffer_samples():
     venv.close()
 
 
-def _filled_mix_buffer(own_steps: int, demo_steps: int, demo_fraction: float = 0.5):
+def _filled_mix_buffer(own_steps: int, demo_steps: int, demo_fraction: float = 0.5, demo_buffer_size: int = 60):
     """A DemoMixHerReplayBuffer with ``demo_steps`` demo transitions (actions +0.5) and ``own_steps``
     of the agent's (actions -0.5), in episodes of 10 steps."""
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -477,7 +477,7 @@ def _filled_mix_buffer(own_steps: int, demo_steps: int, demo_fraction: float = 0
 
     venv = DummyVecEnv([lambda: gym.make("NaoReachBox-v0", reward_type="sparse")])
     buffer = DemoMixHerReplayBuffer(100, venv.observation_space, venv.action_space, venv,
-                                    demo_fraction=demo_fraction, demo_buffer_size=60, copy_info_dict=True,
+                                    demo_fraction=demo_fraction, demo_buffer_size=demo_buffer_size, copy_info_dict=True,
                                     goal_selection_strategy="future", n_sampled_goal=4)
     venv.seed(5)
     obs = venv.reset()
@@ -513,6 +513,10 @@ def test_demo_mix_buffer_draws_its_share_of_each_batch_from_the_demos():
     with pytest.raises(ValueError, match="demo_fraction=1.0"):
         type(buffer)(10, venv.observation_space, venv.action_space, venv, demo_fraction=1.0)
     venv.close()
+    # Sized to one episode exactly, the demo buffer still samples it.
+    one, venv = _filled_mix_buffer(own_steps=0, demo_steps=10, demo_buffer_size=10)
+    assert (one.sample(16).actions.numpy() > 0).all()
+    venv.close()
 
 
 def test_training_with_a_demo_fraction_keeps_the_demos_apart(tmp_path, line_demos, capsys):
@@ -525,8 +529,14 @@ def test_training_with_a_demo_fraction_keeps_the_demos_apart(tmp_path, line_demo
     assert read_metadata(out)["demos"]["demo_fraction"] == 0.5
     with open(out / "checkpoints" / "rl_model_replay_buffer_200_steps.pkl", "rb") as f:
         buffer = pickle.load(f)
-    assert buffer.demos.full and buffer.demos.buffer_size == n  # exactly the demos
+    assert buffer.demos.pos == n and not buffer.demos.full  # the demos, all of them
     assert buffer.pos == 199  # the agent's own steps only (SB3 checkpoints before storing the 200th)
+    # A resumed run keeps its buffer: another fraction is refused.
+    resumed = replace(config, timesteps=300, resume=True, demo_fraction=0.25)
+    with pytest.raises(ValueError, match="started with demo_fraction=0.5"):
+        train(resumed)
+    train(replace(resumed, demo_fraction=0.5))
+    assert read_metadata(out)["total_timesteps"] == 300
     for field, value, message in (("demo_fraction", 1.5, "demo_fraction=1.5"), ("demos", None, "needs demos")):
         bad = replace(config, out=tmp_path / "bad", **{field: value})
         with pytest.raises(ValueError, match=message):

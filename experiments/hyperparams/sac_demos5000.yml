@@ -1,6 +1,7 @@
 # models/sac/NaoReachBox-v0_2/sac_demos_sparse_safe_utd1.yml (BC then SAC+HER, one gradient step per
-# env step) for 5,000 demo episodes: a buffer of 400,000 transitions, so that the demos (about
-# 235,000) and the 100,000 online steps all stay in it (docs/experiments.md).
+# env step) for 5,000 demo episodes: a buffer of 400,000 transitions, so that the demos (236,940
+# transitions in the 4,784 successful episodes) and the 100,000 online steps all stay in it
+# (docs/experiments.md).
 #   python scripts/train.py --algo sac --conf-file experiments/hyperparams/sac_demos5000.yml --demos DEMOS.npz ...
 # (the Zoo reads the file too, but trains without the demonstrations)
 NaoReachBox-v0: &sac-her-demos5000
