@@ -435,7 +435,7 @@ def test_reward_info_buffer_samples_what_sb3s_buffer_samples():
 
     venv = DummyVecEnv([lambda: gym.make("NaoReachBox-v0", reward_type="sparse", proximity_penalty=2.0)])
     kwargs = dict(goal_selection_strategy="future", n_sampled_goal=4, copy_info_dict=True)
-    ours, sb3s = (cls(600, venv.observation_space, venv.action_space, venv, **kwargs)
+    ours, sb3s = (cls(300, venv.observation_space, venv.action_space, venv, **kwargs)  # 400 steps wrap it
                   for cls in (RewardInfoHerReplayBuffer, HerReplayBuffer))
     venv.seed(3)
     obs = venv.reset()
@@ -448,8 +448,8 @@ def test_reward_info_buffer_samples_what_sb3s_buffer_samples():
         for buffer in (ours, sb3s):
             buffer.add(obs, nxt, action, reward, done, infos)
         obs = nxt
-    assert ends >= 2
-    stored = ours.infos[: ours.pos, 0]
+    assert ends >= 2 and ours.full
+    stored = ours.infos[:, 0]
     assert all(set(info) <= set(REWARD_INFO_KEYS) and "proximity_cost" in info for info in stored)
     assert any(info["collision"] for info in stored) and any(info["proximity_cost"] > 0 for info in stored)
     assert copy.deepcopy(ours.infos[np.arange(5), np.zeros(5, dtype=int)])[0] is ours.infos[0, 0]
