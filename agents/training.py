@@ -602,8 +602,6 @@ def train(config: TrainConfig) -> Path:
 
         t_start = time.perf_counter()
         if latest is None and config.demos is not None:
-            _say(config, f"learning from {len(plan.demos)} demonstration transitions ({config.bc_epochs} "
-                         f"behaviour-cloning epochs, {config.critic_warmup_steps} critic warm-up steps)...")
             demo_info = _learn_from_demos(model, venv, config, env_kwargs, plan.demos, transform)
             _say(config, f"learned from the demonstrations in {time.perf_counter() - t_start:.0f} s")
         bc_time_s = time.perf_counter() - t_start
@@ -745,6 +743,9 @@ def _learn_from_demos(model: Any, venv: Any, config: TrainConfig, env_kwargs: di
                       transform: Any = None) -> dict[str, Any]:
     """Behaviour cloning of the actor, DAgger's rounds, then (off-policy) demos in the buffer and a critic warm-up."""
     demos = _demo_arrays(data, config.demos_successful_only)
+    _say(config, f"learning from {len(demos['action'])} transitions of {len(np.unique(demos['episode']))} demo "
+                 f"episodes{' (the successful ones)' if config.demos_successful_only else ''} ({config.bc_epochs} "
+                 f"behaviour-cloning epochs, {config.critic_warmup_steps} critic warm-up steps)...")
     demos["action"] = demos["action"].clip(-1.0, 1.0)  # what the env applied
     # The expert's choice is the label (it differs from the action taken if that was perturbed).
     labels = demos.get("expert_action", demos["action"]).clip(-1.0, 1.0)
