@@ -34,6 +34,7 @@ def training_suite(quick: bool = False, steps: int = 5000, batch_size: int = 256
     networks on batches from the latter, one torch thread."""
     import torch
     from stable_baselines3 import SAC, HerReplayBuffer
+    from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     import nao_reach_env  # noqa: F401  (registers the envs)
@@ -64,7 +65,7 @@ def training_suite(quick: bool = False, steps: int = 5000, batch_size: int = 256
                 replay_buffer_class=RewardInfoHerReplayBuffer, replay_buffer_kwargs=her, buffer_size=steps,
                 learning_starts=0, device="cpu", seed=0)
     model.replay_buffer = buffers["reward_info"]
-    model._setup_learn(1, progress_bar=False)  # the logger that train() records to
+    model.set_logger(configure(None, []))  # train() records its losses to a logger that writes nothing
     result["sac_gradient_step_ms"] = _median_ms(lambda: model.train(gradient_steps=1, batch_size=batch_size),
                                                 repeats, number)
     venv.close()

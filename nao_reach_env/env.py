@@ -552,9 +552,13 @@ def _observation_space(layout: ObservationLayout) -> spaces.Dict:
     })
 
 
+# The types of an info's numbers taken as they are (anything else is checked first).
+_PLAIN_NUMBER_TYPES = frozenset((float, bool, int))
+
+
 def _info_number(info: dict, key: str, where: str) -> float:
     value = info.get(key, 0.0)  # missing: 0 (SB3's HerReplayBuffer passes {} unless copy_info_dict=True)
-    if type(value) in (float, bool, int):
+    if type(value) in _PLAIN_NUMBER_TYPES:
         return float(value)
     if isinstance(value, (str, bytes)) or not isinstance(value, (bool, int, float, np.bool_, np.integer,
                                                                   np.floating)):
@@ -579,7 +583,7 @@ def _info_arrays(info: Any, shape: tuple) -> tuple[np.ndarray, np.ndarray, np.nd
     flat = infos.ravel()
     if all(isinstance(entry, dict) for entry in flat):
         columns = [[entry.get(key, 0.0) for entry in flat] for key in REWARD_INFO_KEYS]
-        if set().union(*(map(type, column) for column in columns)) <= {float, bool, int}:  # the usual case, at once
+        if set().union(*(map(type, column) for column in columns)) <= _PLAIN_NUMBER_TYPES:  # the usual case, at once
             return tuple(np.array(column, dtype=float).reshape(shape) for column in columns)
     values = np.empty((3, infos.size))
     for k, entry in enumerate(flat):

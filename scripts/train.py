@@ -79,8 +79,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.all_demos and args.demos is None:
         parser.error("--all-demos=True needs --demos")
-    if args.demo_fraction is not None and args.demos is None:
-        parser.error(f"--demo-fraction={args.demo_fraction} needs --demos")
     check_output_path(parser, args.out, directory=True)
     say = echo(args.quiet)
     config = TrainConfig(

@@ -544,7 +544,7 @@ def test_training_with_a_demo_fraction_keeps_the_demos_apart(tmp_path, line_demo
         assert not bad.out.exists()
     with pytest.raises(SystemExit, match="2"):
         _script("train").main(["--algo", "sac", "--out", str(tmp_path / "cli"), "--demo-fraction", "0.5"])
-    assert "--demo-fraction=0.5 needs --demos" in capsys.readouterr().err
+    assert "--demo-fraction=0.5: needs demos and an off-policy algorithm" in capsys.readouterr().err
 
 
 def test_training_samples_from_the_reward_info_buffer(tmp_path):
