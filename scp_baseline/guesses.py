@@ -38,7 +38,7 @@ from .fastkin import arm_point_positions
 from .problem import PlanningProblem
 from .terms import ObstacleBatch, ObstacleRows, build_terms
 
-__all__ = ["face_vias", "path_knots", "path_steps", "planner_clearance", "rrt_connect", "segment_clearance_m",
+__all__ = ["PlannerClearance", "face_vias", "path_knots", "path_steps", "planner_clearance", "rrt_connect", "segment_clearance_m",
            "shortcut", "via_paths"]
 
 ClearanceFn = Callable[[np.ndarray], np.ndarray]
@@ -47,7 +47,42 @@ ClearanceFn = Callable[[np.ndarray], np.ndarray]
 _FACES = [(a, s) for a in range(3) for s in (-1.0, 1.0)]
 
 
-def planner_clearance(problem: PlanningProblem, extra_m: float = 0.0) -> ClearanceFn:
+class PlannerClearance:
+    """How far (m) configurations are inside a problem's obstacle-free set, measured by its own
+    obstacle rows (``terms.ObstacleRows``): a :data:`ClearanceFn`, made by :func:`planner_clearance`.
+
+    Called on configurations theta (..., 4), it computes the rows' arm points by kinematics;
+    :meth:`of_positions` takes those positions as given (a roadmap's, computed once).
+    """
+
+    def __init__(self, problem: PlanningProblem, extra_m: float = 0.0) -> None:
+        if problem.obstacle_shifts_m is not None:
+            raise ValueError("planner_clearance measures configurations at no particular time: give a problem whose "
+                             "obstacles stay (obstacle_shifts_m=None)")
+        rows = [t for t in build_terms(problem).terms if isinstance(t, ObstacleRows)]
+        self.rows: list[ObstacleRows] = rows  # each a point and a box that stays (one knot of bounds)
+        self.points: tuple[str, ...] = tuple(sorted({r.point for r in rows}))
+        self._batch = ObstacleBatch(rows) if rows else None  # every row at once: the searches' hot path
+        self._index = np.array([self.points.index(r.point) for r in rows], dtype=int)
+        self.extra_m = float(extra_m)
+
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        theta = np.asarray(theta, dtype=float)
+        if self._batch is None:
+            return np.full(theta.shape[:-1], np.inf)
+        pos = arm_point_positions(theta.reshape(-1, 4), self.points)
+        return self.of_positions(pos).reshape(theta.shape[:-1])
+
+    def of_positions(self, positions: np.ndarray) -> np.ndarray:
+        """The clearance (K,) of K configurations given by the positions (P, K, 3) of the
+        :attr:`points`, in that order."""
+        if self._batch is None:
+            return np.full(np.shape(positions)[1], np.inf)
+        inside = self._batch.values(np.asarray(positions)[self._index]).max(axis=0)  # depth past the margin
+        return -inside - self.extra_m
+
+
+def planner_clearance(problem: PlanningProblem, extra_m: float = 0.0) -> PlannerClearance:
     """A function of configurations theta (..., 4): how far (m) they are inside the planner's
     obstacle-free set, measured by the problem's own obstacle rows (``terms.ObstacleRows``).
 
@@ -59,23 +94,7 @@ def planner_clearance(problem: PlanningProblem, extra_m: float = 0.0) -> Clearan
     must stay where they are (a ValueError otherwise): the initial guesses round moving boxes are
     searched for against where the boxes are now.
     """
-    if problem.obstacle_shifts_m is not None:
-        raise ValueError("planner_clearance measures configurations at no particular time: give a problem whose "
-                         "obstacles stay (obstacle_shifts_m=None)")
-    rows = [t for t in build_terms(problem).terms if isinstance(t, ObstacleRows)]
-    points = tuple(sorted({r.point for r in rows}))
-    batch = ObstacleBatch(rows) if rows else None  # every row at once: the via and RRT searches' hot path
-    p = np.array([points.index(r.point) for r in rows], dtype=int)
-
-    def clearance(theta: np.ndarray) -> np.ndarray:
-        theta = np.asarray(theta, dtype=float)
-        if batch is None:
-            return np.full(theta.shape[:-1], np.inf)
-        pos = arm_point_positions(theta.reshape(-1, 4), points)[p]  # (A, K, 3)
-        inside = batch.values(pos).max(axis=0)  # depth past the margin
-        return (-inside - extra_m).reshape(theta.shape[:-1])
-
-    return clearance
+    return PlannerClearance(problem, extra_m)
 
 
 def path_steps(path: np.ndarray, step_rad: np.ndarray) -> float:

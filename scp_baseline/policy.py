@@ -70,6 +70,7 @@ from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S,
 from .blas import single_threaded
 from .fastkin import arm_point_positions
 from .guesses import ClearanceFn, path_knots, path_steps, planner_clearance, rrt_connect, via_paths
+from .roadmap import default_roadmap
 from .arm import face_hint_starts
 from .optimizer import Planner, PlanResult, PlanStatus
 from .solvers import backends
@@ -156,6 +157,12 @@ class SCPPolicyConfig:
         via_plans plans (per tier) start from paths through one or two via configurations that
         keep via_clearance_m beyond the planner's rows (searched among via_samples seeded random
         configurations and the hand beside each box face), with horizons of up to via_max_knots.
+    roadmap_nodes, roadmap_neighbours: when the straight lines fail, one plan (per tier) starts from
+        the shortest path through a roadmap of roadmap_nodes seeded configurations, each joined
+        to its roadmap_neighbours nearest, that keeps the same clearance as the via paths
+        (``roadmap.Roadmap.path``; built once per process, the arm points' positions computed
+        then); 0 nodes: none. It is tried after the nearest IK solution's line (before every line
+        with roadmap_first), and before the via paths, which are searched only if it fails.
     rrt_samples, rrt_goal_seeds: when those fail too, one plan (per tier) starts from a path that
         RRT-Connect grows, through rrt_samples random configurations at most, in the same
         clearance, to any of the target's IK solutions (those found from the IK's 16 seeds and
@@ -212,6 +219,9 @@ class SCPPolicyConfig:
     torso_safety_margin_m: float = 0.002
     tight_tracking_allowance_m: float = 0.003
     check_samples: int = 4
+    roadmap_nodes: int = 2000
+    roadmap_neighbours: int = 10
+    roadmap_first: bool = False
     via_plans: int = 3
     via_samples: int = 400
     via_clearance_m: float = 0.003
@@ -263,7 +273,12 @@ class SCPPolicyConfig:
             # A moved box is checked against the next replan_knots knots only: the arm must not
             # get further before the scheduled replan checks the whole plan.
             raise ValueError(f"replan_knots={self.replan_knots} must be >= replan_every={self.replan_every}")
-        for name in ("via_plans", "via_samples", "rrt_samples", "rrt_goal_seeds"):
+        if self.roadmap_nodes != 0 and self.roadmap_neighbours < 2:
+            raise ValueError(f"roadmap_neighbours={self.roadmap_neighbours} must be at least 2")
+        if self.roadmap_nodes == 1:
+            raise ValueError("roadmap_nodes=1 must be 0 (no roadmap) or at least 2")
+        for name in ("roadmap_nodes", "roadmap_neighbours", "via_plans", "via_samples", "rrt_samples",
+                     "rrt_goal_seeds"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"{name}={getattr(self, name)} must be a non-negative integer")
@@ -621,6 +636,9 @@ class SCPPolicy:
         self._torso = ObstacleBox(np.array(TORSO_CENTER_M), np.array(TORSO_HALF_EXTENTS_M))
         self.planner = Planner(self.config.settings)
         self.replanner = Planner(self.config.replan_settings)
+        # Built here, once per process, so that no decision pays for it.
+        self.roadmap = (default_roadmap(self.config.roadmap_nodes, self.config.roadmap_neighbours)
+                        if self.config.roadmap_nodes else None)
         # The limits in use before any plan was tried: the first tier's.
         self.first_limits = PlanLimits(self.margins, self.config.tracking_allowance_m, self.max_step_rad)
         # Each stage either decides or hands over to the next; _act runs them from PLAN.
@@ -853,6 +871,19 @@ class SCPPolicy:
         return self._path_attempts(q, goal, boxes, found, margins, allowance_m, motion, "via", rounded,
                                    limit=c.via_plans)
 
+    def _roadmap_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, q_goals: np.ndarray,
+                          margins: dict[str, float], allowance_m: float, motion: Optional[Forecast] = None,
+                          rounded: bool = False) -> list[Attempt]:
+        """A plan seeded with the shortest clear path through the roadmap to any of ``q_goals``
+        (the IK solutions of the 16 seeds; ``roadmap.Roadmap.path``), if it has one."""
+        if self.roadmap is None:
+            return []
+        per_knot = MAX_SPEED_RAD_S * self.control_dt_s
+        path = self.roadmap.path(q, q_goals, self._guess_clearance(q, goal, boxes, margins, rounded), per_knot)
+        if path is None:
+            return []
+        return self._path_attempts(q, goal, boxes, [path], margins, allowance_m, motion, "roadmap", rounded)
+
     def _rrt_goals(self, q: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """The IK solutions (k, 4) RRT-Connect may reach: those of the IK's 16 seeds and of
         ``rrt_goal_seeds`` random ones, 0.05 rad apart."""
@@ -924,8 +955,8 @@ class SCPPolicy:
         will be at each knot."""
         # IK to a quarter of the target tolerance: near the joint limits the projected IK stops
         # a fraction of a millimetre short, which the terminal constraint's tolerance absorbs.
-        candidates = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m,
-                                       near_rad=q)[: self.config.max_ik_solutions]
+        solutions = hand_ik_solutions(goal, tolerance_m=0.25 * self.config.target_tolerance_m, near_rad=q)
+        candidates = solutions[: self.config.max_ik_solutions]
         if len(candidates) == 0:
             st.last_status = "target unreachable"
             return None
@@ -953,8 +984,13 @@ class SCPPolicy:
             rrt_goals = None  # the IK solutions RRT-Connect may reach, once the first tree is grown
             for margins, allowance, rounded, faces in order:
                 if not faces:
-                    for g, step in zip(guesses, steps):
-                        yield Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
+                    lines = (Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
+                             for g, step in zip(guesses, steps))
+                    # The nearest IK solution's line, then the roadmap's path: when that line fails
+                    # the other lines seldom succeed (3 of 31 one-box scenarios), and cost as much.
+                    yield from itertools.islice(lines, 0 if c.roadmap_first else 1)
+                    yield from self._roadmap_attempts(q, goal, boxes, solutions, margins, allowance, motion, rounded)
+                    yield from lines
                     yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
                     if rrt_goals is None and c.rrt_samples > 0:
                         rrt_goals = self._rrt_goals(q, goal)

@@ -179,6 +179,9 @@ class ObstacleBatch:
         self.box_lower, self.box_upper = stack("box_lower"), stack("box_upper")
         self.face_bound = stack("_face_bound")  # (A, k, 6)
         self._finite = np.isfinite(self.face_bound)
+        # The inflated boxes with their unusable faces moved to infinity: a separation of -inf.
+        self._lower_open = np.where(self._finite[..., :3], self.lower, -np.inf)
+        self._upper_open = np.where(self._finite[..., 3:], self.upper, np.inf)
         self.margin = np.array([r.margin_m for r in rows])[:, None]  # (A, 1)
         self.rounded = np.array([r.rounded for r in rows])
         self.hint = np.array([-1 if r.hint is None else r.hint for r in rows])  # (A,), -1: no hint
@@ -193,7 +196,10 @@ class ObstacleBatch:
 
     def values(self, pos: np.ndarray, sep: np.ndarray | None = None) -> np.ndarray:
         """True g (A, T) of every row (``ObstacleRows.values``); ``sep``: their separations, if known."""
-        square = -(self.separations(pos) if sep is None else sep).max(axis=-1)
+        if sep is None:  # the largest separation without stacking all six (the searches' hot path)
+            square = -np.maximum(self._lower_open - pos, pos - self._upper_open).max(axis=-1)
+        else:
+            square = -sep.max(axis=-1)
         if not self.rounded.any():
             return square
         outside = pos - np.clip(pos, self.box_lower, self.box_upper)

@@ -194,11 +194,11 @@ def test_path_knots_follow_the_path_at_the_step_limit():
 
 def test_a_scenario_only_a_path_round_the_box_solves():
     """Seed 100,013 (on the batched scenario stream): neither the straight lines nor the face hints
-    give a safe first plan (in any tier of margins); a path through a via configuration does, and
+    give a safe first plan (in any tier of margins); without the roadmap, a path through a via configuration does, and
     the episode succeeds."""
     env = gym.make("NaoReachBox-v0")
     obs, _ = env.reset(seed=100_013)
-    without = SCPPolicy(env, SCPPolicyConfig(via_plans=0, rrt_samples=0))
+    without = SCPPolicy(env, SCPPolicyConfig(roadmap_nodes=0, via_plans=0, rrt_samples=0))
     q, boxes = without._parse(obs["observation"])
     assert without._full_plan(q, obs["desired_goal"], boxes, PolicyState()) is None
     metrics, _ = run_episode(env, SCPPolicy(env), seed=100_013)
@@ -230,18 +230,18 @@ def test_planner_clearance_refuses_moving_obstacles():
 
 
 def test_a_scenario_only_a_path_grown_by_rrt_connect_solves():
-    """Seed 100,044: with the first tier of margins alone, neither the straight lines, the via
-    paths nor the face hints give a safe first plan; the path RRT-Connect grows does, and with
+    """Seed 100,044: with the first tier of margins alone and no roadmap, neither the straight
+    lines, the via paths nor the face hints give a safe first plan; the path RRT-Connect grows does, and with
     the default settings the episode succeeds without collision."""
     env = gym.make("NaoReachBox-v0")
     obs, _ = env.reset(seed=100_044)
     one_tier = dict(fallback_safety_margin_m=None, tight_safety_margin_m=None)
-    without = SCPPolicy(env, SCPPolicyConfig(rrt_samples=0, **one_tier))
+    without = SCPPolicy(env, SCPPolicyConfig(roadmap_nodes=0, rrt_samples=0, **one_tier))
     q, boxes = without._parse(obs["observation"])
     goal = obs["desired_goal"]
     assert without._full_plan(q, goal, boxes, PolicyState()) is None
     st = PolicyState()
-    plan = SCPPolicy(env, SCPPolicyConfig(**one_tier))._full_plan(q, goal, boxes, st)
+    plan = SCPPolicy(env, SCPPolicyConfig(roadmap_nodes=0, **one_tier))._full_plan(q, goal, boxes, st)
     assert plan is not None and st.plan_sources == ["rrt"] and not st.limits.rounded
     metrics, _ = run_episode(env, SCPPolicy(env), seed=100_044)
     env.close()

@@ -41,8 +41,8 @@ def test_safety_fallback_holds_still_when_the_planner_fails():
     face hints (no via or RRT-Connect paths, which would start it clear): the policy must not move."""
     env = gym.make("NaoReachBox-v0")
     one = PlannerSettings(model="first_order", max_iterations=1)
-    policy = SCPPolicy(env, SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0,
-                                             rrt_samples=0))
+    policy = SCPPolicy(env, SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, roadmap_nodes=0,
+                                             via_plans=0, rrt_samples=0))
     obs, _ = env.reset(options={"start": Q0, "goal": hand_position(Q1), "obstacles": [_blocking_box()]})
     state = None
     for k in range(30):
@@ -270,8 +270,8 @@ def test_a_first_plan_on_coarse_knots_is_followed_one_knot_per_step():
         st = state[0]
         plan = st.plan_rad
         assert plan is not None, st.reason
-        T = -(-policy.config.n_knots // k)
-        assert plan.shape == (1 + k * T, 4)
+        T = (len(plan) - 1) // k  # knots: at least the horizon's; more for a path round the box
+        assert plan.shape == (1 + k * T, 4) and T >= -(-policy.config.n_knots // k)
         np.testing.assert_allclose(plan[0], obs["observation"][:4], atol=1e-9)
         assert np.all(np.abs(np.diff(plan, axis=0)) <= st.max_step_rad + 1e-9)
         knots = plan[::k]  # the optimised knots, the start first

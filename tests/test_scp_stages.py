@@ -63,7 +63,7 @@ def test_no_first_plan_hands_over_to_hold_and_plan_retries_once_something_change
     the box standing still where no search was made, searches again; the one after does not."""
     env = gym.make("NaoReachBox-v0")
     one = PlannerSettings(model="first_order", max_iterations=1)
-    config = SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0, rrt_samples=0,
+    config = SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, roadmap_nodes=0, via_plans=0, rrt_samples=0,
                              retry_every=4)
     policy = SCPPolicy(env, config)
     box = {"center": list(hand_position(0.5 * (Q0 + Q1))), "half_extents": [0.02, 0.02, 0.02]}
@@ -356,7 +356,7 @@ def test_first_plan_attempts_come_in_the_documented_order():
     from scp_baseline.policy import PolicyState
 
     env = gym.make("NaoReachBox-v0")
-    policy = SCPPolicy(env, SCPPolicyConfig(via_plans=0, rrt_samples=0))
+    policy = SCPPolicy(env, SCPPolicyConfig(roadmap_nodes=0, via_plans=0, rrt_samples=0))
     obs, _ = env.reset(seed=100_000)
     env.close()
     q, boxes = policy._parse(obs["observation"])
@@ -382,7 +382,7 @@ def test_first_plan_attempts_come_in_the_documented_order():
     assert all(a.allowance_m == full for a in attempts if a.problem.rounded_obstacles)
     assert {a.allowance_m for a in attempts if a.margins is policy.tight_margins and not a.problem.rounded_obstacles} \
         == {policy.config.tight_tracking_allowance_m}
-    without = SCPPolicy(env, SCPPolicyConfig(via_plans=0, rrt_samples=0, rounded_tiers=False))
+    without = SCPPolicy(env, SCPPolicyConfig(roadmap_nodes=0, via_plans=0, rrt_samples=0, rounded_tiers=False))
     assert len(list(without._plan_attempts(q, obs["desired_goal"], boxes, PolicyState()))) == 3 * n + 2 * m
 
 
@@ -553,7 +553,7 @@ def test_under_a_deadline_a_search_made_for_moving_boxes_is_not_resumed_once_the
     to be made again; the retries after it make no planner call."""
     env = gym.make("NaoReachBox-v0")
     one = PlannerSettings(model="first_order", max_iterations=1)
-    config = SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, via_plans=0, rrt_samples=0,
+    config = SCPPolicyConfig(settings=one, replan_settings=one, max_ik_solutions=1, roadmap_nodes=0, via_plans=0, rrt_samples=0,
                              retry_every=4, planning_deadline_s=1e-9)
     policy = SCPPolicy(env, config)
     box = {"center": list(hand_position(0.5 * (Q0 + Q1))), "half_extents": [0.02, 0.02, 0.02]}
