@@ -944,12 +944,12 @@ class SCPPolicy:
     def _plan_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
                        motion: Optional[Forecast] = None):
         """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
-        margins: from the straight lines to a few IK solutions (the nearest first), then from paths
-        round the boxes through via configurations, then from a path grown by RRT-Connect; in the
-        first and last tiers then every way round each box (face hints on the boxes, not on the
-        torso) from the nearest; then,
-        with ``rounded_tiers``, every tier's lines and paths
-        again with rounded margins. A multistart comes as one attempt per face hint (in steps a
+        margins, the cheap ones: from the straight line to the nearest IK solution, from the
+        roadmap's path, from the lines to the other IK solutions; then in each tier the searches:
+        from paths round the boxes through via configurations, from a path grown by RRT-Connect;
+        then in the first and last tiers every way round each box (face hints on the boxes, not on
+        the torso) from the nearest line; then, with ``rounded_tiers``, every tier's lines and
+        paths again with rounded margins. A multistart comes as one attempt per face hint (in steps a
         deadline can stop between; ``_run_attempts`` ends it at its first success, as
         ``Planner.plan_multistart`` does). Boxes with a ``motion`` are planned against where they
         will be at each knot."""
@@ -965,25 +965,30 @@ class SCPPolicy:
         T = -(-c.n_knots // k)  # knots of a first plan
         steps = [self._step_for(q, q_goal) for q_goal in candidates]
         guesses = [self._guess(q, q_goal, k * step, T) for q_goal, step in zip(candidates, steps)]
-        # (margins, capsule-check allowance, rounded rows, with face hints), in the order tried:
-        # each square tier's lines and paths, then its face hints; then, with rounded rows and the
-        # full allowance, every tier's lines and paths again.
+        # The square tiers: (margins, capsule-check allowance, with face hints).
         square = [(self.margins, c.tracking_allowance_m, True)]
         if self.fallback_margins is not None:
             square.append((self.fallback_margins, c.tracking_allowance_m, False))
         if self.tight_margins is not None:
             square.append((self.tight_margins, c.tight_tracking_allowance_m, True))
-        order = [(m, a, False, faces) for m, a, hinted in square for faces in (False, True) if hinted or not faces]
+        # The cheap attempts of every square tier first (its lines and the roadmap's path), then
+        # their searches for paths (via configurations, RRT-Connect), then the multistarts (a
+        # start per face of each box, 19 with three boxes), which win few first plans; then, with
+        # rounded rows and the full allowance, every tier's lines and paths again.
+        hinted = [(m, a) for m, a, h in square if h]
+        order = ([("cheap", m, a, False) for m, a, _ in square] + [("search", m, a, False) for m, a, _ in square]
+                 + [("faces", m, a, False) for m, a in hinted])
         if c.rounded_tiers:
-            order += [(m, max(a, c.tracking_allowance_m), True, False) for m, a, _ in square]
+            order += [(kind, m, max(a, c.tracking_allowance_m), True) for m, a, _ in square
+                      for kind in ("cheap", "search")]
 
         def posed(margins: dict[str, float], step: np.ndarray, rounded: bool) -> PlanningProblem:
             return self._problem(q, goal, boxes, margins, k * step, T, motion=motion, knot_steps=k, rounded=rounded)
 
-        def attempts():  # lazily: the via paths are only searched for if the lines fail
+        def attempts():  # lazily: the paths are only searched for if the lines fail
             rrt_goals = None  # the IK solutions RRT-Connect may reach, once the first tree is grown
-            for margins, allowance, rounded, faces in order:
-                if not faces:
+            for kind, margins, allowance, rounded in order:
+                if kind == "cheap":
                     lines = (Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
                              for g, step in zip(guesses, steps))
                     # The nearest IK solution's line, then the roadmap's path: when that line fails
@@ -991,6 +996,7 @@ class SCPPolicy:
                     yield from itertools.islice(lines, 0 if c.roadmap_first else 1)
                     yield from self._roadmap_attempts(q, goal, boxes, solutions, margins, allowance, motion, rounded)
                     yield from lines
+                elif kind == "search":
                     yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
                     if rrt_goals is None and c.rrt_samples > 0:
                         rrt_goals = self._rrt_goals(q, goal)

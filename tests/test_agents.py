@@ -819,3 +819,31 @@ def test_training_benchmark_times_both_buffers_and_a_gradient_step():
     assert set(result["her_sample_ms"]) == {"sb3", "reward_info"}
     assert all(0 < v < 1e4 for v in result["her_sample_ms"].values()) and 0 < result["sac_gradient_step_ms"] < 1e4
     assert result["buffer_transitions"] == 600 and result["batch_size"] == 256
+
+
+def test_layer_norm_critics_train_and_reload(tmp_path):
+    """``agents.policies.LayerNormCriticPolicy``: each critic (and its target) normalises every
+    hidden layer; the critic's optimiser holds those parameters, a gradient step moves them, and
+    a saved model loads with them."""
+    import torch
+    from stable_baselines3 import SAC
+
+    from agents.policies import LayerNormCriticPolicy
+
+    env = gym.make("NaoReachBox-v0")
+    model = SAC(LayerNormCriticPolicy, env, learning_starts=0, batch_size=8, buffer_size=200, seed=0,
+                policy_kwargs=dict(net_arch=[16, 16]), device="cpu")
+    for critic in (model.critic, model.critic_target):
+        assert len(critic.q_networks) == 2
+        for q_net in critic.q_networks:
+            assert [type(m) for m in q_net] == [torch.nn.Linear, torch.nn.LayerNorm, torch.nn.ReLU] * 2 + [torch.nn.Linear]
+    held = {id(p) for group in model.critic.optimizer.param_groups for p in group["params"]}
+    assert all(id(p) in held for n, p in model.critic.named_parameters() if "features_extractor" not in n)
+    norm = model.critic.qf0[1].weight.detach().clone()
+    model.learn(40)
+    assert not torch.equal(norm, model.critic.qf0[1].weight)
+    model.save(tmp_path / "ln.zip")
+    loaded = SAC.load(tmp_path / "ln.zip", env=env, device="cpu")
+    env.close()
+    assert isinstance(loaded.policy, LayerNormCriticPolicy)
+    torch.testing.assert_close(loaded.critic.qf0[1].weight, model.critic.qf0[1].weight)

@@ -348,10 +348,10 @@ def test_a_box_going_to_and_fro_is_forecast_between_its_turning_points(phase_m):
 
 
 def test_first_plan_attempts_come_in_the_documented_order():
-    """Each tier's straight lines (then its paths), then its face hints (the first and the tight
-    tier have them); then every tier's lines again with rounded
-    margins, each checked with the full tracking allowance. (No via or RRT-Connect paths here, so
-    the order is the lines' and the hints'.)"""
+    """Every tier's straight lines (then its paths), then the face hints of the first and the
+    tight tier; then every tier's lines again with rounded margins, each checked with the full
+    tracking allowance. (No roadmap, via or RRT-Connect paths here, so the order is the lines'
+    and the hints'.)"""
     from scp_baseline.arm import face_hint_starts
     from scp_baseline.policy import PolicyState
 
@@ -368,7 +368,7 @@ def test_first_plan_attempts_come_in_the_documented_order():
     # The attempts of a multistart: faces chosen freely, then each face of each box (not the torso's).
     m = len(face_hint_starts(next(a for a in attempts if a.source == "faces").problem, hinted=len(boxes)))
     assert m == 1 + 6 * len(boxes)
-    assert seen == (lines("first") + [("first", "faces", False)] * m + lines("fallback") + lines("tight")
+    assert seen == (lines("first") + lines("fallback") + lines("tight") + [("first", "faces", False)] * m
                     + [("tight", "faces", False)] * m + lines("first", True) + lines("fallback", True)
                     + lines("tight", True))
     faces = [a for a in attempts if a.source == "faces"]
@@ -390,11 +390,12 @@ def test_a_first_plan_search_skips_an_attempt_that_already_failed_and_finds_the_
     """Two boxes, seed 100,002: the first tier's lines never reach a feasible iterate, and its
     multistart's unhinted start is the same problem and guess as the first line. The search skips
     it (``failed``): one planner call fewer, no call repeated, and the plan the search without the
-    skip finds."""
+    skip finds. (Without the roadmap and the searches for paths, which would find a plan before
+    the multistart.)"""
     import scp_baseline.policy as policy_module
 
     env = gym.make("NaoReachBox-v0", n_obstacles=2)
-    policy = SCPPolicy(env)
+    policy = SCPPolicy(env, SCPPolicyConfig(roadmap_nodes=0, via_plans=0, rrt_samples=0))
     calls = []
     plan = policy.planner.plan
 
