@@ -70,7 +70,7 @@ from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S,
 from .blas import single_threaded
 from .fastkin import arm_point_positions
 from .guesses import ClearanceFn, path_knots, path_steps, planner_clearance, rrt_connect, via_paths
-from .roadmap import default_roadmap
+from .roadmap import RoadmapSearch, default_roadmap
 from .arm import face_hint_starts
 from .optimizer import Planner, PlanResult, PlanStatus
 from .solvers import backends
@@ -873,16 +873,18 @@ class SCPPolicy:
 
     def _roadmap_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, q_goals: np.ndarray,
                           margins: dict[str, float], allowance_m: float, motion: Optional[Forecast] = None,
-                          rounded: bool = False) -> list[Attempt]:
+                          rounded: bool = False) -> tuple[list[Attempt], Optional[RoadmapSearch]]:
         """A plan seeded with the shortest clear path through the roadmap to any of ``q_goals``
-        (the IK solutions of the 16 seeds; ``roadmap.Roadmap.path``), if it has one."""
+        (``roadmap.Roadmap.search``), if it has one; and what the search found (None without a
+        roadmap)."""
         if self.roadmap is None:
-            return []
+            return [], None
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
-        path = self.roadmap.path(q, q_goals, self._guess_clearance(q, goal, boxes, margins, rounded), per_knot)
-        if path is None:
-            return []
-        return self._path_attempts(q, goal, boxes, [path], margins, allowance_m, motion, "roadmap", rounded)
+        found = self.roadmap.search(q, q_goals, self._guess_clearance(q, goal, boxes, margins, rounded), per_knot)
+        if found.path is None:
+            return [], found
+        return self._path_attempts(q, goal, boxes, [found.path], margins, allowance_m, motion, "roadmap",
+                                   rounded), found
 
     def _rrt_goals(self, q: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """The IK solutions (k, 4) RRT-Connect may reach: those of the IK's 16 seeds and of
@@ -987,6 +989,7 @@ class SCPPolicy:
 
         def attempts():  # lazily: the paths are only searched for if the lines fail
             rrt_goals = None  # the IK solutions RRT-Connect may reach, once the first tree is grown
+            roadmap_paths: dict = {}  # (tier, rounded) -> the cheap pass's roadmap path
             for kind, margins, allowance, rounded in order:
                 if kind == "cheap":
                     lines = (Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
@@ -994,13 +997,27 @@ class SCPPolicy:
                     # The nearest IK solution's line, then the roadmap's path: when that line fails
                     # the other lines seldom succeed (3 of 31 one-box scenarios), and cost as much.
                     yield from itertools.islice(lines, 0 if c.roadmap_first else 1)
-                    yield from self._roadmap_attempts(q, goal, boxes, solutions, margins, allowance, motion, rounded)
+                    tried, found = self._roadmap_attempts(q, goal, boxes, solutions, margins, allowance, motion,
+                                                          rounded)
+                    roadmap_paths[id(margins), rounded] = None if found is None else found.path
+                    yield from tried
                     yield from lines
                 elif kind == "search":
                     yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
-                    if rrt_goals is None and c.rrt_samples > 0:
+                    if rrt_goals is None and (c.rrt_samples > 0 or self.roadmap is not None):
                         rrt_goals = self._rrt_goals(q, goal)
-                    yield from self._rrt_attempts(q, goal, boxes, rrt_goals, margins, allowance, motion, rounded)
+                    # The roadmap again, to the IK solutions of the random seeds too; RRT-Connect
+                    # only if it left the start or every goal unjoined: a roadmap that joins both
+                    # and has no way between them leaves a search of random samples little hope.
+                    tried, found = self._roadmap_attempts(q, goal, boxes, rrt_goals, margins, allowance, motion,
+                                                          rounded)
+                    before = roadmap_paths.get((id(margins), rounded))
+                    if not (found is not None and before is not None and found.path is not None
+                            and np.array_equal(found.path, before)):  # the cheap pass's path again
+                        yield from tried
+                    if found is None or not (found.start_joined and found.goal_joined):
+                        yield from self._rrt_attempts(q, goal, boxes, rrt_goals, margins, allowance, motion,
+                                                      rounded)
                 else:
                     problem = posed(margins, steps[0], rounded)
                     # The boxes' faces only: a hint on the torso's (the last obstacle) won no

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -29,7 +30,17 @@ from .fastkin import ARM_POINTS, arm_point_positions
 from .guesses import PlannerClearance, segment_clearance_m, shortcut
 from .terms import ObstacleRows
 
-__all__ = ["Roadmap", "build_roadmap", "default_roadmap"]
+__all__ = ["Roadmap", "RoadmapSearch", "build_roadmap", "default_roadmap"]
+
+
+class RoadmapSearch(NamedTuple):
+    """What :meth:`Roadmap.search` found: the path (or None), and whether the start and any goal
+    were joined to the roadmap's clear nodes (when both were and there is no path, the clear part
+    of the roadmap has no way between them)."""
+
+    path: np.ndarray | None
+    start_joined: bool
+    goal_joined: bool
 
 
 @dataclass(frozen=True)
@@ -106,9 +117,15 @@ class Roadmap:
 
     def path(self, q_start: np.ndarray, q_goals: np.ndarray, clearance: PlannerClearance,
              step_rad: np.ndarray, k_connect: int = 12) -> np.ndarray | None:
+        """The path of :meth:`search`, or None."""
+        return self.search(q_start, q_goals, clearance, step_rad, k_connect).path
+
+    def search(self, q_start: np.ndarray, q_goals: np.ndarray, clearance: PlannerClearance,
+               step_rad: np.ndarray, k_connect: int = 12) -> RoadmapSearch:
         """The shortest path (k, 4) from q_start to any of q_goals (m, 4) through the roadmap
-        whose segments keep ``clearance`` >= 0 at their samples, its corners cut; None if the
-        clear part of the roadmap does not join them.
+        whose segments keep ``clearance`` >= 0 at their samples, its corners cut (None if the
+        clear part of the roadmap does not join them), and whether the start and any goal were
+        joined to the roadmap.
 
         The start and each clear goal are joined to their ``k_connect`` nearest clear nodes (and
         the start straight to each goal) by segments checked by kinematics. A start short of the
@@ -121,7 +138,7 @@ class Roadmap:
         if len(goals):
             goals = goals[clearance(goals) >= 0.0]
         if len(goals) == 0:
-            return None
+            return RoadmapSearch(None, False, False)
         node_ok, edge_ok = self.edge_clear(clearance)
         start_floor = min(float(clearance(q_start)), 0.0) - 1e-9
         n, m = self.n_nodes, len(goals)
@@ -136,11 +153,12 @@ class Roadmap:
             good = cand[segment_clearance_m(clearance, a, b, self.resolution_rad) >= floor]
             rows += [n + i] * len(good)
             cols += good.tolist()
+        start_joined, goal_joined = n in rows, any(r > n for r in rows)
         direct = segment_clearance_m(clearance, *np.broadcast_arrays(q_start, goals), self.resolution_rad)
         for j in np.flatnonzero(direct >= start_floor):
             rows.append(n), cols.append(n + 1 + j)
         if not rows:
-            return None
+            return RoadmapSearch(None, start_joined, goal_joined)
         e = self.edges[edge_ok]
         src = np.concatenate([e[:, 0], rows])
         dst = np.concatenate([e[:, 1], cols])
@@ -150,12 +168,11 @@ class Roadmap:
         dist, pred = dijkstra(graph, directed=False, indices=n, return_predecessors=True)
         best = n + 1 + int(np.argmin(dist[n + 1:]))
         if not np.isfinite(dist[best]):
-            return None
+            return RoadmapSearch(None, start_joined, goal_joined)
         chain = [best]
         while chain[-1] != n:
             chain.append(int(pred[chain[-1]]))
-        return shortcut(verts[chain[::-1]], clearance, self.resolution_rad)
-
+        return RoadmapSearch(shortcut(verts[chain[::-1]], clearance, self.resolution_rad), start_joined, goal_joined)
 
 def build_roadmap(n_nodes: int = 2000, k_neighbours: int = 10, seed: int = 0,
                   resolution_rad: float = 0.05) -> Roadmap:

@@ -133,3 +133,31 @@ def test_a_scenario_the_roadmap_solves_without_the_via_paths_and_rrt_connect():
     metrics, _ = run_episode(env, roadmap_only, seed=100_013)
     env.close()
     assert metrics.success and not metrics.collision, metrics
+
+
+def test_rrt_connect_is_skipped_where_the_roadmap_joins_start_and_goal_but_has_no_way(monkeypatch):
+    """Seed 100,002: in every square tier the roadmap joins the start and a goal to its clear
+    nodes yet has no path between them, and the searches for paths find none; RRT-Connect is not
+    grown there (it is without a roadmap), and the search ends with the same outcome: a plan."""
+    import scp_baseline.policy as policy_module
+
+    grown = []
+    rrt = policy_module.rrt_connect
+
+    def counted(*args, **kwargs):
+        grown.append(1)
+        return rrt(*args, **kwargs)
+
+    monkeypatch.setattr(policy_module, "rrt_connect", counted)
+    policy, q, goal, boxes = _scenario(100_002)
+    clearance = planner_clearance(policy._problem(q, goal, boxes, policy.margins, STEP, torso_from_start=True),
+                                  policy.config.via_clearance_m)
+    found = policy.roadmap.search(q, policy._rrt_goals(q, goal), clearance, STEP)
+    assert found.path is None and found.start_joined and found.goal_joined
+    rounded_off = dict(rounded_tiers=False)
+    assert SCPPolicy(gym.make("NaoReachBox-v0"), SCPPolicyConfig(**rounded_off))._full_plan(
+        q, goal, boxes, PolicyState()) is not None
+    assert not grown
+    SCPPolicy(gym.make("NaoReachBox-v0"), SCPPolicyConfig(roadmap_nodes=0, **rounded_off))._full_plan(
+        q, goal, boxes, PolicyState())
+    assert grown
