@@ -161,8 +161,8 @@ class SCPPolicyConfig:
         the shortest path through a roadmap of roadmap_nodes seeded configurations, each joined
         to its roadmap_neighbours nearest, that keeps the same clearance as the via paths
         (``roadmap.Roadmap.path``; built once per process, the arm points' positions computed
-        then); 0 nodes: none. It is tried after the nearest IK solution's line (before every line
-        with roadmap_first), and before the via paths, which are searched only if it fails.
+        then); 0 nodes: none. It is tried right after the nearest IK solution's line, in each tier
+        before any tier's searches (the other lines, via paths, RRT-Connect).
     rrt_samples, rrt_goal_seeds: when those fail too, one plan (per tier) starts from a path that
         RRT-Connect grows, through rrt_samples random configurations at most, in the same
         clearance, to any of the target's IK solutions (those found from the IK's 16 seeds and
@@ -221,7 +221,6 @@ class SCPPolicyConfig:
     check_samples: int = 4
     roadmap_nodes: int = 2000
     roadmap_neighbours: int = 10
-    roadmap_first: bool = False
     via_plans: int = 3
     via_samples: int = 400
     via_clearance_m: float = 0.003
@@ -991,18 +990,19 @@ class SCPPolicy:
             rrt_goals = None  # the IK solutions RRT-Connect may reach, once the first tree is grown
             roadmap_paths: dict = {}  # (tier, rounded) -> the cheap pass's roadmap path
             for kind, margins, allowance, rounded in order:
+                lines = [Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
+                         for g, step in zip(guesses, steps)] if kind != "faces" else []
                 if kind == "cheap":
-                    lines = (Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
-                             for g, step in zip(guesses, steps))
-                    # The nearest IK solution's line, then the roadmap's path: when that line fails
-                    # the other lines seldom succeed (3 of 31 one-box scenarios), and cost as much.
-                    yield from itertools.islice(lines, 0 if c.roadmap_first else 1)
+                    # The nearest IK solution's line, then the roadmap's path; the other lines come
+                    # with the searches: when the nearest line fails they seldom succeed (3 of 31
+                    # one-box scenarios), and cost as much.
+                    yield lines[0]
                     tried, found = self._roadmap_attempts(q, goal, boxes, solutions, margins, allowance, motion,
                                                           rounded)
                     roadmap_paths[id(margins), rounded] = None if found is None else found.path
                     yield from tried
-                    yield from lines
                 elif kind == "search":
+                    yield from lines[1:]
                     yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
                     if rrt_goals is None and (c.rrt_samples > 0 or self.roadmap is not None):
                         rrt_goals = self._rrt_goals(q, goal)

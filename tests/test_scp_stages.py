@@ -348,7 +348,8 @@ def test_a_box_going_to_and_fro_is_forecast_between_its_turning_points(phase_m):
 
 
 def test_first_plan_attempts_come_in_the_documented_order():
-    """Every tier's straight lines (then its paths), then the face hints of the first and the
+    """Every tier's line to the nearest IK solution (then its roadmap path), then every tier's
+    other lines (then its via and RRT-Connect paths), then the face hints of the first and the
     tight tier; then every tier's lines again with rounded margins, each checked with the full
     tracking allowance. (No roadmap, via or RRT-Connect paths here, so the order is the lines'
     and the hints'.)"""
@@ -368,9 +369,10 @@ def test_first_plan_attempts_come_in_the_documented_order():
     # The attempts of a multistart: faces chosen freely, then each face of each box (not the torso's).
     m = len(face_hint_starts(next(a for a in attempts if a.source == "faces").problem, hinted=len(boxes)))
     assert m == 1 + 6 * len(boxes)
-    assert seen == (lines("first") + lines("fallback") + lines("tight") + [("first", "faces", False)] * m
-                    + [("tight", "faces", False)] * m + lines("first", True) + lines("fallback", True)
-                    + lines("tight", True))
+    nearest = [("first", "line", False), ("fallback", "line", False), ("tight", "line", False)]  # the cheap pass
+    others = [(tier, "line", False) for tier in ("first", "fallback", "tight") for _ in range(n - 1)]  # searches
+    assert seen == (nearest + others + [("first", "faces", False)] * m + [("tight", "faces", False)] * m
+                    + lines("first", True) + lines("fallback", True) + lines("tight", True))
     faces = [a for a in attempts if a.source == "faces"]
     # A multistart of the first and of the tight tier, one attempt per face hint, sharing one key.
     assert [a.how[2] for a in faces] == (face_hint_starts(faces[0].problem, hinted=len(boxes))
