@@ -80,8 +80,8 @@ def paper_scp_config() -> Any:
     limit (``planned_speed_fraction=1``, up to 0.165 rad per knot), which lets 15 knots reach
     targets up to about 2.5 rad away, as the paper's did.
 
-    Left out, as the project's additions: the paths grown by RRT-Connect and the tiers with
-    rounded margins (the paper's box constraints). Kept from the policy: the via paths, and,
+    Left out, as the project's additions: the roadmap's paths, the paths grown by RRT-Connect and
+    the tiers with rounded margins (the paper's box constraints). Kept from the policy: the via paths, and,
     because the config has no field for them, the whole-arm clearance points
     and the capsule check before a plan is followed (the paper bounds the hand only), and the
     velocity objective (the paper's gamma ||theta - theta_lin||_1 pulls towards the straight line
@@ -98,7 +98,8 @@ def paper_scp_config() -> Any:
         settings=paper_settings(),
         replan_settings=paper_settings(),
         weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=DELTA_PER_M),
-        rrt_samples=0,  # the paper's box constraints and no sampled paths: the project's additions
+        roadmap_nodes=0,  # the paper's box constraints and no sampled paths: the project's additions
+        rrt_samples=0,
         rounded_tiers=False,
     )
 

@@ -12,12 +12,15 @@ and reason) or hands over to the next:
 
 - PLAN: a plan from scratch for a new target (holding still if there is none), and every
   ``retry_every`` steps of a retreat or a hold (not while the arm, the target and the boxes, all
-  still, are those of a search that found nothing). A first plan tries the straight joint-space lines
-  to a few IK solutions of the target as initial guesses, then paths round the boxes through one
-  or two via configurations, then a path grown by RRT-Connect (``guesses``), then every way round
-  each box (the planner's multistart over box faces), in tiers of decreasing margins (1.5 cm,
-  1 cm, then 5 mm for targets close to a box); if all fail, the tiers again with the margins
-  kept as Euclidean distances rather than along one axis (``rounded_tiers``). A move that would not fit in the horizon at the planned speed is planned faster.
+  still, are those of a search that found nothing). A first plan is searched for in tiers of
+  decreasing margins (1.5 cm, 1 cm, then 5 mm for targets close to a box), in passes: in each
+  tier the straight joint-space line to the nearest IK solution of the target and the shortest
+  path through a roadmap of the joint space (``roadmap``) as initial guesses; then in each tier
+  the lines to the other IK solutions, paths round the boxes through one or two via
+  configurations, the roadmap to more IK solutions, and a path grown by RRT-Connect
+  (``guesses``); then every way round each box (the planner's multistart over box faces); if all
+  fail, the tiers again with the margins kept as Euclidean distances rather than along one axis
+  (``rounded_tiers``). A move that would not fit in the horizon at the planned speed is planned faster.
   A first plan is optimised on a knot every ``first_plan_knot_steps`` control steps and followed
   one knot per step between them; its SCP loop stops at the first feasible iterate whose capsules
   pass the plan check (``first_safe_plan``: anytime; the replans refine it).
@@ -153,20 +156,24 @@ class SCPPolicyConfig:
     replan_reference_weight: the l1 weight (per rad, the paper's gamma) that keeps a replan near
         the shifted previous plan, its timing included (without it the velocity objective would
         spread what is left of the motion over the whole window at every replan).
-    via_plans, via_samples, via_clearance_m, via_max_knots: when the straight lines fail, up to
-        via_plans plans (per tier) start from paths through one or two via configurations that
+    via_plans, via_samples, via_clearance_m, via_max_knots: among the searches (after the lines
+        to the other IK solutions), up to via_plans plans (per tier) start from paths through one
+        or two via configurations that
         keep via_clearance_m beyond the planner's rows (searched among via_samples seeded random
         configurations and the hand beside each box face), with horizons of up to via_max_knots.
-    roadmap_nodes, roadmap_neighbours: when the straight lines fail, one plan (per tier) starts from
-        the shortest path through a roadmap of roadmap_nodes seeded configurations, each joined
-        to its roadmap_neighbours nearest, that keeps the same clearance as the via paths
-        (``roadmap.Roadmap.path``; built once per process, the arm points' positions computed
-        then); 0 nodes: none. It is tried right after the nearest IK solution's line, in each tier
-        before any tier's searches (the other lines, via paths, RRT-Connect).
-    rrt_samples, rrt_goal_seeds: when those fail too, one plan (per tier) starts from a path that
-        RRT-Connect grows, through rrt_samples random configurations at most, in the same
-        clearance, to any of the target's IK solutions (those found from the IK's 16 seeds and
-        rrt_goal_seeds random ones), its corners cut (``guesses.rrt_connect``); 0 samples: none.
+    roadmap_nodes, roadmap_neighbours: a roadmap of roadmap_nodes seeded configurations, each
+        joined to its roadmap_neighbours nearest (built once per process, the arm points'
+        positions computed then; 0 nodes: none). In each tier, right after the nearest IK
+        solution's line, a plan starts from its shortest path that keeps the same clearance as
+        the via paths, to the IK solutions of the 16 seeds (``roadmap.Roadmap.search``); among
+        the searches, another from its path to the IK solutions of the random seeds too, if it
+        differs.
+    rrt_samples, rrt_goal_seeds: among the searches, after the roadmap, one plan (per tier)
+        starts from a path that RRT-Connect grows, through rrt_samples random configurations at
+        most, in the same clearance, to any of the target's IK solutions (those found from the
+        IK's 16 seeds and rrt_goal_seeds random ones), its corners cut (``guesses.rrt_connect``);
+        0 samples: none. It is grown only where the roadmap left the start or every goal
+        unjoined: a roadmap that joins both and has no way between them leaves it little hope.
     rounded_tiers: when every tier fails, the tiers again (without the face hints) with the
         planned points keeping their margins from the boxes and the torso as Euclidean distances
         (``PlanningProblem.rounded_obstacles``), not along one axis: this opens narrow ways past
@@ -272,15 +279,15 @@ class SCPPolicyConfig:
             # A moved box is checked against the next replan_knots knots only: the arm must not
             # get further before the scheduled replan checks the whole plan.
             raise ValueError(f"replan_knots={self.replan_knots} must be >= replan_every={self.replan_every}")
-        if self.roadmap_nodes != 0 and self.roadmap_neighbours < 2:
-            raise ValueError(f"roadmap_neighbours={self.roadmap_neighbours} must be at least 2")
-        if self.roadmap_nodes == 1:
-            raise ValueError("roadmap_nodes=1 must be 0 (no roadmap) or at least 2")
         for name in ("roadmap_nodes", "roadmap_neighbours", "via_plans", "via_samples", "rrt_samples",
                      "rrt_goal_seeds"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ValueError(f"{name}={getattr(self, name)} must be a non-negative integer")
+                raise ValueError(f"{name}={v!r} must be a non-negative integer")
+        if self.roadmap_nodes == 1:
+            raise ValueError(f"roadmap_nodes={self.roadmap_nodes!r} must be 0 (no roadmap) or at least 2")
+        if self.roadmap_nodes != 0 and self.roadmap_neighbours < 2:
+            raise ValueError(f"roadmap_neighbours={self.roadmap_neighbours!r} must be at least 2")
         if int(self.via_max_knots) != self.via_max_knots or self.via_max_knots < self.n_knots:
             raise ValueError(f"via_max_knots={self.via_max_knots} must be an integer >= n_knots={self.n_knots}")
         for name in ("moved_tolerance_m", "safety_margin_m", "collision_margin_m", "target_tolerance_m",
@@ -946,9 +953,10 @@ class SCPPolicy:
                        motion: Optional[Forecast] = None):
         """The first plan's attempts, lazily, or None if the target is out of reach. In each tier of
         margins, the cheap ones: from the straight line to the nearest IK solution, from the
-        roadmap's path, from the lines to the other IK solutions; then in each tier the searches:
-        from paths round the boxes through via configurations, from a path grown by RRT-Connect;
-        then in the first and last tiers every way round each box (face hints on the boxes, not on
+        roadmap's path; then in each tier the searches: from the lines to the other IK solutions,
+        from paths round the boxes through via configurations, from the roadmap's path to more IK
+        solutions, from a path grown by RRT-Connect (only where the roadmap left the start or
+        every goal unjoined); then in the first and last tiers every way round each box (face hints on the boxes, not on
         the torso) from the nearest line; then, with ``rounded_tiers``, every tier's lines and
         paths again with rounded margins. A multistart comes as one attempt per face hint (in steps a
         deadline can stop between; ``_run_attempts`` ends it at its first success, as
@@ -972,8 +980,8 @@ class SCPPolicy:
             square.append((self.fallback_margins, c.tracking_allowance_m, False))
         if self.tight_margins is not None:
             square.append((self.tight_margins, c.tight_tracking_allowance_m, True))
-        # The cheap attempts of every square tier first (its lines and the roadmap's path), then
-        # their searches for paths (via configurations, RRT-Connect), then the multistarts (a
+        # The cheap attempts of every square tier first (its nearest line and the roadmap's path),
+        # then their searches (the other lines, via configurations, RRT-Connect), then the multistarts (a
         # start per face of each box, 19 with three boxes), which win few first plans; then, with
         # rounded rows and the full allowance, every tier's lines and paths again.
         hinted = [(m, a) for m, a, h in square if h]

@@ -4,7 +4,7 @@ A probabilistic roadmap (Kavraki et al., 1996): configurations drawn within the 
 each joined to its nearest neighbours by straight segments, with the arm points' positions at
 every node and every sample of every segment computed once, when it is built. A query then needs
 no kinematics for the roadmap: it measures the clearance of all those positions from the boxes
-in a few array operations (``guesses.PlannerClearance.of_positions``), keeps the edges whose
+in a few array operations (``Roadmap.sample_clear``), keeps the edges whose
 samples are all clear, joins the start and the goals to their nearest clear nodes, and takes the
 shortest path by Dijkstra's algorithm in the step-limit metric (the time the path takes), its
 corners then cut (``guesses.shortcut``).
@@ -43,7 +43,7 @@ class RoadmapSearch(NamedTuple):
     goal_joined: bool
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Roadmap:
     """Nodes (N, 4) joined by edges (E, 2), with the arm points' positions precomputed.
 
@@ -63,6 +63,8 @@ class Roadmap:
     resolution_rad: float
 
     def __post_init__(self) -> None:
+        for array in (self.nodes, self.edges, self.samples, self.sample_edge, self.positions, self.scale):
+            array.flags.writeable = False  # the kept values depend on them
         object.__setattr__(self, "_tree", cKDTree(self.nodes * self.scale))
         object.__setattr__(self, "_zero_margin", {})  # see _values_at_zero_margin
 
@@ -82,8 +84,7 @@ class Roadmap:
         A row's value at margin m is m plus its value at a zero margin (the depth inside the box,
         or less the distance outside it), which depends only on the point and the box: those
         values are measured at every sample once and kept for the rows to come
-        (``_values_at_zero_margin``). The tiers of one first plan share their boxes, and the
-        torso is the same box in every problem.
+        (``_values_at_zero_margin``): the tiers of one first plan share their boxes.
         """
         ok = np.ones(len(self.samples), dtype=bool)
         for row in clearance.rows:
@@ -93,8 +94,8 @@ class Roadmap:
 
     def _values_at_zero_margin(self, row: ObstacleRows) -> np.ndarray:
         """The values (S,) of ``row`` (a box that stays) at every sample with a zero margin; the
-        last 40 points and boxes are kept (the torso and three boxes, each as square and rounded rows,
-        for five points)."""
+        40 points and boxes last used are kept (three boxes and the torso, as one tier's square and
+        rounded rows of five points see them: the torso's box changes with the tier's margins)."""
         key = (row.point, row.box_lower.tobytes(), row.box_upper.tobytes(), row.rounded)
         values = self._zero_margin.pop(key, None)  # popped and put back: the newest come last
         if values is None:
@@ -103,6 +104,7 @@ class Roadmap:
             at_zero = ObstacleRows(row.point, row.box_lower[0], row.box_upper[0], 0.0, 1, row.label,
                                    rounded=row.rounded)
             values = at_zero.values(self.positions[self.points.index(row.point)])
+            values.flags.writeable = False
         self._zero_margin[key] = values
         return values
 

@@ -110,12 +110,32 @@ def test_bad_roadmap_settings_are_refused_by_name(kwargs, field):
         build_roadmap(**kwargs)
 
 
-@pytest.mark.parametrize("kwargs, field", [({"roadmap_nodes": 1}, "roadmap_nodes"),
-                                           ({"roadmap_nodes": -5}, "roadmap_nodes"),
-                                           ({"roadmap_neighbours": 1}, "roadmap_neighbours")])
+@pytest.mark.parametrize("kwargs, field", [({"roadmap_nodes": 1}, "roadmap_nodes=1"),
+                                           ({"roadmap_nodes": -5}, "roadmap_nodes=-5"),
+                                           ({"roadmap_nodes": True}, "roadmap_nodes=True"),
+                                           ({"roadmap_nodes": 1.0}, "roadmap_nodes=1.0"),
+                                           ({"roadmap_neighbours": 1}, "roadmap_neighbours=1"),
+                                           ({"roadmap_neighbours": None}, "roadmap_neighbours=None")])
 def test_bad_roadmap_policy_settings_are_refused_by_name(kwargs, field):
     with pytest.raises(ValueError, match=field):
         SCPPolicyConfig(**kwargs)
+
+
+def test_the_paper_configuration_plans_without_the_roadmap():
+    """The comparison's ``scp_paper`` leaves out the project's additions, the roadmap among them."""
+    from nao_reach_compare.policies import paper_scp_config
+
+    assert paper_scp_config().roadmap_nodes == 0
+    assert SCPPolicy(gym.make("NaoReachBox-v0"), paper_scp_config()).roadmap is None
+
+
+def test_the_roadmap_and_its_kept_values_are_read_only():
+    policy, q, goal, boxes = _scenario(100_055)
+    roadmap = build_roadmap(100, 4, seed=0)
+    roadmap.edge_clear(planner_clearance(policy._problem(q, goal, boxes, policy.margins, STEP)))
+    for array in (roadmap.nodes, roadmap.samples, roadmap.positions, *roadmap._zero_margin.values()):
+        with pytest.raises(ValueError):
+            array[0] = 0.0
 
 
 def test_a_scenario_the_roadmap_solves_without_the_via_paths_and_rrt_connect():
