@@ -980,13 +980,19 @@ class SCPPolicy:
             square.append((self.fallback_margins, c.tracking_allowance_m, False))
         if self.tight_margins is not None:
             square.append((self.tight_margins, c.tight_tracking_allowance_m, True))
-        # The cheap attempts of every square tier first (its nearest line and the roadmap's path),
-        # then their searches (the other lines, via configurations, RRT-Connect), then the multistarts (a
-        # start per face of each box, 19 with three boxes), which win few first plans; then, with
-        # rounded rows and the full allowance, every tier's lines and paths again.
-        hinted = [(m, a) for m, a, h in square if h]
-        order = ([("cheap", m, a, False) for m, a, _ in square] + [("search", m, a, False) for m, a, _ in square]
-                 + [("faces", m, a, False) for m, a in hinted])
+        # The cheap attempts of the tiers with the full capsule-check allowance first (each
+        # one's nearest line and roadmap path), then their searches (the other lines, via
+        # configurations, RRT-Connect), then the first tier's multistart (a start per face of
+        # each box, 19 with three boxes), which wins few first plans; only then the tight tier,
+        # whose plans keep 3 mm from the boxes (before the first tier's multistart, its lines won
+        # two plans of 1,000 scenarios that the tracking arm then ran into a box and the torso
+        # with); then, with rounded rows and the full allowance, every tier's lines and paths.
+        wide = [t for t in square if t[0] is not self.tight_margins]
+        tight = [t for t in square if t[0] is self.tight_margins]
+        order = ([("cheap", m, a, False) for m, a, _ in wide] + [("search", m, a, False) for m, a, _ in wide]
+                 + [("faces", m, a, False) for m, a, h in wide if h])
+        for m, a, h in tight:
+            order += [("cheap", m, a, False), ("search", m, a, False)] + ([("faces", m, a, False)] if h else [])
         if c.rounded_tiers:
             order += [(kind, m, max(a, c.tracking_allowance_m), True) for m, a, _ in square
                       for kind in ("cheap", "search")]

@@ -348,10 +348,10 @@ def test_a_box_going_to_and_fro_is_forecast_between_its_turning_points(phase_m):
 
 
 def test_first_plan_attempts_come_in_the_documented_order():
-    """Every tier's line to the nearest IK solution (then its roadmap path), then every tier's
-    other lines (then its via and RRT-Connect paths), then the face hints of the first and the
-    tight tier; then every tier's lines again with rounded margins, each checked with the full
-    tracking allowance. (No roadmap, via or RRT-Connect paths here, so the order is the lines'
+    """The first and fallback tiers' lines to the nearest IK solution (then their roadmap paths),
+    then their other lines (then their via and RRT-Connect paths), then the first tier's face
+    hints; then the tight tier's lines, paths and face hints; then every tier's lines again with
+    rounded margins, each checked with the full tracking allowance. (No roadmap, via or RRT-Connect paths here, so the order is the lines'
     and the hints'.)"""
     from scp_baseline.arm import face_hint_starts
     from scp_baseline.policy import PolicyState
@@ -369,9 +369,10 @@ def test_first_plan_attempts_come_in_the_documented_order():
     # The attempts of a multistart: faces chosen freely, then each face of each box (not the torso's).
     m = len(face_hint_starts(next(a for a in attempts if a.source == "faces").problem, hinted=len(boxes)))
     assert m == 1 + 6 * len(boxes)
-    nearest = [("first", "line", False), ("fallback", "line", False), ("tight", "line", False)]  # the cheap pass
-    others = [(tier, "line", False) for tier in ("first", "fallback", "tight") for _ in range(n - 1)]  # searches
-    assert seen == (nearest + others + [("first", "faces", False)] * m + [("tight", "faces", False)] * m
+    nearest = [("first", "line", False), ("fallback", "line", False)]  # the cheap pass
+    others = [(tier, "line", False) for tier in ("first", "fallback") for _ in range(n - 1)]  # the searches
+    assert seen == (nearest + others + [("first", "faces", False)] * m + lines("tight")
+                    + [("tight", "faces", False)] * m
                     + lines("first", True) + lines("fallback", True) + lines("tight", True))
     faces = [a for a in attempts if a.source == "faces"]
     # A multistart of the first and of the tight tier, one attempt per face hint, sharing one key.
