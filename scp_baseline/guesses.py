@@ -38,8 +38,8 @@ from .fastkin import arm_point_positions
 from .problem import PlanningProblem
 from .terms import ObstacleBatch, ObstacleRows, build_terms
 
-__all__ = ["PlannerClearance", "face_vias", "path_knots", "path_steps", "planner_clearance", "rrt_connect", "segment_clearance_m",
-           "shortcut", "via_paths"]
+__all__ = ["PlannerClearance", "face_vias", "path_knots", "path_steps", "planner_clearance", "rrt_connect",
+           "segment_clearance_m", "shortcut", "via_paths"]
 
 ClearanceFn = Callable[[np.ndarray], np.ndarray]
 
@@ -52,7 +52,8 @@ class PlannerClearance:
     obstacle rows (``terms.ObstacleRows``): a :data:`ClearanceFn`, made by :func:`planner_clearance`.
 
     Called on configurations theta (..., 4), it computes the rows' arm points by kinematics;
-    :meth:`of_positions` takes those positions as given (a roadmap's, computed once).
+    ``rows`` and ``extra_m`` let a roadmap measure it from positions it computed once
+    (``roadmap.Roadmap.sample_clear``).
     """
 
     def __init__(self, problem: PlanningProblem, extra_m: float = 0.0) -> None:
@@ -70,16 +71,9 @@ class PlannerClearance:
         theta = np.asarray(theta, dtype=float)
         if self._batch is None:
             return np.full(theta.shape[:-1], np.inf)
-        pos = arm_point_positions(theta.reshape(-1, 4), self.points)
-        return self.of_positions(pos).reshape(theta.shape[:-1])
-
-    def of_positions(self, positions: np.ndarray) -> np.ndarray:
-        """The clearance (K,) of K configurations given by the positions (P, K, 3) of the
-        :attr:`points`, in that order."""
-        if self._batch is None:
-            return np.full(np.shape(positions)[1], np.inf)
-        inside = self._batch.values(np.asarray(positions)[self._index]).max(axis=0)  # depth past the margin
-        return -inside - self.extra_m
+        pos = arm_point_positions(theta.reshape(-1, 4), self.points)[self._index]  # (A, K, 3)
+        inside = self._batch.values(pos).max(axis=0)  # depth past the margin
+        return (-inside - self.extra_m).reshape(theta.shape[:-1])
 
 
 def planner_clearance(problem: PlanningProblem, extra_m: float = 0.0) -> PlannerClearance:

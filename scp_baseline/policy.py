@@ -1004,19 +1004,21 @@ class SCPPolicy:
             rrt_goals = None  # the IK solutions RRT-Connect may reach, once the first tree is grown
             roadmap_paths: dict = {}  # (tier, rounded) -> the cheap pass's roadmap path
             for kind, margins, allowance, rounded in order:
-                lines = [Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
-                         for g, step in zip(guesses, steps)] if kind != "faces" else []
+                def lines(which: slice):
+                    return (Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
+                            for g, step in zip(guesses[which], steps[which]))
+
                 if kind == "cheap":
                     # The nearest IK solution's line, then the roadmap's path; the other lines come
                     # with the searches: when the nearest line fails they seldom succeed (3 of 31
                     # one-box scenarios), and cost as much.
-                    yield lines[0]
+                    yield from lines(slice(0, 1))
                     tried, found = self._roadmap_attempts(q, goal, boxes, solutions, margins, allowance, motion,
                                                           rounded)
                     roadmap_paths[id(margins), rounded] = None if found is None else found.path
                     yield from tried
                 elif kind == "search":
-                    yield from lines[1:]
+                    yield from lines(slice(1, None))
                     yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
                     if rrt_goals is None and (c.rrt_samples > 0 or self.roadmap is not None):
                         rrt_goals = self._rrt_goals(q, goal)

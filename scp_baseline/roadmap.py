@@ -72,12 +72,6 @@ class Roadmap:
     def n_nodes(self) -> int:
         return len(self.nodes)
 
-    def _positions_for(self, clearance: PlannerClearance) -> np.ndarray:
-        missing = [p for p in clearance.points if p not in self.points]
-        if missing:
-            raise ValueError(f"the roadmap has no positions of the points {missing}")
-        return self.positions[[self.points.index(p) for p in clearance.points]]
-
     def sample_clear(self, clearance: PlannerClearance) -> np.ndarray:
         """Which samples (S,) keep ``clearance`` >= 0, row by row of its obstacle rows.
 
@@ -87,9 +81,8 @@ class Roadmap:
         (``_values_at_zero_margin``): the tiers of one first plan share their boxes.
         """
         ok = np.ones(len(self.samples), dtype=bool)
-        for row in clearance.rows:
-            zero = self._values_at_zero_margin(row)
-            ok &= -(row.margin_m + zero) - clearance.extra_m >= 0.0
+        for row in clearance.rows:  # clearance >= 0: the value at zero margin <= -(margin + room)
+            ok &= self._values_at_zero_margin(row) <= -(row.margin_m + clearance.extra_m)
         return ok
 
     def _values_at_zero_margin(self, row: ObstacleRows) -> np.ndarray:
@@ -116,11 +109,6 @@ class Roadmap:
         blocked[self.sample_edge[~ok & (self.sample_edge >= 0)]] = True
         edge_ok = ~blocked & node_ok[self.edges[:, 0]] & node_ok[self.edges[:, 1]]
         return node_ok, edge_ok
-
-    def path(self, q_start: np.ndarray, q_goals: np.ndarray, clearance: PlannerClearance,
-             step_rad: np.ndarray, k_connect: int = 12) -> np.ndarray | None:
-        """The path of :meth:`search`, or None."""
-        return self.search(q_start, q_goals, clearance, step_rad, k_connect).path
 
     def search(self, q_start: np.ndarray, q_goals: np.ndarray, clearance: PlannerClearance,
                step_rad: np.ndarray, k_connect: int = 12) -> RoadmapSearch:
@@ -175,6 +163,7 @@ class Roadmap:
         while chain[-1] != n:
             chain.append(int(pred[chain[-1]]))
         return RoadmapSearch(shortcut(verts[chain[::-1]], clearance, self.resolution_rad), start_joined, goal_joined)
+
 
 def build_roadmap(n_nodes: int = 2000, k_neighbours: int = 10, seed: int = 0,
                   resolution_rad: float = 0.05) -> Roadmap:

@@ -178,10 +178,11 @@ class ObstacleBatch:
         self.lower, self.upper = stack("lower"), stack("upper")  # (A, k, 3): the inflated boxes
         self.box_lower, self.box_upper = stack("box_lower"), stack("box_upper")
         self.face_bound = stack("_face_bound")  # (A, k, 6)
-        self._finite = np.isfinite(self.face_bound)
-        # The inflated boxes with their unusable faces moved to infinity: a separation of -inf.
-        self._lower_open = np.where(self._finite[..., :3], self.lower, -np.inf)
-        self._upper_open = np.where(self._finite[..., 3:], self.upper, np.inf)
+        # The inflated boxes with their faces at infinity moved to the far side: every
+        # separation from such a face is -inf.
+        finite = np.isfinite(self.face_bound)
+        self._lower_open = np.where(finite[..., :3], self.lower, -np.inf)
+        self._upper_open = np.where(finite[..., 3:], self.upper, np.inf)
         self.margin = np.array([r.margin_m for r in rows])[:, None]  # (A, 1)
         self.rounded = np.array([r.rounded for r in rows])
         self.hint = np.array([-1 if r.hint is None else r.hint for r in rows])  # (A,), -1: no hint
@@ -190,16 +191,13 @@ class ObstacleBatch:
     def separations(self, pos: np.ndarray) -> np.ndarray:
         """Signed distance (A, T, 6) of each row's point outside each face of its inflated box;
         infinite faces give -inf."""
-        with np.errstate(invalid="ignore"):
-            sep = np.concatenate([self.lower - pos, pos - self.upper], axis=-1)
-        return np.where(self._finite, sep, -np.inf)
+        return np.concatenate([self._lower_open - pos, pos - self._upper_open], axis=-1)
 
     def values(self, pos: np.ndarray, sep: np.ndarray | None = None) -> np.ndarray:
         """True g (A, T) of every row (``ObstacleRows.values``); ``sep``: their separations, if known."""
         if sep is None:  # the largest separation without stacking all six (the searches' hot path)
-            square = -np.maximum(self._lower_open - pos, pos - self._upper_open).max(axis=-1)
-        else:
-            square = -sep.max(axis=-1)
+            sep = np.maximum(self._lower_open - pos, pos - self._upper_open)
+        square = -sep.max(axis=-1)
         if not self.rounded.any():
             return square
         outside = pos - np.clip(pos, self.box_lower, self.box_upper)

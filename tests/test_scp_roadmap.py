@@ -34,8 +34,15 @@ def _scenario(seed: int, n_obstacles: int = 1):
 def test_the_precomputed_positions_give_the_clearance_kinematics_gives():
     policy, q, goal, boxes = _scenario(100_007, n_obstacles=3)
     roadmap = build_roadmap(300, 6, seed=2)
-    clearance = planner_clearance(policy._problem(q, goal, boxes, policy.margins, STEP, torso_from_start=True))
-    by_positions = clearance.of_positions(roadmap._positions_for(clearance))
+    from scp_baseline.fastkin import arm_point_positions
+
+    np.testing.assert_allclose(roadmap.positions, arm_point_positions(roadmap.samples, roadmap.points),
+                               rtol=0, atol=1e-12)
+    # The clearance from the values kept at a zero margin (a row's value is its margin more).
+    problem = policy._problem(q, goal, boxes, policy.margins, STEP, torso_from_start=True)
+    clearance = planner_clearance(problem, 0.003)
+    by_positions = np.min([-(row.margin_m + roadmap._values_at_zero_margin(row)) for row in clearance.rows],
+                          axis=0) - clearance.extra_m
     np.testing.assert_allclose(by_positions, clearance(roadmap.samples), rtol=0, atol=1e-12)
     assert (by_positions < 0).any() and (by_positions > 0).any()
     # Every sample lies on its edge, within the joint limits; the nodes come first.
@@ -81,7 +88,7 @@ def test_a_roadmap_path_goes_round_the_box_the_straight_line_goes_through():
     problem = policy._problem(q, goal, boxes, policy.margins, STEP, torso_from_start=True)
     clearance = planner_clearance(problem, 0.003)
     assert segment_clearance_m(clearance, q, q_goals[0]) < -0.01
-    path = default_roadmap().path(q, q_goals, clearance, STEP)
+    path = default_roadmap().search(q, q_goals, clearance, STEP).path
     assert path is not None
     np.testing.assert_array_equal(path[0], q)
     assert any(np.array_equal(path[-1], g) for g in q_goals)
@@ -89,17 +96,17 @@ def test_a_roadmap_path_goes_round_the_box_the_straight_line_goes_through():
     for k, (a, b) in enumerate(itertools.pairwise(path)):
         assert segment_clearance_m(clearance, a, b) >= (floor if k == 0 else 0.0), k
     # Deterministic.
-    np.testing.assert_array_equal(default_roadmap().path(q, q_goals, clearance, STEP), path)
+    np.testing.assert_array_equal(default_roadmap().search(q, q_goals, clearance, STEP).path, path)
 
 
 def test_no_path_when_no_goal_is_clear():
     policy, q, goal, boxes = _scenario(100_055)
     roadmap = build_roadmap(200, 4, seed=0)
     clearance = planner_clearance(policy._problem(q, goal, boxes, policy.margins, STEP, torso_from_start=True))
-    assert roadmap.path(q, np.empty((0, 4)), clearance, STEP) is None
+    assert roadmap.search(q, np.empty((0, 4)), clearance, STEP).path is None
     swallowing = np.array([[*boxes[0, :3], 0.5, 0.5, 0.5]])  # a box over the arm's whole reach
     inside = planner_clearance(policy._problem(q, goal, swallowing, policy.margins, STEP, torso_from_start=True))
-    assert roadmap.path(q, hand_ik_solutions(goal, tolerance_m=1e-3, near_rad=q), inside, STEP) is None
+    assert roadmap.search(q, hand_ik_solutions(goal, tolerance_m=1e-3, near_rad=q), inside, STEP).path is None
 
 
 @pytest.mark.parametrize("kwargs, field", [({"n_nodes": 1}, "n_nodes"), ({"k_neighbours": 1.5}, "k_neighbours"),
