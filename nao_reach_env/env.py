@@ -199,7 +199,9 @@ class NaoReachEnv(gym.Env):
     ``{"scenario": "random"}`` (as no options), or any of ``{"start": q (rad), "goal": xyz (m),
     "obstacles": [{"center": xyz, "half_extents": xyz}, ...]}`` (missing parts are sampled). Bad
     options (or a ``seed`` that is not a non-negative int) raise `ValueError` naming the field and
-    the value, and change nothing: the running episode goes on and the random stream is as it was.
+    the value, and change nothing: the running episode goes on and the random stream is as it was
+    (but Gymnasium's ``TimeLimit``, which ``gym.make`` wraps the env in, restarts its step count
+    before it calls ``reset``, so a rejected reset gives the running episode a full time limit again).
 
     ## Episode End
     ### Termination
@@ -450,6 +452,8 @@ class NaoReachEnv(gym.Env):
         return obs, reward, terminated, False, info
 
     def _check_action(self, action: Any) -> np.ndarray:
+        if isinstance(action, np.ma.MaskedArray):
+            raise ValueError(f"action={action!r} is a masked array; expected a plain array of shape ({N_JOINTS},)")
         try:
             a = action if isinstance(action, np.ndarray) else np.asarray(action)
         except (TypeError, ValueError):
@@ -465,6 +469,9 @@ class NaoReachEnv(gym.Env):
         return a.clip(-1.0, 1.0)
 
     def _scenario_for(self, options: dict[str, Any] | None) -> Scenario:
+        if options is not None and len(options) == 1 and isinstance(options.get("scenario"), str) \
+                and options["scenario"] == "random":
+            options = None  # as no options: the next of the same stream of sampled scenarios
         if options:
             scenario = scenario_from_options(options, self.np_random, self.sampler, self.collision_margin_m)
         else:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import real_array
 from .geometry import arm_box_clearance, box_signed_distance
 from .observation import WORKSPACE_HIGH_M, WORKSPACE_LOW_M
 from .robot_spec import TORSO_CENTER_M, TORSO_HALF_EXTENTS_M
@@ -124,12 +125,11 @@ def motion_from_options(value, boxes: tuple[Box, ...], start_rad: np.ndarray) ->
         if not isinstance(entry, dict) or not {"velocity_m_s", "amplitude_m"} <= set(entry) <= {
                 "velocity_m_s", "amplitude_m", "phase_m"}:
             raise ValueError(f"{name}={entry!r} must be a dict with velocity_m_s, amplitude_m (and phase_m)")
-        try:
-            velocity = np.asarray(entry["velocity_m_s"], dtype=float)
-            amplitude = float(entry["amplitude_m"])
-            phase = float(entry.get("phase_m", 0.0))
-        except (TypeError, ValueError):
-            raise ValueError(f"{name}={entry!r}: velocity_m_s, amplitude_m and phase_m must be numbers") from None
+        velocity = real_array(f"{name}['velocity_m_s']", entry["velocity_m_s"])
+        amplitude, phase = (real_array(f"{name}[{key!r}]", entry.get(key, 0.0)) for key in ("amplitude_m", "phase_m"))
+        if amplitude.shape != () or phase.shape != ():
+            raise ValueError(f"{name}={entry!r}: amplitude_m and phase_m must be numbers")
+        amplitude, phase = float(amplitude), float(phase)
         if velocity.shape != (3,) or not np.isfinite(velocity).all():
             raise ValueError(f"{name}['velocity_m_s']={entry['velocity_m_s']!r} must be 3 finite numbers")
         if not (np.isfinite(amplitude) and amplitude >= 0):

@@ -16,6 +16,7 @@ import numpy as np
 
 from .geometry import (CAPSULE_RADII_M, arm_box_clearance, arm_torso_clearance, box_signed_distance,
                        capsule_segments, segments_clear)
+from .checks import real_array
 from .ik import solve_hand_ik
 from .kinematics import ARM_POINTS, hand_position, joint_frames, point_position
 from .paper import (PAPER_SPHERE_CENTER_M, PAPER_SPHERE_RADIUS_M, PAPER_SPHERE_SAFETY,
@@ -246,10 +247,7 @@ def paper_scenario() -> Scenario:
 
 
 def _vector(value, name: str, size: int) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}={value!r} is not a numeric vector of length {size}") from None
+    arr = real_array(name, value)  # refuses strings, booleans, None and complex numbers, naming the field
     if arr.shape != (size,):
         raise ValueError(f"{name} has shape {arr.shape}; expected ({size},)")
     if not np.all(np.isfinite(arr)):
@@ -274,9 +272,9 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
     unknown = set(options) - known
     if unknown:
         raise ValueError(f"options has unknown keys {sorted(unknown)}; known keys are {sorted(known)}")
-    name = options.get("scenario")
-    if name is not None:
-        if name not in ("paper", "random"):
+    if "scenario" in options:
+        name = options["scenario"]
+        if not isinstance(name, str) or name not in ("paper", "random"):
             raise ValueError(f"options['scenario']={name!r} is not 'paper' or 'random'")
         if len(options) > 1:
             raise ValueError("options['scenario'] cannot be combined with start, goal or obstacles")

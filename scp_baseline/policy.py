@@ -247,53 +247,66 @@ class SCPPolicyConfig:
         l1_reference=0.0, velocity=1.0, slack_per_m=100.0))
 
     def __post_init__(self) -> None:
-        if int(self.n_knots) != self.n_knots or self.n_knots < 2:
-            raise ValueError(f"n_knots={self.n_knots} must be an integer >= 2")
-        if not 0 < self.planned_speed_fraction <= 1:
-            raise ValueError(f"planned_speed_fraction={self.planned_speed_fraction} must be in (0, 1]")
-        if not 0 < self.retreat_speed_fraction <= 1:
-            raise ValueError(f"retreat_speed_fraction={self.retreat_speed_fraction} must be in (0, 1]")
-        if int(self.retry_every) != self.retry_every or self.retry_every < 1:
-            raise ValueError(f"retry_every={self.retry_every} must be a positive integer")
-        if self.planning_deadline_s is not None and (
-                isinstance(self.planning_deadline_s, bool) or not isinstance(self.planning_deadline_s, (int, float))
-                or not np.isfinite(self.planning_deadline_s) or self.planning_deadline_s <= 0):
-            raise ValueError(f"planning_deadline_s={self.planning_deadline_s!r} must be None or a positive "
-                             "finite number of seconds")
-        if int(self.look_ahead_knots) != self.look_ahead_knots or self.look_ahead_knots < 1:
-            raise ValueError(f"look_ahead_knots={self.look_ahead_knots} must be a positive integer")
-        if int(self.prediction_steps) != self.prediction_steps or self.prediction_steps < 0:
-            raise ValueError(f"prediction_steps={self.prediction_steps} must be a non-negative integer")
-        if int(self.retreat_brake_knots) != self.retreat_brake_knots or self.retreat_brake_knots < 0:
-            raise ValueError(f"retreat_brake_knots={self.retreat_brake_knots} must be a non-negative integer")
-        if int(self.replan_knots) != self.replan_knots or self.replan_knots < 3:
-            raise ValueError(f"replan_knots={self.replan_knots} must be an integer >= 3")
-        if int(self.pull_every) != self.pull_every or self.pull_every < 1:
-            raise ValueError(f"pull_every={self.pull_every} must be a positive integer")
-        if int(self.first_plan_knot_steps) != self.first_plan_knot_steps or not 1 <= self.first_plan_knot_steps <= self.n_knots:
-            raise ValueError(f"first_plan_knot_steps={self.first_plan_knot_steps} must be an integer in "
-                             f"[1, n_knots={self.n_knots}]")
-        if int(self.replan_every) != self.replan_every or self.replan_every < 1:
-            raise ValueError(f"replan_every={self.replan_every} must be a positive integer")
+        """``ValueError`` naming the field and its value on any value of the wrong type or range."""
+        n_knots = self.n_knots
+        _check_int("n_knots", n_knots, 2)
+        for name, low in (("replan_every", 1), ("retry_every", 1), ("retreat_brake_knots", 0),
+                          ("look_ahead_knots", 1), ("prediction_steps", 0), ("max_ik_solutions", 1),
+                          ("pull_every", 1), ("replan_knots", 3), ("check_samples", 1), ("roadmap_nodes", 0),
+                          ("roadmap_neighbours", 0), ("via_plans", 0), ("via_samples", 0), ("rrt_samples", 0),
+                          ("rrt_goal_seeds", 0)):
+            _check_int(name, getattr(self, name), low)
+        _check_int("first_plan_knot_steps", self.first_plan_knot_steps, 1, n_knots, "n_knots")
+        _check_int("via_max_knots", self.via_max_knots, n_knots, None, "n_knots")
+        for name in ("planned_speed_fraction", "max_planned_speed_fraction", "arrival_fraction",
+                     "retreat_speed_fraction"):
+            _check_real(name, getattr(self, name), 0.0, 1.0, low_open=True)
+        for name in ("brake_allowance_m", "moved_tolerance_m", "safety_margin_m", "collision_margin_m",
+                     "pull_weight", "replan_reference_weight", "catch_up_fraction", "tracking_allowance_m",
+                     "torso_safety_margin_m", "tight_tracking_allowance_m", "via_clearance_m"):
+            _check_real(name, getattr(self, name), 0.0)
+        _check_real("target_tolerance_m", self.target_tolerance_m, 0.0, low_open=True)
+        for name in ("fallback_safety_margin_m", "tight_safety_margin_m"):
+            if getattr(self, name) is not None:
+                _check_real(name, getattr(self, name), 0.0)
+        if self.planning_deadline_s is not None:
+            _check_real("planning_deadline_s", self.planning_deadline_s, 0.0, low_open=True)
+        for name in ("first_safe_plan", "evade", "brake_before_turns", "coast_only_to_turn", "rounded_tiers",
+                     "replan_on_motion", "oscillation_forecast"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")
+        for name, kind in (("settings", PlannerSettings), ("replan_settings", PlannerSettings),
+                           ("weights", ObjectiveWeights)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be of type {kind.__name__}")
         if self.replan_knots < self.replan_every:
             # A moved box is checked against the next replan_knots knots only: the arm must not
             # get further before the scheduled replan checks the whole plan.
             raise ValueError(f"replan_knots={self.replan_knots} must be >= replan_every={self.replan_every}")
-        for name in ("roadmap_nodes", "roadmap_neighbours", "via_plans", "via_samples", "rrt_samples",
-                     "rrt_goal_seeds"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ValueError(f"{name}={v!r} must be a non-negative integer")
         if self.roadmap_nodes == 1:
             raise ValueError(f"roadmap_nodes={self.roadmap_nodes!r} must be 0 (no roadmap) or at least 2")
         if self.roadmap_nodes != 0 and self.roadmap_neighbours < 2:
             raise ValueError(f"roadmap_neighbours={self.roadmap_neighbours!r} must be at least 2")
-        if int(self.via_max_knots) != self.via_max_knots or self.via_max_knots < self.n_knots:
-            raise ValueError(f"via_max_knots={self.via_max_knots} must be an integer >= n_knots={self.n_knots}")
-        for name in ("moved_tolerance_m", "safety_margin_m", "collision_margin_m", "target_tolerance_m",
-                     "via_clearance_m", "brake_allowance_m"):
-            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise ValueError(f"{name}={getattr(self, name)} must be non-negative")
+
+
+def _check_int(name: str, value: Any, low: int, high: Optional[int] = None, high_name: str = "") -> None:
+    """``ValueError`` unless ``value`` is an integer (not a bool) in [low, high]."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low or (
+            high is not None and value > high):
+        bound = f"in [{low}, {high_name + '=' if high_name else ''}{high}]" if high is not None else (
+            f">= {high_name + '=' if high_name else ''}{low}")
+        raise ValueError(f"{name}={value!r} must be an integer {bound}")
+
+
+def _check_real(name: str, value: Any, low: float, high: Optional[float] = None, low_open: bool = False) -> None:
+    """``ValueError`` unless ``value`` is a finite real number (not a bool) above ``low`` (or at it,
+    unless ``low_open``) and at most ``high``."""
+    ok = (not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
+          and np.isfinite(value) and (value > low if low_open else value >= low) and (high is None or value <= high))
+    if not ok:
+        where = f"({low}, " if low_open else f"[{low}, "
+        where += f"{high}]" if high is not None else "inf)"
+        raise ValueError(f"{name}={value!r} must be a finite number in {where}")
 
 
 def override_config(config: SCPPolicyConfig, assignments: list[str] | tuple[str, ...]) -> SCPPolicyConfig:
@@ -626,8 +639,19 @@ class SCPPolicy:
                 base = env.get_attr("unwrapped", 0)[0] if hasattr(env, "get_attr") else None
             if base is None and hasattr(env, "envs"):
                 base = env.envs[0].unwrapped
-        self.control_dt_s = float(control_dt_s if control_dt_s is not None else base.control_dt_s)
-        self.n_obstacles = int(n_obstacles if n_obstacles is not None else base.n_obstacles)
+        if config is not None and not isinstance(config, SCPPolicyConfig):
+            raise ValueError(f"config must be an SCPPolicyConfig, not {type(config).__name__}")
+        if base is not None and not (hasattr(base, "control_dt_s") and hasattr(base, "n_obstacles")):
+            base = None  # not a NaoReach env
+        if base is None and (control_dt_s is None or n_obstacles is None):
+            raise ValueError("SCPPolicy needs a NaoReach env (or a vectorised one), or both control_dt_s and "
+                             f"n_obstacles; got env={env!r}")
+        control_dt_s = base.control_dt_s if control_dt_s is None else control_dt_s
+        n_obstacles = base.n_obstacles if n_obstacles is None else n_obstacles
+        _check_real("control_dt_s", control_dt_s, 0.0, low_open=True)
+        _check_int("n_obstacles", n_obstacles, 1)
+        self.control_dt_s = float(control_dt_s)
+        self.n_obstacles = int(n_obstacles)
         self.layout = ObservationLayout(self.n_obstacles)
         # Per knot, no joint moves more than the planned fraction of its speed limit.
         self.max_step_rad = self.config.planned_speed_fraction * MAX_SPEED_RAD_S * self.control_dt_s
@@ -665,6 +689,9 @@ class SCPPolicy:
                              f"{type(observation).__name__}"
                              + (f" with keys {sorted(observation)}" if isinstance(observation, dict) else ""))
         try:
+            for key in ("observation", "desired_goal"):
+                if np.iscomplexobj(observation[key]):
+                    raise TypeError(key)
             vec = np.asarray(observation["observation"], dtype=np.float64)
             goal = np.asarray(observation["desired_goal"], dtype=np.float64)
         except (TypeError, ValueError):
@@ -678,23 +705,35 @@ class SCPPolicy:
                              f"(3,), or a batch of them, for n_obstacles={self.n_obstacles}")
         if not (np.isfinite(vec).all() and np.isfinite(goal).all()):
             raise ValueError("observation contains NaN or infinity")
-        batch = {"observation": vec, "desired_goal": goal}
         n = vec.shape[0]
+        if state is not None and not isinstance(state, (tuple, list)):
+            raise ValueError(f"state must be a tuple of PolicyState (or None) per observation, not "
+                             f"{type(state).__name__}")
         states = list(state) if state is not None else [None] * n
         if len(states) != n:
             raise ValueError(f"state has {len(states)} entries for a batch of {n} observations")
+        for i, s in enumerate(states):
+            if s is not None and not isinstance(s, PolicyState):
+                raise ValueError(f"state[{i}] is a {type(s).__name__}, not a PolicyState or None")
         if episode_start is not None:
-            starts = np.atleast_1d(episode_start)
+            starts = np.atleast_1d(np.asarray(episode_start))
             if starts.shape != (n,):
                 raise ValueError(f"episode_start has shape {starts.shape}; expected ({n},)")
+            if starts.dtype != bool and not np.issubdtype(starts.dtype, np.integer) and not (
+                    np.issubdtype(starts.dtype, np.floating) and np.isin(starts, (0.0, 1.0)).all()):
+                raise ValueError(f"episode_start must hold booleans (or 0/1), not {starts.tolist()!r}")
             states = [None if bool(starts[i]) else states[i] for i in range(n)]
+        # Every observation is parsed before any is acted on, so that a malformed one in a batch
+        # leaves every env's state as it was.
+        for i in range(n):
+            self._parse_all(vec[i])
         actions = np.zeros((n, N_JOINTS), dtype=np.float32)
         for i in range(n):
             if states[i] is None:
                 states[i] = PolicyState()
             t0 = time.perf_counter()
             with single_threaded():
-                actions[i] = self._act(batch["observation"][i], batch["desired_goal"][i], states[i])
+                actions[i] = self._act(vec[i], goal[i], states[i])
             states[i].decision_s.append(time.perf_counter() - t0)
         return (actions[0] if single else actions), tuple(states)
 

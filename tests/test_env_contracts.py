@@ -353,6 +353,10 @@ def _twin_after(seed: int, steps: int) -> gym.Env:
     ({"seed": True}, "seed=True"),
     ({"seed": 5, "options": {"scenario": "hard"}}, r"options\['scenario'\]='hard'"),
     ({"seed": 5, "options": {"start": [0.0, 0.0, 0.0]}}, r"options\['start'\] has shape"),
+    ({"options": {"start": [True, False, True, True]}}, r"options\['start'\] has dtype bool"),
+    ({"options": {"start": ["0.3", "0.1", "0.0", "0.5"]}}, r"options\['start'\] has dtype <U3"),
+    ({"options": {"goal": ["0.15", "-0.1", "0.05"]}}, r"options\['goal'\] has dtype"),
+    ({"options": {"scenario": None, "start": [0.3, 0.1, 0.0, 0.5]}}, r"options\['scenario'\]=None"),
 ])
 def test_rejected_resets_leave_the_episode_and_the_random_stream_as_they_were(kwargs, message):
     env = gym.make("NaoReachBox-v0")
@@ -365,6 +369,28 @@ def test_rejected_resets_leave_the_episode_and_the_random_stream_as_they_were(kw
     twin = _twin_after(2, 2)
     np.testing.assert_array_equal(env.reset()[0]["observation"], twin.reset()[0]["observation"])
     twin.close(), env.close()
+
+
+@pytest.mark.parametrize("env_id", ["NaoReachBox-v0", "NaoReachMovingBox-v0"])
+def test_the_random_scenario_option_is_the_same_as_no_options(env_id):
+    env, twin = gym.make(env_id), gym.make(env_id)
+    for seed in (5, None, None):
+        a, _ = env.reset(seed=seed, options={"scenario": "random"})
+        b, _ = twin.reset(seed=seed)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+    env.close(), twin.close()
+
+
+def test_moving_box_options_refuse_strings_for_numbers():
+    env = gym.make("NaoReachMovingBox-v0")
+    env.reset(seed=1)
+    for entry, message in (({"velocity_m_s": ["0.1", "0", "0"], "amplitude_m": 0.03}, r"\['velocity_m_s'\] has dtype"),
+                           ({"velocity_m_s": [0.1, 0.0, 0.0], "amplitude_m": "0.03"}, r"\['amplitude_m'\]='0.03'"),
+                           ({"velocity_m_s": [0.1, 0.0, 0.0], "amplitude_m": True}, r"\['amplitude_m'\]")):
+        with pytest.raises(ValueError, match=message):
+            env.reset(seed=1, options={"motion": [entry]})
+    env.close()
 
 
 def test_a_rejected_first_reset_leaves_the_env_unseeded_and_usable():
@@ -391,6 +417,7 @@ def test_a_rejected_first_reset_leaves_the_env_unseeded_and_usable():
     None,
     {"a": 1},
     b"\x00\x00\x00\x00",
+    np.ma.masked_array(np.zeros(4), mask=[True, False, False, False]),
 ])
 def test_non_real_actions_are_refused_and_change_nothing(action):
     for env_id in ("NaoReachBox-v0", "NaoReachMovingBox-v0"):

@@ -187,3 +187,74 @@ def test_override_config_sets_fields_and_refuses_bad_ones_by_name():
             override_config(base, ["n_knots=20", item])
         for name in names:
             assert name in str(info.value), (item, str(info.value))
+
+
+@pytest.mark.parametrize("field, value", [
+    ("n_knots", 50.0), ("n_knots", np.nan), ("n_knots", np.inf), ("replan_every", True), ("look_ahead_knots", True),
+    ("max_ik_solutions", 0), ("check_samples", -1), ("max_planned_speed_fraction", -5.0),
+    ("max_planned_speed_fraction", np.nan), ("arrival_fraction", -1.0), ("tracking_allowance_m", -1.0),
+    ("torso_safety_margin_m", -0.5), ("fallback_safety_margin_m", -1.0), ("catch_up_fraction", np.inf),
+    ("pull_weight", np.nan), ("planned_speed_fraction", "0.3"), ("safety_margin_m", "0.1"),
+    ("target_tolerance_m", 0.0), ("evade", 1), ("settings", None), ("replan_settings", "piqp"), ("weights", None),
+    ("pull_weight", None), ("tracking_allowance_m", None),
+])
+def test_policy_config_refuses_values_of_the_wrong_type_or_range_by_name(field, value):
+    from scp_baseline import SCPPolicyConfig
+    with pytest.raises(ValueError, match=rf"^{field}="):
+        SCPPolicyConfig(**{field: value})
+
+
+@pytest.mark.parametrize("item", ["settings=None", "pull_weight=None", "weights=None", "max_ik_solutions=0",
+                                  "tracking_allowance_m=None"])
+def test_override_config_refuses_none_for_fields_that_need_a_value(item):
+    from scp_baseline import SCPPolicyConfig
+    from scp_baseline.policy import override_config
+    field = item.partition("=")[0]
+    with pytest.raises(ValueError, match=rf"'{item}': {field}="):
+        override_config(SCPPolicyConfig(), [item])
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(control_dt_s=-0.02, n_obstacles=1), "control_dt_s=-0.02"),
+    (dict(control_dt_s=np.nan, n_obstacles=1), "control_dt_s=nan"),
+    (dict(control_dt_s=0.02, n_obstacles=0), "n_obstacles=0"),
+    (dict(control_dt_s=0.02, n_obstacles=2.7), "n_obstacles=2.7"),
+    (dict(control_dt_s=0.02), "both control_dt_s and n_obstacles"),
+    (dict(config="fast", control_dt_s=0.02, n_obstacles=1), "config must be an SCPPolicyConfig"),
+])
+def test_policy_refuses_a_bad_control_period_box_count_or_config(kw, match):
+    from scp_baseline import SCPPolicy
+    with pytest.raises(ValueError, match=match):
+        SCPPolicy(None, **kw)
+
+
+def test_a_rejected_batch_or_state_leaves_every_env_state_as_it_was():
+    import gymnasium as gym
+
+    import nao_reach_env  # noqa: F401
+    from scp_baseline import SCPPolicy
+    from scp_baseline.policy import PolicyState
+
+    with pytest.raises(ValueError, match="NaoReach env"):
+        SCPPolicy(gym.make("CartPole-v1"))
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    obs, _ = env.reset(seed=100_000)
+    _, (first,) = policy.predict(obs)
+    before = (len(first.decision_s), first.stage, first.n_plans, len(first.visited))
+    batch = {k: np.stack([v, v]) for k, v in obs.items()}
+    batch["observation"][1, -3:] = -0.1  # the second env's box has negative half extents
+    with pytest.raises(ValueError, match=r"half_extents_m\[0\]=-0.1"):
+        policy.predict(batch, state=(first, None))
+    assert (len(first.decision_s), first.stage, first.n_plans, len(first.visited)) == before
+    for state, match in (((5,), r"state\[0\] is a int"), ("x", "state must be a tuple")):
+        with pytest.raises(ValueError, match=match):
+            policy.predict(obs, state=state)
+    with pytest.raises(ValueError, match="episode_start must hold booleans"):
+        policy.predict(obs, state=(first,), episode_start="yes")
+    with pytest.raises(ValueError, match="numeric arrays"):
+        policy.predict({**obs, "observation": obs["observation"] + 0j})
+    assert (len(first.decision_s), first.stage, first.n_plans, len(first.visited)) == before
+    action, (again,) = policy.predict(obs, state=(first,), episode_start=np.array([1]))  # a new episode
+    assert isinstance(again, PolicyState) and again is not first and np.isfinite(action).all()
+    env.close()
