@@ -6,7 +6,9 @@ seed, and gives the mean success and collision rates over the runs with a Studen
 interval over the runs (the spread between training seeds, which dominates), and the rates of
 all their episodes pooled with a Wilson interval (the spread of the evaluation alone). A run
 whose metadata says it is a selected checkpoint (``export_agent --best``) is refused: the mean
-is of last models only.
+is of last models only. So is a run given twice (the same directory, or the same training seed
+twice), and a run of another algorithm or env id than the first: each run counts once, in one
+setting.
 """
 
 from __future__ import annotations
@@ -40,24 +42,44 @@ def seed_summary(run_dirs: Sequence[str | Path]) -> dict:
     final-evaluation success and collision rates, with Student-t intervals over the runs, the
     pooled Wilson intervals, and each run's seed, steps and wall time.
 
-    Raises ValueError when a run has no final evaluation, is a selected (best) checkpoint, or
-    when the runs were evaluated on different numbers of episodes or trained for different steps.
+    Raises ValueError, naming the runs, when a run has no final evaluation or is a selected (best)
+    checkpoint; when a run is given twice (the same directory, or the same training seed twice);
+    or when the runs differ in algorithm, env id, episodes evaluated or steps trained.
     """
     if len(run_dirs) < 1:
         raise ValueError("run_dirs is empty: give at least one training run")
-    runs = []
+    runs: list[dict] = []
+    settings: list[dict[str, str]] = []  # each run's algo and env id
+    seen: dict[Path, str] = {}  # resolved run directory -> the run as given
     for directory in run_dirs:
         zoo = find_zoo_run(directory)  # an exported agent keeps its metadata beside the Zoo's files
         meta = read_metadata(zoo.params_dir if zoo is not None else directory)  # FileNotFoundError names it
+        resolved = (zoo.run_dir if zoo is not None else Path(directory)).resolve()
+        if resolved in seen:
+            raise ValueError(f"runs {seen[resolved]!r} and {str(directory)!r} are the same run directory; "
+                             "give each run once")
+        seen[resolved] = str(directory)
         if meta.get("selected") is not None:
             raise ValueError(f"run {str(directory)!r} is a selected checkpoint ({meta['selected']!r}), "
                              "not a run's last model")
         final = meta.get("final_evaluation")
         if not isinstance(final, dict) or "success_rate" not in final:
             raise ValueError(f"run {str(directory)!r} has no final_evaluation in its metadata.json")
-        runs.append({"run": str(directory), "seed": meta.get("seed"), "total_timesteps": meta.get("total_timesteps"),
-                     "wall_time_s": meta.get("wall_time_s"), "episodes": int(final["episodes"]),
-                     "success_rate": float(final["success_rate"]), "collision_rate": float(final["collision_rate"])})
+        run = {"run": str(directory), "seed": meta.get("seed"), "total_timesteps": meta.get("total_timesteps"),
+               "wall_time_s": meta.get("wall_time_s"), "episodes": int(final["episodes"]),
+               "success_rate": float(final["success_rate"]), "collision_rate": float(final["collision_rate"])}
+        setting = {"algo": str(meta.get("algo")), "env_id": str(meta.get("env_id")).split(":")[-1]}
+        if runs:
+            for key, value in setting.items():
+                if value != settings[0][key]:
+                    raise ValueError(f"run {str(directory)!r} has {key}={value!r} but run {runs[0]['run']!r} has "
+                                     f"{key}={settings[0][key]!r}; summarise runs of one setting")
+            twin = next((r for r in runs if run["seed"] is not None and r["seed"] == run["seed"]), None)
+            if twin is not None:
+                raise ValueError(f"runs {twin['run']!r} and {str(directory)!r} have the same seed={run['seed']!r}; "
+                                 "give one run per training seed")
+        runs.append(run)
+        settings.append(setting)
     for key in ("episodes", "total_timesteps"):
         values = {r[key] for r in runs}
         if len(values) > 1:

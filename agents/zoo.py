@@ -28,10 +28,17 @@ from typing import Any
 import yaml
 
 __all__ = ["ZooRun", "find_zoo_run", "read_zoo_yaml", "write_zoo_yaml", "zoo_metadata", "zoo_config",
-           "discover_zoo_runs", "zoo_string", "zoo_args", "write_zoo_run", "CONFIG_FILE", "ARGS_FILE"]
+           "discover_zoo_runs", "zoo_string", "zoo_args", "write_zoo_run", "check_export_dest", "CONFIG_FILE",
+           "ARGS_FILE"]
 
 CONFIG_FILE = "config.yml"
 ARGS_FILE = "args.yml"
+# What `write_zoo_run` puts in a directory besides ``<env>.zip`` and ``<env>/``: the evaluations, and the
+# hyperparameter file the agent was trained from (any ``*.yml`` / ``*.yaml`` name).
+_EXPORT_TOP_FILES = ("evaluations.json", "evaluations.npz")
+_EXPORT_CONF_SUFFIXES = (".yml", ".yaml")
+_EXPORT_PARAMS_FILES = (CONFIG_FILE, ARGS_FILE, "metadata.json", "vecnormalize.pkl")
+_EXPORT_REQUIRED_PARAMS_FILES = (CONFIG_FILE, ARGS_FILE, "metadata.json")
 # Hyperparameters the Zoo keeps as Python-expression strings (it evaluates them when it trains).
 _ZOO_STRING_KEYS = ("policy_kwargs", "replay_buffer_kwargs", "normalize")
 
@@ -200,13 +207,56 @@ def zoo_args(meta: dict[str, Any]) -> dict[str, Any]:
             "command": meta.get("command")}
 
 
+def check_export_dest(dest: str | Path, arg: str = "dest") -> None:
+    """Raise ValueError (naming ``arg`` and ``dest``) unless `write_zoo_run` can write ``dest`` without losing anything.
+
+    ``dest`` may be absent, an empty directory, or a directory `write_zoo_run` wrote (an earlier
+    export, which is replaced): ``<env>.zip``, ``<env>/`` holding config.yml, args.yml, metadata.json
+    (and vecnormalize.pkl), and at most evaluations.json, evaluations.npz and ``*.yml`` hyperparameter
+    files beside them. Anything else (another file or directory, a training run, a folder of agents)
+    is refused, so that nothing but an earlier export is ever replaced.
+    """
+    dest = Path(dest)
+    if not dest.exists() and not dest.is_symlink():
+        return
+    if not dest.is_dir():
+        raise ValueError(f"{arg}={str(dest)!r} exists and is not a directory")
+    entries = sorted(dest.iterdir())
+    if not entries:
+        return
+    run = find_zoo_run(dest)
+    if run is None or run.run_dir.resolve() != dest.resolve():
+        raise ValueError(f"{arg}={str(dest)!r} exists and is not an exported agent directory (no <env>/config.yml "
+                         f"or <env>/args.yml); refusing to replace it")
+    problems = []
+    if not run.model_path.is_file():
+        problems.append(f"no {run.model_path.name}")
+    problems += [f"no {run.env_id}/{name}" for name in _EXPORT_REQUIRED_PARAMS_FILES
+                 if not (run.params_dir / name).is_file()]
+    for entry in entries:
+        if entry.name == run.env_id and entry.is_dir() and not entry.is_symlink():
+            continue
+        is_file = entry.is_file() and not entry.is_symlink()
+        if is_file and (entry.name in (*_EXPORT_TOP_FILES, run.model_path.name)
+                        or entry.suffix in _EXPORT_CONF_SUFFIXES):
+            continue
+        problems.append(f"holds {entry.name!r}")
+    if run.params_dir.is_dir():
+        problems += [f"holds {run.env_id}/{entry.name}" for entry in sorted(run.params_dir.iterdir())
+                     if entry.name not in _EXPORT_PARAMS_FILES or not entry.is_file() or entry.is_symlink()]
+    if problems:
+        raise ValueError(f"{arg}={str(dest)!r} exists and is not an exported agent directory ({'; '.join(problems)}); "
+                         f"refusing to replace it")
+
+
 def write_zoo_run(dest: str | Path, meta: dict[str, Any], model_src: Path, vecnormalize_src: Path | None,
                   extra_files: dict[str, Path] | None = None) -> Path:
     """Write an agent as the Zoo run directory ``dest`` (see the module docstring), atomically.
 
     ``meta``: its metadata (``agents.artifacts``; ``algo``, ``env_id``, ``hyperparams``, ...);
     ``extra_files``: more files to copy to ``dest``, by name. The directory is built beside
-    ``dest`` under a temporary name and renamed into place, replacing an earlier ``dest``.
+    ``dest`` under a temporary name and renamed into place, replacing an earlier ``dest``, which
+    must be an earlier export (`check_export_dest`; ValueError, and nothing written, otherwise).
     """
     import os
     import shutil
@@ -215,6 +265,7 @@ def write_zoo_run(dest: str | Path, meta: dict[str, Any], model_src: Path, vecno
     from nao_reach_env.fileio import atomic_write_json
 
     dest = Path(dest)
+    check_export_dest(dest)
     env_id = str(meta["env_id"]).split(":")[-1]
     config = zoo_config(dict(meta.get("hyperparams") or {}))
     for key in ("env_wrapper", "env_kwargs"):

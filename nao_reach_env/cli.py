@@ -21,10 +21,11 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, NoReturn, TypeVar
 
 __all__ = ["Parser", "DefaultsHelpFormatter", "make_parser", "add_out", "add_quiet", "check_output_path",
-           "positive_int", "non_negative_int", "positive_float", "non_negative_float", "env_id",
+           "positive_int", "non_negative_int", "positive_float", "non_negative_float", "env_id", "project_env_ids",
            "existing_file", "existing_dir", "load_dataset_arg", "echo", "progress"]
 
 T = TypeVar("T")
+_PACKAGE = __name__.split(".")[0]  # the package whose envs `env_id` takes
 
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -98,13 +99,21 @@ def positive_float(text: str) -> float:
     return value
 
 
-def env_id(text: str) -> str:
-    """An argparse type: a registered Gymnasium env id (the NaoReach envs are registered on import)."""
+def project_env_ids() -> list[str]:
+    """The env ids this project registers (``import nao_reach_env``), sorted: the ids `env_id` takes."""
     import gymnasium as gym
 
-    if text.split(":")[-1] not in gym.registry:
-        names = sorted(k for k in gym.registry if k.startswith("NaoReach"))
-        raise argparse.ArgumentTypeError(f"{text!r} is not a registered env id (NaoReach envs: {', '.join(names)})")
+    return sorted(k for k, spec in gym.registry.items()
+                  if isinstance(spec.entry_point, str) and spec.entry_point.split(":")[0].split(".")[0] == _PACKAGE)
+
+
+def env_id(text: str) -> str:
+    """An argparse type: one of this project's registered env ids (`project_env_ids`), optionally as
+    ``nao_reach_env:ID``; any other id (another package's env, such as ``CartPole-v1``) is refused."""
+    module, _, name = text.rpartition(":")
+    valid = project_env_ids()
+    if module not in ("", _PACKAGE) or name not in valid:
+        raise argparse.ArgumentTypeError(f"{text!r} is not one of this project's env ids ({', '.join(valid)})")
     return text
 
 

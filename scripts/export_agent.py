@@ -5,12 +5,15 @@
                                    [--episodes 200] [--quiet]
 
 DEST gets the RL Zoo's layout (``agents.zoo``): ``rl_zoo3.enjoy --exp-id N``, plain SB3 and
-``agents.load_agent`` load it, and the comparison finds it under ``models/`` by NAME. The agent is loaded first (a damaged model or normalisation file stops the export with nothing
-written), then copied to a temporary directory beside DEST and renamed into place. With ``--best``
-the run's best model (chosen by the periodic evaluations, on their own seeds) is evaluated on the
-final seeds first, and that evaluation becomes its ``final_evaluation``. RUN_DIR may also be a
-Zoo run directory (``python -m rl_zoo3.train``'s): its final model, evaluated on the final seeds
-first when it has no final evaluation of this project's.
+``agents.load_agent`` load it, and the comparison finds it under ``models/`` by NAME. The agent is
+loaded first (a damaged model or normalisation file stops the export with nothing written), then
+copied to a temporary directory beside DEST and renamed into place. An existing DEST must be an
+earlier export (``<env>.zip``, ``<env>/`` and the files the exporter puts beside them) or empty,
+and is then replaced; any other existing directory, and a DEST inside RUN_DIR or holding it, is
+refused before any work. With ``--best`` the run's best model (chosen by the periodic evaluations,
+on their own seeds) is evaluated on the final seeds first, and that evaluation becomes its
+``final_evaluation``. RUN_DIR may also be a Zoo run directory (``python -m rl_zoo3.train``'s): its
+final model, evaluated on the final seeds first when it has no final evaluation of this project's.
 """
 
 from __future__ import annotations
@@ -18,11 +21,32 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, existing_dir, make_parser,
+from nao_reach_env.cli import (Parser, add_out, add_quiet, check_output_path, echo, existing_dir, make_parser,
                                positive_int)  # first: registers the envs, PyBullet's banner off stdout
 
 from agents.artifacts import export_agent, load_agent  # noqa: E402
 from agents.cli import MAX_FINAL_EPISODES, evaluate_on_final_seeds  # noqa: E402
+
+
+def _check_out(parser: Parser, out: Path, runs: list[Path]) -> None:
+    """Exit with status 2 unless writing ``out`` loses nothing: it is neither inside a run of ``runs`` nor
+    holds one, and, if it exists, it is an earlier export (``agents.zoo.check_export_dest``)."""
+    from agents.zoo import check_export_dest
+
+    target = out.resolve()
+    sources = [(run, run.resolve()) for run in runs]
+    for run, source in sources:
+        if target == source:
+            parser.error(f"--out={out} is the run's own directory (run={run})")
+    for run, source in sources:
+        if source in target.parents:
+            parser.error(f"--out={out} is inside the run (run={run})")
+        if target in source.parents:
+            parser.error(f"--out={out} holds the run (run={run}); it would be replaced")
+    try:
+        check_export_dest(out, "--out")
+    except ValueError as err:
+        parser.error(str(err))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = make_parser(__doc__.splitlines()[0], Path(__file__).name)
     parser.add_argument("run", type=existing_dir, help="a scripts/train.py run, or a Zoo run directory")
     add_out(parser, None, "Zoo run directory to write (for instance models/sac/NaoReachBox-v0_3); replaced if "
-                          "it exists", required=True)
+                          "it is an earlier export (any other existing directory is refused)", required=True)
     parser.add_argument("--name", help="the agent's name in the comparison (default: the --out directory's name)")
     parser.add_argument("--best", action="store_true", help="export the best periodic evaluation's model")
     parser.add_argument("--episodes", type=positive_int, default=200,
@@ -43,11 +67,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes > MAX_FINAL_EPISODES:
         parser.error(f"--episodes={args.episodes} must be at most {MAX_FINAL_EPISODES}")
     check_output_path(parser, args.out, directory=True)
-    if args.out.resolve() in (args.run.resolve(), (args.run / "best").resolve()):
-        parser.error(f"--out={args.out} is the run's own directory")
     from agents.zoo import find_zoo_run
 
     zoo = find_zoo_run(args.run)
+    _check_out(parser, args.out, [args.run] + ([zoo.run_dir] if zoo is not None else []))
     if zoo is not None and args.best:
         parser.error(f"--best: run={args.run} is a Zoo run; only its final model is exported")
     source = args.run / "best" if args.best else args.run

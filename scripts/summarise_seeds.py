@@ -4,8 +4,10 @@
     python scripts/summarise_seeds.py RUN_DIR [RUN_DIR ...] [--out FILE.json] [--quiet]
 
 Each RUN_DIR is a scripts/train.py run (its metadata.json holds the last model's final
-evaluation). Prints the mean success and collision rates with their Student-t 95 % intervals
-over the runs and the pooled Wilson intervals; --out writes them as JSON.
+evaluation), given once: the runs are of one algorithm and env id, each with its own training
+seed (a repeated run or seed, or a run of another setting, exits with status 2). Prints the mean
+success and collision rates with their Student-t 95 % intervals over the runs and the pooled Wilson
+intervals; --out writes them as JSON.
 """
 
 from __future__ import annotations

@@ -124,6 +124,21 @@ def test_argument_types_reject_bad_values():
     assert cli.positive_int("5") == 5 and cli.env_id("NaoReachMovingBox-v0") == "NaoReachMovingBox-v0"
 
 
+def test_env_id_takes_only_this_projects_envs(capsys, tmp_path):
+    import argparse
+
+    ids = ["NaoReachBox-v0", "NaoReachBoxSparse-v0", "NaoReachMovingBox-v0"]
+    out = tmp_path / "out.json"
+    for script in ("run_scp", "collect_demos"):  # another package's env: refused, the valid ids listed
+        _refuses(capsys, script, ["--episodes", "1", "--env", "CartPole-v1", "--out", str(out)], "--env",
+                 "CartPole-v1", *ids, untouched=(out,))
+    for bad in ("CartPole-v1", "gymnasium:NaoReachBox-v0", "NaoReachBox"):
+        with pytest.raises(argparse.ArgumentTypeError, match=", ".join(ids)):
+            cli.env_id(bad)
+    assert [cli.env_id(i) for i in ids] == ids and cli.env_id("nao_reach_env:NaoReachBox-v0")
+    assert cli.project_env_ids() == ids
+
+
 def test_check_output_path_creates_nothing(tmp_path, under_a_file, capsys):
     parser = cli.make_parser("x")
     cli.check_output_path(parser, tmp_path / "new" / "deeper" / "out.json")
@@ -447,8 +462,8 @@ def test_export_agent_refuses_bad_input_and_writes_nothing(capsys, tmp_path):
 
 def test_export_agent_replaces_an_earlier_export(capsys, tmp_path):
     dest = tmp_path / "exported"
-    dest.mkdir()
-    (dest / "stale.txt").write_text("old")
+    shutil.copytree(SHIPPED, dest)  # an earlier export, with the hyperparameter file it was trained from
+    (dest / "evaluations.npz").write_bytes(b"old")
     run = _agent_copy(tmp_path, "run")
     assert _script("export_agent").main([str(run), "--out", str(dest), "--name", "again", "--quiet"]) == 0
     assert sorted(str(p.relative_to(dest)) for p in dest.rglob("*")) == [
@@ -457,7 +472,70 @@ def test_export_agent_replaces_an_earlier_export(capsys, tmp_path):
     assert (dest / "NaoReachBox-v0.zip").read_bytes() == (SHIPPED / "NaoReachBox-v0.zip").read_bytes()
     assert json.loads((dest / "NaoReachBox-v0" / "metadata.json").read_text())["name"] == "again"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exported", "run"]
+    # An empty directory holds nothing to lose: it is written too.
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert _script("export_agent").main([str(run), "--out", str(empty), "--quiet"]) == 0
+    assert (empty / "NaoReachBox-v0.zip").is_file()
     assert capsys.readouterr().out == ""
+
+
+def test_export_agent_refuses_an_out_that_is_not_an_earlier_export(capsys, tmp_path, monkeypatch):
+    """An existing --out that is not an exported agent, one holding the run, or one inside it: exit 2
+    naming --out and the path before the agent is loaded or evaluated, every file left as it was."""
+    export = _script("export_agent")
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("work started before --out was checked")
+
+    monkeypatch.setattr(export, "load_agent", no_work)
+    monkeypatch.setattr(export, "evaluate_on_final_seeds", no_work)
+    # The directory holding the run (and a file of the user's).
+    par = tmp_path / "par"
+    shutil.copytree(SHIPPED, par / "run")
+    (par / "notes.txt").write_text("keep")
+    _refuses(capsys, "export_agent", [str(par / "run"), "--out", str(par), "--episodes", "1", "--quiet"],
+             "--out", str(par), untouched=(par,))
+    run = _agent_copy(tmp_path, "run")
+    (run / "best").mkdir()
+    for file in ("model.zip", "vecnormalize.pkl", "metadata.json"):
+        shutil.copyfile(run / file, run / "best" / file)
+    _refuses(capsys, "export_agent", [str(run), "--out", str(tmp_path), "--best", "--episodes", "1"],
+             "--out", str(tmp_path), "holds the run", untouched=(tmp_path,))
+    # A directory inside the run, existing or not.
+    for inside in (run / "best", run / "sub"):
+        _refuses(capsys, "export_agent", [str(run), "--out", str(inside), "--best", "--episodes", "1"],
+                 "--out", str(inside), "inside the run", untouched=(run,))
+    assert not (run / "sub").exists()
+    # A folder of agents (a typo like --out models), a folder of the user's, an export with more in it.
+    models = tmp_path / "models"
+    shutil.copytree(SHIPPED, models / "sac" / "NaoReachBox-v0_1")
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "notes.txt").write_text("keep")
+    extra_file, extra_dir = tmp_path / "extra_file", tmp_path / "extra_dir"
+    for dest in (extra_file, extra_dir):
+        shutil.copytree(SHIPPED, dest)
+    (extra_file / "notes.txt").write_text("keep")
+    (extra_dir / "NaoReachBox-v0" / "logs").mkdir()
+    for dest, why in ((models, "not an exported agent directory"), (notes, "not an exported agent directory"),
+                      (extra_file, "'notes.txt'"), (extra_dir, "NaoReachBox-v0/logs")):
+        _refuses(capsys, "export_agent", [str(run), "--out", str(dest), "--episodes", "1"], "--out", str(dest), why,
+                 untouched=(dest,))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["extra_dir", "extra_file", "models", "notes", "par", "run"]
+
+
+def test_summarise_seeds_refuses_a_run_given_twice(capsys, tmp_path):
+    out = tmp_path / "summary.json"
+    run = tmp_path / "sac_a"
+    shutil.copytree(SHIPPED, run)
+    for argv, names in (([str(run), str(run)], (str(run), "same run directory")),
+                        ([str(run), str(run / "NaoReachBox-v0")], (str(run / "NaoReachBox-v0"), "same run directory"))):
+        _refuses(capsys, "summarise_seeds", argv + ["--out", str(out)], *names, untouched=(out,))
+    twin = tmp_path / "sac_b"
+    shutil.copytree(SHIPPED, twin)  # a copy: the same training seed
+    _refuses(capsys, "summarise_seeds", [str(run), str(twin), "--out", str(out)], str(run), str(twin), "seed=11",
+             untouched=(out,))
 
 
 def test_merge_demos_and_plot_curves_write_their_outputs(capsys, tmp_path, demos):

@@ -406,3 +406,65 @@ def test_zoo_strings_round_trip():
         assert parse_zoo_value("policy_kwargs", zoo_string(value)) == value
     assert zoo_string({"net_arch": [64]}) == "dict(net_arch=[64])"
     assert zoo_string((1,)) == "(1,)"
+
+
+# ------------------------------------------------------------------ what an export may replace, what a summary takes
+def _shipped_copy(tmp_path: Path, name: str, **changes) -> Path:
+    """A copy of the shipped sac_her_box agent at ``tmp_path/name``, its metadata changed by ``changes``."""
+    import shutil
+
+    run = tmp_path / name
+    shutil.copytree(MODELS / "sac" / "NaoReachBox-v0_1", run)
+    meta_path = run / "NaoReachBox-v0" / "metadata.json"
+    meta_path.write_text(json.dumps({**json.loads(meta_path.read_text()), **changes}))
+    return run
+
+
+def _files(path: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def test_export_replaces_only_an_earlier_export(tmp_path):
+    from agents.artifacts import export_agent
+
+    par = tmp_path / "par"
+    par.mkdir()
+    (par / "notes.txt").write_text("keep")
+    inner = _shipped_copy(par, "agent")
+    before = _files(par)
+    with pytest.raises(ValueError, match=r"dest='.*par' exists and is not an exported agent directory"):
+        export_agent(inner, par)
+    from agents.zoo import check_export_dest
+
+    run = _shipped_copy(tmp_path, "run")
+    check_export_dest(run)  # an export (with its hyperparameter file) may be replaced
+    check_export_dest(tmp_path / "absent")
+    (inner / "NaoReachBox-v0" / "notes.txt").write_text("keep")
+    with pytest.raises(ValueError, match=r"NaoReachBox-v0/notes.txt"):
+        check_export_dest(inner, "--out")
+    with pytest.raises(ValueError, match=r"--out='.*par' exists"):
+        check_export_dest(par, "--out")
+    assert _files(par) == {**before, "agent/NaoReachBox-v0/notes.txt": b"keep"}
+    assert sorted(p.name for p in par.iterdir()) == ["agent", "notes.txt"]  # no temporary directory left
+    assert export_agent(run, tmp_path / "again").is_dir() and export_agent(run, tmp_path / "again").is_dir()
+
+
+def test_seed_summary_refuses_a_run_twice_and_runs_of_another_setting(tmp_path):
+    from agents.seeds import seed_summary
+
+    a = _shipped_copy(tmp_path, "a")  # seed 11
+    b = _shipped_copy(tmp_path, "b", seed=12)
+    summary = seed_summary([a, b])
+    assert summary["n_runs"] == 2 and [r["seed"] for r in summary["runs"]] == [11, 12]
+    for runs, message in (([a, a], "same run directory"), ([a, tmp_path / "b" / ".." / "a"], "same run directory"),
+                          ([a, a / "NaoReachBox-v0"], "same run directory"),
+                          ([a, _shipped_copy(tmp_path, "twin")], "same seed=11"),
+                          ([a, _shipped_copy(tmp_path, "ppo", seed=13, algo="ppo")], "algo='ppo'"),
+                          ([a, _shipped_copy(tmp_path, "moving", seed=14, env_id="NaoReachMovingBox-v0")],
+                           "env_id='NaoReachMovingBox-v0'")):
+        with pytest.raises(ValueError, match=message) as err:
+            seed_summary(runs)
+        assert str(runs[0]) in str(err.value) and str(runs[1]) in str(err.value)
+    # The env id with its module prefix is the same env.
+    c = _shipped_copy(tmp_path, "c", seed=15, env_id="nao_reach_env:NaoReachBox-v0")
+    assert seed_summary([a, b, c])["n_runs"] == 3
