@@ -3,9 +3,12 @@
 Every input is checked before the first episode runs (the output directory, policy names, agent
 files, the env id, the episode count, the worker count, the Ray address); a bad one ends the run
 with exit status 2 and one line naming the argument and its value. The output files are written
-only when every episode is done, each under a temporary name then renamed: a bad input or a failed
-run leaves DIR as it was. ``--report-only SRC`` rebuilds the report from ``SRC/results.json``
-into ``--out`` (default SRC), after checking the results whole.
+only when every episode is done, all of them built in a temporary directory inside DIR then renamed
+into place (:func:`.report.write_report`): a bad input or a failed run leaves DIR as it was.
+``--report-only SRC`` rebuilds the report from ``SRC/results.json`` into ``--out`` (default SRC)
+the same way, after checking the results whole (:func:`.report.validate_results`: every field the
+report reads, its type, shape and range); bad results end with exit status 2 and one line naming
+the episode or policy, the field and its value, and leave SRC and ``--out`` as they were.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from typing import Any, Callable, Optional, Sequence
 from nao_reach_env.cli import add_out, add_quiet, check_output_path, make_parser, positive_int, progress
 
 from .policies import BUILTIN_POLICIES, PolicySpec, resolve_policies, validate_agents
-from .report import load_results, render_terminal_table, write_report, write_results
+from .report import load_results, render_terminal_table, write_report
 from .runner import RayUnavailableError, connect_ray, machine_info, make_tasks, run_tasks
 
 __all__ = ["build_parser", "main", "run_comparison", "SEED_RANGE", "PROGRESS_INTERVAL_S"]
@@ -93,13 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_env(env_id: str) -> None:
-    import gymnasium as gym
-
     import nao_reach_env  # noqa: F401  (registers the envs)
+    from nao_reach_env.cli import project_env_ids
 
-    if env_id not in gym.registry:
-        known = sorted(k for k in gym.registry if k.startswith("NaoReach"))
-        raise ValueError(f"--env={env_id!r} is not a registered env id; NaoReach ids: {known}")
+    known = project_env_ids()
+    if env_id.removeprefix("nao_reach_env:") not in known:
+        raise ValueError(f"--env={env_id!r} is not one of this project's env ids ({', '.join(known)})")
 
 
 def _validated_specs(env_id: str, names: Optional[list[str]], models_dir: Path) -> list[PolicySpec]:
@@ -207,11 +209,8 @@ def _report_only(parser: argparse.ArgumentParser, args: argparse.Namespace) -> i
         results = load_results(src)
     except ValueError as err:
         return _error(f"--report-only={str(src)!r}: {err}")
-    written = []
-    if out.resolve() != src.resolve():
-        written.append(write_results(out, results))
-    comparison, paths = write_report(out, results)
-    _finish(comparison, written + paths, args.quiet)
+    comparison, paths = write_report(out, results, with_results=out.resolve() != src.resolve())
+    _finish(comparison, paths, args.quiet)
     return 0
 
 
@@ -268,10 +267,8 @@ def _main(argv: list[str]) -> int:
     finally:
         if started_ray:
             _shutdown_ray()
-    args.out.mkdir(parents=True, exist_ok=True)
-    written = [write_results(args.out, results)]
-    comparison, paths = write_report(args.out, results)
-    _finish(comparison, written + paths, args.quiet)
+    comparison, paths = write_report(args.out, results, with_results=True)
+    _finish(comparison, paths, args.quiet)
     return 0
 
 

@@ -1,8 +1,10 @@
 """The comparison's report, built from the saved results alone: JSON, Markdown, CSV, plots, the
 self-contained page (:mod:`.html_report`) and the terminal table.
 
-The results are checked whole (:func:`validate_results`) before anything is written, and every file
-is written to a temporary name in the output directory and renamed into place.
+The results are checked whole (:func:`validate_results`, against the one description of
+``results.json``: :data:`RESULTS_SCHEMA` and the schemas after it) before anything is written; then
+every file is built in a temporary directory inside the output directory and all of them are
+renamed into place, so that a failure midway leaves the output directory as it was.
 """
 
 from __future__ import annotations
@@ -11,20 +13,25 @@ import csv
 import io
 import json
 import math
+import os
+import shutil
+import tempfile
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
 from nao_reach_env.fileio import atomic_write, atomic_write_json, atomic_write_text
+from nao_reach_env.robot_spec import N_JOINTS
 
 from .html_report import REPORT_HTML, report_html
 from .stats import bootstrap_mean_ci, finite_mean, wilson_interval
 
 __all__ = ["RESULTS_FILE", "COMPARISON_JSON", "COMPARISON_MD", "EPISODES_CSV", "PLOT_FILES", "PLOT_TITLES",
-           "REPORT_HTML", "CSV_COLUMNS", "SCHEMA", "TERMINAL_WIDTH", "summarise_policy", "build_comparison",
-           "markdown_table", "table_rows", "episodes_csv", "rich_table", "render_terminal_table", "validate_results", "write_results",
-           "load_results", "write_report"]
+           "REPORT_HTML", "CSV_COLUMNS", "SCHEMA", "RESULTS_SCHEMA", "RESULTS_OPTIONAL", "POLICY_SCHEMA",
+           "POLICY_OPTIONAL", "EPISODE_SCHEMA", "PATH_SCHEMA", "TERMINAL_WIDTH", "summarise_policy",
+           "build_comparison", "markdown_table", "table_rows", "episodes_csv", "rich_table",
+           "render_terminal_table", "validate_results", "write_results", "load_results", "write_report"]
 
 SCHEMA = "naoreach-comparison/1"
 RESULTS_FILE = "results.json"
@@ -276,45 +283,168 @@ def write_results(out_dir: Path | str, results: dict) -> Path:
     return atomic_write_json(Path(out_dir) / RESULTS_FILE, _clean(results))
 
 
-# Fields every episode record needs for the report.
-EPISODE_FIELDS = tuple(dict.fromkeys(CSV_COLUMNS + ("decision_ms", "goal_m")))
+# ------------------------------------------------------------------ what results.json holds
+# Each field the report reads, as (test, what it must be): the one description of results.json,
+# checked by validate_results before anything is written.
+_Rule = tuple[Callable[[Any], bool], str]
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_finite(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _is_non_negative(x: Any) -> bool:
+    return _is_finite(x) and x >= 0
+
+
+def _or_null(test: Callable[[Any], bool]) -> Callable[[Any], bool]:
+    return lambda x: x is None or test(x)
+
+
+def _list_of(test: Callable[[Any], bool], non_empty: bool = False) -> Callable[[Any], bool]:
+    return lambda x: isinstance(x, list) and (bool(x) or not non_empty) and all(test(v) for v in x)
+
+
+def _vector(width_ok: Callable[[int], bool]) -> Callable[[Any], bool]:
+    return lambda x: isinstance(x, list) and width_ok(len(x)) and all(_is_finite(v) for v in x)
+
+
+def _per_step(width_ok: Callable[[int], bool]) -> Callable[[Any], bool]:
+    """A non-empty list of rows of finite numbers, all of one width that ``width_ok`` accepts."""
+    row = _vector(width_ok)
+    return lambda x: (isinstance(x, list) and bool(x) and all(row(r) for r in x)
+                      and len({len(r) for r in x}) == 1)
+
+
+_NON_NEGATIVE_INT: _Rule = (lambda x: _is_int(x) and x >= 0, "a non-negative integer")
+_NON_NEGATIVE: _Rule = (_is_non_negative, "a finite non-negative number")
+_NON_NEGATIVE_OR_NULL: _Rule = (_or_null(_is_non_negative), "a finite non-negative number or null")
+
+# The top level (the items of seeds, policies and episodes are checked one by one below).
+RESULTS_SCHEMA: dict[str, _Rule] = {
+    "env_id": (lambda x: isinstance(x, str) and bool(x), "a non-empty string"),
+    "seeds": (lambda x: isinstance(x, list) and bool(x), "a non-empty list"),
+    "policies": (lambda x: isinstance(x, list) and bool(x), "a non-empty list"),
+    "episodes": (lambda x: isinstance(x, list) and bool(x), "a non-empty list"),
+}
+RESULTS_OPTIONAL: dict[str, _Rule] = {
+    "seed_range": (_or_null(lambda x: isinstance(x, str)), "a string or null"),
+    "showcase_seed": (_or_null(_is_int), "an integer or null"),
+    "control_dt_s": (lambda x: _is_finite(x) and x > 0, "a positive finite number"),
+    "run": (lambda x: isinstance(x, dict) and isinstance(x.get("machine") or {}, dict),
+            "an object (its machine an object or null)"),
+}
+POLICY_SCHEMA: dict[str, _Rule] = {
+    "name": (lambda x: isinstance(x, str) and bool(x), "a non-empty string"),
+    "kind": (lambda x: isinstance(x, str), "a string"),
+    "description": (lambda x: isinstance(x, str), "a string"),
+}
+POLICY_OPTIONAL: dict[str, _Rule] = {
+    "path": (_or_null(lambda x: isinstance(x, str)), "a string or null"),
+    "training_timesteps": (_or_null(_NON_NEGATIVE_INT[0]), "a non-negative integer or null"),
+    "training_wall_time_s": _NON_NEGATIVE_OR_NULL,
+}
+# Every episode record (policy and seed are also checked against the policies and the seeds).
+EPISODE_SCHEMA: dict[str, _Rule] = {
+    "policy": (lambda x: isinstance(x, str), "a string"),
+    "seed": (_is_int, "an integer"),
+    "success": (lambda x: isinstance(x, bool), "true or false"),
+    "collision": (lambda x: isinstance(x, bool), "true or false"),
+    "collision_pairs": (_list_of(lambda x: isinstance(x, str)), "a list of strings"),
+    "steps": _NON_NEGATIVE_INT,
+    "steps_to_success": (_or_null(_NON_NEGATIVE_INT[0]), "a non-negative integer or null"),
+    "final_distance_m": _NON_NEGATIVE,
+    "total_reward": (_is_finite, "a finite number"),
+    "hand_path_m": _NON_NEGATIVE,
+    "joint_path_rad": _NON_NEGATIVE,
+    "jerk_rms_rad_s3": _NON_NEGATIVE_OR_NULL,
+    "obstacle_half_extent_m": _NON_NEGATIVE_OR_NULL,
+    "decision_ms_median": _NON_NEGATIVE,
+    "decision_ms_p95": _NON_NEGATIVE,
+    "decision_ms_max": _NON_NEGATIVE,
+    "decision_ms": (_list_of(_is_non_negative, non_empty=True),
+                    "a non-empty list of finite non-negative numbers"),
+    "goal_m": (_vector(lambda n: n == 3), "a list of 3 finite numbers"),
+}
+# The path of an episode on the showcase scenario: all three fields, or none.
+PATH_SCHEMA: dict[str, _Rule] = {
+    "hand_positions_m": (_per_step(lambda n: n == 3),
+                         "a non-empty list of rows of 3 finite numbers, one per step"),
+    "boxes_m": (_per_step(lambda n: n > 0 and n % 6 == 0),
+                "a non-empty list of rows of 6 finite numbers per box, one per step"),
+    "joint_rad": (_per_step(lambda n: n == N_JOINTS),
+                  f"a non-empty list of rows of {N_JOINTS} finite numbers, one per step"),
+}
+EPISODE_FIELDS = tuple(EPISODE_SCHEMA)  # the fields every episode record needs for the report
+assert set(CSV_COLUMNS) <= set(EPISODE_FIELDS), "every column of episodes.csv is checked"
+
+
+def _check_fields(obj: dict, where: str, required: dict[str, _Rule], optional: dict[str, _Rule],
+                  context: str = "", top: bool = False) -> None:
+    """ValueError naming ``where`` (the object, or with ``top`` the file), the missing fields, or
+    the first field (and its value) that is not what its rule says; ``context`` ends the message."""
+    absent = [k for k in required if k not in obj]
+    if absent:
+        raise ValueError(f"{where} lacks the fields {absent}{context}")
+    for rules, present_only in ((required, False), (optional, True)):
+        for key, (test, what) in rules.items():
+            if present_only and key not in obj:
+                continue
+            if not test(obj[key]):
+                field = f"{where}: {key}" if top else f"{where}.{key}"
+                raise ValueError(f"{field}={_short(obj[key])} is not {what}{context}")
 
 
 def validate_results(results: Any, source: str = RESULTS_FILE) -> dict:
     """``results`` if it is a complete set of results (see :func:`write_results`); else ValueError
-    naming ``source`` and the first field that is missing or wrong."""
+    naming ``source``, the episode or policy (index, policy name and seed), the first field that
+    is missing or wrong, and its value.
+
+    The fields and what each must be are :data:`RESULTS_SCHEMA`, :data:`POLICY_SCHEMA`,
+    :data:`EPISODE_SCHEMA` and :data:`PATH_SCHEMA` (with their optional ones).
+    """
     if not isinstance(results, dict):
         raise ValueError(f"{source} holds a {type(results).__name__}, not an object")
-    missing = [k for k in ("env_id", "seeds", "policies", "episodes") if k not in results]
-    if missing:
-        raise ValueError(f"{source} lacks the fields {missing}")
-    for key in ("seeds", "policies", "episodes"):
-        if not isinstance(results[key], list) or not results[key]:
-            raise ValueError(f"{source}: {key}={_short(results[key])} is not a non-empty list")
-    seeds = set()
+    _check_fields(results, source, RESULTS_SCHEMA, RESULTS_OPTIONAL, top=True)
+    seeds: set[int] = set()
     for i, seed in enumerate(results["seeds"]):
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise ValueError(f"{source}: seeds[{i}]={seed!r} is not an integer")
+        if not _is_int(seed):
+            raise ValueError(f"{source}: seeds[{i}]={_short(seed)} is not an integer")
+        if seed in seeds:
+            raise ValueError(f"{source}: seeds[{i}]={seed} repeats an earlier seed")
         seeds.add(seed)
-    names = []
+    names: list[str] = []
     for i, spec in enumerate(results["policies"]):
-        if not isinstance(spec, dict) or not all(isinstance(spec.get(k), str) for k in ("name", "kind", "description")):
-            raise ValueError(f"{source}: policies[{i}]={_short(spec)} lacks a name, kind or description")
+        where = f"{source}: policies[{i}]"
+        if not isinstance(spec, dict):
+            raise ValueError(f"{where}={_short(spec)} is not an object")
+        _check_fields(spec, where, POLICY_SCHEMA, POLICY_OPTIONAL)
+        if spec["name"] in names:
+            raise ValueError(f"{where}.name={spec['name']!r} repeats an earlier policy")
         names.append(spec["name"])
     counts = dict.fromkeys(names, 0)
+    done: dict[tuple[str, int], int] = {}
     for i, rec in enumerate(results["episodes"]):
+        where = f"{source}: episodes[{i}]"
         if not isinstance(rec, dict):
-            raise ValueError(f"{source}: episodes[{i}]={_short(rec)} is not an object")
-        absent = [k for k in EPISODE_FIELDS if k not in rec]
-        if absent:
-            raise ValueError(f"{source}: episodes[{i}] lacks the fields {absent}")
+            raise ValueError(f"{where}={_short(rec)} is not an object")
+        _check_fields(rec, where, {k: EPISODE_SCHEMA[k] for k in ("policy", "seed")}, {})
         if rec["policy"] not in counts:
-            raise ValueError(f"{source}: episodes[{i}].policy={rec['policy']!r} is not among the policies {names}")
+            raise ValueError(f"{where}.policy={rec['policy']!r} is not among the policies {names}")
         if rec["seed"] not in seeds:
-            raise ValueError(f"{source}: episodes[{i}].seed={rec['seed']!r} is not among the seeds")
-        if not isinstance(rec["decision_ms"], list) or not rec["decision_ms"]:
-            raise ValueError(f"{source}: episodes[{i}].decision_ms={_short(rec['decision_ms'])} is not a "
-                             "non-empty list")
+            raise ValueError(f"{where}.seed={rec['seed']!r} is not among the seeds")
+        context = f" (policy {rec['policy']!r}, seed {rec['seed']})"
+        _check_fields(rec, where, EPISODE_SCHEMA, {}, context)
+        if any(k in rec for k in PATH_SCHEMA):
+            _check_fields(rec, where, PATH_SCHEMA, {}, context)
+        key = (rec["policy"], rec["seed"])
+        if key in done:
+            raise ValueError(f"{where} repeats episodes[{done[key]}]{context}")
+        done[key] = i
         counts[rec["policy"]] += 1
     empty = [n for n, c in counts.items() if c == 0]
     if empty:
@@ -489,12 +619,49 @@ def _plot_showcase(results: dict, path: Path) -> Path:
     return _save(fig, path)
 
 
-def write_report(out_dir: Path | str, results: dict) -> tuple[dict, list[Path]]:
+def _make_dirs(path: Path) -> list[Path]:
+    """Create ``path`` and its missing parents; return those created, outermost first."""
+    created = []
+    probe = path
+    while not probe.exists():
+        created.append(probe)
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    path.mkdir(parents=True, exist_ok=True)
+    return created[::-1]
+
+
+def _build_report(staging: Path, results: dict, comparison: dict, with_results: bool) -> list[Path]:
+    """Write every file of the report into ``staging``; return their paths (the page last)."""
+    written = [write_results(staging, results)] if with_results else []
+    written += [
+        atomic_write_json(staging / COMPARISON_JSON, comparison),
+        atomic_write_text(staging / COMPARISON_MD, markdown_table(comparison)),
+        atomic_write_text(staging / EPISODES_CSV, episodes_csv(results)),
+    ]
+    plots = {
+        "rates": _plot_rates(comparison, staging / PLOT_FILES["rates"]),
+        "obstacle_size": _plot_obstacle_size(results, staging / PLOT_FILES["obstacle_size"]),
+        "distributions": _plot_distributions(results, staging / PLOT_FILES["distributions"]),
+        "showcase": _plot_showcase(results, staging / PLOT_FILES["showcase"]),
+    }
+    written += list(plots.values())
+    page = report_html(results, comparison, {PLOT_TITLES[k]: path.read_bytes() for k, path in plots.items()},
+                       table_rows(comparison))
+    written.append(atomic_write_text(staging / REPORT_HTML, page))
+    return written
+
+
+def write_report(out_dir: Path | str, results: dict, with_results: bool = False) -> tuple[dict, list[Path]]:
     """Write ``comparison.json``, ``comparison.md``, ``episodes.csv``, the plots and ``report.html``
-    into ``out_dir``; return the comparison and the paths written (the page last).
+    (and ``results.json`` first if ``with_results``) into ``out_dir``; return the comparison and
+    the paths written (the page last).
 
     ``results`` is checked (:func:`validate_results`) and the comparison built before the first
-    file is written.
+    file is written. Every file is built in a temporary directory inside ``out_dir`` and the files
+    are renamed into place only once all of them are complete: a failure midway leaves ``out_dir``
+    as it was (and removes it again if this call created it).
     """
     import matplotlib
 
@@ -502,19 +669,21 @@ def write_report(out_dir: Path | str, results: dict) -> tuple[dict, list[Path]]:
     out = Path(out_dir)
     validate_results(results)
     comparison = build_comparison(results)
-    written = [
-        atomic_write_json(out / COMPARISON_JSON, comparison),
-        atomic_write_text(out / COMPARISON_MD, markdown_table(comparison)),
-        atomic_write_text(out / EPISODES_CSV, episodes_csv(results)),
-    ]
-    plots = {
-        "rates": _plot_rates(comparison, out / PLOT_FILES["rates"]),
-        "obstacle_size": _plot_obstacle_size(results, out / PLOT_FILES["obstacle_size"]),
-        "distributions": _plot_distributions(results, out / PLOT_FILES["distributions"]),
-        "showcase": _plot_showcase(results, out / PLOT_FILES["showcase"]),
-    }
-    written += list(plots.values())
-    page = report_html(results, comparison, {PLOT_TITLES[k]: path.read_bytes() for k, path in plots.items()},
-                       table_rows(comparison))
-    written.append(atomic_write_text(out / REPORT_HTML, page))
+    created = _make_dirs(out)
+    staging = Path(tempfile.mkdtemp(dir=out, prefix=".report.", suffix=".tmp"))
+    try:
+        built = _build_report(staging, results, comparison, with_results)
+        written = []
+        for path in built:
+            os.replace(path, out / path.name)
+            written.append(out / path.name)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        for directory in reversed(created):
+            try:
+                directory.rmdir()
+            except OSError:
+                break
+        raise
+    shutil.rmtree(staging, ignore_errors=True)
     return comparison, written

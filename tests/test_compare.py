@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
 import time
 from pathlib import Path
 from typing import Callable
@@ -228,6 +229,80 @@ def test_report_only_with_unreadable_results(tmp_path: Path, capsys: pytest.Capt
     assert _listing(src) == ["results.json"]
 
 
+
+def _snapshot(path: Path) -> dict[str, tuple[bytes, int]]:
+    """Every entry of ``path`` (hidden ones too): its bytes and modification time."""
+    return {p.name: (p.read_bytes() if p.is_file() else b"", p.stat().st_mtime_ns) for p in path.iterdir()}
+
+
+def _set(where: Callable[[dict], dict], field: str, value: object) -> Callable[[dict], None]:
+    return lambda r: where(r).__setitem__(field, value)
+
+
+@pytest.mark.parametrize("change, needles", [
+    (_set(lambda r: r["episodes"][0], "goal_m", [1]), ("episodes[0].goal_m=[1]", "(policy 'line', seed ")),
+    (_set(lambda r: r["episodes"][1], "steps", "x"), ("episodes[1].steps='x'", "integer")),
+    (_set(lambda r: r["episodes"][2], "success", "yes"), ("episodes[2].success='yes'", "true or false")),
+    (_set(lambda r: r["episodes"][3], "final_distance_m", None),
+     ("episodes[3].final_distance_m=None", "finite")),
+    (_set(lambda r: r["episodes"][0], "final_distance_m", math.nan),
+     ("episodes[0].final_distance_m=nan", "finite")),
+    (_set(lambda r: r, "control_dt_s", -1), ("control_dt_s=-1", "positive")),
+    (_set(lambda r: r["episodes"][0], "seed", [1]), ("episodes[0].seed=[1]", "integer")),
+    (_set(lambda r: r["episodes"][0], "hand_positions_m", [[0.1, 0.2]]),
+     ("episodes[0].hand_positions_m=[[0.1, 0.2]]",)),
+    (_set(lambda r: r["policies"][0], "training_timesteps", "many"),
+     ("policies[0].training_timesteps='many'",)),
+], ids=["goal_m", "steps", "success", "final_distance_null", "final_distance_nan", "control_dt_s", "seed",
+        "hand_positions_m", "training_timesteps"])
+def test_report_only_rejects_bad_values_and_leaves_src_as_it_was(serial_run: Path, tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture,
+                                                                 change: Callable[[dict], None],
+                                                                 needles: tuple[str, ...]) -> None:
+    src = tmp_path / "src"
+    shutil.copytree(serial_run, src)  # a whole earlier report beside the results
+    results = json.loads((src / "results.json").read_text())
+    change(results)
+    (src / "results.json").write_text(json.dumps(results))
+    before = _snapshot(src)
+    out = tmp_path / "out"
+    for args in (["--report-only", str(src)], ["--report-only", str(src), "--out", str(out)]):
+        assert main(args + ["--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--report-only=" in err, err
+        for needle in needles:
+            assert needle in err, (needle, err)
+        assert _snapshot(src) == before
+    assert not out.exists()
+
+
+def test_a_report_that_fails_midway_leaves_dir_as_it_was(serial_run: Path, tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every file is built before any is moved into place: a failure on the last one (the page)
+    changes nothing, for --report-only (into SRC or a new --out) and for a run."""
+    import nao_reach_compare.report as report
+
+    def fail(*args: object, **kwargs: object) -> str:
+        raise RuntimeError("the page cannot be built")
+
+    monkeypatch.setattr(report, "report_html", fail)
+    src = tmp_path / "src"
+    shutil.copytree(serial_run, src)
+    before = _snapshot(src)
+    out = tmp_path / "new" / "out"
+    for args in (["--report-only", str(src)], ["--report-only", str(src), "--out", str(out)]):
+        with pytest.raises(RuntimeError, match="the page cannot be built"):
+            main(args + ["--quiet"])
+        assert _snapshot(src) == before
+    assert not (tmp_path / "new").exists()
+    run_out = tmp_path / "run"
+    run_out.mkdir()
+    (run_out / "keep.txt").write_text("untouched")
+    with pytest.raises(RuntimeError, match="the page cannot be built"):
+        main(["--episodes", "1", "--policies", "line", "--out", str(run_out), "--quiet"])
+    assert _listing(run_out) == ["keep.txt"] and (run_out / "keep.txt").read_text() == "untouched"
+
+
 # ------------------------------------------------------------------ terminal output
 def test_terminal_output_fits_100_columns_with_full_names(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "out"
@@ -345,9 +420,10 @@ def test_corrupt_model_file(out_dir: Path, agent_dir: Path, tmp_path: Path,
            "corrupt_agent")
 
 
-def test_unregistered_env(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
-    _fails(["--episodes", "2", "--out", str(out_dir), "--env", "NoSuchEnv-v9", "--policies", "line"], out_dir,
-           capsys, "'NoSuchEnv-v9'", "not a registered env id")
+@pytest.mark.parametrize("env_id", ["NoSuchEnv-v9", "CartPole-v1"])
+def test_an_env_id_not_of_this_project_is_refused(env_id: str, out_dir: Path, capsys: pytest.CaptureFixture) -> None:
+    _fails(["--episodes", "2", "--out", str(out_dir), "--env", env_id, "--policies", "line"], out_dir,
+           capsys, f"'{env_id}'", "not one of this project's env ids")
 
 
 def test_zero_episodes(out_dir: Path, capsys: pytest.CaptureFixture) -> None:
