@@ -10,6 +10,9 @@ array for array, whatever the backend and the worker count.
 Backends: ``serial`` (this process), ``process`` (spawned processes of a ProcessPoolExecutor)
 and ``ray`` (actors on the Ray instance ``nao_reach_compare.runner.connect_ray`` connected to),
 as the comparison's. Each worker builds its env and policy once.
+
+Demonstrations are never recorded on evaluation seeds (`EVALUATION_RANGES` of
+``nao_reach_env.seeds``): an agent cloned from them would be evaluated on the scenarios it was shown.
 """
 
 from __future__ import annotations
@@ -18,10 +21,27 @@ from typing import Any, Callable, Iterable, Iterator, Optional
 
 from nao_reach_compare.runner import run_worker_tasks
 from nao_reach_env.dataset import TransitionDataset, concatenate_datasets, record_episodes
+from nao_reach_env.seeds import RANGE_SIZE, SEED_STARTS
 
-__all__ = ["DemoWorker", "record_demos", "policy_name", "BACKENDS"]
+__all__ = ["DemoWorker", "record_demos", "policy_name", "BACKENDS", "EVALUATION_RANGES", "check_not_evaluation_seeds"]
 
 BACKENDS = ("auto", "serial", "process", "ray")
+# The seed ranges evaluations draw from: agents' periodic and final evaluations, the comparison's suite.
+EVALUATION_RANGES = ("agent_eval", "comparison")
+
+
+def check_not_evaluation_seeds(seeds: Iterable[int], name: str = "seeds") -> None:
+    """ValueError naming ``name`` and a few of the seeds if any of ``seeds`` lies in an evaluation range
+    (`EVALUATION_RANGES`)."""
+    seeds = [int(s) for s in seeds]
+    spans = {use: (SEED_STARTS[use], SEED_STARTS[use] + RANGE_SIZE) for use in EVALUATION_RANGES}
+    found = {use: [s for s in seeds if lo <= s < hi] for use, (lo, hi) in spans.items()}
+    found = {use: hits for use, hits in found.items() if hits}
+    if found:
+        parts = "; ".join(f"{len(hits)} in the {use} range [{spans[use][0]}, {spans[use][1]}), e.g. {hits[:3]}"
+                          for use, hits in found.items())
+        raise ValueError(f"{name} include evaluation seeds ({parts}); demonstrations must come from other seeds, "
+                         f"such as the demos range from {SEED_STARTS['demos']}")
 # The policy string the recorded metadata has always carried for the default SCP policy.
 _POLICY_NAMES = {"scp": "scp_baseline.SCPPolicy (default config)"}
 
@@ -84,13 +104,14 @@ def record_demos(env_id: str, spec: Any, seeds: Iterable[int], *, action_noise_s
     picklable object with SB3's ``predict``, such as a learner's ``LoadedAgent``) the actor drives
     each episode and ``spec``'s choices are recorded as ``expert_action`` (DAgger's relabelling);
     ``expert_wrapper`` (a picklable callable, such as `agents.dagger.FreshPlanExpert`) wraps each
-    worker's policy.
+    worker's policy. Seeds in an evaluation range (`EVALUATION_RANGES`) are refused, before any episode.
     """
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds is empty: record at least one episode")
     if len(set(seeds)) != len(seeds):
         raise ValueError("seeds repeat: record each scenario once")
+    check_not_evaluation_seeds(seeds)
     if backend not in BACKENDS:
         raise ValueError(f"backend={backend!r} is not one of {list(BACKENDS)}")
     if backend == "auto":

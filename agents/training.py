@@ -19,12 +19,14 @@ The periodic evaluations log SB3's ``EvalCallback`` tags (``eval/mean_reward``,
 from __future__ import annotations
 
 import copy
+import inspect
 import json
 import pickle
 import platform
 import subprocess
 import sys
 import time
+import traceback
 import zipfile
 from dataclasses import asdict, dataclass, field
 from importlib import metadata as importlib_metadata
@@ -50,8 +52,8 @@ from nao_reach_env.seeds import RANGE_SIZE, TRAINING_MAX, seed_range
 from .artifacts import (ALGORITHMS, METADATA_FILE, MODEL_FILE, NORMALIZE_FILE, LoadedAgent, algorithm_class,
                         checkpoint_steps_of, observation_transform)
 from .bc import bc_pretrain
-from .hyperparams import (HYPERPARAMS_DIR, check_zoo_features, load_hyperparams, zoo_callbacks, zoo_env_wrapper,
-                          zoo_policy, zoo_schedules)
+from .hyperparams import (HYPERPARAMS_DIR, SCHEDULE_KEYS, check_zoo_features, load_hyperparams, zoo_callbacks,
+                          zoo_env_wrapper, zoo_policy, zoo_schedules)
 
 __all__ = ["TrainConfig", "TrainConfigError", "TrainingPlan", "TrainingProgress", "train", "check_training",
            "evaluate_policy_on_seeds", "prune_replay_buffers", "write_evaluations_npz", "final_eval_seeds", "EVAL_SEED_OFFSET", "FINAL_EVAL_SEED_OFFSET"]
@@ -417,6 +419,128 @@ def _make_venv(config: TrainConfig, n_envs: int, env_kwargs: dict, wrapper: type
                         monitor_kwargs={"info_keywords": ("is_success", "collision")})
 
 
+# Hyperparameters with obvious bounds: (lowest, lowest allowed, highest (allowed) or None, whole number).
+_BOUNDS: dict[str, tuple[float, bool, float | None, bool]] = {
+    "gamma": (0, False, 1, False), "tau": (0, False, 1, False), "gae_lambda": (0, True, 1, False),
+    "learning_rate": (0, False, None, False), "batch_size": (1, True, None, True), "buffer_size": (1, True, None, True),
+    "n_steps": (1, True, None, True), "n_epochs": (1, True, None, True), "learning_starts": (0, True, None, True),
+}
+
+
+def _check_bounded_hyperparams(params: dict[str, Any]) -> None:
+    """ValueError naming the setting and its value for the first of ``params`` (`_BOUNDS`: ``gamma``, ``tau``,
+    ``learning_rate`` (or its ``lin_<initial value>``), ``batch_size``, ``buffer_size``...) out of its range."""
+    for name, (low, low_ok, high, whole) in _BOUNDS.items():
+        if name not in params:
+            continue
+        value = params[name]
+        number = value.partition("_")[2] if isinstance(value, str) and name in SCHEDULE_KEYS else value
+        if isinstance(number, str):
+            try:
+                number = float(number)
+            except ValueError:
+                number = None
+        ok = isinstance(number, (int, float)) and not isinstance(number, bool) and bool(np.isfinite(number))
+        ok = ok and (isinstance(number, int) or not whole)
+        ok = ok and (number >= low if low_ok else number > low) and (high is None or number <= high)
+        if not ok:
+            rule = (f"a whole number >= {low}" if whole else f"a number > {low}" if high is None else
+                    f"a number in {'[' if low_ok else '('}{low}, {high}]")
+            raise ValueError(f"{name}={value!r} must be {rule}")
+
+
+def _keywords(target: type) -> set[str] | None:
+    """The keyword arguments ``target``'s constructor takes, following ``**kwargs`` up its bases; None: any."""
+    names: set[str] = set()
+    for klass in inspect.getmro(target):
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        try:
+            params = inspect.signature(init).parameters.values()
+        except (TypeError, ValueError):
+            return None
+        names |= {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            return names - {"self"}
+    return None
+
+
+def _check_keywords(setting: str, value: Any, target: type, passed: set[str]) -> None:
+    """ValueError naming ``setting`` unless ``value`` is a dict of arguments of ``target``'s constructor (other
+    than ``passed``, which the caller gives it)."""
+    if not isinstance(value, dict):
+        raise ValueError(f"{setting}={value!r} must be dict(...) of {target.__name__}'s arguments")
+    accepted = _keywords(target)
+    if accepted is None:
+        return
+    unknown = sorted(str(k) for k in value if k not in accepted - passed)
+    if unknown:
+        raise ValueError(f"{setting}={value!r}: {unknown} are not arguments of {target.__name__} "
+                         f"(it takes {sorted(accepted - passed)})")
+
+
+def _check_model_keywords(algo: str, model_kwargs: dict[str, Any], normalize: Any) -> None:
+    """The dict settings against the constructors they go to: ``normalize`` VecNormalize's,
+    ``replay_buffer_kwargs`` the replay buffer class's, ``policy_kwargs`` the policy class's."""
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.buffers import DictReplayBuffer
+
+    if isinstance(normalize, dict):
+        _check_keywords("normalize", normalize, VecNormalize, {"venv"})
+    if "replay_buffer_kwargs" in model_kwargs:
+        buffer = model_kwargs.get("replay_buffer_class") or DictReplayBuffer
+        if isinstance(buffer, type):
+            passed = {"buffer_size", "observation_space", "action_space", "device", "n_envs", "optimize_memory_usage"}
+            _check_keywords("replay_buffer_kwargs", model_kwargs["replay_buffer_kwargs"], buffer,
+                            passed | ({"env"} if issubclass(buffer, HerReplayBuffer) else set()))
+    if "policy_kwargs" in model_kwargs:
+        policy = model_kwargs.get("policy", "MultiInputPolicy")
+        policy = getattr(algorithm_class(algo), "policy_aliases", {}).get(policy, policy)
+        if isinstance(policy, type):
+            _check_keywords("policy_kwargs", model_kwargs["policy_kwargs"], policy,
+                            {"observation_space", "action_space", "lr_schedule"})
+
+
+def _setting_of(error: BaseException) -> str | None:
+    """The dict setting an error raised in a constructor comes from: the outermost policy or replay buffer
+    the traceback passes through (``policy_kwargs``, ``replay_buffer_kwargs``), else None."""
+    from stable_baselines3.common.buffers import BaseBuffer
+    from stable_baselines3.common.policies import BaseModel
+
+    for frame, _ in traceback.walk_tb(error.__traceback__):
+        owner = frame.f_locals.get("self")
+        if isinstance(owner, BaseModel):
+            return "policy_kwargs"
+        if isinstance(owner, BaseBuffer):
+            return "replay_buffer_kwargs"
+    return None
+
+
+def _build_model(cls: Any, config: TrainConfig, plan: "TrainingPlan", venv: Any) -> tuple[Any, Any]:
+    """The new model (and its venv, behind VecNormalize if the file asks for it); `TrainConfigError` naming
+    the hyperparameter file's setting if a constructor refuses it. No file is read or written."""
+    conf = str(plan.hyperparams_file)
+
+    def refuse(setting: str | None, value: Any, err: BaseException) -> TrainConfigError:
+        named = f" {setting}={value!r}:" if setting else ""
+        return TrainConfigError("hyperparams_file", f"hyperparams_file={conf!r}:{named} {cls.__name__} does not "
+                                                    f"build from it: {type(err).__name__}: {err}")
+
+    if plan.norm_kwargs is not None:
+        try:
+            venv = VecNormalize(venv, **plan.norm_kwargs)
+        except (TypeError, ValueError, AssertionError) as err:
+            raise refuse("normalize", plan.params.run.get("normalize"), err) from None
+    given = copy.deepcopy({k: plan.params.get(k) for k in ("policy_kwargs", "replay_buffer_kwargs")})  # SB3 adds keys
+    try:
+        model = cls(env=venv, seed=config.seed, verbose=0, device="cpu", **plan.model_kwargs)
+    except (TypeError, ValueError, AssertionError) as err:
+        setting = _setting_of(err)
+        raise refuse(setting, given.get(setting), err) from None
+    return model, venv
+
+
 @dataclass
 class TrainingPlan:
     """What `check_training` read and checked (hyperparameters, demonstrations, checkpoint), for `train` to use."""
@@ -432,13 +556,17 @@ class TrainingPlan:
     latest: tuple[int, Path] | None
     demos: TransitionDataset | None
     callbacks: list = field(default_factory=list)  # the hyperparameter file's (rl_zoo3's get_callback_list)
+    hyperparams_file: Path | None = None  # the file read, for error messages
 
 
 def check_training(config: TrainConfig) -> TrainingPlan:
     """Check everything a run needs before it starts, touching no file: `TrainConfigError` naming the field.
 
-    The config's fields, the hyperparameter file, the demonstrations (readable, of the same env,
-    not empty) and, with ``resume``, a complete checkpoint to resume from.
+    The config's fields, the hyperparameter file (its bounded settings such as ``gamma`` in their
+    ranges, its ``normalize``, ``replay_buffer_kwargs`` and ``policy_kwargs`` arguments of the classes
+    they go to), the demonstrations (readable and following the schema, of the same env, of the
+    observation and action widths of the env the run trains on, not on evaluation seeds, not
+    empty) and, with ``resume``, a complete checkpoint to resume from.
     """
     config.validate()
     out = Path(config.out)
@@ -462,14 +590,23 @@ def check_training(config: TrainConfig) -> TrainingPlan:
             raise ValueError(f"noise_type={run['noise_type']!r}: only 'normal' is supported")
         if "noise_type" in run:
             float(run["noise_std"])
-        gym.make(config.env_id, **env_kwargs).close()  # the env takes the file's env_kwargs
+        probe = gym.make(config.env_id, **env_kwargs)  # the env takes the file's env_kwargs
+        spaces = {**probe.observation_space.spaces, "action": probe.action_space}
+        probe.close()
     except (ValueError, TypeError, KeyError) as err:
         raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(conf)!r}: "
                                                    f"{type(err).__name__}: {err}") from None
+    try:
+        _check_bounded_hyperparams(params)
+    except ValueError as err:
+        raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(conf)!r}: {err}") from None
     if config.seed + n_envs > TRAINING_MAX:
         raise TrainConfigError("seed", f"seed={config.seed} (with {n_envs} envs seeded seed..seed+{n_envs - 1}) "
                                        f"must keep below {TRAINING_MAX}")
     normalize = run.get("normalize", False)
+    if not isinstance(normalize, (bool, dict)):
+        raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(conf)!r}: normalize={normalize!r} must be "
+                                                   f"true, false or dict(...) of VecNormalize's arguments")
     norm_kwargs = normalize if isinstance(normalize, dict) else ({} if normalize else None)
     if norm_kwargs is not None and "gamma" in model_kwargs:
         norm_kwargs = {"gamma": model_kwargs["gamma"], **norm_kwargs}
@@ -527,6 +664,19 @@ def check_training(config: TrainConfig) -> TrainingPlan:
                                             f"not on env_id={config.env_id!r}")
         if not len(demos):
             raise TrainConfigError("demos", f"demos={str(config.demos)!r} holds no transition")
+        # Rows of the env the run trains on (raw observations: a wrapper transforms the demos as it does the env's).
+        for name, array in demos.arrays.items():
+            key = name.removeprefix("next_").removeprefix("expert_")
+            if key in spaces and array.shape[1:] != spaces[key].shape:
+                raise TrainConfigError("demos", f"demos={str(config.demos)!r}: {name} has rows of shape "
+                                                f"{array.shape[1:]}; the env the run trains on ({config.env_id} with "
+                                                f"env_kwargs {env_kwargs}) has {spaces[key].shape}")
+        from .demos import check_not_evaluation_seeds
+
+        try:
+            check_not_evaluation_seeds(demos.metadata["seeds"], "its metadata seeds")
+        except ValueError as err:
+            raise TrainConfigError("demos", f"demos={str(config.demos)!r}: {err}") from None
         try:
             kept = _demo_arrays(demos, config.demos_successful_only)
         except ValueError as err:
@@ -538,19 +688,23 @@ def check_training(config: TrainConfig) -> TrainingPlan:
             model_kwargs["replay_buffer_kwargs"] = {**model_kwargs.get("replay_buffer_kwargs", {}),
                                                     "demo_fraction": float(config.demo_fraction),
                                                     "demo_buffer_size": len(kept["action"])}
+    try:
+        _check_model_keywords(config.algo, model_kwargs, normalize)
+    except ValueError as err:
+        raise TrainConfigError("hyperparams_file", f"hyperparams_file={str(conf)!r}: {err}") from None
     return TrainingPlan(params, total, n_envs, env_kwargs, env_wrapper, wrapper, norm_kwargs, model_kwargs, latest, demos,
-                        callbacks)
+                        callbacks, conf)
 
 
 def train(config: TrainConfig) -> Path:
     """Train (or resume) the agent ``config`` describes; returns the output directory.
 
-    Everything is checked first (`check_training`): a bad config raises `TrainConfigError` before
+    Everything is checked first (`check_training`), and a new model is built from the settings
+    (VecNormalize, the replay buffer, the policy): a bad config raises `TrainConfigError` before
     ``config.out`` is created or changed.
     """
     plan = check_training(config)
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
     config.out = out
     th.set_num_threads(config.torch_threads)
     params, model_kwargs = plan.params, plan.model_kwargs
@@ -589,9 +743,8 @@ def train(config: TrainConfig) -> Path:
             else:
                 wall_offset_s = float(history[-1]["wall_time_s"]) if history else 0.0
         else:
-            if norm_kwargs is not None:
-                venv = VecNormalize(venv, **norm_kwargs)
-            model = cls(env=venv, seed=config.seed, verbose=0, device="cpu", **model_kwargs)
+            model, venv = _build_model(cls, config, plan, venv)
+        out.mkdir(parents=True, exist_ok=True)
         # One TensorBoard run: a resumed training writes its events beside the first ones, at
         # its continued step counts; its CSV goes to a file of its own (SB3's CSV writer truncates).
         log_dir = out / "logs"

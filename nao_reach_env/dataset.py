@@ -22,7 +22,11 @@ Recording with an ``actor`` lets another policy (a learner) drive the episode wh
 choice in each state it visits is recorded as ``expert_action`` (DAgger, Ross et al. 2011).
 ``action`` is always what the env applied, so the transitions stay valid for a replay buffer.
 
-Observations follow the env's Dict layout (see the README); ``load_dataset`` checks the schema.
+Observations follow the env's Dict layout (see the README). ``load_dataset`` checks the schema
+(`check_dataset`): the arrays' dtypes, rows and widths (the observation's that of the recorded
+env's layout), finite values, actions in [-1, 1], episodes numbered 0..E-1 back to back, and the
+metadata's fields (one non-negative integer seed per episode); ``save_dataset`` writes only a
+dataset that passes it.
 ``export_minari`` writes a dataset as a Minari dataset (the optional ``minari`` package), and
 ``import_minari`` reads it back.
 """
@@ -40,9 +44,11 @@ import gymnasium as gym
 import numpy as np
 
 from .fileio import atomic_write
+from .observation import ObservationLayout
+from .robot_spec import N_JOINTS
 
 __all__ = ["SCHEMA_VERSION", "TransitionDataset", "record_episodes", "save_dataset", "load_dataset",
-           "concatenate_datasets", "export_minari", "import_minari", "minari_dataset_dir"]
+           "check_dataset", "concatenate_datasets", "export_minari", "import_minari", "minari_dataset_dir"]
 
 SCHEMA_VERSION = 1
 _ARRAYS = {
@@ -52,6 +58,9 @@ _ARRAYS = {
     "episode": np.int64, "is_success": np.bool_, "collision": np.bool_, "distance_m": np.float64,
 }
 _OPTIONAL_ARRAYS = {"expert_action": np.float32}
+# The width of each row of the two-dimensional arrays (None: the observation's, the env's layout).
+_WIDTHS = {"observation": None, "next_observation": None, "achieved_goal": 3, "desired_goal": 3,
+           "next_achieved_goal": 3, "next_desired_goal": 3, "action": N_JOINTS, "expert_action": N_JOINTS}
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,9 +112,12 @@ def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str
     for episode, seed in enumerate(seeds if progress is None else progress(seeds)):
         obs, _ = env.reset(seed=seed)
         rng = np.random.default_rng(seed)
-        state, actor_state, start, done = None, None, True, False
+        state, actor_state, start, done, step = None, None, True, False, 0
         while not done:
             expert, state = policy.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
+            if not np.all(np.isfinite(np.asarray(expert, dtype=np.float64))):
+                raise ValueError(f"the policy's action {np.asarray(expert).tolist()} at step {step} of the episode "
+                                 f"of seed {seed} contains NaN or infinity")
             action = expert
             if actor is not None:
                 action, actor_state = actor.predict(obs, state=actor_state, episode_start=np.array([start]),
@@ -120,7 +132,8 @@ def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str
             for key in ("observation", "achieved_goal", "desired_goal"):
                 rows[key].append(obs[key])
                 rows[f"next_{key}"].append(next_obs[key])
-            rows["action"].append(np.asarray(action, dtype=np.float32))
+            # What the env applied: NaoReach clips actions to [-1, 1].
+            rows["action"].append(np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0))
             rows["reward"].append(reward)
             rows["terminated"].append(terminated)
             rows["truncated"].append(truncated)
@@ -128,8 +141,12 @@ def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str
             rows["is_success"].append(info["is_success"])
             rows["collision"].append(info["collision"])
             rows["distance_m"].append(info["distance_m"])
-            obs, done = next_obs, terminated or truncated
+            obs, done, step = next_obs, terminated or truncated, step + 1
     arrays = {k: np.asarray(v, dtype=keys[k]) for k, v in rows.items()}
+    if not seeds:  # no rows: the two-dimensional arrays still have the env's widths
+        spaces = {**{k: env.observation_space[k.removeprefix("next_")].shape for k in _WIDTHS if "action" not in k},
+                  "action": env.action_space.shape, "expert_action": env.action_space.shape}
+        arrays = {k: v.reshape((0, *spaces[k])) if k in _WIDTHS else v for k, v in arrays.items()}
     metadata = {"schema_version": SCHEMA_VERSION, "env_id": env_id, "env_kwargs": env_kwargs or {},
                 "seeds": seeds, "policy": policy_name, "action_noise_std": float(action_noise_std)}
     if actor is not None:
@@ -138,7 +155,9 @@ def record_episodes(env: gym.Env, policy: Any, seeds: Iterable[int], env_id: str
 
 
 def save_dataset(path: Path | str, dataset: TransitionDataset) -> Path:
-    """Write ``dataset`` to ``path`` (.npz, compressed) atomically."""
+    """Write ``dataset`` to ``path`` (.npz, compressed) atomically; ValueError (nothing written) if it does not
+    pass `check_dataset`, so that every file written loads."""
+    check_dataset(dataset, f"not writing {path}")
     payload = dict(dataset.arrays, metadata=np.array(json.dumps(dataset.metadata)))
 
     def write(tmp: str) -> None:
@@ -149,7 +168,8 @@ def save_dataset(path: Path | str, dataset: TransitionDataset) -> Path:
 
 
 def load_dataset(path: Path | str) -> TransitionDataset:
-    """Read a dataset written by `save_dataset`; ValueError if the file does not follow the schema."""
+    """Read a dataset written by `save_dataset`; ValueError naming the file, and the array or field and its bad
+    value, if the file does not follow the schema (`check_dataset`)."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path} is not an existing file")
@@ -162,20 +182,118 @@ def load_dataset(path: Path | str) -> TransitionDataset:
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, UnicodeDecodeError) as exc:
         # A truncated or damaged archive raises any of these, from numpy, zipfile or zlib.
         raise ValueError(f"{path} is not a readable dataset file: {type(exc).__name__}: {exc}") from None
+    dataset = TransitionDataset(arrays, metadata)
+    check_dataset(dataset, str(path))
+    return dataset
+
+
+def _observation_size(metadata: dict[str, Any], where: str) -> int | None:
+    """The observation width of the env the metadata records (a NaoReach env id), or None for another id."""
+    env_id = metadata.get("env_id") or ""
+    spec = gym.registry.get(env_id.split(":")[-1])
+    if spec is None or not str(spec.entry_point).startswith("nao_reach_env"):
+        return None
+    n_obstacles = {**spec.kwargs, **metadata.get("env_kwargs", {})}.get("n_obstacles", 1)
+    try:
+        return ObservationLayout(n_obstacles).size
+    except ValueError as err:
+        raise ValueError(f"{where}: metadata env_kwargs={metadata.get('env_kwargs')!r}: {err}") from None
+
+
+def _check_metadata(metadata: dict[str, Any], where: str) -> None:
+    if not isinstance(metadata.get("env_id", ""), str):
+        raise ValueError(f"{where}: metadata env_id={metadata['env_id']!r} must be a string")
+    if not isinstance(metadata.get("env_kwargs", {}), dict):
+        raise ValueError(f"{where}: metadata env_kwargs={metadata['env_kwargs']!r} must be a mapping")
+    noise = metadata.get("action_noise_std", 0.0)
+    values = noise if isinstance(noise, list) else [noise]
+    if not values or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v >= 0
+                             for v in values):
+        raise ValueError(f"{where}: metadata action_noise_std={noise!r} must be a non-negative number "
+                         f"(or a list of them, one per merged shard)")
+
+
+def _check_seeds(metadata: dict[str, Any], n_episodes: int, where: str) -> None:
+    if "seeds" not in metadata:
+        raise ValueError(f"{where}: metadata has no seeds (one scenario seed per episode)")
+    seeds = metadata["seeds"]
+    if not isinstance(seeds, list):
+        raise ValueError(f"{where}: metadata seeds={seeds!r} must be a list of integers, one per episode")
+    bad = [s for s in seeds if isinstance(s, bool) or not isinstance(s, int) or s < 0]
+    if bad:
+        raise ValueError(f"{where}: metadata seeds hold {bad[:5]!r}; expected non-negative integers, "
+                         f"one per episode")
+    if len(seeds) != n_episodes:
+        raise ValueError(f"{where}: metadata seeds has {len(seeds)} entries for {n_episodes} episodes; "
+                         f"expected one seed per episode")
+
+
+def check_dataset(dataset: TransitionDataset, where: str = "dataset") -> None:
+    """ValueError, starting with ``where`` (e.g. the file) and naming the array or metadata field and the bad
+    value, unless ``dataset`` follows the schema.
+
+    The schema's arrays with their dtypes, one row per transition, each two-dimensional array of
+    its width (the goals 3, the actions 4, both observations one width, that of the recorded
+    env's layout for a NaoReach env id, else one the layout has), no NaN or infinity, ``action``
+    in [-1, 1], ``episode`` numbering the episodes 0..E-1 back to back (0 first, then each row's
+    the previous one's or one more), and the metadata: ``env_id`` a string, ``env_kwargs`` a
+    mapping, ``action_noise_std`` non-negative, ``seeds`` a list of E non-negative integers.
+    """
+    arrays, metadata = dataset.arrays, dataset.metadata
     if not isinstance(metadata, dict) or metadata.get("schema_version") != SCHEMA_VERSION:
-        raise ValueError(f"{path}: metadata missing or schema_version is not {SCHEMA_VERSION}")
+        raise ValueError(f"{where}: metadata missing or schema_version is not {SCHEMA_VERSION}")
+    _check_metadata(metadata, where)
     missing = set(_ARRAYS) - set(arrays)
     if missing:
-        raise ValueError(f"{path} lacks the arrays {sorted(missing)}")
-    scalars = sorted(k for k in arrays if arrays[k].ndim == 0)
+        raise ValueError(f"{where} lacks the arrays {sorted(missing)}")
+    present = {**_ARRAYS, **{k: v for k, v in _OPTIONAL_ARRAYS.items() if k in arrays}}
+    scalars = sorted(k for k in present if np.ndim(arrays[k]) == 0)
     if scalars:
-        raise ValueError(f"{path}: {scalars} hold a single value; expected one row per transition")
+        raise ValueError(f"{where}: {scalars} hold a single value; expected one row per transition")
     n = arrays["action"].shape[0]
-    for key, dtype in {**_ARRAYS, **{k: v for k, v in _OPTIONAL_ARRAYS.items() if k in arrays}}.items():
-        if arrays[key].shape[0] != n or arrays[key].dtype != dtype:
-            raise ValueError(f"{path}: {key} has shape {arrays[key].shape} and dtype {arrays[key].dtype}; "
+    size = _observation_size(metadata, where)
+    for key, dtype in present.items():
+        array = arrays[key]
+        if array.shape[0] != n or array.dtype != dtype:
+            raise ValueError(f"{where}: {key} has shape {array.shape} and dtype {array.dtype}; "
                              f"expected {n} rows of {np.dtype(dtype)}")
-    return TransitionDataset(arrays, metadata)
+        if key not in _WIDTHS:
+            if array.ndim != 1:
+                raise ValueError(f"{where}: {key} has shape {array.shape}; expected ({n},), one value per row")
+            continue
+        width = _WIDTHS[key] if _WIDTHS[key] is not None else size
+        if array.ndim != 2 or (width is not None and array.shape[1] != width):
+            expected = f"({n}, {width if width is not None else 'D'})"
+            if _WIDTHS[key] is None and width is not None:
+                expected += (f", the observation of the recorded env {metadata.get('env_id')!r} with env_kwargs "
+                             f"{metadata.get('env_kwargs', {})!r}")
+            raise ValueError(f"{where}: {key} has shape {array.shape}; expected {expected}")
+    if arrays["next_observation"].shape[1] != arrays["observation"].shape[1]:
+        raise ValueError(f"{where}: next_observation has {arrays['next_observation'].shape[1]} columns and "
+                         f"observation {arrays['observation'].shape[1]}; expected the same width")
+    if size is None:
+        try:
+            ObservationLayout.for_size(arrays["observation"].shape[1])
+        except ValueError as err:
+            raise ValueError(f"{where}: {err}") from None
+    for key in present:
+        array = arrays[key]
+        if array.dtype.kind == "f" and not np.isfinite(array).all():
+            row = int(np.flatnonzero(~np.isfinite(array).reshape(n, -1).all(axis=1))[0])
+            raise ValueError(f"{where}: {key} holds NaN or infinity (row {row}: {array[row].tolist()})")
+    outside = np.abs(arrays["action"]) > 1.0
+    if outside.any():
+        row = int(np.flatnonzero(outside.reshape(n, -1).any(axis=1))[0])
+        raise ValueError(f"{where}: action holds values outside [-1, 1] (row {row}: {arrays['action'][row].tolist()})")
+    episode = arrays["episode"]
+    if n:
+        step = np.diff(episode)
+        if episode[0] != 0 or not np.isin(step, (0, 1)).all():
+            row = 0 if episode[0] != 0 else int(np.flatnonzero(~np.isin(step, (0, 1)))[0]) + 1
+            after = "" if row == 0 else f" after {int(episode[row - 1])}"
+            raise ValueError(f"{where}: episode is {int(episode[row])} at row {row}{after}; expected the episodes "
+                             f"numbered 0..E-1 back to back (0 first, then each row's the previous one's or one more)")
+    _check_seeds(metadata, int(episode[-1]) + 1 if n else 0, where)
 
 
 def concatenate_datasets(datasets: list[TransitionDataset]) -> TransitionDataset:
@@ -191,6 +309,10 @@ def concatenate_datasets(datasets: list[TransitionDataset]) -> TransitionDataset
         for key in ("env_id", "env_kwargs", "policy"):
             if data.metadata.get(key) != first.get(key):
                 raise ValueError(f"datasets differ in {key}: {first.get(key)!r} and {data.metadata.get(key)!r}")
+    for key in ("observation", "action"):
+        widths = sorted({data.arrays[key].shape[1:] for data in datasets})
+        if len(widths) > 1:
+            raise ValueError(f"datasets differ in the shape of a row of {key}: {widths}")
     noisy = any("expert_action" in data.arrays for data in datasets)
     keys = list(_ARRAYS) + (["expert_action"] if noisy else [])
     arrays: dict[str, list] = {k: [] for k in keys}

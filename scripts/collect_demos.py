@@ -81,6 +81,12 @@ def main(argv: list[str] | None = None) -> int:
                 env.close()
     except ValueError as err:
         parser.error(f"--policy={args.policy}: {err}")
+    from agents.demos import check_not_evaluation_seeds
+
+    try:
+        check_not_evaluation_seeds(range(args.seed_start, args.seed_start + args.episodes), "the episodes' seeds")
+    except ValueError as err:
+        parser.error(f"--seed-start={args.seed_start}: {err}")
     backend, started_ray = "auto", False
     if args.ray_address is not None:
         from nao_reach_compare.runner import RayUnavailableError, connect_ray

@@ -3,8 +3,9 @@
 
     python scripts/merge_demos.py --out PATH.npz IN1.npz IN2.npz ... [--quiet]
 
-Every input is read and checked (schema, same env and policy, disjoint seeds) before the output
-is written.
+Every input is read and checked (the schema as ``nao_reach_env.dataset.load_dataset`` checks it:
+array widths, finite values, actions in [-1, 1], episode numbering, the metadata's seeds; then the
+same env and policy, disjoint seeds) before the output is written, to a temporary name then renamed.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 from nao_reach_env.cli import (add_out, add_quiet, check_output_path, echo, load_dataset_arg, make_parser,
                                progress)  # first: PyBullet's banner off stdout
 
-from nao_reach_env.dataset import concatenate_datasets, save_dataset  # noqa: E402
+from nao_reach_env.dataset import check_dataset, concatenate_datasets, save_dataset  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
                 for p in progress(args.inputs, desc="reading", quiet=args.quiet, final_line=False)]
     try:
         merged = concatenate_datasets(datasets)
+        check_dataset(merged, "the merged dataset")
     except ValueError as err:
         parser.error(f"inputs={' '.join(args.inputs)}: {err}")
     save_dataset(args.out, merged)

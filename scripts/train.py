@@ -6,8 +6,9 @@
                             [--conf-file FILE] [--quiet]
 
 Every argument is checked (the hyperparameter file read, with the Zoo's features it supports and
-a clear error for the others, the demonstrations loaded, the checkpoint to resume from found)
-before DIR is created or changed. The run logs SB3's EvalCallback tags to TensorBoard, and a
+a clear error for the others, its bounded settings such as gamma in range, the model built from
+it; the demonstrations loaded and checked against the env the run trains on, and refused if
+recorded on evaluation seeds; the checkpoint to resume from found) before DIR is created or changed. The run logs SB3's EvalCallback tags to TensorBoard, and a
 resumed run continues the same TensorBoard run (see agents.training). Progress goes to stderr: a bar on a
 terminal, else a line every --progress-interval seconds (steps done, elapsed time, rate).
 """

@@ -847,3 +847,94 @@ def test_layer_norm_critics_train_and_reload(tmp_path):
     env.close()
     assert isinstance(loaded.policy, LayerNormCriticPolicy)
     torch.testing.assert_close(loaded.critic.qf0[1].weight, model.critic.qf0[1].weight)
+
+
+# ------------------------------------------------------------------ input checked before --out is created
+def _rewritten(source: Path, out: Path, arrays=None, metadata=None) -> Path:
+    """``source`` with some arrays or metadata fields changed, written bypassing save_dataset's check."""
+    data = load_dataset(source)
+    changed = {**data.arrays, **{k: change(data.arrays[k]) for k, change in (arrays or {}).items()}}
+    np.savez(out, **changed, metadata=np.array(json.dumps({**data.metadata, **(metadata or {})})))
+    return out
+
+
+def _train_cli(tmp_path: Path, *extra: str) -> list[str]:
+    return ["--algo", "sac", "--out", str(tmp_path / "run"), "--timesteps", "100", "--conf-file",
+            str(_conf(tmp_path, "sac")), "--eval-episodes", "2", "--final-eval-episodes", "2", "--quiet", *extra]
+
+
+def test_demos_that_do_not_fit_the_env_are_refused_before_out_is_created(tmp_path, line_demos, capsys):
+    """Demos of a two-box env (a valid file, 23 observation values) for a one-box run (17), all-NaN demos and
+    5-wide ones: scripts/train.py exits 2 naming --demos, and creates no --out."""
+    from agents.training import TrainConfigError, check_training
+
+    data = load_dataset(line_demos)
+    pad = lambda a: np.concatenate([a, np.zeros((len(a), 6), np.float32)], axis=1)  # noqa: E731  (an empty box slot)
+    two_boxes = save_dataset(tmp_path / "two_boxes.npz", type(data)(
+        {**data.arrays, "observation": pad(data.arrays["observation"]), "next_observation":
+         pad(data.arrays["next_observation"])}, {**data.metadata, "env_kwargs": {"n_obstacles": 2}}))
+    config = _config(tmp_path, "sac", 100, demos=two_boxes, demos_successful_only=False)
+    with pytest.raises(TrainConfigError) as err:
+        check_training(config)
+    assert err.value.field == "demos" and "observation has rows of shape (23,)" in str(err.value)
+    assert "(17,)" in str(err.value)
+    nan = _rewritten(line_demos, tmp_path / "nan.npz", {"observation": lambda a: np.full_like(a, np.nan)})
+    narrow = _rewritten(line_demos, tmp_path / "narrow.npz", {"observation": lambda a: a[:, :5].copy(),
+                                                              "next_observation": lambda a: a[:, :5].copy()})
+    for demos, fragment in ((two_boxes, "(23,)"), (nan, "observation holds NaN"), (narrow, ", 5)")):
+        with pytest.raises(SystemExit) as exit_:
+            _script("train").main(_train_cli(tmp_path, "--demos", str(demos), "--all-demos"))
+        assert exit_.value.code == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert f"--demos={str(demos)!r}" in lines[-1] and fragment in lines[-1], lines
+        assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("line,value,message", [
+    ("normalize", '"dict(foo=1)"', r"normalize=\{'foo': 1\}: \['foo'\] are not arguments of VecNormalize"),
+    ("replay_buffer_kwargs", '"dict(bogus=1)"', r"replay_buffer_kwargs=\{'bogus': 1\}: \['bogus'\] are not arguments"),
+    ("policy_kwargs", '"dict(bogus=[16])"', r"policy_kwargs=\{'bogus': \[16\]\}: \['bogus'\] are not arguments"),
+    ("policy_kwargs", "\"dict(net_arch='x')\"", r"policy_kwargs=\{'net_arch': 'x'\}: SAC does not build from it: "
+                                                r"AssertionError"),
+    ("gamma", "5", r"gamma=5 must be a number in \(0, 1\]"),
+    ("gamma", "0", r"gamma=0 must be a number in \(0, 1\]"),
+    ("learning_rate", "-0.001", r"learning_rate=-0.001 must be a number > 0"),
+    ("learning_rate", "lin_0", r"learning_rate='lin_0' must be a number > 0"),
+    ("batch_size", "0", r"batch_size=0 must be a whole number >= 1"),
+    ("buffer_size", "0.5", r"buffer_size=0.5 must be a whole number >= 1"),
+    ("tau", "1.5", r"tau=1.5 must be a number in \(0, 1\]"),
+])
+def test_bad_hyperparameters_are_refused_before_out_is_created(tmp_path, line, value, message):
+    config = _config(tmp_path, "sac", 100)
+    text = config.hyperparams_file.read_text()
+    lines = [f"  {line}: {value}" if row.startswith(f"  {line}:") else row for row in text.splitlines()]
+    if not any(row.startswith(f"  {line}:") for row in text.splitlines()):
+        lines.insert(2, f"  {line}: {value}")
+    config.hyperparams_file.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError, match=f"hyperparams_file='{config.hyperparams_file}': {message}"):
+        train(config)
+    assert not config.out.exists()
+
+
+def test_a_bad_hyperparameter_exits_2_naming_the_conf_file(tmp_path, capsys):
+    argv = _train_cli(tmp_path)
+    conf = Path(argv[argv.index("--conf-file") + 1])
+    conf.write_text(conf.read_text().replace("net_arch=[16, 16]", "net_arch='x'"))
+    with pytest.raises(SystemExit) as exit_:
+        _script("train").main(argv)
+    assert exit_.value.code == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"--conf-file={str(conf)!r}: policy_kwargs={{'net_arch': 'x'}}" in last, last
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("seeds", [seed_range("agent_eval", 8, FINAL_EVAL_SEED_OFFSET), seed_range("agent_eval", 8)],
+                         ids=["final", "periodic"])
+def test_demos_recorded_on_evaluation_seeds_are_refused(tmp_path, line_demos, seeds):
+    data = load_dataset(line_demos)
+    leaked = save_dataset(tmp_path / "leaked.npz", type(data)(data.arrays, {**data.metadata, "seeds": seeds}))
+    config = _config(tmp_path, "sac", 100, demos=leaked, demos_successful_only=False)
+    with pytest.raises(ValueError, match=rf"demos='{leaked}': its metadata seeds include evaluation seeds "
+                                         rf"\(8 in the agent_eval range \[300000, 400000\), e.g. \[{seeds[0]}, "):
+        train(config)
+    assert not config.out.exists()

@@ -218,7 +218,10 @@ def test_collect_demos_refuses_bad_input(capsys, tmp_path, under_a_file):
                         (["--episodes", "1", "--seed-start", "-1"], ("--seed-start", "-1")),
                         (["--episodes", "1", "--action-noise", "-0.1"], ("--action-noise", "-0.1")),
                         (["--episodes", "1", "--action-noise", "inf"], ("--action-noise", "inf")),
-                        (["--episodes", "1", "--env", "Nope-v0"], ("--env", "Nope-v0"))):
+                        (["--episodes", "1", "--env", "Nope-v0"], ("--env", "Nope-v0")),
+                        (["--episodes", "2", "--seed-start", "350000"], ("--seed-start=350000", "agent_eval")),
+                        (["--episodes", "5", "--seed-start", "299998"], ("--seed-start=299998", "300000")),
+                        (["--episodes", "1", "--seed-start", "1000000"], ("--seed-start=1000000", "comparison"))):
         _refuses(capsys, "collect_demos", argv + base, *names, untouched=(out,))
     _refuses(capsys, "collect_demos", ["--episodes", "1", "--out", str(under_a_file)], "--out", str(under_a_file),
              untouched=(under_a_file.parent,))

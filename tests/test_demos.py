@@ -138,3 +138,130 @@ def test_saved_shards_from_the_pool_still_merge(serial, tmp_path):
     assert merged.n_episodes == data.n_episodes + 2 and merged.metadata["seeds"] == SEEDS + [200_201, 200_202]
     save_dataset(tmp_path / "merged.npz", merged)
     _same(load_dataset(tmp_path / "merged.npz"), merged)
+
+
+# ------------------------------------------------------------------ the schema load_dataset and merge_demos check
+@pytest.fixture(scope="module")
+def small(tmp_path_factory) -> Path:
+    """Two episodes of the line policy, written by the project's writer."""
+    env = gym.make("NaoReachBox-v0")
+    try:
+        data = record_episodes(env, JointSpaceLinePolicy(), [200_900, 200_901], env_id="NaoReachBox-v0",
+                               policy_name="line")
+    finally:
+        env.close()
+    assert data.n_episodes == 2 and len(data) >= 4
+    return save_dataset(tmp_path_factory.mktemp("small") / "small.npz", data)
+
+
+def _altered(source: Path, out: Path, arrays=None, metadata=None) -> Path:
+    """``source`` rewritten with some arrays or metadata fields changed, bypassing save_dataset's check."""
+    import json
+
+    data = load_dataset(source)
+    changed = {k: v.copy() for k, v in data.arrays.items()}
+    for key, change in (arrays or {}).items():
+        changed[key] = change(changed[key])
+    np.savez(out, **changed, metadata=np.array(json.dumps({**data.metadata, **(metadata or {})})))
+    return out
+
+
+def _set(row, column, value):
+    def change(a):
+        a[(row, column) if a.ndim == 2 else row] = value
+        return a
+    return change
+
+
+def _last_episode_plus(k):
+    def change(a):
+        a[a == a.max()] += k
+        return a
+    return change
+
+
+BAD_FILES = {
+    "observation 5 wide": ({"observation": lambda a: a[:, :5].copy(), "next_observation": lambda a: a[:, :5].copy()},
+                           None, ["observation has shape", ", 5)", "17"]),
+    "next_observation narrower": ({"next_observation": lambda a: a[:, :11].copy()}, None,
+                                  ["next_observation has shape", ", 11)"]),
+    "goal 2 wide": ({"desired_goal": lambda a: a[:, :2].copy()}, None, ["desired_goal has shape", ", 2)"]),
+    "layout of another env": (None, {"env_kwargs": {"n_obstacles": 2}}, ["observation has shape", "23",
+                                                                         "'n_obstacles': 2"]),
+    "NaN observation": ({"observation": _set(3, 0, np.nan)}, None, ["observation holds NaN", "row 3", "nan"]),
+    "infinite reward": ({"reward": _set(1, None, np.inf)}, None, ["reward holds NaN or infinity", "inf"]),
+    "action outside [-1, 1]": ({"action": _set(2, 1, 1.5)}, None, ["action holds values outside [-1, 1]", "1.5"]),
+    "episodes from 1": ({"episode": lambda a: a + 1}, None, ["episode is 1 at row 0"]),
+    "negative episode": ({"episode": lambda a: a - 1}, None, ["episode is -1 at row 0"]),
+    "a gap in the episodes": ({"episode": _last_episode_plus(1)}, None, ["episode is 2 at row", "after 0"]),
+    "seeds a string": (None, {"seeds": "ab"}, ["seeds='ab'"]),
+    "a seed not an integer": (None, {"seeds": [200_900, "x"]}, ["seeds hold ['x']"]),
+    "a negative seed": (None, {"seeds": [200_900, -1]}, ["seeds hold [-1]"]),
+    "a seed short": (None, {"seeds": [200_900]}, ["seeds has 1 entries for 2 episodes"]),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_FILES))
+def test_load_dataset_names_the_file_field_and_value_of_a_bad_dataset(small, tmp_path, case):
+    arrays, metadata, fragments = BAD_FILES[case]
+    bad = _altered(small, tmp_path / "bad.npz", arrays, metadata)
+    with pytest.raises(ValueError) as err:
+        load_dataset(bad)
+    message = str(err.value)
+    assert message.startswith(str(bad)), message
+    for fragment in fragments:
+        assert fragment in message, message
+
+
+@pytest.mark.parametrize("case", ["seeds a string", "NaN observation", "observation 5 wide"])
+def test_merge_demos_refuses_a_bad_input_and_writes_nothing(small, tmp_path, capsys, case):
+    arrays, metadata, fragments = BAD_FILES[case]
+    other = _altered(small, tmp_path / "other.npz", arrays, {"seeds": [300, 301], **(metadata or {})})
+    out = tmp_path / "merged.npz"
+    with pytest.raises(SystemExit) as exit_:
+        _script("merge_demos").main(["--out", str(out), str(small), str(other), "--quiet"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"inputs={other}" in err[0] and all(f in err[0] for f in fragments), err
+    assert not out.exists() and not list(tmp_path.glob(".merged.npz.*"))
+
+
+class _Overshoot:
+    """A policy asking for twice the speed the env allows (the env clips it)."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.array([2.0, -2.0, 0.5, 0.0], dtype=np.float32), state
+
+
+def test_every_dataset_the_writer_writes_loads(tmp_path):
+    env = gym.make("NaoReachBox-v0")
+    try:
+        empty = record_episodes(env, JointSpaceLinePolicy(), [], env_id="NaoReachBox-v0")
+        over = record_episodes(env, _Overshoot(), [200_950], env_id="NaoReachBox-v0")
+        labelled = record_episodes(env, _Overshoot(), [200_951], env_id="NaoReachBox-v0", action_noise_std=0.1)
+    finally:
+        env.close()
+    back = load_dataset(save_dataset(tmp_path / "empty.npz", empty))
+    assert len(back) == 0 and back.arrays["observation"].shape == (0, 17) and back.arrays["action"].shape == (0, 4)
+    # The action recorded is the one the env applied, clipped to [-1, 1]; the expert's own stays the label.
+    np.testing.assert_array_equal(load_dataset(save_dataset(tmp_path / "over.npz", over)).arrays["action"][0],
+                                  [1.0, -1.0, 0.5, 0.0])
+    loaded = load_dataset(save_dataset(tmp_path / "labelled.npz", labelled))
+    assert np.abs(loaded.arrays["action"]).max() <= 1.0 and loaded.arrays["expert_action"].max() == 2.0
+    # The writer refuses a dataset that would not load, and writes nothing.
+    from nao_reach_env.dataset import TransitionDataset
+
+    bad = TransitionDataset(over.arrays, {**over.metadata, "seeds": "ab"})
+    with pytest.raises(ValueError, match="not writing .*bad.npz: metadata seeds='ab'"):
+        save_dataset(tmp_path / "bad.npz", bad)
+    assert not (tmp_path / "bad.npz").exists()
+
+
+@pytest.mark.parametrize("seeds,fragment", [([350_000, 350_001], "agent_eval range [300000, 400000), e.g. [350000"),
+                                            ([200_000, 300_007], "e.g. [300007]"),
+                                            ([1_000_005], "comparison range [1000000, 1100000)")])
+def test_demos_are_not_recorded_on_evaluation_seeds(seeds, fragment):
+    spec, = resolve_policies(["line"])
+    with pytest.raises(ValueError) as err:
+        record_demos("NaoReachBox-v0", spec, seeds)
+    assert "seeds include evaluation seeds" in str(err.value) and fragment in str(err.value), str(err.value)
