@@ -21,20 +21,18 @@ from typing import Any, Callable, Iterable, Iterator, Optional
 
 from nao_reach_compare.runner import run_worker_tasks
 from nao_reach_env.dataset import TransitionDataset, concatenate_datasets, record_episodes
-from nao_reach_env.seeds import RANGE_SIZE, SEED_STARTS
+from nao_reach_env.seeds import EVALUATION_RANGES, SEED_STARTS, range_span
 
 __all__ = ["DemoWorker", "record_demos", "policy_name", "BACKENDS", "EVALUATION_RANGES", "check_not_evaluation_seeds"]
 
 BACKENDS = ("auto", "serial", "process", "ray")
-# The seed ranges evaluations draw from: agents' periodic and final evaluations, the comparison's suite.
-EVALUATION_RANGES = ("agent_eval", "comparison")
 
 
 def check_not_evaluation_seeds(seeds: Iterable[int], name: str = "seeds") -> None:
     """ValueError naming ``name`` and a few of the seeds if any of ``seeds`` lies in an evaluation range
     (`EVALUATION_RANGES`)."""
     seeds = [int(s) for s in seeds]
-    spans = {use: (SEED_STARTS[use], SEED_STARTS[use] + RANGE_SIZE) for use in EVALUATION_RANGES}
+    spans = {use: range_span(use) for use in EVALUATION_RANGES}
     found = {use: [s for s in seeds if lo <= s < hi] for use, (lo, hi) in spans.items()}
     found = {use: hits for use, hits in found.items() if hits}
     if found:

@@ -44,8 +44,9 @@ def _literal(node: ast.AST, field: str, text: str) -> Any:
 
 
 def parse_zoo_value(field: str, value: Any) -> Any:
-    """A Zoo string such as ``"dict(net_arch=[64, 64])"`` as a Python value; other values unchanged."""
-    if not isinstance(value, str) or "(" not in value:
+    """A Zoo string such as ``"dict(net_arch=[64, 64])"`` or ``"{'norm_obs': True}"`` as a Python value;
+    other values unchanged."""
+    if not isinstance(value, str) or ("(" not in value and not value.strip().startswith("{")):
         return value
     try:
         tree = ast.parse(value.strip(), mode="eval")

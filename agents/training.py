@@ -26,7 +26,6 @@ import platform
 import subprocess
 import sys
 import time
-import traceback
 import zipfile
 from dataclasses import asdict, dataclass, field
 from importlib import metadata as importlib_metadata
@@ -434,10 +433,10 @@ def _check_bounded_hyperparams(params: dict[str, Any]) -> None:
         if name not in params:
             continue
         value = params[name]
-        number = value.partition("_")[2] if isinstance(value, str) and name in SCHEDULE_KEYS else value
-        if isinstance(number, str):
-            try:
-                number = float(number)
+        number = value
+        if isinstance(value, str) and name in SCHEDULE_KEYS and value.startswith("lin_"):
+            try:  # a linear schedule's initial value
+                number = float(value.partition("_")[2])
             except ValueError:
                 number = None
         ok = isinstance(number, (int, float)) and not isinstance(number, bool) and bool(np.isfinite(number))
@@ -502,19 +501,12 @@ def _check_model_keywords(algo: str, model_kwargs: dict[str, Any], normalize: An
                             {"observation_space", "action_space", "lr_schedule"})
 
 
-def _setting_of(error: BaseException) -> str | None:
-    """The dict setting an error raised in a constructor comes from: the outermost policy or replay buffer
-    the traceback passes through (``policy_kwargs``, ``replay_buffer_kwargs``), else None."""
-    from stable_baselines3.common.buffers import BaseBuffer
-    from stable_baselines3.common.policies import BaseModel
-
-    for frame, _ in traceback.walk_tb(error.__traceback__):
-        owner = frame.f_locals.get("self")
-        if isinstance(owner, BaseModel):
-            return "policy_kwargs"
-        if isinstance(owner, BaseBuffer):
-            return "replay_buffer_kwargs"
-    return None
+def _setting_of(error: BaseException, given: dict[str, Any]) -> str | None:
+    """The dict setting of ``given`` (``policy_kwargs``, ``replay_buffer_kwargs``) whose keys the
+    message of ``error``, raised by a constructor, names; None if none or more than one does."""
+    text = str(error)
+    named = [name for name, value in given.items() if isinstance(value, dict) and any(str(k) in text for k in value)]
+    return named[0] if len(named) == 1 else None
 
 
 def _build_model(cls: Any, config: TrainConfig, plan: "TrainingPlan", venv: Any) -> tuple[Any, Any]:
@@ -536,7 +528,7 @@ def _build_model(cls: Any, config: TrainConfig, plan: "TrainingPlan", venv: Any)
     try:
         model = cls(env=venv, seed=config.seed, verbose=0, device="cpu", **plan.model_kwargs)
     except (TypeError, ValueError, AssertionError) as err:
-        setting = _setting_of(err)
+        setting = _setting_of(err, given)
         raise refuse(setting, given.get(setting), err) from None
     return model, venv
 

@@ -3,8 +3,10 @@
 Every input is checked before the first episode runs (the output directory, policy names, agent
 files, the env id, the episode count, the worker count, the Ray address); a bad one ends the run
 with exit status 2 and one line naming the argument and its value. The output files are written
-only when every episode is done, all of them built in a temporary directory inside DIR then renamed
-into place (:func:`.report.write_report`): a bad input or a failed run leaves DIR as it was.
+only when every episode is done (:func:`.report.write_report`): ``results.json`` first, then the
+rest built in a temporary directory inside DIR and renamed into place, so that a bad input or a
+failed run leaves DIR as it was, and a report that fails once the episodes are done leaves only
+``results.json``, from which ``--report-only`` builds it again.
 ``--report-only SRC`` rebuilds the report from ``SRC/results.json`` into ``--out`` (default SRC)
 the same way, after checking the results whole (:func:`.report.validate_results`: every field the
 report reads, its type, shape and range); bad results end with exit status 2 and one line naming

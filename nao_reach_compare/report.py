@@ -22,6 +22,7 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from nao_reach_env.fileio import atomic_write, atomic_write_json, atomic_write_text
+from nao_reach_env.box import BOX_SIZE
 from nao_reach_env.robot_spec import N_JOINTS
 
 from .html_report import REPORT_HTML, report_html
@@ -294,7 +295,12 @@ def _is_int(x: Any) -> bool:
 
 
 def _is_finite(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # an integer too large for a float
+        return False
 
 
 def _is_non_negative(x: Any) -> bool:
@@ -374,8 +380,8 @@ EPISODE_SCHEMA: dict[str, _Rule] = {
 PATH_SCHEMA: dict[str, _Rule] = {
     "hand_positions_m": (_per_step(lambda n: n == 3),
                          "a non-empty list of rows of 3 finite numbers, one per step"),
-    "boxes_m": (_per_step(lambda n: n > 0 and n % 6 == 0),
-                "a non-empty list of rows of 6 finite numbers per box, one per step"),
+    "boxes_m": (_per_step(lambda n: n > 0 and n % BOX_SIZE == 0),
+                f"a non-empty list of rows of {BOX_SIZE} finite numbers per box, one per step"),
     "joint_rad": (_per_step(lambda n: n == N_JOINTS),
                   f"a non-empty list of rows of {N_JOINTS} finite numbers, one per step"),
 }
@@ -632,10 +638,9 @@ def _make_dirs(path: Path) -> list[Path]:
     return created[::-1]
 
 
-def _build_report(staging: Path, results: dict, comparison: dict, with_results: bool) -> list[Path]:
+def _build_report(staging: Path, results: dict, comparison: dict) -> list[Path]:
     """Write every file of the report into ``staging``; return their paths (the page last)."""
-    written = [write_results(staging, results)] if with_results else []
-    written += [
+    written = [
         atomic_write_json(staging / COMPARISON_JSON, comparison),
         atomic_write_text(staging / COMPARISON_MD, markdown_table(comparison)),
         atomic_write_text(staging / EPISODES_CSV, episodes_csv(results)),
@@ -659,9 +664,11 @@ def write_report(out_dir: Path | str, results: dict, with_results: bool = False)
     the paths written (the page last).
 
     ``results`` is checked (:func:`validate_results`) and the comparison built before the first
-    file is written. Every file is built in a temporary directory inside ``out_dir`` and the files
-    are renamed into place only once all of them are complete: a failure midway leaves ``out_dir``
-    as it was (and removes it again if this call created it).
+    file is written. ``results.json`` is written first and kept whatever follows, so that a report
+    that fails can be built again from it (``--report-only``). The other files are built in a
+    temporary directory inside ``out_dir`` and renamed into place only once all of them are
+    complete: a failure midway leaves them as they were (and, without ``with_results``, removes
+    ``out_dir`` again if this call created it).
     """
     import matplotlib
 
@@ -670,10 +677,13 @@ def write_report(out_dir: Path | str, results: dict, with_results: bool = False)
     validate_results(results)
     comparison = build_comparison(results)
     created = _make_dirs(out)
+    written = []
+    if with_results:  # first, and kept: the run's episodes are the costly part
+        written.append(write_results(out, results))
+        created = []
     staging = Path(tempfile.mkdtemp(dir=out, prefix=".report.", suffix=".tmp"))
     try:
-        built = _build_report(staging, results, comparison, with_results)
-        written = []
+        built = _build_report(staging, results, comparison)
         for path in built:
             os.replace(path, out / path.name)
             written.append(out / path.name)

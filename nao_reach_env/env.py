@@ -13,7 +13,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .checks import integer as _integer
 from .checks import real_array
+from .checks import real_number as _real
 from .controller import ServoLimits, shape_velocity_command
 from .geometry import arm_box_clearance
 from .motion import BoxMotion, box_center_at, motion_from_options, sample_motions
@@ -51,30 +53,6 @@ _FIRST_BATCH, _MAX_BATCH = 16, 128
 
 
 # ---------------------------------------------------------------------- argument checks
-def _real(name: str, value: Any, low: float = -math.inf, high: float = math.inf, *, low_open: bool = False,
-          high_open: bool = False) -> float:
-    """``value`` as a float if it is a real number (not a bool or a string) in the range, else ValueError."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name}={value!r} must be a real number, not {type(value).__name__}")
-    v = float(value)
-    below = v <= low if low_open else v < low
-    above = v >= high if high_open else v > high
-    if not math.isfinite(v) or below or above:
-        lo = "(" if low_open else "["
-        hi = ")" if high_open else "]"
-        raise ValueError(f"{name}={value!r} must be a finite number in {lo}{low:g}, {high:g}{hi}")
-    return v
-
-
-def _integer(name: str, value: Any, low: int, high: int) -> int:
-    """``value`` as an int if it is an integer (not a bool, a float or a string) in [low, high]."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name}={value!r} must be an int, not {type(value).__name__}")
-    if not low <= value <= high:
-        raise ValueError(f"{name}={value!r} must be an int in [{low}, {high}]")
-    return int(value)
-
-
 def _real_pair(name: str, value: Any, low: float, high: float, *, low_open: bool = False) -> tuple[float, float]:
     """A (low, high) pair of real numbers within [low, high] (``low_open``: (low, high]), ordered."""
     if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__") or len(value) != 2:

@@ -7,7 +7,7 @@ the other ranges are ``[start, start + RANGE_SIZE)``.
 
 from __future__ import annotations
 
-__all__ = ["TRAINING_MAX", "RANGE_SIZE", "SEED_STARTS", "seed_range"]
+__all__ = ["TRAINING_MAX", "RANGE_SIZE", "SEED_STARTS", "EVALUATION_RANGES", "seed_range", "range_span"]
 
 TRAINING_MAX = 100_000
 RANGE_SIZE = 100_000
@@ -18,6 +18,16 @@ SEED_STARTS = {
     "dagger": 400_000,  # a learner's own episodes, relabelled by the expert (agents/dagger.py)
     "comparison": 1_000_000,  # the comparison's scenario suite
 }
+# The ranges evaluations draw from: agents' periodic and final evaluations, the comparison's suite
+# (nothing an agent learns from may come from them).
+EVALUATION_RANGES = ("agent_eval", "comparison")
+
+
+def range_span(use: str) -> tuple[int, int]:
+    """The seeds [start, stop) of the range for ``use`` (a key of ``SEED_STARTS``)."""
+    if use not in SEED_STARTS:
+        raise ValueError(f"use={use!r} is not one of {sorted(SEED_STARTS)}")
+    return SEED_STARTS[use], SEED_STARTS[use] + RANGE_SIZE
 
 
 def seed_range(use: str, n: int, offset: int = 0) -> list[int]:

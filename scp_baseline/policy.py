@@ -65,6 +65,7 @@ from nao_reach_env.controller import SOLVER_GUARD_BAND, ServoLimits
 from nao_reach_env.geometry import (CAPSULE_RADII_M, arm_box_clearance, capsule_segments, segment_box_distance,
                                     segments_clear)
 from nao_reach_env.box import boxes_to_array
+from nao_reach_env.checks import integer, real_array, real_number
 from nao_reach_env.ik import hand_ik_solutions
 from nao_reach_env.observation import ObservationLayout
 from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S, N_JOINTS, TORSO_CENTER_M,
@@ -249,28 +250,28 @@ class SCPPolicyConfig:
     def __post_init__(self) -> None:
         """``ValueError`` naming the field and its value on any value of the wrong type or range."""
         n_knots = self.n_knots
-        _check_int("n_knots", n_knots, 2)
+        integer("n_knots", n_knots, 2)
         for name, low in (("replan_every", 1), ("retry_every", 1), ("retreat_brake_knots", 0),
                           ("look_ahead_knots", 1), ("prediction_steps", 0), ("max_ik_solutions", 1),
                           ("pull_every", 1), ("replan_knots", 3), ("check_samples", 1), ("roadmap_nodes", 0),
                           ("roadmap_neighbours", 0), ("via_plans", 0), ("via_samples", 0), ("rrt_samples", 0),
                           ("rrt_goal_seeds", 0)):
-            _check_int(name, getattr(self, name), low)
-        _check_int("first_plan_knot_steps", self.first_plan_knot_steps, 1, n_knots, "n_knots")
-        _check_int("via_max_knots", self.via_max_knots, n_knots, None, "n_knots")
+            integer(name, getattr(self, name), low)
+        integer("first_plan_knot_steps", self.first_plan_knot_steps, 1, n_knots)
+        integer("via_max_knots", self.via_max_knots, n_knots)
         for name in ("planned_speed_fraction", "max_planned_speed_fraction", "arrival_fraction",
                      "retreat_speed_fraction"):
-            _check_real(name, getattr(self, name), 0.0, 1.0, low_open=True)
+            real_number(name, getattr(self, name), 0.0, 1.0, low_open=True)
         for name in ("brake_allowance_m", "moved_tolerance_m", "safety_margin_m", "collision_margin_m",
                      "pull_weight", "replan_reference_weight", "catch_up_fraction", "tracking_allowance_m",
                      "torso_safety_margin_m", "tight_tracking_allowance_m", "via_clearance_m"):
-            _check_real(name, getattr(self, name), 0.0)
-        _check_real("target_tolerance_m", self.target_tolerance_m, 0.0, low_open=True)
+            real_number(name, getattr(self, name), 0.0)
+        real_number("target_tolerance_m", self.target_tolerance_m, 0.0)
         for name in ("fallback_safety_margin_m", "tight_safety_margin_m"):
             if getattr(self, name) is not None:
-                _check_real(name, getattr(self, name), 0.0)
+                real_number(name, getattr(self, name), 0.0)
         if self.planning_deadline_s is not None:
-            _check_real("planning_deadline_s", self.planning_deadline_s, 0.0, low_open=True)
+            real_number("planning_deadline_s", self.planning_deadline_s, 0.0, low_open=True)
         for name in ("first_safe_plan", "evade", "brake_before_turns", "coast_only_to_turn", "rounded_tiers",
                      "replan_on_motion", "oscillation_forecast"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
@@ -287,26 +288,6 @@ class SCPPolicyConfig:
             raise ValueError(f"roadmap_nodes={self.roadmap_nodes!r} must be 0 (no roadmap) or at least 2")
         if self.roadmap_nodes != 0 and self.roadmap_neighbours < 2:
             raise ValueError(f"roadmap_neighbours={self.roadmap_neighbours!r} must be at least 2")
-
-
-def _check_int(name: str, value: Any, low: int, high: Optional[int] = None, high_name: str = "") -> None:
-    """``ValueError`` unless ``value`` is an integer (not a bool) in [low, high]."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low or (
-            high is not None and value > high):
-        bound = f"in [{low}, {high_name + '=' if high_name else ''}{high}]" if high is not None else (
-            f">= {high_name + '=' if high_name else ''}{low}")
-        raise ValueError(f"{name}={value!r} must be an integer {bound}")
-
-
-def _check_real(name: str, value: Any, low: float, high: Optional[float] = None, low_open: bool = False) -> None:
-    """``ValueError`` unless ``value`` is a finite real number (not a bool) above ``low`` (or at it,
-    unless ``low_open``) and at most ``high``."""
-    ok = (not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
-          and np.isfinite(value) and (value > low if low_open else value >= low) and (high is None or value <= high))
-    if not ok:
-        where = f"({low}, " if low_open else f"[{low}, "
-        where += f"{high}]" if high is not None else "inf)"
-        raise ValueError(f"{name}={value!r} must be a finite number in {where}")
 
 
 def override_config(config: SCPPolicyConfig, assignments: list[str] | tuple[str, ...]) -> SCPPolicyConfig:
@@ -648,8 +629,8 @@ class SCPPolicy:
                              f"n_obstacles; got env={env!r}")
         control_dt_s = base.control_dt_s if control_dt_s is None else control_dt_s
         n_obstacles = base.n_obstacles if n_obstacles is None else n_obstacles
-        _check_real("control_dt_s", control_dt_s, 0.0, low_open=True)
-        _check_int("n_obstacles", n_obstacles, 1)
+        real_number("control_dt_s", control_dt_s, 0.0, low_open=True)
+        integer("n_obstacles", n_obstacles, 1)
         self.control_dt_s = float(control_dt_s)
         self.n_obstacles = int(n_obstacles)
         self.layout = ObservationLayout(self.n_obstacles)
@@ -688,14 +669,8 @@ class SCPPolicy:
             raise ValueError(f"observation must be a dict with 'observation' and 'desired_goal', not "
                              f"{type(observation).__name__}"
                              + (f" with keys {sorted(observation)}" if isinstance(observation, dict) else ""))
-        try:
-            for key in ("observation", "desired_goal"):
-                if np.iscomplexobj(observation[key]):
-                    raise TypeError(key)
-            vec = np.asarray(observation["observation"], dtype=np.float64)
-            goal = np.asarray(observation["desired_goal"], dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError("observation['observation'] and ['desired_goal'] must be numeric arrays") from None
+        vec = real_array("observation['observation']", observation["observation"])
+        goal = real_array("observation['desired_goal']", observation["desired_goal"])
         single = vec.ndim == 1
         vec, goal = (vec[None], goal[None]) if single else (vec, goal)
         size = self.layout.size

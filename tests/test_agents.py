@@ -194,6 +194,9 @@ def test_bad_config_names_the_field(tmp_path, field, value, message):
 def test_zoo_strings_parse_without_eval():
     assert parse_zoo_value("policy_kwargs", "dict(net_arch=[64, 64], n_critics=2)") == {
         "net_arch": [64, 64], "n_critics": 2}
+    # The Zoo's own files write normalize as a dict literal too.
+    assert parse_zoo_value("normalize", "{'norm_obs': True, 'norm_reward': False}") == {
+        "norm_obs": True, "norm_reward": False}
     with pytest.raises(ValueError, match="policy_kwargs"):
         parse_zoo_value("policy_kwargs", "dict(net_arch=__import__('os').getcwd())")
     params = load_hyperparams("sac", "NaoReachBox-v0")
@@ -903,6 +906,8 @@ def test_demos_that_do_not_fit_the_env_are_refused_before_out_is_created(tmp_pat
     ("batch_size", "0", r"batch_size=0 must be a whole number >= 1"),
     ("buffer_size", "0.5", r"buffer_size=0.5 must be a whole number >= 1"),
     ("tau", "1.5", r"tau=1.5 must be a number in \(0, 1\]"),
+    ("tau", "5e-3", r"tau='5e-3' must be a number in \(0, 1\]"),  # YAML reads it as a string
+    ("gamma", "'0.9'", r"gamma='0.9' must be a number in \(0, 1\]"),
 ])
 def test_bad_hyperparameters_are_refused_before_out_is_created(tmp_path, line, value, message):
     config = _config(tmp_path, "sac", 100)

@@ -16,7 +16,8 @@ import pytest
 
 from nao_reach_compare.cli import main, run_comparison
 from nao_reach_compare.policies import PolicySpec, resolve_policies, validate_agents
-from nao_reach_compare.report import CSV_COLUMNS, PLOT_FILES, REPORT_HTML, TERMINAL_WIDTH, render_terminal_table
+from nao_reach_compare.report import (CSV_COLUMNS, PLOT_FILES, REPORT_HTML, RESULTS_FILE, TERMINAL_WIDTH,
+                                     render_terminal_table)
 from nao_reach_compare.runner import make_tasks, run_tasks, without_timing
 from nao_reach_compare.stats import bootstrap_mean_ci, wilson_interval
 from nao_reach_env.seeds import seed_range
@@ -276,10 +277,11 @@ def test_report_only_rejects_bad_values_and_leaves_src_as_it_was(serial_run: Pat
     assert not out.exists()
 
 
-def test_a_report_that_fails_midway_leaves_dir_as_it_was(serial_run: Path, tmp_path: Path,
-                                                         monkeypatch: pytest.MonkeyPatch) -> None:
-    """Every file is built before any is moved into place: a failure on the last one (the page)
-    changes nothing, for --report-only (into SRC or a new --out) and for a run."""
+def test_a_report_that_fails_midway_keeps_the_results_and_nothing_else(serial_run: Path, tmp_path: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every file of the report is built before any is moved into place: a failure on the last one
+    (the page) changes nothing in SRC; a run, or a report into a new --out, keeps only its
+    results.json, from which --report-only builds the report again."""
     import nao_reach_compare.report as report
 
     def fail(*args: object, **kwargs: object) -> str:
@@ -294,13 +296,17 @@ def test_a_report_that_fails_midway_leaves_dir_as_it_was(serial_run: Path, tmp_p
         with pytest.raises(RuntimeError, match="the page cannot be built"):
             main(args + ["--quiet"])
         assert _snapshot(src) == before
-    assert not (tmp_path / "new").exists()
+    assert _listing(out) == [RESULTS_FILE]
+    assert json.loads((out / RESULTS_FILE).read_text()) == json.loads((src / RESULTS_FILE).read_text())
     run_out = tmp_path / "run"
     run_out.mkdir()
     (run_out / "keep.txt").write_text("untouched")
     with pytest.raises(RuntimeError, match="the page cannot be built"):
         main(["--episodes", "1", "--policies", "line", "--out", str(run_out), "--quiet"])
-    assert _listing(run_out) == ["keep.txt"] and (run_out / "keep.txt").read_text() == "untouched"
+    assert _listing(run_out) == ["keep.txt", RESULTS_FILE] and (run_out / "keep.txt").read_text() == "untouched"
+    monkeypatch.undo()
+    assert main(["--report-only", str(run_out), "--quiet"]) == 0
+    assert REPORT_HTML in _listing(run_out)
 
 
 # ------------------------------------------------------------------ terminal output

@@ -195,7 +195,7 @@ def test_override_config_sets_fields_and_refuses_bad_ones_by_name():
     ("max_planned_speed_fraction", np.nan), ("arrival_fraction", -1.0), ("tracking_allowance_m", -1.0),
     ("torso_safety_margin_m", -0.5), ("fallback_safety_margin_m", -1.0), ("catch_up_fraction", np.inf),
     ("pull_weight", np.nan), ("planned_speed_fraction", "0.3"), ("safety_margin_m", "0.1"),
-    ("target_tolerance_m", 0.0), ("evade", 1), ("settings", None), ("replan_settings", "piqp"), ("weights", None),
+    ("target_tolerance_m", -0.001), ("evade", 1), ("settings", None), ("replan_settings", "piqp"), ("weights", None),
     ("pull_weight", None), ("tracking_allowance_m", None),
 ])
 def test_policy_config_refuses_values_of_the_wrong_type_or_range_by_name(field, value):
@@ -252,8 +252,10 @@ def test_a_rejected_batch_or_state_leaves_every_env_state_as_it_was():
             policy.predict(obs, state=state)
     with pytest.raises(ValueError, match="episode_start must hold booleans"):
         policy.predict(obs, state=(first,), episode_start="yes")
-    with pytest.raises(ValueError, match="numeric arrays"):
-        policy.predict({**obs, "observation": obs["observation"] + 0j})
+    for key, bad in (("observation", obs["observation"] + 0j), ("desired_goal", obs["desired_goal"].astype(str)),
+                     ("observation", obs["observation"] > 0)):
+        with pytest.raises(ValueError, match=rf"observation\['{key}'\] has dtype"):
+            policy.predict({**obs, key: bad})
     assert (len(first.decision_s), first.stage, first.n_plans, len(first.visited)) == before
     action, (again,) = policy.predict(obs, state=(first,), episode_start=np.array([1]))  # a new episode
     assert isinstance(again, PolicyState) and again is not first and np.isfinite(action).all()
