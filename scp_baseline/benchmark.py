@@ -153,7 +153,7 @@ def planner_benchmark(repeats: int = 20) -> dict:
             "details": adapt,
         },
         "convexify_15_knots_ms": conv15,
-        "goals_ms": {"paper": 33.0, "T50": 33.0, "convexify_15_knots": 0.2},
+        "goals_ms": {"paper": 10.0, "T50": 20.0, "convexify_15_knots": 0.05},  # the present goals
         "repeats": repeats,
         "pinned_core": core,
         "statistic": "median over repeats after one warm-up call",
