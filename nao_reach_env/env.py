@@ -447,11 +447,9 @@ class NaoReachEnv(gym.Env):
         return a.clip(-1.0, 1.0)
 
     def _scenario_for(self, options: dict[str, Any] | None) -> Scenario:
-        if options is not None and len(options) == 1 and isinstance(options.get("scenario"), str) \
-                and options["scenario"] == "random":
-            options = None  # as no options: the next of the same stream of sampled scenarios
-        if options:
-            scenario = scenario_from_options(options, self.np_random, self.sampler, self.collision_margin_m)
+        if options:  # {"scenario": "random"} draws the next of the stream a reset without options draws
+            scenario = scenario_from_options(options, self.np_random, self.sampler, self.collision_margin_m,
+                                             sample=self._next_sampled)
         else:
             scenario = self._next_sampled()
         if len(scenario.obstacles) > self.n_obstacles:

@@ -256,7 +256,7 @@ def _vector(value, name: str, size: int) -> np.ndarray:
 
 
 def scenario_from_options(options: dict, rng: np.random.Generator, config: SamplerConfig,
-                          collision_margin_m: float = 0.0) -> Scenario:
+                          collision_margin_m: float = 0.0, sample: Any = None) -> Scenario:
     """The scenario a `reset(options=...)` asks for, validated; raises ValueError naming the field.
 
     A start closer than ``collision_margin_m`` to the torso or a box (a collision at once) is
@@ -267,6 +267,8 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
 
     Keys: ``"scenario"`` ("paper" or "random"), or any of ``"start"`` (rad), ``"goal"`` (m),
     ``"obstacles"`` (a list of {"center": xyz, "half_extents": xyz}); missing parts are sampled.
+    ``sample``: what "random" draws (a callable returning the next sampled scenario, as a reset
+    without options would; default: `sample_scenario` from ``rng``).
     """
     known = {"scenario", "start", "goal", "obstacles"}
     unknown = set(options) - known
@@ -278,7 +280,9 @@ def scenario_from_options(options: dict, rng: np.random.Generator, config: Sampl
             raise ValueError(f"options['scenario']={name!r} is not 'paper' or 'random'")
         if len(options) > 1:
             raise ValueError("options['scenario'] cannot be combined with start, goal or obstacles")
-        return paper_scenario() if name == "paper" else sample_scenario(rng, config)
+        if name == "paper":
+            return paper_scenario()
+        return sample() if sample is not None else sample_scenario(rng, config)
     # Every given part is validated, alone and against the other given parts, before anything
     # is drawn from ``rng``: a rejected option consumes none of the random stream.
     start_given = goal_given = obstacles_given = None

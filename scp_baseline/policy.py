@@ -700,15 +700,14 @@ class SCPPolicy:
             states = [None if bool(starts[i]) else states[i] for i in range(n)]
         # Every observation is parsed before any is acted on, so that a malformed one in a batch
         # leaves every env's state as it was.
-        for i in range(n):
-            self._parse_all(vec[i])
+        parsed = [self._parse_all(vec[i]) for i in range(n)]
         actions = np.zeros((n, N_JOINTS), dtype=np.float32)
         for i in range(n):
             if states[i] is None:
                 states[i] = PolicyState()
             t0 = time.perf_counter()
             with single_threaded():
-                actions[i] = self._act(vec[i], goal[i], states[i])
+                actions[i] = self._act(parsed[i], goal[i], states[i])
             states[i].decision_s.append(time.perf_counter() - t0)
         return (actions[0] if single else actions), tuple(states)
 
@@ -1381,10 +1380,12 @@ class SCPPolicy:
         st.fallback = Fallback() if fallback is None else fallback
 
     # ------------------------------------------------------------------ the stages
-    def _act(self, observation: np.ndarray, goal: np.ndarray, st: PolicyState) -> np.ndarray:
-        """One decision: the stages from PLAN on, each deciding or handing over to the next."""
+    def _act(self, parsed: tuple[np.ndarray, np.ndarray, np.ndarray], goal: np.ndarray,
+             st: PolicyState) -> np.ndarray:
+        """One decision from the parsed observation (``_parse_all``): the stages from PLAN on, each
+        deciding or handing over to the next."""
         st.decision_start_s = time.perf_counter()
-        q, qd, boxes = self._parse_all(observation)
+        q, qd, boxes = parsed
         last = st.last_boxes
         velocity = (np.zeros((len(boxes), 3)) if last is None or len(last) != len(boxes)
                     else (boxes[:, :3] - last[:, :3]) / self.control_dt_s)
