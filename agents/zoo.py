@@ -267,6 +267,10 @@ def write_zoo_run(dest: str | Path, meta: dict[str, Any], model_src: Path, vecno
     dest = Path(dest)
     check_export_dest(dest)
     env_id = str(meta["env_id"]).split(":")[-1]
+    named = re.fullmatch(r"(.+-v\d+)_(\d+)", dest.name)  # the Zoo's <env>_<exp id>
+    if named and named.group(1) != env_id:
+        raise ValueError(f"dest={str(dest)!r} is named for {named.group(1)}, but the agent was trained on {env_id}: "
+                         f"the Zoo looks for it in {str(dest.parent / f'{env_id}_{named.group(2)}')!r}")
     config = zoo_config(dict(meta.get("hyperparams") or {}))
     for key in ("env_wrapper", "env_kwargs"):
         if meta.get(key) is not None:

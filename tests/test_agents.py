@@ -313,6 +313,10 @@ def test_export_copies_an_agent(tmp_path):
         "NaoReachBox-v0/metadata.json", "NaoReachBox-v0/vecnormalize.pkl", "evaluations.json", "sac.yml"]
     assert load_agent(dest).metadata == {**read_metadata(out), "name": "tiny"}
     assert load_agent(dest).name == "tiny"
+    # A Zoo directory named for another env is refused before anything is written.
+    with pytest.raises(ValueError, match="named for NaoReachMovingBox-v0, but the agent was trained on NaoReachBox-v0"):
+        export_agent(out, tmp_path / "models" / "sac" / "NaoReachMovingBox-v0_1")
+    assert not (tmp_path / "models" / "sac" / "NaoReachMovingBox-v0_1").exists()
     # The best model goes out with an evaluation on the final seeds, its selection kept beside it.
     with pytest.raises(ValueError, match="final_evaluation"):
         export_agent(out, tmp_path / "models" / "best", best=True)
