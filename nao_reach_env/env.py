@@ -21,7 +21,7 @@ from .geometry import arm_box_clearance
 from .motion import BoxMotion, box_center_at, motion_from_options, sample_motions
 from .observation import MAX_BOX_HALF_EXTENT_M, WORKSPACE_HIGH_M, WORKSPACE_LOW_M, ObservationLayout
 from .robot_spec import LOWER_RAD, N_JOINTS, UPPER_RAD
-from .scenarios import SamplerConfig, Scenario, sample_scenarios, scenario_from_options
+from .scenarios import SamplerConfig, Scenario, check_sampler, sample_scenarios, scenario_from_options
 from .simulation import ArmSimulation
 
 __all__ = ["NaoReachEnv", "NaoReachMovingEnv", "JOINT_LIMIT_EXCURSION_RAD", "JOINT_SPEED_BOUND_RAD_S",
@@ -217,7 +217,9 @@ class NaoReachEnv(gym.Env):
     | `success_bonus`                | float >= 0     | `0.0`          | the dense reward's success bonus b (0: off)                      |
     | `render_width`, `render_height`| int in [16, 4096] | `480`, `360` | ``rgb_array`` frame size                                       |
 
-    ``NaoReachBoxSparse-v0`` is ``reward_type="sparse"``. ``render_mode="human"`` needs a display
+    Sampler options that leave no room for a scenario (too many or too large boxes for the
+    clearance) are refused at construction (`scenarios.check_sampler`, a probe from its own
+    generator). ``NaoReachBoxSparse-v0`` is ``reward_type="sparse"``. ``render_mode="human"`` needs a display
     (`RuntimeError` otherwise). After `close` (idempotent), ``reset``, ``step`` and ``render``
     raise `RuntimeError`.
 
@@ -278,6 +280,8 @@ class NaoReachEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt_s))}
         self.sampler = SamplerConfig(n_obstacles=self.n_obstacles, half_extent_range_m=half_range,
                                      clearance_m=clearance)
+        if self.sampler != SamplerConfig():  # the default options are known to sample
+            check_sampler(self.sampler)
         self.servo = ServoLimits(speed_fraction=speed, max_acceleration_rad_s2=acceleration)
         self.layout = ObservationLayout(self.n_obstacles)
         self.observation_space = _observation_space(self.layout)

@@ -26,7 +26,7 @@ from .robot_spec import (JOINT_NAMES, LOWER_RAD, TORSO_CENTER_M, TORSO_CLEARANCE
                          UPPER_RAD)
 from .box import Box
 
-__all__ = ["Scenario", "SamplerConfig", "sample_scenario", "sample_scenarios", "paper_scenario", "scenario_from_options",
+__all__ = ["Scenario", "SamplerConfig", "sample_scenario", "sample_scenarios", "check_sampler", "paper_scenario", "scenario_from_options",
            "PAPER_THETA_INIT_RAD", "PAPER_THETA_FINAL_RAD"]
 
 # IK residual above which a target counts as unreachable.
@@ -184,6 +184,18 @@ def sample_scenarios(rng: np.random.Generator, config: SamplerConfig = SamplerCo
         if scenarios:
             return scenarios
     raise RuntimeError(f"no scenario found in {config.max_tries} tries; relax the sampler options {config}")
+
+
+def check_sampler(config: SamplerConfig, seed: int = 0) -> None:
+    """``ValueError`` naming the options unless the sampler finds a scenario with them: a probe from
+    its own generator (seeded ``seed``), so that no env's stream of scenarios is touched. Options
+    that leave no room (too many or too large boxes for the clearance) fail here, not at every reset."""
+    try:
+        sample_scenarios(np.random.default_rng(seed), config, batch=64)
+    except RuntimeError:
+        raise ValueError(f"n_obstacles={config.n_obstacles}, obstacle_half_extent_range_m={config.half_extent_range_m}, "
+                         f"clearance_m={config.clearance_m}: the scenario sampler finds no scenario with these options "
+                         f"in {config.max_tries} tries; use fewer or smaller boxes, or a smaller clearance") from None
 
 
 def _place_boxes_batch(rng, ends: np.ndarray, config: SamplerConfig, lo: float, hi: float,

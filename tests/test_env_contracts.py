@@ -261,6 +261,26 @@ def test_bad_constructor_arguments_are_refused_before_pybullet_starts(name, valu
         assert pybullet_connects == []
 
 
+def test_sampler_options_that_leave_no_room_are_refused_before_pybullet_starts(pybullet_connects, monkeypatch):
+    # Eight boxes of 0.5 m with 0.1 m of clearance: no start and goal keep clear of them.
+    with pytest.raises(ValueError, match=r"n_obstacles=8, obstacle_half_extent_range_m=\(0.25, 0.25\), "
+                                         r"clearance_m=0.1: the scenario sampler finds no scenario"):
+        gym.make("NaoReachBox-v0", n_obstacles=8, obstacle_half_extent_range_m=(0.25, 0.25), clearance_m=0.1)
+    assert pybullet_connects == []
+    # Options with room: the probe draws from its own generator, so episodes are those of the plain env.
+    import nao_reach_env.env as env_module
+
+    roomy = gym.make("NaoReachBox-v0", n_obstacles=2, clearance_m=0.03)
+    monkeypatch.setattr(env_module, "check_sampler", lambda config: None)
+    plain = gym.make("NaoReachBox-v0", n_obstacles=2, clearance_m=0.03)
+    for seed in (3, 4):
+        a, _ = roomy.reset(seed=seed)
+        b, _ = plain.reset(seed=seed)
+        assert all(np.array_equal(a[k], b[k]) for k in a)
+    roomy.close()
+    plain.close()
+
+
 def test_a_good_constructor_creates_one_client(pybullet_connects):
     env = NaoReachEnv(control_dt_s=0.01, substeps=1, n_obstacles=2, render_width=64, render_height=48)
     assert len(pybullet_connects) == 1 and env.metadata["render_fps"] == 100
