@@ -9,7 +9,7 @@ import numpy as np
 from .kinematics import point_position_and_jacobian
 from .robot_spec import LOWER_RAD, UPPER_RAD
 
-__all__ = ["solve_hand_ik", "hand_ik_solutions", "default_seeds"]
+__all__ = ["solve_hand_ik", "solve_hand_ik_batch", "hand_ik_solutions", "default_seeds"]
 
 
 def default_seeds() -> np.ndarray:
@@ -28,6 +28,45 @@ def solve_hand_ik(target_m: np.ndarray, seeds: np.ndarray | None = None, iterati
     q, err = _solve_all(target_m, seeds, iterations, damping)
     best = int(np.argmin(err))
     return q[best], float(err[best])
+
+
+def solve_hand_ik_batch(targets_m: np.ndarray, seeds: np.ndarray, iterations: int = 60,
+                        damping: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """`solve_hand_ik` for each of ``targets_m`` (m, 3) from the same ``seeds`` (s, 4), in one batch:
+    the joint angles (m, 4) and distances (m,), each the same as `solve_hand_ik` gives for that
+    target alone (each target's seeds stop once they have all converged, as they would alone)."""
+    targets = np.asarray(targets_m, dtype=float).reshape(-1, 3)
+    seeds = np.clip(np.atleast_2d(np.asarray(seeds, dtype=float)), LOWER_RAD, UPPER_RAD)
+    m, n = len(targets), len(seeds)
+    if m == 0:
+        return np.zeros((0, 4)), np.zeros(0)
+    target = np.repeat(targets, n, axis=0)  # (m n, 3): target i's seeds are rows i n ... i n + n - 1
+    q = np.tile(seeds, (m, 1))
+    eye = np.eye(4)
+    lam = np.full(m * n, damping)
+    pos, jac = point_position_and_jacobian(q)
+    err = np.linalg.norm(pos - target, axis=-1)
+    running = np.ones(m, dtype=bool)
+    for _ in range(iterations):
+        rows = np.repeat(running, n)
+        residual = target[rows] - pos[rows]
+        jr = jac[rows]
+        jt = np.swapaxes(jr, -1, -2)
+        step = np.linalg.solve(jt @ jr + lam[rows, None, None] * eye, (jt @ residual[..., None]))[..., 0]
+        trial = np.clip(q[rows] + step, LOWER_RAD, UPPER_RAD)
+        pos_t, jac_t = point_position_and_jacobian(trial)
+        err_t = np.linalg.norm(pos_t - target[rows], axis=-1)
+        better = err_t < err[rows]
+        q[rows] = np.where(better[:, None], trial, q[rows])
+        pos[rows] = np.where(better[:, None], pos_t, pos[rows])
+        jac[rows] = np.where(better[:, None, None], jac_t, jac[rows])
+        err[rows] = np.where(better, err_t, err[rows])
+        lam[rows] = np.where(better, lam[rows] * 0.3, lam[rows] * 10.0).clip(1e-9, 1e3)
+        running &= ~(err.reshape(m, n).max(axis=1) < 1e-10)
+        if not running.any():
+            break
+    best = err.reshape(m, n).argmin(axis=1)
+    return q.reshape(m, n, 4)[np.arange(m), best], err.reshape(m, n)[np.arange(m), best]
 
 
 def hand_ik_solutions(target_m: np.ndarray, tolerance_m: float = 1e-4, distinct_rad: float = 0.1,

@@ -31,7 +31,7 @@ from collections.abc import Callable
 import numpy as np
 
 from nao_reach_env.geometry import CAPSULE_RADII_M
-from nao_reach_env.ik import solve_hand_ik
+from nao_reach_env.ik import solve_hand_ik_batch
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
 from .fastkin import arm_point_positions
@@ -118,20 +118,21 @@ def face_vias(q_start: np.ndarray, q_goal: np.ndarray, boxes: np.ndarray, offset
     """
     mid = 0.5 * (np.asarray(q_start, dtype=float) + np.asarray(q_goal, dtype=float))
     seeds = np.vstack([mid, q_start, q_goal])
-    vias = []
+    points = []
     for box in np.asarray(boxes, dtype=float).reshape(-1, 6):
         for axis, sign in _FACES:
             point = box[:3].copy()
             point[axis] += sign * (box[3 + axis] + CAPSULE_RADII_M.max() + offset_m)
-            q, err = solve_hand_ik(point, seeds=seeds, iterations=40)
-            if err < 0.02:  # the hand may not reach every face; near enough is a way round too
-                vias.append(q)
-    return np.array(vias).reshape(-1, 4)
+            points.append(point)
+    # Every face's IK in one batch, each as it would be alone (``solve_hand_ik_batch``).
+    q, err = solve_hand_ik_batch(np.array(points).reshape(-1, 3), seeds, iterations=40)
+    return q[err < 0.02].reshape(-1, 4)  # the hand may not reach every face; near enough is a way round too
 
 
 def via_paths(q_start: np.ndarray, q_goal: np.ndarray, clearance: ClearanceFn, boxes: np.ndarray,
               step_rad: np.ndarray, n_samples: int = 200, max_paths: int = 3,
-              seed: int = 0, chunk: int = 32, n_pairs: int = 12) -> list[np.ndarray]:
+              seed: int = 0, chunk: int = 32, n_pairs: int = 12,
+              face_vias_rad: np.ndarray | None = None) -> list[np.ndarray]:
     """Collision-free paths start -> via(s) -> goal, shortest first, at most ``max_paths``.
 
     Paths through one via (3, 4) are searched first; if there is none, paths through two (4, 4):
@@ -141,12 +142,15 @@ def via_paths(q_start: np.ndarray, q_goal: np.ndarray, clearance: ClearanceFn, b
     ways round (:func:`face_vias`). step_rad: per-joint step limits; a path's length is the
     number of steps it takes. The random vias are drawn with ``seed``. A via closer than 0.2 rad
     (per joint) to a kept path's first via is dropped, so the paths are different ways round.
+    face_vias_rad: ``face_vias(q_start, q_goal, boxes, 0.02)`` if already computed (it depends on
+    neither the clearance nor the step limits, so searches with other margins can share it).
     """
     q_start, q_goal = np.asarray(q_start, dtype=float), np.asarray(q_goal, dtype=float)
     step_rad = np.broadcast_to(np.asarray(step_rad, dtype=float), (4,))
     rng = np.random.default_rng(seed)
-    vias = np.vstack([face_vias(q_start, q_goal, boxes, 0.02),
-                      LOWER_RAD + rng.random((n_samples, 4)) * (UPPER_RAD - LOWER_RAD)])
+    if face_vias_rad is None:
+        face_vias_rad = face_vias(q_start, q_goal, boxes, 0.02)
+    vias = np.vstack([face_vias_rad, LOWER_RAD + rng.random((n_samples, 4)) * (UPPER_RAD - LOWER_RAD)])
 
     def steps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return (np.abs(b - a) / step_rad).max(axis=-1)

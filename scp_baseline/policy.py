@@ -72,7 +72,7 @@ from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S,
 
 from .blas import single_threaded
 from .fastkin import arm_point_positions
-from .guesses import ClearanceFn, path_knots, path_steps, planner_clearance, rrt_connect, via_paths
+from .guesses import ClearanceFn, face_vias, path_knots, path_steps, planner_clearance, rrt_connect, via_paths
 from .roadmap import RoadmapSearch, default_roadmap
 from .arm import face_hint_starts
 from .optimizer import Planner, PlanResult, PlanStatus
@@ -417,18 +417,24 @@ class SCPPolicy:
 
     def _via_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, candidates: np.ndarray,
                       margins: dict[str, float], allowance_m: float,
-                      motion: Optional[Forecast] = None, rounded: bool = False) -> list[Attempt]:
+                      motion: Optional[Forecast] = None, rounded: bool = False,
+                      face_vias_of: Optional[dict] = None) -> list[Attempt]:
         """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``
-        (``Attempt`` records, see ``_path_attempts``)."""
+        (``Attempt`` records, see ``_path_attempts``). ``face_vias_of``: each candidate's ways
+        round the box faces (``guesses.face_vias``) by its index, filled and shared by the tiers of
+        one search (they depend on the configurations and the boxes only)."""
         c = self.config
         if c.via_plans <= 0:
             return []
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
         clearance = self._guess_clearance(q, goal, boxes, margins, rounded)
+        face_vias_of = {} if face_vias_of is None else face_vias_of
         found: list[np.ndarray] = []
         for k, q_goal in enumerate(candidates):
+            if k not in face_vias_of:
+                face_vias_of[k] = face_vias(q, q_goal, boxes, 0.02)
             found += via_paths(q, q_goal, clearance, boxes, per_knot, n_samples=c.via_samples,
-                               max_paths=c.via_plans, seed=k)
+                               max_paths=c.via_plans, seed=k, face_vias_rad=face_vias_of[k])
         return self._path_attempts(q, goal, boxes, found, margins, allowance_m, motion, "via", rounded,
                                    limit=c.via_plans)
 
@@ -558,6 +564,7 @@ class SCPPolicy:
         def attempts():  # lazily: the paths are only searched for if the lines fail
             rrt_goals = None  # the IK solutions RRT-Connect may reach, once the first tree is grown
             roadmap_paths: dict = {}  # (tier, rounded) -> the cheap pass's roadmap path
+            face_vias_of: dict = {}  # candidate index -> its ways round the box faces (every tier's)
             for kind, margins, allowance, rounded in order:
                 def lines(which: slice):
                     return (Attempt(posed(margins, step, rounded), g, None, margins, allowance, step, k, "line")
@@ -574,7 +581,8 @@ class SCPPolicy:
                     yield from tried
                 elif kind == "search":
                     yield from lines(slice(1, None))
-                    yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded)
+                    yield from self._via_attempts(q, goal, boxes, candidates, margins, allowance, motion, rounded,
+                                                  face_vias_of)
                     if rrt_goals is None and (c.rrt_samples > 0 or self.roadmap is not None):
                         rrt_goals = self._rrt_goals(q, goal)
                     # The roadmap again, to the IK solutions of the random seeds too; RRT-Connect

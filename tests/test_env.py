@@ -15,7 +15,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import nao_reach_env
 from nao_reach_env import NaoReachEnv
 from nao_reach_env.controller import SOLVER_GUARD_BAND
-from nao_reach_env.ik import solve_hand_ik
+from nao_reach_env.ik import solve_hand_ik, solve_hand_ik_batch
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
 from nao_reach_env.scenarios import PAPER_THETA_FINAL_RAD, PAPER_THETA_INIT_RAD
@@ -290,6 +290,20 @@ def test_speed_and_position_limits_under_bang_bang_actions(speed_fraction):
     e.close()
     assert worst_speed <= 1.02, worst_speed
     assert worst_excursion <= 0.01, worst_excursion
+
+
+def test_batched_ik_gives_each_target_what_it_gets_alone():
+    rng = np.random.default_rng(7)
+    q = LOWER_RAD + rng.random((40, 4)) * (UPPER_RAD - LOWER_RAD)
+    # Reachable targets, and targets up to a few centimetres off the arm's reach.
+    targets = hand_position(q) + rng.normal(0.0, 0.03, (40, 3)) * (rng.random((40, 1)) < 0.5)
+    seeds = LOWER_RAD + rng.random((3, 4)) * (UPPER_RAD - LOWER_RAD)
+    q_batch, err_batch = solve_hand_ik_batch(targets, seeds, iterations=40)
+    for i, target in enumerate(targets):
+        q_one, err_one = solve_hand_ik(target, seeds=seeds, iterations=40)
+        assert np.array_equal(q_batch[i], q_one) and err_batch[i] == err_one, i
+    assert (err_batch < 1e-6).sum() >= 15 and (err_batch > 1e-3).sum() >= 5  # both kinds were there
+    assert solve_hand_ik_batch(np.zeros((0, 3)), seeds)[0].shape == (0, 4)
 
 
 def _ik(target):
