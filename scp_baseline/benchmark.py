@@ -165,12 +165,14 @@ class DecisionLog:
 
     Wraps an ``SCPPolicy`` for one env at a time (SB3's ``predict``, as ``run_episode`` calls it);
     ``episodes`` holds, per episode, the (stage, milliseconds) of each decision, the first being
-    the episode's first plan.
+    the episode's first plan; ``attempts``, per episode, the planner calls of its first-plan
+    searches (``AttemptRecord``).
     """
 
     def __init__(self, policy) -> None:
         self.policy = policy
         self.episodes: list[list[tuple[str, float]]] = []
+        self.attempts: list[list] = []
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """The wrapped policy's ``predict``; an episode starts where ``state`` is None or ``episode_start`` says so."""
@@ -179,9 +181,23 @@ class DecisionLog:
                                             deterministic=deterministic)
         if starting:
             self.episodes.append([])
+            self.attempts.append([])
         st = state[0]
         self.episodes[-1].append((st.stage.value, st.decision_s[-1] * 1e3))
+        self.attempts[-1] = list(st.attempts)
         return action, state
+
+    def attempt_table(self) -> dict[str, dict]:
+        """The first-plan searches' planner calls by tier and source (``"first/line"``,
+        ``"tight/faces/rounded"``): calls, plans taken and milliseconds in all, in the order first met."""
+        table: dict[str, dict] = {}
+        for record in (r for episode in self.attempts for r in episode):
+            key = f"{record.tier}/{record.source}" + ("/rounded" if record.rounded else "")
+            row = table.setdefault(key, {"calls": 0, "taken": 0, "ms": 0.0})
+            row["calls"] += 1
+            row["taken"] += int(record.taken)
+            row["ms"] += record.ms
+        return table
 
     def first_plan_ms(self) -> np.ndarray:
         """The first decision of each episode (its first plan, or the search that found none), ms."""

@@ -79,10 +79,11 @@ from .optimizer import Planner, PlanResult, PlanStatus
 from .solvers import backends
 from .problem import Clearance, KnotBoxes, ObstacleBox, PlannerSettings, PlanningProblem
 from .policy_config import SCPPolicyConfig, override_config
-from .policy_state import (Attempt, Decision, Fallback, Forecast, Observed, Plan, PlanLimits,
+from .policy_state import (Attempt, AttemptRecord, Decision, Fallback, Forecast, Observed, Plan, PlanLimits,
                            PolicyState, Search, Stage)
 
 __all__ = ["SCPPolicyConfig", "override_config", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "Attempt",
+           "AttemptRecord",
            "PolicyState",
            "SCPPolicy"]
 
@@ -540,7 +541,7 @@ class SCPPolicy:
         if self.fallback_margins is not None:
             square.append((self.fallback_margins, c.tracking_allowance_m, False))
         if self.tight_margins is not None:
-            square.append((self.tight_margins, c.tight_tracking_allowance_m, True))
+            square.append((self.tight_margins, c.tight_tracking_allowance_m, c.tight_face_hints))
         # The cheap attempts of the tiers with the full capsule-check allowance first (each
         # one's nearest line and roadmap path), then their searches (the other lines, via
         # configurations, RRT-Connect), then the first tier's multistart (a start per face of
@@ -638,6 +639,7 @@ class SCPPolicy:
             if self.config.first_safe_plan:
                 def accept(theta: np.ndarray, allowance: float = allowance, knot_steps: int = knot_steps) -> bool:
                     return self._safe(_per_step(q, theta, knot_steps), boxes, allowance, motion)
+            t0 = time.perf_counter()
             if how is not None:
                 result = self.planner.plan(problem, guess, face_hints=how[2], accept=accept)
                 if result.success:
@@ -646,12 +648,15 @@ class SCPPolicy:
                 result = self.planner.plan(problem, guess, accept=accept)
                 if key is not None and _never_feasible(result, self.planner.settings):
                     failed.add(key)
+            call_ms = (time.perf_counter() - t0) * 1e3
             st.n_plans += 1
             st.last_status = result.status.value
             if result.status is PlanStatus.ACCEPTED and result.success:
                 full = _per_step(q, result.trajectory_rad, knot_steps)  # ``accept`` has just checked it
             else:
                 full = self._accept(result, q, boxes, allowance, knot_steps, motion)
+            st.attempts.append(AttemptRecord(self._tier_name(margins), source, bool(problem.rounded_obstacles), call_ms,
+                                             result.status.value, full is not None))
             if full is not None:
                 st.plan_sources.append(source)
                 return full, False
@@ -660,6 +665,12 @@ class SCPPolicy:
             if deadline_s is not None and time.perf_counter() >= deadline_s:
                 return None, False
         return None, True
+
+    def _tier_name(self, margins: dict[str, float]) -> str:
+        """The name of the first-plan tier whose margins these are."""
+        if margins is self.tight_margins:
+            return "tight"
+        return "fallback" if margins is self.fallback_margins else "first"
 
     def _timed_plan(self, now: "Observed", st: PolicyState) -> Optional[np.ndarray]:
         """The first-plan search under ``planning_deadline_s``: resumed if it plans for the arm,

@@ -75,6 +75,8 @@ class SCPPolicyConfig:
     tight_safety_margin_m, tight_tracking_allowance_m: the last tier of first plans with square
         margins (straight lines, paths, then every way round) with these smaller margins, for targets close to a box
         (the paper's final configuration keeps the forearm 1.5 cm from it); None: no such tier.
+    tight_face_hints: the tight tier ends with every way round each box (a multistart over the
+        boxes' faces, as the first tier does); False: without it.
     torso_safety_margin_m: the planned points' safety margin from the torso (smaller than from
         the boxes: arms start close to it).
     tracking_allowance_m: a plan is followed only if the capsules keep the collision margin plus
@@ -157,6 +159,7 @@ class SCPPolicyConfig:
     tight_safety_margin_m: Optional[float] = 0.005
     torso_safety_margin_m: float = 0.002
     tight_tracking_allowance_m: float = 0.003
+    tight_face_hints: bool = True
     check_samples: int = 4
     roadmap_nodes: int = 2000
     roadmap_neighbours: int = 10
@@ -203,7 +206,7 @@ class SCPPolicyConfig:
                 real_number(name, getattr(self, name), 0.0)
         if self.planning_deadline_s is not None:
             real_number("planning_deadline_s", self.planning_deadline_s, 0.0, low_open=True)
-        for name in ("first_safe_plan", "evade", "brake_before_turns", "coast_only_to_turn", "rounded_tiers",
+        for name in ("first_safe_plan", "tight_face_hints", "evade", "brake_before_turns", "coast_only_to_turn", "rounded_tiers",
                      "replan_on_motion", "oscillation_forecast"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")

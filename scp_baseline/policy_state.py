@@ -13,7 +13,7 @@ import numpy as np
 from .problem import PlanningProblem
 
 __all__ = ["Stage", "Decision", "Forecast", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "Attempt",
-           "PolicyState", "SEARCH_HOLD_TOL_RAD"]
+           "AttemptRecord", "PolicyState", "SEARCH_HOLD_TOL_RAD"]
 
 
 # How far the held arm may be from where a resumed search plans from (the hold drifts by about
@@ -150,6 +150,19 @@ class Attempt(NamedTuple):
 
 
 
+class AttemptRecord(NamedTuple):
+    """One planner call of a first-plan search, as made: its tier (``"first"``, ``"fallback"`` or
+    ``"tight"``), the source of its guess (``Attempt.source``), whether its margins were rounded,
+    its wall time, the planner's status, and whether its plan was the one taken."""
+
+    tier: str
+    source: str
+    rounded: bool
+    ms: float
+    status: str
+    taken: bool
+
+
 @dataclass
 class PolicyState:
     """What the policy keeps between steps of one episode (returned as SB3's ``state``), by owner.
@@ -190,6 +203,7 @@ class PolicyState:
     reason: str = "no plan yet"
     n_plans: int = 0
     plan_sources: list = field(default_factory=list)  # of each first plan kept: its Attempt.source
+    attempts: list = field(default_factory=list)  # AttemptRecord of every planner call of the first-plan searches
     last_status: str = ""
     decision_s: list = field(default_factory=list)
 

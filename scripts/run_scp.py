@@ -91,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     summary["slowest_decision_ms"] = {"median": float(np.median(slowest)), "p95": float(np.percentile(slowest, 95)),
                                       "max": float(slowest.max())}
     summary.update(policy.timing())
+    summary["first_plan_attempts"] = policy.attempt_table()
     if not args.quiet:
         _print_table(args.env, summary)
         for key, what in (("first_plan_ms", "first plans"), ("slowest_decision_ms", "slowest decision of each episode"),
@@ -98,13 +99,24 @@ def main(argv: list[str] | None = None) -> int:
             s = summary[key]
             if s.get("count", 1):
                 say(f"{what}: {s['median']:.1f} ms median, {s['p95']:.1f} ms p95, {s['max']:.0f} ms at most")
+        _print_attempts(summary["first_plan_attempts"])
     if args.out is not None:
         atomic_write_json(args.out, {"env": args.env, "n_obstacles": env.unwrapped.n_obstacles,
                                      "planning_deadline_s": args.planning_deadline, "config_overrides": args.set,
                                      "seeds": [e.seed for e in episodes], "summary": summary,
-                                     "episodes": [e.__dict__ for e in episodes]})
+                                     "episodes": [e.__dict__ for e in episodes],
+                                     "first_plan_attempts": [[r._asdict() for r in a] for a in policy.attempts]})
         say(f"wrote {args.out}")
     return 0
+
+
+def _print_attempts(table: dict[str, dict]) -> None:
+    """Where the first plans' time went: planner calls by tier and source of the guess."""
+    if not table:
+        return
+    print(f"{'first-plan planner calls':28s} {'calls':>6s} {'taken':>6s} {'ms in all':>10s}")
+    for key, row in sorted(table.items(), key=lambda kv: -kv[1]["ms"]):
+        print(f"{key:28s} {row['calls']:6d} {row['taken']:6d} {row['ms']:10.0f}")
 
 
 def _write_gif(path: Path, frames: list[np.ndarray], fps: int) -> None:

@@ -564,6 +564,15 @@ def test_run_scp_writes_its_summary(capsys, tmp_path):
     slowest = saved["summary"]["slowest_decision_ms"]
     assert slowest["max"] == max(saved["episodes"][0]["decision_ms"]) and saved["planning_deadline_s"] is None
     assert "slowest decision of each episode" in captured.out
+    # Every planner call of the first plan, by tier and source, and the table that sums them.
+    calls = saved["first_plan_attempts"][0]
+    assert calls and sum(c["taken"] for c in calls) == 1 and calls[-1]["taken"]
+    assert {c["tier"] for c in calls} <= {"first", "fallback", "tight"}
+    table = saved["summary"]["first_plan_attempts"]
+    assert sum(row["calls"] for row in table.values()) == len(calls)
+    last = f"{calls[-1]['tier']}/{calls[-1]['source']}" + ("/rounded" if calls[-1]["rounded"] else "")
+    assert table[last]["taken"] == 1 and "first-plan planner calls" in captured.out
+    assert sum(row["ms"] for row in table.values()) == pytest.approx(sum(c["ms"] for c in calls))
     # With a deadline the same scenario is planned (the search resumes while the arm holds).
     assert _script("run_scp").main(["--episodes", "1", "--seed-start", "100003", "--planning-deadline", "0.05",
                                     "--set", "brake_before_turns=False", "--out", str(out)]) == 0
