@@ -35,38 +35,9 @@ def solve_hand_ik_batch(targets_m: np.ndarray, seeds: np.ndarray, iterations: in
     """`solve_hand_ik` for each of ``targets_m`` (m, 3) from the same ``seeds`` (s, 4), in one batch:
     the joint angles (m, 4) and distances (m,), each the same as `solve_hand_ik` gives for that
     target alone (each target's seeds stop once they have all converged, as they would alone)."""
-    targets = np.asarray(targets_m, dtype=float).reshape(-1, 3)
-    seeds = np.clip(np.atleast_2d(np.asarray(seeds, dtype=float)), LOWER_RAD, UPPER_RAD)
-    m, n = len(targets), len(seeds)
-    if m == 0:
-        return np.zeros((0, 4)), np.zeros(0)
-    target = np.repeat(targets, n, axis=0)  # (m n, 3): target i's seeds are rows i n ... i n + n - 1
-    q = np.tile(seeds, (m, 1))
-    eye = np.eye(4)
-    lam = np.full(m * n, damping)
-    pos, jac = point_position_and_jacobian(q)
-    err = np.linalg.norm(pos - target, axis=-1)
-    running = np.ones(m, dtype=bool)
-    for _ in range(iterations):
-        rows = np.repeat(running, n)
-        residual = target[rows] - pos[rows]
-        jr = jac[rows]
-        jt = np.swapaxes(jr, -1, -2)
-        step = np.linalg.solve(jt @ jr + lam[rows, None, None] * eye, (jt @ residual[..., None]))[..., 0]
-        trial = np.clip(q[rows] + step, LOWER_RAD, UPPER_RAD)
-        pos_t, jac_t = point_position_and_jacobian(trial)
-        err_t = np.linalg.norm(pos_t - target[rows], axis=-1)
-        better = err_t < err[rows]
-        q[rows] = np.where(better[:, None], trial, q[rows])
-        pos[rows] = np.where(better[:, None], pos_t, pos[rows])
-        jac[rows] = np.where(better[:, None, None], jac_t, jac[rows])
-        err[rows] = np.where(better, err_t, err[rows])
-        lam[rows] = np.where(better, lam[rows] * 0.3, lam[rows] * 10.0).clip(1e-9, 1e3)
-        running &= ~(err.reshape(m, n).max(axis=1) < 1e-10)
-        if not running.any():
-            break
-    best = err.reshape(m, n).argmin(axis=1)
-    return q.reshape(m, n, 4)[np.arange(m), best], err.reshape(m, n)[np.arange(m), best]
+    q, err = _solve_batch(np.asarray(targets_m, dtype=float).reshape(-1, 3), seeds, iterations, damping)
+    best = err.argmin(axis=1) if len(err) else np.zeros(0, dtype=int)
+    return q[np.arange(len(q)), best].reshape(-1, 4), err[np.arange(len(err)), best]
 
 
 def hand_ik_solutions(target_m: np.ndarray, tolerance_m: float = 1e-4, distinct_rad: float = 0.1,
@@ -96,25 +67,43 @@ def hand_ik_solutions(target_m: np.ndarray, tolerance_m: float = 1e-4, distinct_
 
 def _solve_all(target_m: np.ndarray, seeds: np.ndarray | None, iterations: int,
                damping: float) -> tuple[np.ndarray, np.ndarray]:
-    target = np.asarray(target_m, dtype=float)
-    q = np.clip(np.atleast_2d(default_seeds() if seeds is None else seeds).astype(float), LOWER_RAD, UPPER_RAD)
+    q, err = _solve_batch(np.asarray(target_m, dtype=float).reshape(1, 3),
+                          default_seeds() if seeds is None else seeds, iterations, damping)
+    return q[0], err[0]
+
+
+def _solve_batch(targets: np.ndarray, seeds: np.ndarray, iterations: int,
+                 damping: float) -> tuple[np.ndarray, np.ndarray]:
+    """Projected damped least squares from every seed (s, 4) to every target (m, 3) at once: the
+    angles (m, s, 4) and distances (m, s). A target's seeds stop once all of them are within
+    1e-10 m (the others' steps do not change theirs)."""
+    seeds = np.clip(np.atleast_2d(np.asarray(seeds, dtype=float)), LOWER_RAD, UPPER_RAD)
+    m, n = len(targets), len(seeds)
+    if m == 0:
+        return np.zeros((0, n, 4)), np.zeros((0, n))
+    target = np.repeat(targets, n, axis=0)  # (m n, 3): target i's seeds are rows i n ... i n + n - 1
+    q = np.tile(seeds, (m, 1))
     eye = np.eye(4)
-    lam = np.full(len(q), damping)
+    lam = np.full(m * n, damping)
     pos, jac = point_position_and_jacobian(q)
     err = np.linalg.norm(pos - target, axis=-1)
+    running = np.ones(m, dtype=bool)
     for _ in range(iterations):
-        residual = target - pos
-        jt = np.swapaxes(jac, -1, -2)
-        step = np.linalg.solve(jt @ jac + lam[:, None, None] * eye, (jt @ residual[..., None]))[..., 0]
-        trial = np.clip(q + step, LOWER_RAD, UPPER_RAD)
+        rows = np.repeat(running, n)
+        residual = target[rows] - pos[rows]
+        jr = jac[rows]
+        jt = np.swapaxes(jr, -1, -2)
+        step = np.linalg.solve(jt @ jr + lam[rows, None, None] * eye, (jt @ residual[..., None]))[..., 0]
+        trial = np.clip(q[rows] + step, LOWER_RAD, UPPER_RAD)
         pos_t, jac_t = point_position_and_jacobian(trial)
-        err_t = np.linalg.norm(pos_t - target, axis=-1)
-        better = err_t < err
-        q = np.where(better[:, None], trial, q)
-        pos = np.where(better[:, None], pos_t, pos)
-        jac = np.where(better[:, None, None], jac_t, jac)
-        err = np.where(better, err_t, err)
-        lam = np.where(better, lam * 0.3, lam * 10.0).clip(1e-9, 1e3)
-        if err.max() < 1e-10:
+        err_t = np.linalg.norm(pos_t - target[rows], axis=-1)
+        better = err_t < err[rows]
+        q[rows] = np.where(better[:, None], trial, q[rows])
+        pos[rows] = np.where(better[:, None], pos_t, pos[rows])
+        jac[rows] = np.where(better[:, None, None], jac_t, jac[rows])
+        err[rows] = np.where(better, err_t, err[rows])
+        lam[rows] = np.where(better, lam[rows] * 0.3, lam[rows] * 10.0).clip(1e-9, 1e3)
+        running &= ~(err.reshape(m, n).max(axis=1) < 1e-10)
+        if not running.any():
             break
-    return q, err
+    return q.reshape(m, n, 4), err.reshape(m, n)
