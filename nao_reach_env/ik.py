@@ -89,21 +89,28 @@ def _solve_batch(targets: np.ndarray, seeds: np.ndarray, iterations: int,
     err = np.linalg.norm(pos - target, axis=-1)
     running = np.ones(m, dtype=bool)
     for _ in range(iterations):
-        rows = np.repeat(running, n)
-        residual = target[rows] - pos[rows]
-        jr = jac[rows]
-        jt = np.swapaxes(jr, -1, -2)
-        step = np.linalg.solve(jt @ jr + lam[rows, None, None] * eye, (jt @ residual[..., None]))[..., 0]
-        trial = np.clip(q[rows] + step, LOWER_RAD, UPPER_RAD)
-        pos_t, jac_t = point_position_and_jacobian(trial)
-        err_t = np.linalg.norm(pos_t - target[rows], axis=-1)
-        better = err_t < err[rows]
-        q[rows] = np.where(better[:, None], trial, q[rows])
-        pos[rows] = np.where(better[:, None], pos_t, pos[rows])
-        jac[rows] = np.where(better[:, None, None], jac_t, jac[rows])
-        err[rows] = np.where(better, err_t, err[rows])
-        lam[rows] = np.where(better, lam[rows] * 0.3, lam[rows] * 10.0).clip(1e-9, 1e3)
+        if running.all():  # every target still iterating (always, for one): whole arrays, no copies
+            q, pos, jac, err, lam = _lm_step(target, q, pos, jac, err, lam, eye)
+        else:
+            rows = np.repeat(running, n)
+            q[rows], pos[rows], jac[rows], err[rows], lam[rows] = _lm_step(
+                target[rows], q[rows], pos[rows], jac[rows], err[rows], lam[rows], eye)
         running &= ~(err.reshape(m, n).max(axis=1) < 1e-10)
         if not running.any():
             break
     return q.reshape(m, n, 4), err.reshape(m, n)
+
+
+def _lm_step(target, q, pos, jac, err, lam, eye):
+    """One projected damped-least-squares step of every row: each row moves only if it gets nearer,
+    and its damping falls (it did) or rises (it did not)."""
+    residual = target - pos
+    jt = np.swapaxes(jac, -1, -2)
+    step = np.linalg.solve(jt @ jac + lam[:, None, None] * eye, (jt @ residual[..., None]))[..., 0]
+    trial = np.clip(q + step, LOWER_RAD, UPPER_RAD)
+    pos_t, jac_t = point_position_and_jacobian(trial)
+    err_t = np.linalg.norm(pos_t - target, axis=-1)
+    better = err_t < err
+    return (np.where(better[:, None], trial, q), np.where(better[:, None], pos_t, pos),
+            np.where(better[:, None, None], jac_t, jac), np.where(better, err_t, err),
+            np.where(better, lam * 0.3, lam * 10.0).clip(1e-9, 1e3))
