@@ -699,7 +699,7 @@ def train(config: TrainConfig) -> Path:
     out = Path(config.out)
     config.out = out
     th.set_num_threads(config.torch_threads)
-    params, model_kwargs = plan.params, plan.model_kwargs
+    params = plan.params
     total, n_envs, env_kwargs = plan.total, plan.n_envs, plan.env_kwargs
     env_wrapper, wrapper, norm_kwargs, latest = plan.env_wrapper, plan.wrapper, plan.norm_kwargs, plan.latest
     transform = observation_transform(env_wrapper)

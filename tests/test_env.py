@@ -12,7 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import nao_reach_env
+import nao_reach_env  # noqa: F401  (registers the envs)
 from nao_reach_env import NaoReachEnv
 from nao_reach_env.controller import SOLVER_GUARD_BAND
 from nao_reach_env.ik import solve_hand_ik, solve_hand_ik_batch

@@ -13,7 +13,7 @@ from scp_baseline.fastkin import (
 )
 from scp_baseline.paper import approximation_error, paper_problem
 from scp_baseline.scp import psd_factor
-from scp_baseline.terms import build_terms
+from scp_baseline.terms import ObstacleRows, build_terms
 
 RNG = np.random.default_rng(1)
 POINTS = ("elbow", "hand", "wrist")
@@ -131,9 +131,7 @@ def test_link_middle_points_are_the_middles_of_the_capsule_axes():
     np.testing.assert_allclose(pos[1], 0.5 * (start[:, 1] + end[:, 1]), atol=1e-12)
 
 
-def _rounded_rows(margin: float = 0.03) -> "ObstacleRows":
-    from scp_baseline.terms import ObstacleRows
-
+def _rounded_rows(margin: float = 0.03) -> ObstacleRows:
     return ObstacleRows("hand", np.array([0.1, -0.2, 0.0]), np.array([0.16, -0.14, 0.06]), margin, 1, "box.hand",
                         rounded=True)
 
