@@ -99,7 +99,6 @@ def summarise_policy(records: Sequence[dict], spec: dict, bootstrap_seed: int = 
     out["decision_ms_p95"] = float(np.percentile(decisions, 95)) if decisions.size else math.nan
     out["decision_ms_mean"] = float(decisions.mean()) if decisions.size else math.nan
     out["decision_ms_max"] = float(decisions.max()) if decisions.size else math.nan
-    out["decision_s_total"] = float(decisions.sum()) / 1e3  # the policy's share of the run's CPU time
     out["decisions"] = int(decisions.size)
     out["training_timesteps"] = spec.get("training_timesteps")
     out["training_wall_time_s"] = spec.get("training_wall_time_s")
@@ -193,7 +192,7 @@ def decision_time_line(comparison: dict) -> str:
     """Each policy's decisions summed over every step of every episode (seconds of CPU), beside
     the run's wall time times its workers: where a comparison's time goes."""
     run = comparison.get("run") or {}
-    shares = ", ".join(f"{name} {_fmt(p.get('decision_s_total'), '.1f')} s"
+    shares = ", ".join(f"{name} {_fmt(p['decision_ms_mean'] * p['decisions'] / 1e3, '.1f')} s"
                        for name, p in comparison["policies"].items())
     wall, workers = run.get("wall_time_s"), run.get("workers")
     total = (f" of the run's {_fmt(wall * workers, '.0f')} s ({_fmt(wall, '.0f')} s on {workers} "

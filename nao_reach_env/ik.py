@@ -36,7 +36,7 @@ def solve_hand_ik_batch(targets_m: np.ndarray, seeds: np.ndarray, iterations: in
     the joint angles (m, 4) and distances (m,), each the same as `solve_hand_ik` gives for that
     target alone (each target's seeds stop once they have all converged, as they would alone)."""
     q, err = _solve_batch(np.asarray(targets_m, dtype=float).reshape(-1, 3), seeds, iterations, damping)
-    best = err.argmin(axis=1) if len(err) else np.zeros(0, dtype=int)
+    best = err.argmin(axis=1)
     return q[np.arange(len(q)), best].reshape(-1, 4), err[np.arange(len(err)), best]
 
 

@@ -184,7 +184,7 @@ class DecisionLog:
             self.attempts.append([])
         st = state[0]
         self.episodes[-1].append((st.stage.value, st.decision_s[-1] * 1e3))
-        self.attempts[-1] = list(st.attempts)
+        self.attempts[-1] = st.attempts  # the episode's state's own list, which grows with it
         return action, state
 
     def attempt_table(self) -> dict[str, dict]:

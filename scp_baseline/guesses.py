@@ -110,7 +110,12 @@ def segment_clearance_m(clearance: ClearanceFn, q_from: np.ndarray, q_to: np.nda
     return clearance(samples).min(axis=-1)
 
 
-def face_vias(q_start: np.ndarray, q_goal: np.ndarray, boxes: np.ndarray, offset_m: float) -> np.ndarray:
+# How far beyond a box face (and the largest capsule radius) the via paths' ways round put the hand.
+FACE_VIA_OFFSET_M = 0.02
+
+
+def face_vias(q_start: np.ndarray, q_goal: np.ndarray, boxes: np.ndarray,
+              offset_m: float = FACE_VIA_OFFSET_M) -> np.ndarray:
     """Configurations (k, 4) that put the hand ``offset_m`` beyond the middle of each box face.
 
     The IK starts from the configuration midway between start and goal, so each via is a way
@@ -142,14 +147,14 @@ def via_paths(q_start: np.ndarray, q_goal: np.ndarray, clearance: ClearanceFn, b
     ways round (:func:`face_vias`). step_rad: per-joint step limits; a path's length is the
     number of steps it takes. The random vias are drawn with ``seed``. A via closer than 0.2 rad
     (per joint) to a kept path's first via is dropped, so the paths are different ways round.
-    face_vias_rad: ``face_vias(q_start, q_goal, boxes, 0.02)`` if already computed (it depends on
+    face_vias_rad: ``face_vias(q_start, q_goal, boxes)`` if already computed (it depends on
     neither the clearance nor the step limits, so searches with other margins can share it).
     """
     q_start, q_goal = np.asarray(q_start, dtype=float), np.asarray(q_goal, dtype=float)
     step_rad = np.broadcast_to(np.asarray(step_rad, dtype=float), (4,))
     rng = np.random.default_rng(seed)
     if face_vias_rad is None:
-        face_vias_rad = face_vias(q_start, q_goal, boxes, 0.02)
+        face_vias_rad = face_vias(q_start, q_goal, boxes)
     vias = np.vstack([face_vias_rad, LOWER_RAD + rng.random((n_samples, 4)) * (UPPER_RAD - LOWER_RAD)])
 
     def steps(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -433,7 +433,7 @@ class SCPPolicy:
         found: list[np.ndarray] = []
         for k, q_goal in enumerate(candidates):
             if k not in face_vias_of:
-                face_vias_of[k] = face_vias(q, q_goal, boxes, 0.02)
+                face_vias_of[k] = face_vias(q, q_goal, boxes)
             found += via_paths(q, q_goal, clearance, boxes, per_knot, n_samples=c.via_samples,
                                max_paths=c.via_plans, seed=k, face_vias_rad=face_vias_of[k])
         return self._path_attempts(q, goal, boxes, found, margins, allowance_m, motion, "via", rounded,
@@ -658,7 +658,6 @@ class SCPPolicy:
             st.attempts.append(AttemptRecord(self._tier_name(margins), source, bool(problem.rounded_obstacles), call_ms,
                                              result.status.value, full is not None))
             if full is not None:
-                st.plan_sources.append(source)
                 return full, False
             if result.success:
                 st.last_status = "plan cuts a box between knots"

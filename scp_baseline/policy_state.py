@@ -202,10 +202,14 @@ class PolicyState:
     stage: Optional[Stage] = None
     reason: str = "no plan yet"
     n_plans: int = 0
-    plan_sources: list = field(default_factory=list)  # of each first plan kept: its Attempt.source
     attempts: list = field(default_factory=list)  # AttemptRecord of every planner call of the first-plan searches
     last_status: str = ""
     decision_s: list = field(default_factory=list)
+
+    @property
+    def plan_sources(self) -> list[str]:
+        """The source (``Attempt.source``) of each first plan taken, in order."""
+        return [r.source for r in self.attempts if r.taken]
 
     @property
     def plan_rad(self) -> Optional[np.ndarray]:

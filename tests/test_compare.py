@@ -161,7 +161,8 @@ def test_end_to_end_files_schema_and_intervals(serial_run: Path, agent_dir: Path
     results = json.loads((serial_run / "results.json").read_text())
     for name in names:  # each policy's decisions in all, and where the report says so
         total = sum(sum(r["decision_ms"]) for r in results["episodes"] if r["policy"] == name) / 1e3
-        assert comparison["policies"][name]["decision_s_total"] == pytest.approx(total) and total > 0
+        p = comparison["policies"][name]
+        assert p["decision_ms_mean"] * p["decisions"] / 1e3 == pytest.approx(total) and total > 0
         assert f"{name} {total:.1f} s" in md
     wall = comparison["run"]["wall_time_s"]
     assert f"of the run's {wall:.0f} s ({wall:.0f} s on 1 worker)" in md
