@@ -81,7 +81,8 @@ def paper_scp_config() -> Any:
     targets up to about 2.5 rad away, as the paper's did.
 
     Left out, as the project's additions: the roadmap's paths, the paths grown by RRT-Connect and
-    the tiers with rounded margins (the paper's box constraints). Kept from the policy: the via paths, and,
+    the tiers with rounded margins (the paper's box constraints), and the clearance rows over
+    the steps between the knots (the paper's rows hold at the knots). Kept from the policy: the via paths, and,
     because the config has no field for them, the whole-arm clearance points
     and the capsule check before a plan is followed (the paper bounds the hand only), and the
     velocity objective (the paper's gamma ||theta - theta_lin||_1 pulls towards the straight line
@@ -101,6 +102,7 @@ def paper_scp_config() -> Any:
         roadmap_nodes=0,  # the paper's box constraints and no sampled paths: the project's additions
         rrt_samples=0,
         rounded_tiers=False,
+        clear_between_knots=False,  # the paper's rows, at the knots only
     )
 
 

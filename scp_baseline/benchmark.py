@@ -199,6 +199,16 @@ class DecisionLog:
             row["ms"] += record.ms
         return table
 
+    def between_knots(self, tolerance_m: float) -> dict:
+        """The first-plan searches' successful planner calls (their rows met, to the planner's
+        tolerance): how many, how many of them let a planned point into an inflated box between
+        the knots by more than ``tolerance_m`` (the planner's ``between_knots_violation_m``, summed
+        over its samples), and the most any did."""
+        cut = np.array([r.between_knots_m for episode in self.attempts for r in episode
+                        if r.success and np.isfinite(r.between_knots_m)])
+        return {"successful_calls": int(cut.size), "cut_between_knots": int((cut > tolerance_m).sum()),
+                "max_between_knots_m": float(cut.max()) if cut.size else 0.0}
+
     def first_plan_ms(self) -> np.ndarray:
         """The first decision of each episode (its first plan, or the search that found none), ms."""
         return np.array([e[0][1] for e in self.episodes if e])

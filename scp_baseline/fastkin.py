@@ -12,7 +12,7 @@ import numpy as np
 
 from nao_reach_env.kinematics import ARM_POINTS as _ENV_POINTS
 from nao_reach_env.kinematics import ELBOW, WRIST, ArmPoint, point_position
-from nao_reach_env.robot_spec import N_JOINTS
+from nao_reach_env.robot_spec import JOINTS, N_JOINTS
 
 __all__ = [
     "ARM_POINTS",
@@ -20,6 +20,8 @@ __all__ = [
     "arm_point_derivatives",
     "arm_point_table",
     "split_hessian",
+    "interpolation_bound_m",
+    "bend_weights",
     "JAC_INDEX",
     "HESS_INDEX",
 ]
@@ -152,3 +154,45 @@ def split_hessian(hess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lp = np.sqrt(np.maximum(lam, 0.0) * 0.5)[..., :, None] * vt
     ln = np.sqrt(np.maximum(-lam, 0.0) * 0.5)[..., :, None] * vt
     return lp, ln
+
+
+@lru_cache(maxsize=None)
+def _bend_weights(point: str) -> np.ndarray:
+    arm_point = ARM_POINTS[point]
+    # reach[k]: an upper bound on |p - o_k| over all configurations (0 for joints that do not move p).
+    reach = np.zeros(N_JOINTS)
+    for k in range(arm_point.frame + 1):
+        links = sum(float(np.linalg.norm(JOINTS[i].origin_m)) for i in range(k + 1, arm_point.frame + 1))
+        reach[k] = links + float(np.linalg.norm(arm_point.offset_m))
+    later = np.maximum.outer(np.arange(N_JOINTS), np.arange(N_JOINTS))
+    weights = reach[later].sum(axis=1) / 8.0  # |d_j| |d_k| <= (d_j^2 + d_k^2) / 2, summed by rows
+    weights.setflags(write=False)
+    return weights
+
+
+def bend_weights(point: str) -> np.ndarray:
+    """The weights w (4,) (m/rad^2) with which the arm point strays at most sum_j w_j d_j^2 from
+    the straight segment between its positions at two configurations d apart, moving on the
+    straight line in joint space between them (``interpolation_bound_m``): smooth in d."""
+    if point not in ARM_POINTS:
+        raise ValueError(f"point={point!r} is not one of {tuple(ARM_POINTS)}")
+    return _bend_weights(point)
+
+
+def interpolation_bound_m(point: str, step_rad) -> float:
+    """How far the arm point can stray from the straight segment between its positions at two
+    configurations whose joint angles differ by at most ``step_rad`` (scalar or (4,)), moving
+    on the straight line in joint space between them.
+
+    Along theta(s) = theta_a + s d, each coordinate of the point bends by at most
+    |d^2 p / ds^2| <= sum_jk |d_j| |d_k| |d2p/dq_j dq_k|, and for a revolute chain
+    d2p/dq_j dq_k = w_j x (w_k x (p - o_k)) (j <= k), so its norm is at most |p - o_k|: the
+    distance from joint k's origin to the point, bounded by the link offsets between them.
+    A function with |f''| <= M lies within M / 8 of its chord, so a plane that both end
+    positions clear by this much, the positions in between clear too. With |d_j| |d_k| <=
+    (d_j^2 + d_k^2) / 2 the bound is sum_j w_j d_j^2 (``bend_weights``).
+    """
+    step = np.broadcast_to(np.abs(np.asarray(step_rad, dtype=float)), (N_JOINTS,))
+    if not np.isfinite(step).all():
+        raise ValueError(f"step_rad={step_rad!r} is not finite")
+    return float(bend_weights(point) @ (step * step))

@@ -129,6 +129,7 @@ def paper_obstacle_problem(n_knots: int = PAPER_N_KNOTS, margin_m: float = 0.0) 
         obstacles=(PAPER_OBSTACLE.as_box(),),
         clearances=(Clearance("hand", margin_m),),
         weights=ObjectiveWeights(l1_reference=GAMMA_PER_RAD, velocity=0.0, slack_per_m=DELTA_PER_M),
+        clear_between_knots=False,  # the paper's rows, at the knots
     )
 
 

@@ -320,7 +320,7 @@ class SCPPolicy:
                                  np.where(pulled, goal + c.target_tolerance_m, np.inf),
                                  weight=c.pull_weight, soft=True),),
             weights=c.weights, obstacle_shifts_m=self._shifts(boxes, motion, T, knot_steps),
-            rounded_obstacles=rounded)
+            rounded_obstacles=rounded, clear_between_knots=c.clear_between_knots)
 
     def _step_for(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
         """The per-knot step limit of a plan from q towards q_goal: the planned speed fraction,
@@ -656,7 +656,8 @@ class SCPPolicy:
             else:
                 full = self._accept(result, q, boxes, allowance, knot_steps, motion)
             st.attempts.append(AttemptRecord(self._tier_name(margins), source, bool(problem.rounded_obstacles), call_ms,
-                                             result.status.value, full is not None))
+                                             result.status.value, full is not None, bool(result.success),
+                                             float(result.between_knots_violation_m)))
             if full is not None:
                 return full, False
             if result.success:
@@ -752,7 +753,7 @@ class SCPPolicy:
                 clearances=tuple(Clearance(p, m) for p, m in limits.margins.items()),
                 weights=replace(self.config.weights, l1_reference=self.config.replan_reference_weight),
                 reference_rad=guess, obstacle_shifts_m=self._shifts(boxes, motion, W),
-                rounded_obstacles=limits.rounded)
+                rounded_obstacles=limits.rounded, clear_between_knots=self.config.clear_between_knots)
             result = self.replanner.plan(problem, guess)
             st.n_plans += 1
             st.last_status = result.status.value
@@ -852,15 +853,16 @@ class SCPPolicy:
     def _retreat_is_safe(self, full: np.ndarray, now: Observed, allowance_m: float) -> bool:
         """A retreat is taken if it keeps the collision margin from the torso and from the boxes
         where they are now, and over its next ``look_ahead_knots`` knots from the boxes where they will
-        be (``_clearance_ahead``) either the collision margin plus ``allowance_m`` or more than
-        holding still would keep."""
+        be (``_clearance_ahead``) either the collision margin plus ``allowance_m``, or the margin
+        plus ``retreat_allowance_m`` and more than holding still would keep."""
         margin = self.config.collision_margin_m
         if not self._safe(full, now.boxes, 0.0, now.forecast):
             return False
         ahead = self._clearance_ahead(full, now)
         if ahead > margin + allowance_m:
             return True
-        return ahead > margin and ahead > self._clearance_ahead(self._hold_path(now), now)
+        return (ahead > margin + self.config.retreat_allowance_m
+                and ahead > self._clearance_ahead(self._hold_path(now), now))
 
     def _hold_path(self, now: Observed) -> np.ndarray:
         """Where an arm told to hold still goes: it brakes (``_braking``), then stays."""

@@ -68,6 +68,9 @@ class SCPPolicyConfig:
     brake_allowance_m: while a box moves, CHECK and REPLAN keep a plan only if the arm, braking
         now from its present speed, would keep the collision margin plus this much from the boxes
         moving on (so that a retreat, which begins by braking, stays possible).
+    retreat_allowance_m: a retreat that keeps less than the tracking allowance from the boxes
+        where they will be, but more than holding still would, is taken only if it keeps the
+        collision margin plus this much (the servos lag a fast retreat by a few millimetres).
     safety_margin_m: the planned points' clearance beyond their link's radius and the env's
         collision margin (per axis, as the planner's box rows are).
     fallback_safety_margin_m: if no first plan is safe, the straight-line guesses are tried once
@@ -115,6 +118,9 @@ class SCPPolicyConfig:
         fail the capsule check more often and come last; their capsule check keeps the full
         ``tracking_allowance_m`` in every tier (with the tight tier's, a rounded plan let the
         tracking arm come within the collision margin).
+    clear_between_knots: the planner's clearance rows hold on the steps between the knots too
+        (``PlanningProblem.clear_between_knots``), first plans and replans alike; False: at the
+        knots only, as the paper's.
     settings, replan_settings: the planner's settings for a first plan and for a warm-started replan.
         A first plan takes rows met to within 0.5 mm in all (``feasibility_tol_m``), a tenth of
         the tight tier's margin: the capsule check then decides, and the replans refine (at
@@ -142,6 +148,7 @@ class SCPPolicyConfig:
     look_ahead_knots: int = 15
     prediction_steps: int = 15
     brake_allowance_m: float = 0.005
+    retreat_allowance_m: float = 0.003
     moved_tolerance_m: float = 0.003
     safety_margin_m: float = 0.015
     fallback_safety_margin_m: Optional[float] = 0.01
@@ -170,6 +177,7 @@ class SCPPolicyConfig:
     rrt_samples: int = 1500
     rrt_goal_seeds: int = 64
     rounded_tiers: bool = True
+    clear_between_knots: bool = True
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", solver="piqp", trust_region="adaptive", max_iterations=30,
         feasibility_tol_m=5e-4))
@@ -196,7 +204,7 @@ class SCPPolicyConfig:
         for name in ("planned_speed_fraction", "max_planned_speed_fraction", "arrival_fraction",
                      "retreat_speed_fraction"):
             real_number(name, getattr(self, name), 0.0, 1.0, low_open=True)
-        for name in ("brake_allowance_m", "moved_tolerance_m", "safety_margin_m", "collision_margin_m",
+        for name in ("brake_allowance_m", "retreat_allowance_m", "moved_tolerance_m", "safety_margin_m", "collision_margin_m",
                      "pull_weight", "replan_reference_weight", "catch_up_fraction", "tracking_allowance_m",
                      "torso_safety_margin_m", "tight_tracking_allowance_m", "via_clearance_m"):
             real_number(name, getattr(self, name), 0.0)
@@ -207,7 +215,7 @@ class SCPPolicyConfig:
         if self.planning_deadline_s is not None:
             real_number("planning_deadline_s", self.planning_deadline_s, 0.0, low_open=True)
         for name in ("first_safe_plan", "tight_face_hints", "evade", "brake_before_turns", "coast_only_to_turn", "rounded_tiers",
-                     "replan_on_motion", "oscillation_forecast"):
+                     "clear_between_knots", "replan_on_motion", "oscillation_forecast"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")
         for name, kind in (("settings", PlannerSettings), ("replan_settings", PlannerSettings),

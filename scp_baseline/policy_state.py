@@ -153,7 +153,9 @@ class Attempt(NamedTuple):
 class AttemptRecord(NamedTuple):
     """One planner call of a first-plan search, as made: its tier (``"first"``, ``"fallback"`` or
     ``"tight"``), the source of its guess (``Attempt.source``), whether its margins were rounded,
-    its wall time, the planner's status, and whether its plan was the one taken."""
+    its wall time, the planner's status, whether its plan was the one taken, whether the planner
+    called it a success, and its points' penetration of the inflated boxes between the knots
+    (``PlanResult.between_knots_violation_m``: NaN where the planner does not measure it)."""
 
     tier: str
     source: str
@@ -161,6 +163,8 @@ class AttemptRecord(NamedTuple):
     ms: float
     status: str
     taken: bool
+    success: bool = False
+    between_knots_m: float = float("nan")
 
 
 @dataclass

@@ -179,6 +179,12 @@ class PlanningProblem:
     ``rounded_obstacles``: each point keeps its clearance margin from each obstacle as a Euclidean
     distance (rounded edges and corners, as the arm's capsules need), rather than outside the
     box inflated by the margin along one axis (False: the paper's box constraints).
+    ``clear_between_knots``: the clearance rows hold on the straight joint-space steps between
+    the knots too, not only at them (``terms.ObstacleRows``, two rows per knot): a plan that
+    meets its rows keeps its points clear of the inflated boxes all along, given a start clear
+    of them and a step limit (which bounds how far a point strays from a straight segment in
+    one step; without one, only the segments between the knots' points are clear). False: the
+    paper's rows, at the knots only.
     """
 
     theta_init_rad: np.ndarray
@@ -195,6 +201,7 @@ class PlanningProblem:
     reference_rad: Optional[np.ndarray] = None
     obstacle_shifts_m: Optional[np.ndarray] = None
     rounded_obstacles: bool = False
+    clear_between_knots: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.n_knots, bool) or not isinstance(self.n_knots, (int, np.integer)):
@@ -254,8 +261,9 @@ class PlanningProblem:
                 raise ValueError("obstacle_shifts_m contains NaN or inf")
             shifts.setflags(write=False)
             object.__setattr__(self, "obstacle_shifts_m", shifts)
-        if not isinstance(self.rounded_obstacles, (bool, np.bool_)):
-            raise ValueError(f"rounded_obstacles={self.rounded_obstacles!r} is not a bool")
+        for name in ("rounded_obstacles", "clear_between_knots"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name}={getattr(self, name)!r} is not a bool")
         if not isinstance(self.weights, ObjectiveWeights):
             raise ValueError(f"weights is a {type(self.weights).__name__}, not ObjectiveWeights")
         if self.reference_rad is not None:

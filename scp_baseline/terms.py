@@ -16,7 +16,7 @@ import numpy as np
 
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
-from .fastkin import HESS_INDEX, JAC_INDEX, arm_point_positions, arm_point_table
+from .fastkin import HESS_INDEX, JAC_INDEX, arm_point_positions, arm_point_table, bend_weights
 from .problem import PlanningProblem
 from .scp import RowModel
 
@@ -28,6 +28,8 @@ FACES = ("-x", "-y", "-z", "+x", "+y", "+z")
 # faces 0..2, K_c >= upper_c (sign -1) for the upper ones 3..5.
 _FACE_COORD = np.array([0, 1, 2, 0, 1, 2])
 _FACE_SIGN = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
+# The value of a row over a step that repeats another (``ObstacleBatch.trajectory_rows``).
+_INERT_M = -1.0
 
 
 class PointBoundRows:
@@ -79,6 +81,16 @@ class ObstacleRows:
     For a point inside, the exit is the face nearest in joint space: the depth divided by the norm
     of the face's separation gradient, with the components of joints at a limit that the exit
     would push further dropped. A face that the arm cannot move towards is then not chosen.
+
+    ``start_rad`` and ``start_m`` (the problem's fixed start and the point's position there)
+    make the rows keep the point clear between the knots as well, on the straight joint-space
+    steps from knot to knot: each step's two ends clear one plane of the inflated box by the
+    most the point can stray from a straight segment over that step, sum_j w_j d_j^2 for a step
+    d with ``bend_m_per_rad2`` w (``fastkin.bend_weights``), so the whole step clears the box (the
+    first step, from the start, no deeper than the start). Then
+    the term has 2T rows: the rows of the steps ending at knots 0..T-1, then those of the steps
+    starting at the start and at knots 0..T-2 (``ObstacleBatch.trajectory_rows``). Without it,
+    one row per knot.
     """
 
     def __init__(
@@ -93,6 +105,9 @@ class ObstacleRows:
         hint: str | None = None,
         shifts_m: np.ndarray | None = None,
         rounded: bool = False,
+        start_rad: np.ndarray | None = None,
+        start_m: np.ndarray | None = None,
+        bend_m_per_rad2: np.ndarray | None = None,
     ) -> None:
         self.point = point
         self.weight = float(weight)
@@ -100,13 +115,25 @@ class ObstacleRows:
         self.rounded = bool(rounded)
         self.margin_m = float(margin_m)
         shift = np.zeros((1, 3)) if shifts_m is None else np.asarray(shifts_m, dtype=float)
+        self.shift = shift
         # (1, 3) for a box that stays, (T, 3) for one that moves: one row of bounds per knot.
         self.box_lower = np.asarray(lower_m, dtype=float) + shift
         self.box_upper = np.asarray(upper_m, dtype=float) + shift
         self.lower = self.box_lower - margin_m
         self.upper = self.box_upper + margin_m
-        self.knots = np.arange(n_knots)
-        self.n_rows = n_knots
+        self.n_knots = int(n_knots)
+        # With the point's start position, the rows keep the motion between knots clear too
+        # (ObstacleBatch.trajectory_rows): two rows per knot, one per segment the knot ends.
+        self.start_m = None if start_m is None else np.asarray(start_m, dtype=float).reshape(3)
+        self.start_rad = None if start_rad is None else np.asarray(start_rad, dtype=float).reshape(4)
+        self.bend = np.zeros(4) if bend_m_per_rad2 is None else np.asarray(bend_m_per_rad2, float).reshape(4)
+        if (self.start_m is None) != (self.start_rad is None):
+            raise ValueError("ObstacleRows needs both start_rad and start_m, or neither")
+        if self.start_m is None:
+            self.knots = np.arange(n_knots)
+        else:
+            self.knots = np.concatenate([np.arange(n_knots), [0], np.arange(n_knots - 1)])
+        self.n_rows = int(self.knots.size)
         self.label = label
         self._face_bound = np.concatenate([self.lower, self.upper], axis=-1)  # (1 or T, 6)
         self.hint = None
@@ -163,10 +190,13 @@ class ObstacleBatch:
     at T knots (or T configurations, for boxes that stay)."""
 
     def __init__(self, rows: list[ObstacleRows]) -> None:
-        if not rows or len({r.n_rows for r in rows}) != 1:
-            raise ValueError("an ObstacleBatch needs one or more ObstacleRows over the same knots")
+        if not rows or len({(r.n_knots, r.start_m is None) for r in rows}) != 1:
+            raise ValueError("an ObstacleBatch needs one or more ObstacleRows over the same knots, "
+                             "all with a start position or none")
         self.rows = rows
-        self.n_knots = rows[0].n_rows
+        self.n_knots = rows[0].n_knots
+        self.n_rows = rows[0].n_rows
+        self.paired = rows[0].start_m is not None
         k = max(r._face_bound.shape[0] for r in rows)  # 1 if every box stays, else T
 
         def stack(name: str) -> np.ndarray:
@@ -187,6 +217,28 @@ class ObstacleBatch:
         self.rounded = np.array([r.rounded for r in rows])
         self.hint = np.array([-1 if r.hint is None else r.hint for r in rows])  # (A,), -1: no hint
         self._hinted = self.hint >= 0
+        self.shift = stack("shift")  # (A, k, 3): each box's displacement at each knot
+        if self.paired:
+            self.bend = np.stack([r.bend for r in rows])  # (A, 4)
+            self.start_rad = rows[0].start_rad
+            # The boxes in their own frame (no displacement: where they are at the start).
+            self._face_bound0 = np.stack([r._face_bound[0] - np.tile(r.shift[0], 2) for r in rows])  # (A, 6)
+            self._box0 = (np.stack([r.box_lower[0] - r.shift[0] for r in rows]),
+                          np.stack([r.box_upper[0] - r.shift[0] for r in rows]))
+            self.start = np.stack([r.start_m for r in rows])  # (A, 3)
+            lower0, upper0 = self._face_bound0[:, :3], self._face_bound0[:, 3:]
+            self._lower0_open = np.where(np.isfinite(lower0), lower0, -np.inf)[:, None]  # (A, 1, 3)
+            self._upper0_open = np.where(np.isfinite(upper0), upper0, np.inf)[:, None]
+            self._start_planes = self._start_plane()
+            T = self.n_knots
+            self._row_knots = np.concatenate([np.arange(T), [0], np.arange(T - 1)])
+            self._row_before = np.concatenate([[0], np.arange(T - 1)])
+            self._row_points = self._row_knots + 1  # into the start and the knots' points
+            self._index_a = np.arange(len(rows))[:, None]
+            self._index_k = np.arange(T + 1)[None]
+            self._start_tangent = bool((self._start_planes[0] < 0).any())
+            q = self.start[:, None]
+            self._start_sep = np.concatenate([self._lower0_open - q, q - self._upper0_open], axis=-1)
 
     def separations(self, pos: np.ndarray) -> np.ndarray:
         """Signed distance (A, T, 6) of each row's point outside each face of its inflated box;
@@ -258,6 +310,163 @@ class ObstacleBatch:
         bound = np.take_along_axis(np.broadcast_to(self.face_bound, face.shape + (6,)), face[..., None], axis=-1)[..., 0]
         return _FACE_COORD[face], _FACE_SIGN[face], bound, tangents
 
+    # Rows over the steps between knots (paired batches: rows with a start position).
+    #
+    # A plane is kept by a point K at a knot where the box is displaced by s if it clears it:
+    # sep = nu . (K - s) - beta >= 0 (outside the inflated box). A face f is the plane
+    # nu = -sign_f e_c, beta = -sign_f bound_f (its separation, ``separations``); a rounded row's
+    # tangent at an edge or a corner is nu = n, beta = n . c + margin, c the nearest point of the
+    # box (``corner_rows``). Planes are kept by face index, tangents by their nu and beta.
+
+    def _start_plane(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each row's plane at the start (A,): the face it clears most (its shallowest exit if
+        inside), or, rounded and off an edge or a corner, the tangent there (face -1); with the
+        tangents' nu (A, 3) and beta (A,) (zero for faces)."""
+        q = self.start
+        lower0, upper0 = self._box0[0] - self.margin, self._box0[1] + self.margin
+        finite = np.isfinite(self._face_bound0)
+        sep = np.concatenate([np.where(finite[:, :3], lower0, -np.inf) - q,
+                              q - np.where(finite[:, 3:], upper0, np.inf)], axis=-1)
+        face = sep.argmax(axis=-1)
+        nu, beta = np.zeros((len(q), 3)), np.zeros(len(q))
+        nearest = np.clip(q, *self._box0)
+        outside = q - nearest
+        off = ((np.abs(outside) > 0).sum(axis=-1) >= 2) & self.rounded
+        if off.any():
+            n = outside[off] / np.linalg.norm(outside[off], axis=-1, keepdims=True)
+            face[off], nu[off], beta[off] = -1, n, (n * nearest[off]).sum(axis=-1) + self.margin[off, 0]
+        return face, nu, beta
+
+    def trajectory_rows(self, pos: np.ndarray, sep: np.ndarray, face: np.ndarray, tangents: tuple | None,
+                        theta: np.ndarray, model: bool = False):
+        """The rows of the steps between knots, from the points at the knots (A, T, 3), their
+        separations from the faces (``separations``), the planes chosen there (``face``
+        (A, T), and the rounded rows' ``tangents`` from ``corner_rows``) and the knots (T, 4).
+
+        Step t runs from knot t - 1 to knot t, a joint-space step d. Its plane is the one of its
+        two ends' planes that both ends clear most, and both ends keep sum_j w_j d_j^2 beyond it,
+        as far as the point can stray from the straight segment between them (rows 0..T-1
+        bound the steps' ends, rows T+1..2T-1 the starts of steps 1..T-1). Step 0 runs from the
+        start, which is no variable and may lie within the margin: knot 0 keeps beyond its own
+        plane (row 0), and beyond the start's plane (its shallowest exit) by that allowance less
+        the start's depth, if it is inside (row T), so that the first step goes no deeper than
+        the start. A step's start row on the plane that the step before ends on (the same face,
+        or the same knot's plane) repeats it or is implied by it: it is inert (g = -1 m, no
+        gradient), so that no row counts twice and the solvers screen it out.
+
+        Returns the rows' values (A, 2T); with ``model``, also what ``select`` gives: each row's
+        coordinate, sign and bound (A, 2T) as a face row, the tangent rows (flat row indices,
+        unit normals, bounds: g = bound - n . K), the inert rows' flat indices, and the
+        allowance's gradient with respect to each row's own knot (A, 2T, 4), which the row's
+        gradient adds (its dependence on the step's other end, like the plane's, is left out).
+        """
+        T, A = self.n_knots, len(face)
+        steps = np.diff(theta, axis=0, prepend=self.start_rad[None])  # (T, 4)
+        allowance = self.bend @ (steps * steps).T  # (A, T): sum_j w_j d_j^2 of each step
+        moving = self.shift.shape[1] > 1
+        S = np.concatenate([self._start_sep, sep], axis=1)  # (A, T + 1, 6): the start, then the knots
+        F = np.empty((A, T + 1), dtype=np.intp)
+        F[:, 0], F[:, 1:] = self._start_planes[0], face
+        ia, ik = self._index_a, self._index_k  # (A, 1), (1, T + 1)
+        has_tangents = tangents is not None and len(tangents[0])
+        any_tangent = has_tangents or self._start_tangent
+        if any_tangent:  # the tangent planes' nu and beta, and the points in the boxes' frames
+            shift = np.broadcast_to(self.shift, pos.shape) if moving else None
+            Q = np.empty((A, T + 1, 3))
+            Q[:, 0] = self.start
+            Q[:, 1:] = pos - shift if moving else pos
+            nu = np.zeros((A, T + 1, 3))
+            beta = np.zeros((A, T + 1))
+            nu[:, 0], beta[:, 0] = self._start_planes[1], self._start_planes[2]
+            if has_tangents:
+                a, t, n, bound = tangents
+                F[a, t + 1], nu[a, t + 1] = -1, n
+                beta[a, t + 1] = bound - ((n * shift[a, t]).sum(axis=-1) if moving else 0.0)
+            tangent = F < 0
+            Fi = np.where(tangent, 0, F)
+        else:
+            Fi = F
+
+        def patch(out: np.ndarray, planes: np.ndarray, points: np.ndarray) -> np.ndarray:
+            """``out`` (A, K), the planes of knots ``planes`` at the points of ``points`` (A, K),
+            with the tangent planes' separations in place of their placeholder face's."""
+            hit = tangent[ia, planes]
+            if hit.any():
+                a, k = np.nonzero(hit)
+                kp, kq = planes[a, k], points[a, k]
+                out[a, k] = (nu[a, kp] * Q[a, kq]).sum(axis=-1) - beta[a, kp]
+            return out
+
+        own = S[ia, ik, Fi]  # (A, T + 1): each plane at its own point
+        ahead = S[ia, ik[:, 2:], Fi[:, 1:T]]  # knots 0..T-2's planes at the next knots' points
+        behind = S[ia, ik[:, 1:T], Fi[:, 2:]]  # knots 1..T-1's at the previous ones'
+        if any_tangent:
+            every = np.broadcast_to(ik, (A, T + 1))
+            own = patch(own, every, every)
+            ahead = patch(ahead, every[:, 1:T], every[:, 2:])
+            behind = patch(behind, every[:, 2:], every[:, 1:T])
+        earlier = np.minimum(own[:, 1:-1], ahead) > np.minimum(own[:, 2:], behind)  # (A, T - 1)
+        # Each row's plane, an index into the T + 1: step 0 ends on knot 0's own plane and
+        # starts on the start's; steps 1..T-1 on the better of their ends' planes.
+        plane = np.empty((A, 2 * T), dtype=np.intp)
+        plane[:, 0], plane[:, T] = 1, 0
+        plane[:, 1:T] = plane[:, T + 1:] = ik[:, 2:] - earlier
+        face_r = Fi[ia, plane]
+        sep_r = S[ia, self._row_points, face_r]
+        if any_tangent:
+            sep_r = patch(sep_r, plane, np.broadcast_to(self._row_points, (A, 2 * T)))
+        offset = np.empty((A, 2 * T))
+        offset[:, :T], offset[:, T + 1:] = allowance, allowance[:, 1:]
+        offset[:, T] = allowance[:, 0] - np.minimum(own[:, 0], 0.0)  # no deeper than the start, if inside
+        value = offset - sep_r
+        before = self._row_before  # the end row at each start row's knot
+        inert = face_r[:, before] == face_r[:, T:]
+        if any_tangent:
+            tan_r = tangent[ia, plane]
+            inert &= ~(tan_r[:, before] | tan_r[:, T:]) | (plane[:, before] == plane[:, T:])
+        value[:, T:][inert] = _INERT_M
+        if not model:
+            return value
+        at = self._row_knots
+        sign = _FACE_SIGN[face_r]
+        bounds = self.face_bound
+        bound = bounds[ia, (at if bounds.shape[1] > 1 else 0), face_r] - sign * offset
+        inert_rows = np.nonzero(inert)
+        flat_inert = inert_rows[0] * (2 * T) + inert_rows[1] + T
+        if any_tangent:
+            tan_r[:, T:][inert] = False
+            flat_tan = np.flatnonzero(tan_r)
+            a, r = np.unravel_index(flat_tan, tan_r.shape)
+            n = nu[a, plane[a, r]]
+            tan_bound = beta[a, plane[a, r]] + offset[a, r]
+            if moving:
+                tan_bound = tan_bound + (n * shift[a, at[r]]).sum(axis=-1)
+        else:
+            flat_tan, n, tan_bound = np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros(0)
+        # d allowance / d knot: 2 w d, for the step's end; minus that for its start.
+        slope = 2.0 * self.bend[:, None, :] * steps[None]  # (A, T, 4)
+        extra = np.concatenate([slope, slope[:, :1], -slope[:, 1:]], axis=1)  # (A, 2T, 4)
+        extra[:, T:][inert] = 0.0
+        return value, (_FACE_COORD[face_r], sign, bound, (flat_tan, n, tan_bound), flat_inert, extra)
+
+    def trajectory_values(self, pos: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """True g (A, 2T) of the rows over the steps (``trajectory_rows``), with each knot's plane
+        the one its point clears most (as ``values``: no hint, no Jacobian)."""
+        sep = self.separations(pos)
+        face = sep.argmax(axis=-1)
+        tangents = self.corner_rows(pos, face) if self.rounded.any() else None
+        return self.trajectory_rows(pos, sep, face, tangents, theta)
+
+    def trajectory_select(self, pos: np.ndarray, jac: np.ndarray, theta: np.ndarray) -> tuple:
+        """The rows over the steps as ``select`` gives the knots' rows: coordinate, sign and bound
+        (A, 2T) of the face rows, the tangent rows (flat row indices, normals, bounds), the
+        inert rows' flat indices and the allowance's gradients (``trajectory_rows``); each knot's
+        plane chosen as ``select`` chooses it."""
+        sep = self.separations(pos)
+        face = self.choose_faces(pos, jac, theta, sep)
+        tangents = self.corner_rows(pos, face) if self.rounded.any() else None
+        return self.trajectory_rows(pos, sep, face, tangents, theta, model=True)[1]
+
 
 class ArmTerms:
     """The kinematic rows of a problem; evaluates each needed arm point once per iterate."""
@@ -287,7 +496,10 @@ class ArmTerms:
         # (first row, the term or batch, the index of its point or (A,) of its rows' points).
         self._parts: list[tuple[int, object, object]] = []
         first = 0
-        for _, run in itertools.groupby(terms, key=lambda t: t.n_rows if isinstance(t, ObstacleRows) else id(t)):
+        def run_key(t) -> object:
+            return (t.n_rows, t.start_m is None) if isinstance(t, ObstacleRows) else id(t)
+
+        for _, run in itertools.groupby(terms, key=run_key):
             run = list(run)
             if isinstance(run[0], ObstacleRows):
                 self._parts.append((first, ObstacleBatch(run), np.array([self._index[r.point] for r in run])))
@@ -301,7 +513,9 @@ class ArmTerms:
         if not self.terms:
             return np.zeros(0)
         pos = arm_point_positions(theta, self.points)
-        return np.concatenate([t.values(pos[i]).ravel() for _, t, i in self._parts])
+        return np.concatenate([(t.trajectory_values(pos[i], theta) if isinstance(t, ObstacleBatch) and t.paired
+                                else t.values(pos[i])).ravel()
+                               for _, t, i in self._parts])
 
     def model(self, theta: np.ndarray) -> RowModel:
         """Value, gradient and Hessian of every row at theta (T, 4); each row's block is its knot."""
@@ -312,43 +526,82 @@ class ArmTerms:
         jac = None
         if self._batches:
             jac = table[:, :, JAC_INDEX, :].transpose(0, 3, 1, 2)  # (P, T, 3, 4)
-        coords, signs, bounds, corners = [], [], [], []
+        coords, signs, bounds, corners, inert, allowances = [], [], [], [], [], []
         for first, t, i in self._parts:
-            c, s, b, tangents = t.select(pos[i], None if jac is None else jac[i], theta)
-            if tangents is not None and len(tangents[0]):  # (rows a, knots t, normals, bounds)
-                corners.append((first + tangents[0] * t.n_knots + tangents[1], tangents[2], tangents[3]))
+            if isinstance(t, ObstacleBatch) and t.paired:
+                c, s, b, (flat, n, bound), flat_inert, extra = t.trajectory_select(pos[i], jac[i], theta)
+                if len(flat):  # the tangent rows: their indices in the batch's rows, normals, bounds
+                    corners.append((first + flat, n, bound))
+                inert.append(first + flat_inert)
+                allowances.append((first, extra.reshape(-1, 4)))
+            else:
+                c, s, b, tangents = t.select(pos[i], None if jac is None else jac[i], theta)
+                if tangents is not None and len(tangents[0]):  # (rows a, knots t, normals, bounds)
+                    corners.append((first + tangents[0] * t.n_knots + tangents[1], tangents[2], tangents[3]))
             coords.append(np.ravel(c))
             signs.append(np.ravel(s))
             bounds.append(np.ravel(b))
         c, s, b = np.concatenate(coords), np.concatenate(signs), np.concatenate(bounds)
         rows = table[self._row_point, c, :, self.knots]  # (R, 15)
         value, grad, hess = s * (rows[:, 0] - b), s[:, None] * rows[:, JAC_INDEX], s[:, None, None] * rows[:, HESS_INDEX]
+        if inert:  # rows that repeat others: a constant -1 m
+            r = np.concatenate(inert)
+            value[r], grad[r], hess[r] = _INERT_M, 0.0, 0.0
         for r, n, bound in corners:  # g = bound - n . K, from all three coordinates of the point
             point = table[self._row_point[r], :, :, self.knots[r]]  # (k, 3, 15)
             value[r] = bound - np.einsum("kc,kc->k", n, point[:, :, 0])
             grad[r] = -np.einsum("kc,kcj->kj", n, point[:, :, JAC_INDEX])
             hess[r] = -np.einsum("kc,kcij->kij", n, point[:, :, HESS_INDEX])
+        for first, extra in allowances:  # the rows over steps: their allowances' slopes
+            grad[first:first + len(extra)] += extra
         return RowModel(value, grad, hess, self.knots)
+
+    def _between_knots(self, theta_init: np.ndarray, theta: np.ndarray, samples: int):
+        """Each batch's penetrations (A, T) at each of ``samples`` interior fractions of the
+        straight steps (from theta_init to knot 0, then from knot to knot), the first step's
+        counted beyond the start's own (the start is not the plan's to choose). A moving box
+        moves on a straight line between where it is at the knots (and now, at the start)."""
+        full = np.vstack([theta_init, theta])
+        fractions = np.arange(1, samples + 1) / (samples + 1)
+        a = fractions[:, None, None]
+        mid = ((1 - a) * full[:-1] + a * full[1:]).reshape(-1, 4)  # (samples * T, 4), sample-major
+        pos = arm_point_positions(mid, self.points).reshape(len(self.points), samples, -1, 3)
+        start = arm_point_positions(np.asarray(theta_init, dtype=float)[None], self.points)  # (P, 1, 3)
+        for batch, i in self._batches:
+            # Each step's box is where it is at the step's end (``values``): a point at fraction f
+            # of the step is moved by the box's motion over the rest of the step, (1 - f) * that
+            # step's displacement, to stand where it stands from the box in between.
+            step = np.diff(batch.shift, axis=1, prepend=0.0) if batch.shift.shape[1] > 1 else None
+            here = np.broadcast_to(start[i], (len(i), len(theta), 3))
+            here = here if step is None else here + batch.shift[:, :1]
+            at_start = np.maximum(batch.values(here)[:, 0], 0.0)
+            for k, f in enumerate(fractions):
+                v = batch.values(pos[i, k] if step is None else pos[i, k] + (1 - f) * step)
+                v[:, 0] -= at_start
+                yield v
 
     def obstacle_violation_between_knots(
         self, theta_init: np.ndarray, theta: np.ndarray, samples: int = 3
     ) -> float:
         """Sum of obstacle penetrations at configurations interpolated between consecutive knots.
 
-        The rows constrain the knots only; a large step can carry a point through an obstacle
-        between two knots. This measures that at ``samples`` evenly spaced interior fractions.
+        A large step can carry a point through an obstacle between two knots where the rows hold
+        at the knots only (``PlanningProblem.clear_between_knots=False``). This measures that at
+        ``samples`` evenly spaced interior fractions; the first step's below the start's own depth.
         """
         if not self._batches:
             return 0.0
-        full = np.vstack([theta_init, theta])
-        a = (np.arange(1, samples + 1) / (samples + 1))[:, None, None]
-        mid = ((1 - a) * full[:-1] + a * full[1:]).reshape(-1, 4)  # (samples * T, 4), sample-major
-        pos = arm_point_positions(mid, self.points).reshape(len(self.points), samples, -1, 3)
-        total = 0.0
-        for batch, i in self._batches:
-            for k in range(samples):
-                total += float(np.maximum(batch.values(pos[i, k]), 0).sum())
-        return total
+        return float(sum(np.maximum(v, 0).sum() for v in self._between_knots(theta_init, theta, samples)))
+
+    def deepest_between_knots(self, theta_init: np.ndarray, theta: np.ndarray,
+                              samples: int = 15) -> np.ndarray:
+        """The deepest penetration (T,) of any point into any inflated box on each straight step
+        (from theta_init to knot 0, then from knot to knot), at ``samples`` evenly spaced interior
+        fractions, the first step's below the start's own depth; 0 where a step keeps clear."""
+        deepest = np.zeros(len(theta))
+        for v in self._between_knots(theta_init, theta, samples) if self._batches else ():
+            deepest = np.maximum(deepest, v.max(axis=0))
+        return deepest
 
     def violation_by_term(self, theta: np.ndarray) -> dict[str, float]:
         """True violation summed per term label (metres)."""
@@ -410,6 +663,10 @@ def build_terms(problem: PlanningProblem, face_hints: tuple | None = None) -> Ar
                 problem.target_weight,
             )
         )
+    starts = {}
+    if problem.clear_between_knots and problem.obstacles and problem.clearances:
+        points = tuple(sorted({c.point for c in problem.clearances}))
+        starts = dict(zip(points, arm_point_positions(problem.theta_init_rad[None], points)[:, 0]))
     for j, obs in enumerate(problem.obstacles):
         for c in problem.clearances:
             terms.append(
@@ -424,6 +681,9 @@ def build_terms(problem: PlanningProblem, face_hints: tuple | None = None) -> Ar
                     None if face_hints is None else face_hints[j],
                     None if problem.obstacle_shifts_m is None else problem.obstacle_shifts_m[j],
                     problem.rounded_obstacles,
+                    problem.theta_init_rad if starts else None,
+                    starts.get(c.point),
+                    bend_weights(c.point) if starts else None,
                 )
             )
     return ArmTerms(terms)

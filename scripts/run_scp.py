@@ -92,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "max": float(slowest.max())}
     summary.update(policy.timing())
     summary["first_plan_attempts"] = policy.attempt_table()
+    summary["first_plan_between_knots"] = policy.between_knots(policy.policy.planner.settings.feasibility_tol_m)
     if not args.quiet:
         _print_table(args.env, summary)
         for key, what in (("first_plan_ms", "first plans"), ("slowest_decision_ms", "slowest decision of each episode"),
@@ -100,6 +101,9 @@ def main(argv: list[str] | None = None) -> int:
             if s.get("count", 1):
                 say(f"{what}: {s['median']:.1f} ms median, {s['p95']:.1f} ms p95, {s['max']:.0f} ms at most")
         _print_attempts(summary["first_plan_attempts"])
+        cut = summary["first_plan_between_knots"]
+        say(f"successful first-plan planner calls: {cut['successful_calls']}, {cut['cut_between_knots']} "
+            f"of them into a box between knots (at most {cut['max_between_knots_m'] * 1e3:.2f} mm)")
     if args.out is not None:
         atomic_write_json(args.out, {"env": args.env, "n_obstacles": env.unwrapped.n_obstacles,
                                      "planning_deadline_s": args.planning_deadline, "config_overrides": args.set,

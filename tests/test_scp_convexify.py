@@ -201,14 +201,20 @@ def test_rounded_row_models_are_the_true_rows_value_and_gradient():
     true = terms.values(theta)
     np.testing.assert_allclose(model.value, true, atol=1e-12)
     hand_rows = [i for i, label in enumerate(terms.labels()) if label == "obstacle[0].hand"]
-    assert len(hand_rows) == 3 and hand_rows[0] > 0
+    # Two rows per knot: the steps ending at knots 1..3, then those starting at the start and at 1..2.
+    assert len(hand_rows) == 6 and hand_rows[0] > 0
+    np.testing.assert_array_equal(terms.knots[hand_rows], [0, 1, 2, 0, 0, 1])
     assert true[hand_rows[0]] > 0  # knot 1: the hand within its margin of the edge
+    # A row's gradient is with respect to its own knot (the plane it keeps beyond, fixed by the
+    # step's other end, does not move with it): finite differences one knot at a time.
     eps = 1e-6
-    for j in range(4):
-        step = np.zeros_like(theta)
-        step[:, j] = eps
-        fd = (terms.values(theta + step) - terms.values(theta - step)) / (2 * eps)
-        np.testing.assert_allclose(model.grad[:, j], fd, atol=1e-6)
+    for t in range(3):
+        own = terms.knots == t
+        for j in range(4):
+            step = np.zeros_like(theta)
+            step[t, j] = eps
+            fd = (terms.values(theta + step) - terms.values(theta - step)) / (2 * eps)
+            np.testing.assert_allclose(model.grad[own, j], fd[own], atol=1e-6)
     with pytest.raises(ValueError, match="rounded_obstacles"):
         PlanningProblem(theta_init_rad=theta0, n_knots=2, theta_final_rad=theta0, rounded_obstacles="yes")
 

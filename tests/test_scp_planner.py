@@ -113,6 +113,7 @@ def test_residual_infeasibility_is_told_apart():
         theta_final_rad=PAPER_THETA_FINAL_RAD,
         n_knots=15,
         obstacles=(box,),
+        clear_between_knots=False,  # the knots' rows only: the violation left is the last knot's
     )
     res = plan(problem, PlannerSettings(max_iterations=40))
     assert res.status == PlanStatus.CONVERGED_INFEASIBLE
@@ -370,6 +371,9 @@ def test_receding_horizon_with_shifted_warm_starts(model):
             clearances=clear,
             corridors=(pull,),
             weights=ObjectiveWeights(l1_reference=0.0, velocity=1.0, slack_per_m=100.0),
+            # The knots' rows: steps at the full speed limit (0.165 rad) would ask the rows over
+            # the steps for up to 7 mm more clearance, more than three iterations a step reach.
+            clear_between_knots=False,
         )
         res = planner.plan(problem, initial_guess=guess)
         assert res.status != PlanStatus.NUMERICAL_FAILURE, res.message

@@ -390,7 +390,7 @@ def test_first_plan_attempts_come_in_the_documented_order():
 
 
 def test_a_first_plan_search_skips_an_attempt_that_already_failed_and_finds_the_same_plan(monkeypatch):
-    """Two boxes, seed 100,002: the first tier's lines never reach a feasible iterate, and its
+    """Two boxes, seed 100,008: the first tier's lines never reach a feasible iterate, and its
     multistart's unhinted start is the same problem and guess as the first line. The search skips
     it (``failed``): one planner call fewer, no call repeated, and the plan the search without the
     skip finds. (Without the roadmap and the searches for paths, which would find a plan before
@@ -412,7 +412,7 @@ def test_a_first_plan_search_skips_an_attempt_that_already_failed_and_finds_the_
         if not skip:  # every attempt its own key: nothing is ever skipped
             monkeypatch.setattr(policy_module, "_attempt_key", lambda *attempt: object())
         calls.clear()
-        obs, _ = env.reset(seed=100_002)
+        obs, _ = env.reset(seed=100_008)
         _, (st,) = policy.predict(obs)
         runs.append((st.plan_rad, st.n_plans, list(calls)))
     env.close()
@@ -538,16 +538,28 @@ def test_a_still_arm_with_no_way_back_moves_out_of_the_way_of_a_box_coming_at_it
     assert not np.any(decision.action) and decision.reason.endswith("holding still"), decision
 
 
-def test_seed_100214_the_arm_moves_out_of_the_way_of_the_box_and_does_not_collide():
-    """Seed 100,214 of NaoReachMovingBox-v0: the replans fail while the box comes at the upper
-    arm, the retreat along the path travelled is abandoned, and no way back is safe. Holding
-    still there, the box hit the upper arm (step 18); the arm now moves out of its way, and
-    ``_episode`` fails on a collision."""
+def test_seed_100147_the_arm_moves_out_of_the_way_of_the_box_and_does_not_collide():
+    """Seed 100,147 of NaoReachMovingBox-v0: while a box comes at the arm and no way back is safe,
+    the arm moves out of its way rather than hold still in it (holding still there, the box hit
+    the upper arm in seed 100,214 of an earlier planner), and ``_episode`` fails on a collision."""
     env = gym.make("NaoReachMovingBox-v0")
-    steps = _episode(env, SCPPolicy(env), seed=100_214)
+    steps = _episode(env, SCPPolicy(env), seed=100_147)
     env.close()
     evading = [moved for _, reason, moved in steps if reason.endswith("moving out of its way")]
     assert evading and all(evading), evading  # it moves, and a still decision does not say it evades
+
+
+def test_seeds_100214_and_100283_retreats_keep_the_retreat_allowance_and_do_not_collide():
+    """Seeds 100,214 and 100,283 of NaoReachMovingBox-v0: the arm retreats from the box. With
+    a first version of the clearance rows between knots, retreats forecast to keep only 1-3 mm beyond the collision
+    margin (more than holding still) were taken in both and met the box (the servos lag a fast
+    retreat); such a retreat must keep ``retreat_allowance_m`` (3 mm) too. ``_episode`` fails
+    on a collision."""
+    env = gym.make("NaoReachMovingBox-v0")
+    for seed in (100_214, 100_283):
+        steps = _episode(env, SCPPolicy(env), seed=seed)
+        assert any(stage is Stage.RETREAT for stage, _, _ in steps), seed
+    env.close()
 
 
 def test_under_a_deadline_a_search_made_for_moving_boxes_is_not_resumed_once_they_stand():
