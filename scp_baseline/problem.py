@@ -180,11 +180,11 @@ class PlanningProblem:
     distance (rounded edges and corners, as the arm's capsules need), rather than outside the
     box inflated by the margin along one axis (False: the paper's box constraints).
     ``clear_between_knots``: the clearance rows hold on the straight joint-space steps between
-    the knots too, not only at them (``terms.ObstacleRows``, two rows per knot): a plan that
-    meets its rows keeps its points clear of the inflated boxes all along, given a start clear
-    of them and a step limit (which bounds how far a point strays from a straight segment in
-    one step; without one, only the segments between the knots' points are clear). False: the
-    paper's rows, at the knots only.
+    the knots too, not only at them (``terms.ObstacleRows``, 2T rows per obstacle and point): a
+    plan that meets its rows keeps its points clear of the inflated boxes all along its steps,
+    but for the first step, from the start, which goes no deeper than the start by more than
+    its allowance (the most a point strays from a straight segment over it, under 1 mm at the
+    policy's step limit). False: the paper's rows, at the knots only.
     """
 
     theta_init_rad: np.ndarray

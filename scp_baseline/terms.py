@@ -61,7 +61,8 @@ class PointBoundRows:
 
 
 class ObstacleRows:
-    """Keep an arm point outside an axis-aligned box inflated by ``margin_m``, one row per knot.
+    """Keep an arm point outside an axis-aligned box inflated by ``margin_m``: at each knot, and,
+    with a start (below), on the steps between them.
 
     The true constraint is a disjunction (outside through at least one face); its value is the
     depth of penetration through the shallowest face, g = -max_f sep_f (rounded: below). The model picks, at the
@@ -69,8 +70,8 @@ class ObstacleRows:
     point from the box, or the nearest exit when inside) and bounds that coordinate; a bound on
     one face implies the disjunction, so the model is conservative.
 
-    ``shifts_m`` (T, 3) moves the box: row r (the r-th knot of theta_1..theta_T) keeps clear of it
-    displaced by ``shifts_m[r]`` (a moving box where it is predicted to be at that knot).
+    ``shifts_m`` (T, 3) moves the box: at the t-th knot of theta_1..theta_T the point keeps clear
+    of it displaced by ``shifts_m[t]`` (a moving box where it is predicted to be at that knot).
 
     ``rounded``: the point keeps the margin as a Euclidean distance from the box (the box inflated
     with rounded edges and corners, as a sphere round the point would see it), not along one axis.
@@ -87,10 +88,11 @@ class ObstacleRows:
     steps from knot to knot: each step's two ends clear one plane of the inflated box by the
     most the point can stray from a straight segment over that step, sum_j w_j d_j^2 for a step
     d with ``bend_m_per_rad2`` w (``fastkin.bend_weights``), so the whole step clears the box (the
-    first step, from the start, no deeper than the start). Then
+    first step, from the start, no deeper than the start by more than its allowance). Then
     the term has 2T rows: the rows of the steps ending at knots 0..T-1, then those of the steps
-    starting at the start and at knots 0..T-2 (``ObstacleBatch.trajectory_rows``). Without it,
-    one row per knot.
+    starting at the start and at knots 0..T-2 (``ObstacleBatch.trajectory_rows``, which
+    ``ArmTerms`` uses for them). Without it, one row per knot. ``values``, ``select`` and the
+    other per-point methods are the knots' own rows (T of them) either way.
     """
 
     def __init__(
@@ -126,7 +128,7 @@ class ObstacleRows:
         # (ObstacleBatch.trajectory_rows): two rows per knot, one per segment the knot ends.
         self.start_m = None if start_m is None else np.asarray(start_m, dtype=float).reshape(3)
         self.start_rad = None if start_rad is None else np.asarray(start_rad, dtype=float).reshape(4)
-        self.bend = np.zeros(4) if bend_m_per_rad2 is None else np.asarray(bend_m_per_rad2, float).reshape(4)
+        self.bend_m_per_rad2 = np.zeros(4) if bend_m_per_rad2 is None else np.asarray(bend_m_per_rad2, float).reshape(4)
         if (self.start_m is None) != (self.start_rad is None):
             raise ValueError("ObstacleRows needs both start_rad and start_m, or neither")
         if self.start_m is None:
@@ -219,8 +221,10 @@ class ObstacleBatch:
         self._hinted = self.hint >= 0
         self.shift = stack("shift")  # (A, k, 3): each box's displacement at each knot
         if self.paired:
-            self.bend = np.stack([r.bend for r in rows])  # (A, 4)
+            self.bend_m_per_rad2 = np.stack([r.bend_m_per_rad2 for r in rows])  # (A, 4)
             self.start_rad = rows[0].start_rad
+            if any(not np.array_equal(r.start_rad, self.start_rad) for r in rows):
+                raise ValueError("an ObstacleBatch's rows with a start need the same start_rad")
             # The boxes in their own frame (no displacement: where they are at the start).
             self._face_bound0 = np.stack([r._face_bound[0] - np.tile(r.shift[0], 2) for r in rows])  # (A, 6)
             self._box0 = (np.stack([r.box_lower[0] - r.shift[0] for r in rows]),
@@ -347,12 +351,14 @@ class ObstacleBatch:
         two ends' planes that both ends clear most, and both ends keep sum_j w_j d_j^2 beyond it,
         as far as the point can stray from the straight segment between them (rows 0..T-1
         bound the steps' ends, rows T+1..2T-1 the starts of steps 1..T-1). Step 0 runs from the
-        start, which is no variable and may lie within the margin: knot 0 keeps beyond its own
-        plane (row 0), and beyond the start's plane (its shallowest exit) by that allowance less
-        the start's depth, if it is inside (row T), so that the first step goes no deeper than
-        the start. A step's start row on the plane that the step before ends on (the same face,
-        or the same knot's plane) repeats it or is implied by it: it is inert (g = -1 m, no
-        gradient), so that no row counts twice and the solvers screen it out.
+        start, which is no variable and may lie within the margin, or nearer the plane than the
+        allowance: knot 0 keeps beyond its own plane (row 0), and beyond the start's plane (its
+        shallowest exit) by that allowance less the start's depth, if it is inside (row T), so
+        that the first step goes no deeper than the start by more than its allowance. A start
+        row on the plane of the end row at its knot (the same face, or the same knot's plane) is
+        folded into it: the end row keeps the larger offset, and the start row is inert (g = -1
+        m, no gradient), so that no row counts twice and the solvers screen it out. The
+        allowance's curvature is left out of the rows' Hessians (the first-order models use none).
 
         Returns the rows' values (A, 2T); with ``model``, also what ``select`` gives: each row's
         coordinate, sign and bound (A, 2T) as a face row, the tangent rows (flat row indices,
@@ -362,7 +368,7 @@ class ObstacleBatch:
         """
         T, A = self.n_knots, len(face)
         steps = np.diff(theta, axis=0, prepend=self.start_rad[None])  # (T, 4)
-        allowance = self.bend @ (steps * steps).T  # (A, T): sum_j w_j d_j^2 of each step
+        allowance = self.bend_m_per_rad2 @ (steps * steps).T  # (A, T): sum_j w_j d_j^2 of each step
         moving = self.shift.shape[1] > 1
         S = np.concatenate([self._start_sep, sep], axis=1)  # (A, T + 1, 6): the start, then the knots
         F = np.empty((A, T + 1), dtype=np.intp)
@@ -417,13 +423,25 @@ class ObstacleBatch:
             sep_r = patch(sep_r, plane, np.broadcast_to(self._row_points, (A, 2 * T)))
         offset = np.empty((A, 2 * T))
         offset[:, :T], offset[:, T + 1:] = allowance, allowance[:, 1:]
-        offset[:, T] = allowance[:, 0] - np.minimum(own[:, 0], 0.0)  # no deeper than the start, if inside
-        value = offset - sep_r
+        offset[:, T] = allowance[:, 0] + np.minimum(own[:, 0], 0.0)  # as deep as the start, if it is inside
+        if model:
+            # d allowance / d knot: 2 w d, for the step's end; minus that for its start.
+            slope = 2.0 * self.bend_m_per_rad2[:, None, :] * steps[None]  # (A, T, 4)
+            extra = np.concatenate([slope, slope[:, :1], -slope[:, 1:]], axis=1)  # (A, 2T, 4)
         before = self._row_before  # the end row at each start row's knot
         inert = face_r[:, before] == face_r[:, T:]
         if any_tangent:
             tan_r = tangent[ia, plane]
             inert &= ~(tan_r[:, before] | tan_r[:, T:]) | (plane[:, before] == plane[:, T:])
+        # A start row on the plane of the end row at its knot: the end row keeps the larger of
+        # their offsets (and its slope), and the start row is inert. Rows T and T + 1 both meet
+        # row 0 at knot 0: one after the other.
+        for starts, ends in ((slice(T, T + 1), slice(0, 1)), (slice(T + 1, 2 * T), slice(0, T - 1))):
+            larger = inert[:, starts.start - T:starts.stop - T] & (offset[:, starts] > offset[:, ends])
+            offset[:, ends] = np.where(larger, offset[:, starts], offset[:, ends])
+            if model:
+                extra[:, ends] = np.where(larger[..., None], extra[:, starts], extra[:, ends])
+        value = offset - sep_r
         value[:, T:][inert] = _INERT_M
         if not model:
             return value
@@ -443,9 +461,6 @@ class ObstacleBatch:
                 tan_bound = tan_bound + (n * shift[a, at[r]]).sum(axis=-1)
         else:
             flat_tan, n, tan_bound = np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros(0)
-        # d allowance / d knot: 2 w d, for the step's end; minus that for its start.
-        slope = 2.0 * self.bend[:, None, :] * steps[None]  # (A, T, 4)
-        extra = np.concatenate([slope, slope[:, :1], -slope[:, 1:]], axis=1)  # (A, 2T, 4)
         extra[:, T:][inert] = 0.0
         return value, (_FACE_COORD[face_r], sign, bound, (flat_tan, n, tan_bound), flat_inert, extra)
 

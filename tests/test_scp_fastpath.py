@@ -221,20 +221,19 @@ def test_second_order_rows_screened_out_cannot_bind(make):
 def test_clarabel_with_rows_screened_out_gives_the_full_problems_optimum(make, model):
     """Clarabel solves without the rows that cannot bind; its optimum is that of the whole
     subproblem, the rows left out have zero slacks, and a solver reused on another subproblem
-    (another set of kept rows) answers as a fresh one. (At 1e-7: at 1e-8 the whole SOCP ends
-    ``inaccurate`` on some of these subproblems, with the knots' rows alone as well.)"""
+    (another set of kept rows) answers as a fresh one."""
     problem = make()
     rng = np.random.default_rng(13)  # its own stream: the data do not depend on the tests run before
     shape, data, _ = subproblem_at(problem, model, 0.05, 0.0, rng)
     screened = inactive_rows(shape, data)
     assert screened.any()
-    solver = ClarabelSolver(shape, tol=1e-7)
+    solver = ClarabelSolver(shape, tol=1e-8)
     sol = solver.solve(data)
-    ref = ClarabelSolver(shape, tol=1e-7, screen=False).solve(data)
+    ref = ClarabelSolver(shape, tol=1e-8, screen=False).solve(data)
     _assert_screened_optimum(problem, shape, data, screened, solver, sol, ref)
     _, other, _ = subproblem_at(problem, model, 0.3, 0.0, rng)
     assert (inactive_rows(shape, other) != screened).any()
-    np.testing.assert_allclose(solver.solve(other).theta, ClarabelSolver(shape, tol=1e-7).solve(other).theta,
+    np.testing.assert_allclose(solver.solve(other).theta, ClarabelSolver(shape, tol=1e-8).solve(other).theta,
                                atol=1e-7)
     np.testing.assert_allclose(solver.solve(data).theta, sol.theta, atol=1e-7)
 

@@ -248,7 +248,7 @@ def test_a_scenario_only_a_path_grown_by_rrt_connect_solves():
     assert metrics.success and not metrics.collision, metrics
 
 
-def test_a_target_only_rounded_margins_reach():
+def test_a_target_whose_ik_solutions_only_rounded_margins_keep_is_reached():
     """Seed 100,133: the target lies so near the box's edge that no IK solution keeps the planner's
     margins along one axis, even in the tightest tier; kept as Euclidean distances (the rounded
     tiers, tried once every tier has failed) they are kept, and the episode succeeds without

@@ -538,12 +538,12 @@ def test_a_still_arm_with_no_way_back_moves_out_of_the_way_of_a_box_coming_at_it
     assert not np.any(decision.action) and decision.reason.endswith("holding still"), decision
 
 
-def test_seed_100147_the_arm_moves_out_of_the_way_of_the_box_and_does_not_collide():
-    """Seed 100,147 of NaoReachMovingBox-v0: while a box comes at the arm and no way back is safe,
+def test_seed_100214_the_arm_moves_out_of_the_way_of_the_box_and_does_not_collide():
+    """Seed 100,214 of NaoReachMovingBox-v0: while a box comes at the arm and no way back is safe,
     the arm moves out of its way rather than hold still in it (holding still there, the box hit
-    the upper arm in seed 100,214 of an earlier planner), and ``_episode`` fails on a collision."""
+    the upper arm, step 18, before ``evade``), and ``_episode`` fails on a collision."""
     env = gym.make("NaoReachMovingBox-v0")
-    steps = _episode(env, SCPPolicy(env), seed=100_147)
+    steps = _episode(env, SCPPolicy(env), seed=100_214)
     env.close()
     evading = [moved for _, reason, moved in steps if reason.endswith("moving out of its way")]
     assert evading and all(evading), evading  # it moves, and a still decision does not say it evades
