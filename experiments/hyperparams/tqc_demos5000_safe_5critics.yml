@@ -1,0 +1,28 @@
+# TQC+HER from the 5,000 demos with the doubled penalties (experiments/hyperparams/tqc_demos5000_safe.yml)
+# and an ensemble of five critics in place of two, as in the TQC paper's MuJoCo runs; each critic still
+# drops its top 2 of 25 quantiles, so the same share (8 %) of the pooled quantiles is dropped.
+#   python scripts/train.py --algo tqc --conf-file experiments/hyperparams/tqc_demos5000_safe_5critics.yml --demos DEMOS.npz ...
+NaoReachBox-v0: &tqc-her-demos5000-safe-5critics
+  n_timesteps: !!float 1e5
+  policy: 'MultiInputPolicy'
+  buffer_size: 400000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.05
+  learning_rate: !!float 1e-3
+  learning_starts: 1000
+  train_freq: 2
+  gradient_steps: 2
+  ent_coef: auto_0.01
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
+  policy_kwargs: "dict(net_arch=[64, 64], n_critics=5)"
+  env_wrapper: nao_reach_env.features.ArmFeatures
+  env_kwargs:
+    reward_type: sparse
+    collision_penalty: 100.0
+    proximity_penalty: 4.0
+    proximity_distance_m: 0.03
+
+NaoReachBoxSparse-v0: *tqc-her-demos5000-safe-5critics
