@@ -233,6 +233,8 @@ class ObstacleBatch:
             lower0, upper0 = self._face_bound0[:, :3], self._face_bound0[:, 3:]
             self._lower0_open = np.where(np.isfinite(lower0), lower0, -np.inf)[:, None]  # (A, 1, 3)
             self._upper0_open = np.where(np.isfinite(upper0), upper0, np.inf)[:, None]
+            q = self.start[:, None]
+            self._start_sep = np.concatenate([self._lower0_open - q, q - self._upper0_open], axis=-1)  # (A, 1, 6)
             self._start_planes = self._start_plane()
             T = self.n_knots
             self._row_knots = np.concatenate([np.arange(T), [0], np.arange(T - 1)])
@@ -241,8 +243,6 @@ class ObstacleBatch:
             self._index_a = np.arange(len(rows))[:, None]
             self._index_k = np.arange(T + 1)[None]
             self._start_tangent = bool((self._start_planes[0] < 0).any())
-            q = self.start[:, None]
-            self._start_sep = np.concatenate([self._lower0_open - q, q - self._upper0_open], axis=-1)
 
     def separations(self, pos: np.ndarray) -> np.ndarray:
         """Signed distance (A, T, 6) of each row's point outside each face of its inflated box;
@@ -327,11 +327,7 @@ class ObstacleBatch:
         inside), or, rounded and off an edge or a corner, the tangent there (face -1); with the
         tangents' nu (A, 3) and beta (A,) (zero for faces)."""
         q = self.start
-        lower0, upper0 = self._box0[0] - self.margin, self._box0[1] + self.margin
-        finite = np.isfinite(self._face_bound0)
-        sep = np.concatenate([np.where(finite[:, :3], lower0, -np.inf) - q,
-                              q - np.where(finite[:, 3:], upper0, np.inf)], axis=-1)
-        face = sep.argmax(axis=-1)
+        face = self._start_sep[:, 0].argmax(axis=-1)
         nu, beta = np.zeros((len(q), 3)), np.zeros(len(q))
         nearest = np.clip(q, *self._box0)
         outside = q - nearest
