@@ -17,7 +17,7 @@ from .robot_spec import (
 )
 
 __all__ = ["CAPSULE_RADII_M", "capsule_segments", "box_signed_distance", "segment_box_distance",
-           "segments_clear", "arm_box_clearance", "arm_torso_clearance"]
+           "segments_clear", "least_clearance_m", "arm_box_clearance", "arm_torso_clearance"]
 
 # Frame carrying each capsule link and the link origin's offset in that frame.
 _LINK_FRAMES = {"RBicep": (1, (0.0, 0.0, 0.0)), "RForeArm": (3, (0.0, 0.0, 0.0)), "RWrist": (3, WRIST_ORIGIN_M)}
@@ -40,9 +40,18 @@ def capsule_segments(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def box_signed_distance(points: np.ndarray, center: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
     """Signed distance (m) from points (..., 3) to a box: positive outside, negative inside."""
     d = np.abs(points - center) - half_extents
-    outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
-    inside = np.minimum(d.max(axis=-1), 0.0)
+    # By coordinate, not as reductions over the last axis of 3 (numpy's reductions over so short an
+    # axis cost several times the arithmetic); the same sums in the same order, bit for bit.
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    ox, oy, oz = np.maximum(x, 0.0), np.maximum(y, 0.0), np.maximum(z, 0.0)
+    outside = np.sqrt(ox * ox + oy * oy + oz * oz)
+    inside = np.minimum(np.maximum(np.maximum(x, y), z), 0.0)
     return outside + inside
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Sum over the last axis (of 3) of a * b, by coordinate (as ``box_signed_distance``)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
 # The 12 (pair, sign) combinations of coordinates i < j with signs si, sj.
@@ -80,9 +89,9 @@ def _segment_candidates(start: np.ndarray, seg: np.ndarray, center: np.ndarray,
     active = x_mid != bound
     d = np.where(active, seg[..., None, :], 0.0)
     target = np.where(active, bound - rel[..., None, :], 0.0)
-    dd = (d * d).sum(-1)
+    dd = _dot3(d, d)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_star = np.where(dd > 0.0, (d * target).sum(-1) / np.where(dd > 0.0, dd, 1.0), mids)
+        t_star = np.where(dd > 0.0, _dot3(d, target) / np.where(dd > 0.0, dd, 1.0), mids)
     t_star = np.clip(t_star, breaks[..., :-1], breaks[..., 1:])
     extra = np.clip(np.nan_to_num(np.concatenate([mid_cross, equal], axis=-1), posinf=0.0, neginf=0.0), 0.0, 1.0)
     return np.concatenate([breaks, t_star, extra], axis=-1)
@@ -122,7 +131,7 @@ def segments_clear(start: np.ndarray, end: np.ndarray, center: np.ndarray, half_
         np.asarray(center, dtype=float), np.asarray(half_extents, dtype=float))
     need = np.broadcast_to(np.asarray(min_distance_m, dtype=float), start.shape[:-1])
     seg = end - start
-    length = np.sqrt((seg * seg).sum(axis=-1))
+    length = np.sqrt(_dot3(seg, seg))
     coarse = box_signed_distance(np.stack([start, start + 0.5 * seg, end], axis=-2), center[..., None, :],
                                  half_extents[..., None, :])  # (..., 3): start, middle, end
     clear = coarse[..., 1] - 0.5 * length >= need
@@ -139,6 +148,28 @@ def segments_clear(start: np.ndarray, end: np.ndarray, center: np.ndarray, half_
                                                         h[undecided]) >= n[undecided]
         clear[open_] = sub_clear
     return clear
+
+
+def least_clearance_m(start: np.ndarray, end: np.ndarray, center: np.ndarray, half_extents: np.ndarray,
+                      radius_m: np.ndarray | float) -> float:
+    """``(segment_box_distance(start, end, center, half_extents) - radius_m).min()``, the same value,
+    cheaper: the exact distance only for the segments whose lower bound (from the midpoint, as in
+    `segments_clear`) comes within 1e-9 m of the least upper bound (the distance of a segment's
+    start, midpoint or end): no other can hold the least. All arguments broadcast (..., 3),
+    ``radius_m`` (...); inf for no segments."""
+    start, end, center, half_extents = np.broadcast_arrays(
+        np.asarray(start, dtype=float), np.asarray(end, dtype=float),
+        np.asarray(center, dtype=float), np.asarray(half_extents, dtype=float))
+    if start.size == 0:
+        return float("inf")
+    radius = np.broadcast_to(np.asarray(radius_m, dtype=float), start.shape[:-1])
+    seg = end - start
+    coarse = box_signed_distance(np.stack([start, start + 0.5 * seg, end], axis=-2), center[..., None, :],
+                                 half_extents[..., None, :])  # (..., 3): start, middle, end
+    best = (coarse.min(axis=-1) - radius).min()
+    near = coarse[..., 1] - 0.5 * np.sqrt(_dot3(seg, seg)) - radius <= best + 1e-9
+    exact = segment_box_distance(start[near], end[near], center[near], half_extents[near])
+    return float((exact - radius[near]).min())
 
 
 def arm_box_clearance(q: np.ndarray, centers: np.ndarray, half_extents: np.ndarray) -> np.ndarray:

@@ -27,6 +27,14 @@ from .terms import FACES, ArmTerms, build_terms
 __all__ = ["ArmProblem", "face_hint_starts", "multistart_key", "subproblem_shape"]
 
 
+def _steps(theta_init: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """The knots' steps (T, 4): theta_t - theta_{t-1}, from theta_init."""
+    d = np.empty_like(theta)
+    d[0] = theta[0] - theta_init
+    d[1:] = theta[1:] - theta[:-1]
+    return d
+
+
 class ArmProblem:
     """A planning problem, a starting trajectory and face hints, with the problem's rows, posed
     for the planner's ``settings`` (their model and proximal weight fix the subproblem's shape).
@@ -83,7 +91,7 @@ class ArmProblem:
         if w.l1_reference > 0:
             c += w.l1_reference * float(np.abs(theta - p.reference_rad).sum())
         if w.velocity > 0:
-            d = np.diff(np.vstack([p.theta_init_rad, theta]), axis=0)
+            d = _steps(p.theta_init_rad, theta)
             c += w.velocity * float((d * d).sum())
         return c
 
@@ -92,7 +100,7 @@ class ArmProblem:
         p = self.problem
         v = float(np.maximum(theta - UPPER_RAD, 0).sum() + np.maximum(LOWER_RAD - theta, 0).sum())
         if p.max_step_rad is not None:
-            d = np.abs(np.diff(np.vstack([p.theta_init_rad, theta]), axis=0))
+            d = np.abs(_steps(p.theta_init_rad, theta))
             v += float(np.maximum(d - p.max_step_rad, 0).sum())
         if p.fixed_final:
             v += float(np.abs(theta[-1] - p.theta_final_rad).sum())
@@ -157,7 +165,7 @@ def subproblem_shape(problem: PlanningProblem, settings: PlannerSettings, terms:
     return SubproblemShape(
         n_knots=problem.n_knots,
         n_joints=problem.theta_init_rad.size,
-        row_knots=tuple(int(k) for k in terms.knots),
+        row_knots=tuple(terms.knots.tolist()),
         fixed_final=problem.fixed_final,
         has_step_limit=problem.max_step_rad is not None,
         use_l1=w.l1_reference > 0,

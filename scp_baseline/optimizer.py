@@ -10,6 +10,7 @@ which is also the paper's "true objective".
 from __future__ import annotations
 
 import time
+from functools import cached_property, partial
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -56,7 +57,14 @@ class PlanResult:
     row_labels: tuple[str, ...] = field(default=())
     face_hints: Optional[tuple] = None
     between_knots_violation_m: float = 0.0  # obstacle penetration between knots (diagnostic)
-    violation_by_term: dict = field(default_factory=dict)  # true violation (m) per term label, soft ones too
+    # The true violation per term label, computed when first read (a diagnostic that costs a
+    # tenth of a receding-horizon replan): a callable returning the dict, or None for none.
+    violation_of: Optional[Callable[[], dict]] = field(default=None, repr=False)
+
+    @cached_property
+    def violation_by_term(self) -> dict:
+        """True violation (m) summed per term label, soft terms too."""
+        return {} if self.violation_of is None else self.violation_of()
 
     @property
     def success(self) -> bool:
@@ -196,7 +204,7 @@ class Planner:
             face_hints=face_hints,
             between_knots_violation_m=(arm.between_knots_violation_m(theta)
                                        if s.check_between_knots else float("nan")),
-            violation_by_term=arm.violation_by_term(theta),
+            violation_of=partial(arm.violation_by_term, theta),
         )
 
 

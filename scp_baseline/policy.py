@@ -61,7 +61,7 @@ from typing import Any, Optional
 import numpy as np
 
 from nao_reach_env.controller import SOLVER_GUARD_BAND, ServoLimits
-from nao_reach_env.geometry import (CAPSULE_RADII_M, arm_box_clearance, capsule_segments, segment_box_distance,
+from nao_reach_env.geometry import (CAPSULE_RADII_M, arm_box_clearance, capsule_segments, least_clearance_m,
                                     segments_clear)
 from nao_reach_env.box import boxes_to_array
 from nao_reach_env.checks import integer, real_array, real_number
@@ -886,8 +886,8 @@ class SCPPolicy:
                            path[-1:]])
         start, end = capsule_segments(dense)  # (samples, capsules, 3)
         centers = self._predicted(now.boxes, now.forecast, np.arange(len(dense)) / s).transpose(1, 0, 2)
-        dist = segment_box_distance(start[None], end[None], centers[:, :, None, :], now.boxes[:, None, None, 3:])
-        return float((dist - CAPSULE_RADII_M).min())
+        return least_clearance_m(start[None], end[None], centers[:, :, None, :], now.boxes[:, None, None, 3:],
+                                 CAPSULE_RADII_M)
 
     def _braking(self, now: Observed) -> np.ndarray:
         """The configurations (k, 4), one per control step, the arm passes through if it brakes

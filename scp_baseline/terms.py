@@ -11,6 +11,7 @@ rows. Robot specifics live here and in ``arm.py``.
 from __future__ import annotations
 
 import itertools
+from functools import lru_cache
 
 import numpy as np
 
@@ -58,6 +59,15 @@ class PointBoundRows:
     def select(self, pos: np.ndarray, jac, theta: np.ndarray):
         """The coordinate, sign and bound (each (R,)) each row bounds at this iterate; no tangent rows."""
         return self.coords, self.signs, self.bounds, None
+
+
+@lru_cache(maxsize=None)
+def _row_knots(n_knots: int, paired: bool) -> np.ndarray:
+    """The knot of each of an ``ObstacleRows``' rows: 0..T-1, then for rows over the steps between
+    knots (``paired``) 0 (the first step's start) and 0..T-2 (the other steps' starts); read-only."""
+    knots = np.concatenate([np.arange(n_knots), [0], np.arange(n_knots - 1)]) if paired else np.arange(n_knots)
+    knots.setflags(write=False)
+    return knots
 
 
 class ObstacleRows:
@@ -131,10 +141,7 @@ class ObstacleRows:
         self.bend_m_per_rad2 = np.zeros(4) if bend_m_per_rad2 is None else np.asarray(bend_m_per_rad2, float).reshape(4)
         if (self.start_m is None) != (self.start_rad is None):
             raise ValueError("ObstacleRows needs both start_rad and start_m, or neither")
-        if self.start_m is None:
-            self.knots = np.arange(n_knots)
-        else:
-            self.knots = np.concatenate([np.arange(n_knots), [0], np.arange(n_knots - 1)])
+        self.knots = _row_knots(self.n_knots, self.start_m is not None)
         self.n_rows = int(self.knots.size)
         self.label = label
         self._face_bound = np.concatenate([self.lower, self.upper], axis=-1)  # (1 or T, 6)
@@ -223,12 +230,12 @@ class ObstacleBatch:
         if self.paired:
             self.bend_m_per_rad2 = np.stack([r.bend_m_per_rad2 for r in rows])  # (A, 4)
             self.start_rad = rows[0].start_rad
-            if any(not np.array_equal(r.start_rad, self.start_rad) for r in rows):
+            if not (np.stack([r.start_rad for r in rows]) == self.start_rad).all():
                 raise ValueError("an ObstacleBatch's rows with a start need the same start_rad")
             # The boxes in their own frame (no displacement: where they are at the start).
-            self._face_bound0 = np.stack([r._face_bound[0] - np.tile(r.shift[0], 2) for r in rows])  # (A, 6)
-            self._box0 = (np.stack([r.box_lower[0] - r.shift[0] for r in rows]),
-                          np.stack([r.box_upper[0] - r.shift[0] for r in rows]))
+            shift0 = self.shift[:, 0]  # (A, 3)
+            self._face_bound0 = self.face_bound[:, 0] - np.concatenate([shift0, shift0], axis=-1)  # (A, 6)
+            self._box0 = (self.box_lower[:, 0] - shift0, self.box_upper[:, 0] - shift0)
             self.start = np.stack([r.start_m for r in rows])  # (A, 3)
             lower0, upper0 = self._face_bound0[:, :3], self._face_bound0[:, 3:]
             self._lower0_open = np.where(np.isfinite(lower0), lower0, -np.inf)[:, None]  # (A, 1, 3)
@@ -237,7 +244,7 @@ class ObstacleBatch:
             self._start_sep = np.concatenate([self._lower0_open - q, q - self._upper0_open], axis=-1)  # (A, 1, 6)
             self._start_planes = self._start_plane()
             T = self.n_knots
-            self._row_knots = np.concatenate([np.arange(T), [0], np.arange(T - 1)])
+            self._row_knots = _row_knots(T, True)
             self._row_before = np.concatenate([[0], np.arange(T - 1)])
             self._row_points = self._row_knots + 1  # into the start and the knots' points
             self._index_a = np.arange(len(rows))[:, None]
@@ -363,7 +370,9 @@ class ObstacleBatch:
         gradient adds (its dependence on the step's other end, like the plane's, is left out).
         """
         T, A = self.n_knots, len(face)
-        steps = np.diff(theta, axis=0, prepend=self.start_rad[None])  # (T, 4)
+        steps = np.empty_like(theta)  # (T, 4): each step's joint motion, the first from the start
+        steps[0] = theta[0] - self.start_rad
+        steps[1:] = theta[1:] - theta[:-1]
         allowance = self.bend_m_per_rad2 @ (steps * steps).T  # (A, T): sum_j w_j d_j^2 of each step
         moving = self.shift.shape[1] > 1
         S = np.concatenate([self._start_sep, sep], axis=1)  # (A, T + 1, 6): the start, then the knots

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from nao_reach_env.box import Box
-from nao_reach_env.geometry import (arm_box_clearance, arm_torso_clearance, box_signed_distance, segment_box_distance,
-                                    segments_clear)
+from nao_reach_env.geometry import (CAPSULE_RADII_M, arm_box_clearance, arm_torso_clearance, box_signed_distance,
+                                    capsule_segments, least_clearance_m, segment_box_distance, segments_clear)
 from nao_reach_env.ik import solve_hand_ik
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
@@ -50,6 +50,29 @@ def test_segments_clear_decides_as_the_exact_distance(seed):
     for need in (rng.uniform(-0.05, 0.1, 3000), exact - 1e-9, exact + 1e-9, 0.02):
         np.testing.assert_array_equal(segments_clear(a, b, c, h, need), exact >= need)
     assert segments_clear(a, b, c, h, exact - 1e-9).all() and not segments_clear(a, b, c, h, exact + 1e-9).any()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_least_clearance_is_the_least_exact_distance_bit_for_bit(seed):
+    """Its bounds only skip work: the same float as the least exact distance less the radii, for
+    the arm's capsules along random paths (boxes that move with each sample), and for random
+    segments that touch or cross a box."""
+    rng = np.random.default_rng(seed)
+    for _ in range(30):
+        path = np.cumsum(rng.uniform(-0.05, 0.05, (61, 4)), axis=0) + rng.uniform(LOWER_RAD, UPPER_RAD)
+        start, end = capsule_segments(np.clip(path, LOWER_RAD, UPPER_RAD))  # (61, capsules, 3)
+        centers = rng.uniform(-0.1, 0.25, (2, 1, 1, 3)) + np.linspace(0, 0.1, 61)[None, :, None, None] * rng.normal(size=3)
+        halves = rng.uniform(0.02, 0.1, (2, 1, 1, 3))
+        exact = (segment_box_distance(start[None], end[None], centers, halves) - CAPSULE_RADII_M).min()
+        assert least_clearance_m(start[None], end[None], centers, halves, CAPSULE_RADII_M) == exact
+    a = rng.uniform(-0.1, 0.1, (500, 3))
+    b = a + rng.uniform(-0.1, 0.1, (500, 3)) * rng.choice([0.0, 0.01, 1.0], (500, 1))
+    c, h = rng.uniform(-0.02, 0.02, 3), rng.uniform(0.01, 0.05, 3)
+    radius = rng.uniform(0.0, 0.02, 500)
+    for k in (1, 7, 500):
+        assert least_clearance_m(a[:k], b[:k], c, h, radius[:k]) == (segment_box_distance(a[:k], b[:k], c, h)
+                                                                       - radius[:k]).min()
+    assert least_clearance_m(a[:0], b[:0], c, h, 0.0) == np.inf
 
 
 def test_torso_clearance_of_known_poses():
