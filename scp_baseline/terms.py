@@ -10,6 +10,7 @@ rows. Robot specifics live here and in ``arm.py``.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from functools import lru_cache
 
@@ -260,11 +261,14 @@ class ObstacleBatch:
         """True g (A, T) of every row (``ObstacleRows.values``); ``sep``: their separations, if known."""
         if sep is None:  # the largest separation without stacking all six (the searches' hot path)
             sep = np.maximum(self._lower_open - pos, pos - self._upper_open)
-        square = -sep.max(axis=-1)
+        # By coordinate, not a reduction over the last axis (numpy's are slow over so few): the
+        # roadmap's queries take these of every sample.
+        square = -functools.reduce(np.maximum, [sep[..., i] for i in range(sep.shape[-1])])
         if not self.rounded.any():
             return square
         outside = pos - np.clip(pos, self.box_lower, self.box_upper)
-        dist = np.sqrt((outside * outside).sum(axis=-1))
+        x, y, z = outside[..., 0], outside[..., 1], outside[..., 2]
+        dist = np.sqrt(x * x + y * y + z * z)
         # Inside: the depth to the nearest face (that of the inflated box's, less the margin).
         return np.where(self.rounded[:, None] & (dist > 0), self.margin - dist, square)
 
