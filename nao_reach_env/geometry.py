@@ -69,8 +69,7 @@ def _segment_candidates(start: np.ndarray, seg: np.ndarray, center: np.ndarray,
     of these are equal or where a coordinate crosses the centre.
     """
     rel = start - center  # (..., 3); center and half_extents broadcast against start
-    rel, seg = np.broadcast_arrays(rel, seg)
-    half_extents = np.broadcast_to(half_extents, rel.shape)
+    rel, seg, half_extents = np.broadcast_arrays(rel, seg, half_extents)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = np.where(seg != 0.0, 1.0 / seg, np.inf)
         planes = np.concatenate([(-half_extents - rel) * inv, (half_extents - rel) * inv], axis=-1)  # (..., 6)
@@ -79,21 +78,26 @@ def _segment_candidates(start: np.ndarray, seg: np.ndarray, center: np.ndarray,
         si_seg = _SI * seg[..., _PI] - _SJ * seg[..., _PJ]
         num = half_extents[..., _PI] - half_extents[..., _PJ] - _SI * rel[..., _PI] + _SJ * rel[..., _PJ]
         equal = np.where(si_seg != 0.0, num / np.where(si_seg != 0.0, si_seg, 1.0), 0.0)  # (..., 12)
-    breaks = np.concatenate([np.zeros(rel.shape[:-1] + (1,)), np.ones(rel.shape[:-1] + (1,)),
-                             np.clip(np.nan_to_num(planes, posinf=1.0, neginf=0.0), 0.0, 1.0)], axis=-1)
-    breaks = np.sort(breaks, axis=-1)  # (..., 8)
-    # Stationary point of each piece between consecutive breaks.
-    mids = 0.5 * (breaks[..., 1:] + breaks[..., :-1])  # (..., 7)
-    x_mid = rel[..., None, :] + mids[..., None] * seg[..., None, :]  # (..., 7, 3)
-    bound = np.clip(x_mid, -half_extents[..., None, :], half_extents[..., None, :])
-    active = x_mid != bound
-    d = np.where(active, seg[..., None, :], 0.0)
-    target = np.where(active, bound - rel[..., None, :], 0.0)
-    dd = _dot3(d, d)
-    with np.errstate(divide="ignore", invalid="ignore"):
+        # Plane crossings in [0, 1]: +inf to 1, -inf and NaN (a segment in a face's plane) to 0.
+        crossing = np.clip(planes, 0.0, 1.0)
+        crossing[np.isnan(crossing)] = 0.0
+        breaks = np.sort(np.concatenate([np.zeros(rel.shape[:-1] + (1,)), np.ones(rel.shape[:-1] + (1,)), crossing],
+                                        axis=-1), axis=-1)  # (..., 8)
+        # Stationary point of each piece between consecutive breaks.
+        mids = 0.5 * (breaks[..., 1:] + breaks[..., :-1])  # (..., 7)
+        x_mid = rel[..., None, :] + mids[..., None] * seg[..., None, :]  # (..., 7, 3)
+        bound = np.clip(x_mid, -half_extents[..., None, :], half_extents[..., None, :])
+        active = x_mid != bound
+        d = np.where(active, seg[..., None, :], 0.0)
+        target = np.where(active, bound - rel[..., None, :], 0.0)
+        dd = _dot3(d, d)
         t_star = np.where(dd > 0.0, _dot3(d, target) / np.where(dd > 0.0, dd, 1.0), mids)
-    t_star = np.clip(t_star, breaks[..., :-1], breaks[..., 1:])
-    extra = np.clip(np.nan_to_num(np.concatenate([mid_cross, equal], axis=-1), posinf=0.0, neginf=0.0), 0.0, 1.0)
+        t_star = np.clip(t_star, breaks[..., :-1], breaks[..., 1:])
+        # The centre crossings and the equalities in [0, 1]; none where not finite.
+        extra = np.concatenate([mid_cross, equal], axis=-1)
+        finite = np.isfinite(extra)
+        extra = np.clip(extra, 0.0, 1.0)
+        extra[~finite] = 0.0
     return np.concatenate([breaks, t_star, extra], axis=-1)
 
 
@@ -153,10 +157,10 @@ def segments_clear(start: np.ndarray, end: np.ndarray, center: np.ndarray, half_
 def least_clearance_m(start: np.ndarray, end: np.ndarray, center: np.ndarray, half_extents: np.ndarray,
                       radius_m: np.ndarray | float) -> float:
     """``(segment_box_distance(start, end, center, half_extents) - radius_m).min()``, the same value,
-    cheaper: the exact distance only for the segments whose lower bound (from the midpoint, as in
-    `segments_clear`) comes within 1e-9 m of the least upper bound (the distance of a segment's
-    start, midpoint or end): no other can hold the least. All arguments broadcast (..., 3),
-    ``radius_m`` (...); inf for no segments."""
+    cheaper: the exact distance only for the segments that can hold the least. A segment's lower
+    bound (from its midpoint, then from `_PIECES` pieces, as in `segments_clear`) must come within
+    1e-9 m of the least upper bound (the distance at a point of any segment). All arguments
+    broadcast (..., 3), ``radius_m`` (...); inf for no segments."""
     start, end, center, half_extents = np.broadcast_arrays(
         np.asarray(start, dtype=float), np.asarray(end, dtype=float),
         np.asarray(center, dtype=float), np.asarray(half_extents, dtype=float))
@@ -164,12 +168,19 @@ def least_clearance_m(start: np.ndarray, end: np.ndarray, center: np.ndarray, ha
         return float("inf")
     radius = np.broadcast_to(np.asarray(radius_m, dtype=float), start.shape[:-1])
     seg = end - start
+    length = np.sqrt(_dot3(seg, seg))
     coarse = box_signed_distance(np.stack([start, start + 0.5 * seg, end], axis=-2), center[..., None, :],
                                  half_extents[..., None, :])  # (..., 3): start, middle, end
     best = (coarse.min(axis=-1) - radius).min()
-    near = coarse[..., 1] - 0.5 * np.sqrt(_dot3(seg, seg)) - radius <= best + 1e-9
-    exact = segment_box_distance(start[near], end[near], center[near], half_extents[near])
-    return float((exact - radius[near]).min())
+    near = coarse[..., 1] - 0.5 * length - radius <= best + 1e-9
+    s, g, c, h, r = start[near], seg[near], center[near], half_extents[near], radius[near]
+    # The segments left, cut into pieces: a tighter bound on each, and more points for the upper one.
+    sd = box_signed_distance(s[:, None, :] + _PIECE_T[:, None] * g[:, None, :], c[:, None, :],
+                             h[:, None, :])  # (near, pieces + 1)
+    best = min(best, (sd.min(axis=-1) - r).min())
+    near = 0.5 * ((sd[:, 1:] + sd[:, :-1]).min(axis=-1) - length[near] * (1.0 / _PIECES)) - r <= best + 1e-9
+    exact = segment_box_distance(s[near], s[near] + g[near], c[near], h[near])
+    return float((exact - r[near]).min())
 
 
 def arm_box_clearance(q: np.ndarray, centers: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
