@@ -158,27 +158,36 @@ def least_clearance_m(start: np.ndarray, end: np.ndarray, center: np.ndarray, ha
                       radius_m: np.ndarray | float) -> float:
     """``(segment_box_distance(start, end, center, half_extents) - radius_m).min()``, the same value,
     cheaper: the exact distance only for the segments that can hold the least. A segment's lower
-    bound (from its midpoint, then from `_PIECES` pieces, as in `segments_clear`) must come within
-    1e-9 m of the least upper bound (the distance at a point of any segment). All arguments
-    broadcast (..., 3), ``radius_m`` (...); inf for no segments."""
-    start, end, center, half_extents = np.broadcast_arrays(
-        np.asarray(start, dtype=float), np.asarray(end, dtype=float),
-        np.asarray(center, dtype=float), np.asarray(half_extents, dtype=float))
+    bound (from its midpoint, then from `_PIECES` pieces, as in `segments_clear`; the signed
+    distance is 1-Lipschitz) must come within a slack of the least upper bound (the distance at a
+    point of any segment): 1e-9 m, times the largest coordinate where that exceeds 1 m, so that
+    rounding cannot exclude the segment that holds the least. All arguments broadcast (..., 3),
+    ``radius_m`` (...); inf for no segments, NaN if any distance is NaN."""
+    start, end, center, half_extents = (np.asarray(a, dtype=float) for a in (start, end, center, half_extents))
+    radius = np.asarray(radius_m, dtype=float)
+    shape = np.broadcast_shapes(start.shape[:-1], end.shape[:-1], center.shape[:-1], half_extents.shape[:-1],
+                                radius.shape)
+    start, end, center, half_extents = (np.broadcast_to(a, shape + (3,)) for a in (start, end, center, half_extents))
+    radius = np.broadcast_to(radius, shape)
     if start.size == 0:
         return float("inf")
-    radius = np.broadcast_to(np.asarray(radius_m, dtype=float), start.shape[:-1])
     seg = end - start
     length = np.sqrt(_dot3(seg, seg))
     coarse = box_signed_distance(np.stack([start, start + 0.5 * seg, end], axis=-2), center[..., None, :],
                                  half_extents[..., None, :])  # (..., 3): start, middle, end
     best = (coarse.min(axis=-1) - radius).min()
-    near = coarse[..., 1] - 0.5 * length - radius <= best + 1e-9
+    if np.isnan(best):
+        return float("nan")
+    scale = max(1.0, float(np.abs(start).max()), float(np.abs(end).max()),
+                float((np.abs(center) + half_extents).max()))
+    slack = 1e-9 * scale
+    near = coarse[..., 1] - 0.5 * length - radius <= best + slack
     s, g, c, h, r = start[near], seg[near], center[near], half_extents[near], radius[near]
     # The segments left, cut into pieces: a tighter bound on each, and more points for the upper one.
     sd = box_signed_distance(s[:, None, :] + _PIECE_T[:, None] * g[:, None, :], c[:, None, :],
                              h[:, None, :])  # (near, pieces + 1)
     best = min(best, (sd.min(axis=-1) - r).min())
-    near = 0.5 * ((sd[:, 1:] + sd[:, :-1]).min(axis=-1) - length[near] * (1.0 / _PIECES)) - r <= best + 1e-9
+    near = 0.5 * ((sd[:, 1:] + sd[:, :-1]).min(axis=-1) - length[near] * (1.0 / _PIECES)) - r <= best + slack
     exact = segment_box_distance(s[near], s[near] + g[near], c[near], h[near])
     return float((exact - r[near]).min())
 

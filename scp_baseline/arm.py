@@ -29,7 +29,7 @@ __all__ = ["ArmProblem", "face_hint_starts", "multistart_key", "subproblem_shape
 
 def _steps(theta_init: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """The knots' steps (T, 4): theta_t - theta_{t-1}, from theta_init."""
-    d = np.empty_like(theta)
+    d = np.empty(np.shape(theta))  # float64, as np.diff(np.vstack(...)) of float64 theta_init gave
     d[0] = theta[0] - theta_init
     d[1:] = theta[1:] - theta[:-1]
     return d

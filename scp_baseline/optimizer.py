@@ -10,8 +10,8 @@ which is also the paper's "true objective".
 from __future__ import annotations
 
 import time
-from functools import cached_property, partial
 from dataclasses import dataclass, field
+from functools import cached_property, partial
 from typing import Callable, Optional
 
 import numpy as np
@@ -58,7 +58,8 @@ class PlanResult:
     face_hints: Optional[tuple] = None
     between_knots_violation_m: float = 0.0  # obstacle penetration between knots (diagnostic)
     # The true violation per term label, computed when first read (a diagnostic that costs a
-    # tenth of a receding-horizon replan): a callable returning the dict, or None for none.
+    # tenth of a receding-horizon replan): a callable returning the dict, or None for none. It
+    # holds the result's ArmProblem, so a result keeps its problem alive and pickles with it.
     violation_of: Optional[Callable[[], dict]] = field(default=None, repr=False)
 
     @cached_property

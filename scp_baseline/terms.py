@@ -10,9 +10,8 @@ rows. Robot specifics live here and in ``arm.py``.
 
 from __future__ import annotations
 
-import functools
 import itertools
-from functools import lru_cache
+from functools import lru_cache, reduce
 
 import numpy as np
 
@@ -63,7 +62,7 @@ class PointBoundRows:
 
 
 @lru_cache(maxsize=None)
-def _row_knots(n_knots: int, paired: bool) -> np.ndarray:
+def _knot_of_each_row(n_knots: int, paired: bool) -> np.ndarray:
     """The knot of each of an ``ObstacleRows``' rows: 0..T-1, then for rows over the steps between
     knots (``paired``) 0 (the first step's start) and 0..T-2 (the other steps' starts); read-only."""
     knots = np.concatenate([np.arange(n_knots), [0], np.arange(n_knots - 1)]) if paired else np.arange(n_knots)
@@ -142,7 +141,7 @@ class ObstacleRows:
         self.bend_m_per_rad2 = np.zeros(4) if bend_m_per_rad2 is None else np.asarray(bend_m_per_rad2, float).reshape(4)
         if (self.start_m is None) != (self.start_rad is None):
             raise ValueError("ObstacleRows needs both start_rad and start_m, or neither")
-        self.knots = _row_knots(self.n_knots, self.start_m is not None)
+        self.knots = _knot_of_each_row(self.n_knots, self.start_m is not None)
         self.n_rows = int(self.knots.size)
         self.label = label
         self._face_bound = np.concatenate([self.lower, self.upper], axis=-1)  # (1 or T, 6)
@@ -245,7 +244,7 @@ class ObstacleBatch:
             self._start_sep = np.concatenate([self._lower0_open - q, q - self._upper0_open], axis=-1)  # (A, 1, 6)
             self._start_planes = self._start_plane()
             T = self.n_knots
-            self._row_knots = _row_knots(T, True)
+            self._row_knots = _knot_of_each_row(T, True)
             self._row_before = np.concatenate([[0], np.arange(T - 1)])
             self._row_points = self._row_knots + 1  # into the start and the knots' points
             self._index_a = np.arange(len(rows))[:, None]
@@ -263,7 +262,7 @@ class ObstacleBatch:
             sep = np.maximum(self._lower_open - pos, pos - self._upper_open)
         # By coordinate, not a reduction over the last axis (numpy's are slow over so few): the
         # roadmap's queries take these of every sample.
-        square = -functools.reduce(np.maximum, [sep[..., i] for i in range(sep.shape[-1])])
+        square = -reduce(np.maximum, [sep[..., i] for i in range(sep.shape[-1])])
         if not self.rounded.any():
             return square
         outside = pos - np.clip(pos, self.box_lower, self.box_upper)
@@ -374,7 +373,7 @@ class ObstacleBatch:
         gradient adds (its dependence on the step's other end, like the plane's, is left out).
         """
         T, A = self.n_knots, len(face)
-        steps = np.empty_like(theta)  # (T, 4): each step's joint motion, the first from the start
+        steps = np.empty(theta.shape)  # (T, 4): each step's joint motion, the first from the start
         steps[0] = theta[0] - self.start_rad
         steps[1:] = theta[1:] - theta[:-1]
         allowance = self.bend_m_per_rad2 @ (steps * steps).T  # (A, T): sum_j w_j d_j^2 of each step

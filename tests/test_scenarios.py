@@ -75,6 +75,21 @@ def test_least_clearance_is_the_least_exact_distance_bit_for_bit(seed):
     assert least_clearance_m(a[:0], b[:0], c, h, 0.0) == np.inf
 
 
+def test_least_clearance_at_large_coordinates_with_nan_and_wide_radii():
+    """Its slack grows with the coordinates (rounding there exceeds 1e-9 m); a NaN distance gives
+    NaN; radii broadcast against the segments as in the exact expression."""
+    start = np.array([[1e8, 1e8, 0.0], [2.9 + 2e-9, 0.0, 0.0]])
+    end = np.array([[2.9, 0.0, 0.0], [2.9 + 2e-9, 0.0, 0.0]])
+    c, h = np.zeros(3), np.ones(3)
+    assert least_clearance_m(start, end, c, h, 0.0) == segment_box_distance(start, end, c, h).min()
+    assert np.isnan(least_clearance_m(np.zeros((2, 3)), np.ones((2, 3)), np.array([[5.0, 5, 5], [np.nan, 0, 0]]),
+                                      np.full(3, 0.1), 0.0))
+    radii = np.array([0.1, 0.2])
+    a, b, center = np.zeros(3), np.ones(3), np.full(3, 5.0)
+    assert least_clearance_m(a, b, center, np.full(3, 0.1), radii) == (
+        segment_box_distance(a, b, center, np.full(3, 0.1)) - radii).min()
+
+
 def test_torso_clearance_of_known_poses():
     # Arm forward or hanging straight down: the shoulder capsule keeps its 8 mm from the torso.
     assert arm_torso_clearance(np.array([0.0, 0.0, 0.0, 0.1])) == pytest.approx(0.008, abs=1e-9)

@@ -68,6 +68,14 @@ class PiqpSolver:
             cols = np.concatenate([np.arange(N), np.arange(N - n)])
             vals = np.concatenate([np.ones(N), -np.ones(N - n)])
             self._step_coo = (rows, cols, vals)
+        if shape.use_l1:
+            # The epigraph rows theta_i - e_i and theta_i + e_i, two entries each: their row offsets,
+            # their columns (theta_i, then e_i less the epigraph's first column, which moves with
+            # the rows kept) and values, the same every solve.
+            self._epi_rows = np.repeat(np.arange(N), 2)
+            self._epi_cols = np.stack([np.arange(N), np.arange(N)], axis=1).ravel()
+            self._epi_moves = np.tile([0, 1], N)
+            self._epi_vals = {sign: np.tile([1.0, sign], N) for sign in (-1.0, 1.0)}
         self.last_rows_kept = shape.n_rows
 
     def _fixed_matrices(self, n_var: int):
@@ -80,7 +88,11 @@ class PiqpSolver:
                               shape=(n_var, n_var))
             A = None
             if self.shape.fixed_final:
-                A = sp.csc_matrix((np.ones(n), (np.arange(n), np.arange(N - n, N))), shape=(n, n_var))
+                # One entry in each of the final knot's columns N - n .. N - 1, in CSC directly
+                # (what scipy's conversion from triplets gives, at a fraction of its cost).
+                indptr = np.concatenate([np.zeros(N - n + 1), np.arange(1, n + 1), np.full(n_var - N, n)])
+                A = sp.csc_matrix((np.ones(n), np.arange(n, dtype=np.int32), indptr.astype(np.int32)),
+                                  shape=(n, n_var))
             self._fixed[n_var] = (P, A)
         return self._fixed[n_var]
 
@@ -129,11 +141,11 @@ class PiqpSolver:
             m += K
         if n_epi:
             ref = data.reference.ravel()
-            epi = N + K + np.arange(N)
+            epi_cols = self._epi_cols + (N + K) * self._epi_moves  # theta_i, then e_i = column N + K + i
             for sign in (-1.0, 1.0):  # theta - e <= ref <= theta + e
-                rows.append(m + np.repeat(np.arange(N), 2))
-                cols.append(np.stack([np.arange(N), epi], axis=1).ravel())
-                vals.append(np.tile([1.0, sign], N))
+                rows.append(m + self._epi_rows)
+                cols.append(epi_cols)
+                vals.append(self._epi_vals[sign])
                 m += N
             lo += [np.full(N, -np.inf), ref]
             hi += [ref, np.full(N, np.inf)]
@@ -142,7 +154,9 @@ class PiqpSolver:
             rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
             order = np.lexsort((rows, cols))
             indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=n_var))])
-            G = sp.csc_matrix((vals[order], rows[order], indptr), shape=(m, n_var))
+            # 32-bit indices, as scipy would make them (it checks and casts 64-bit ones, at a cost).
+            G = sp.csc_matrix((vals[order], rows[order].astype(np.int32), indptr.astype(np.int32)),
+                              shape=(m, n_var))
             h_l, h_u = np.concatenate(lo), np.concatenate(hi)
         return P, c, A, b, G, h_l, h_u, x_l, x_u, keep
 
