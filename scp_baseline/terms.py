@@ -214,15 +214,16 @@ class ObstacleBatch:
                 arrays = [np.broadcast_to(a, (k,) + a.shape[1:]) for a in arrays]
             return np.stack(arrays)
 
-        self.lower, self.upper = stack("lower"), stack("upper")  # (A, k, 3): the inflated boxes
+        self.margin = np.array([r.margin_m for r in rows])[:, None]  # (A, 1)
         self.box_lower, self.box_upper = stack("box_lower"), stack("box_upper")
-        self.face_bound = stack("_face_bound")  # (A, k, 6)
+        # (A, k, 3): the inflated boxes, as each row's (ObstacleRows: box -/+ its margin)
+        self.lower, self.upper = self.box_lower - self.margin[:, :, None], self.box_upper + self.margin[:, :, None]
+        self.face_bound = np.concatenate([self.lower, self.upper], axis=-1)  # (A, k, 6)
         # The inflated boxes with their faces at infinity moved to the far side: every
         # separation from such a face is -inf.
         finite = np.isfinite(self.face_bound)
         self._lower_open = np.where(finite[..., :3], self.lower, -np.inf)
         self._upper_open = np.where(finite[..., 3:], self.upper, np.inf)
-        self.margin = np.array([r.margin_m for r in rows])[:, None]  # (A, 1)
         self.rounded = np.array([r.rounded for r in rows])
         self.hint = np.array([-1 if r.hint is None else r.hint for r in rows])  # (A,), -1: no hint
         self._hinted = self.hint >= 0
@@ -500,21 +501,12 @@ class ArmTerms:
         self._index = {p: i for i, p in enumerate(self.points)}
         self.knots = np.concatenate([t.knots for t in terms]) if terms else np.zeros(0, dtype=int)
         self.n_rows = int(self.knots.size)
-        self._row_point = (
-            np.concatenate([np.full(t.n_rows, self._index[t.point]) for t in terms])
-            if terms
-            else np.zeros(0, dtype=int)
-        )
+        counts = [t.n_rows for t in terms]
+        self._row_point = np.repeat(np.array([self._index[t.point] for t in terms], dtype=int), counts)
         # Rows that count in a plan's feasibility (soft rows count in the merit only).
-        self.row_hard = (
-            np.concatenate([np.full(t.n_rows, not t.soft) for t in terms])
-            if terms
-            else np.zeros(0, dtype=bool)
-        )
+        self.row_hard = np.repeat(np.array([not t.soft for t in terms], dtype=bool), counts)
         # Relative slack weight of every row.
-        self.row_weights = (
-            np.concatenate([np.full(t.n_rows, t.weight) for t in terms]) if terms else np.zeros(0)
-        )
+        self.row_weights = np.repeat(np.array([t.weight for t in terms], dtype=float), counts)
         # The terms in order, each run of obstacle rows over the same knots as one ObstacleBatch:
         # (first row, the term or batch, the index of its point or (A,) of its rows' points).
         self._parts: list[tuple[int, object, object]] = []
