@@ -125,7 +125,10 @@ class SCPPolicyConfig:
         A first plan takes rows met to within 0.5 mm in all (``feasibility_tol_m``), a tenth of
         the tight tier's margin: the capsule check then decides, and the replans refine (at
         1e-5 m the loop spent half its iterations on the last 0.1 mm). The same tolerance says
-        which attempts never reached a feasible iterate (``_never_feasible``).
+        which attempts never reached a feasible iterate (``_never_feasible``). A replan is one SCP
+        iteration from the plan it refines, its rows met to the same 0.5 mm: two iterations to
+        1e-5 m cost a replan that failed twice the time, and a sixth of the windows failed so.
+        The capsule check decides, as for a first plan.
     replan_on_motion: the first decision cannot see the boxes' motion (the observation holds
         positions only); when a box is first seen moving, and when a box's two turning points
         are first known, a fresh plan is made for where the boxes are going (if that fails, the
@@ -182,8 +185,8 @@ class SCPPolicyConfig:
         model="first_order", solver="piqp", trust_region="adaptive", max_iterations=30,
         feasibility_tol_m=5e-4))
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
-        model="first_order", solver="piqp", trust_region="adaptive", max_iterations=2,
-        check_between_knots=False))
+        model="first_order", solver="piqp", trust_region="adaptive", max_iterations=1,
+        feasibility_tol_m=5e-4, check_between_knots=False))
     replan_on_motion: bool = True
     oscillation_forecast: bool = True
     weights: ObjectiveWeights = field(default_factory=lambda: ObjectiveWeights(
