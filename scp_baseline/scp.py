@@ -39,6 +39,11 @@ __all__ = [
     "run_scp",
 ]
 
+# A rejected step "fits" a cut trust region (its re-solve would return it again) when it is
+# inside the region by more than the solvers' tolerances: relative, and absolute in rad.
+_FITS_REL = 1e-6
+_FITS_ABS_RAD = 1e-9
+
 
 class PlanStatus(str, Enum):
     """How a plan ended."""
@@ -116,8 +121,9 @@ class ConvexifiableProblem(Protocol):
     def subproblem_data(
         self, x: np.ndarray, radius: float, model: RowModel, factor: Optional[np.ndarray]
     ) -> Any:
-        """The convex subproblem at ``x`` within trust radius ``radius``, with the rows' model and
-        the PSD factors (R, n, n) of their Hessians (None for the first-order model)."""
+        """The convex subproblem at ``x`` within the trust region ``|x' - x|_inf <= radius`` (the box
+        the loop measures steps by), with the rows' model and the PSD factors (R, n, n) of their
+        Hessians (None for the first-order model)."""
 
 
 @runtime_checkable
@@ -257,8 +263,17 @@ def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopS
                     if predicted > 0 and actual >= s.expand_ratio * predicted:
                         radius = min(radius * s.trust_expand, s.max_trust_radius_rad)
                 else:
-                    radius *= s.trust_shrink
-                    rejections += 1
+                    # Cut the region; while the rejected step still fits in it, the subproblem's
+                    # optimum is the same step (a smaller box that holds an optimum keeps it), so
+                    # cut again without solving for it.
+                    while True:
+                        radius *= s.trust_shrink
+                        rejections += 1
+                        if radius < s.min_trust_radius_rad or rejections > s.max_rejections:
+                            break
+                        if step < radius * (1.0 - _FITS_REL) - _FITS_ABS_RAD:
+                            continue
+                        break
                     if radius < s.min_trust_radius_rad:
                         radius = s.min_trust_radius_rad
                         status = PlanStatus.CONVERGED

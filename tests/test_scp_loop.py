@@ -144,8 +144,64 @@ def test_loop_rejects_overshooting_steps_and_shrinks_the_trust_region():
     hist = res.history
     rejected = [i for i, h in enumerate(hist[:-1]) if not h.accepted]
     assert rejected, [h.accepted for h in hist]
-    for i in rejected:  # each rejection halves the radius of the next solve
-        assert hist[i + 1].trust_radius_rad == 0.5 * hist[i].trust_radius_rad
+    for i in rejected:  # each rejection halves the radius until the rejected step no longer fits
+        radius, step, k = hist[i].trust_radius_rad, hist[i].step_rad, 1
+        while step < radius * 0.5 ** k * (1 - 1e-6) - 1e-9:
+            k += 1
+        assert hist[i + 1].trust_radius_rad == radius * 0.5 ** k
+
+
+def test_a_cut_region_that_holds_the_rejected_step_is_not_solved_again(monkeypatch):
+    """After a rejection the loop cuts the trust region past every radius the rejected step fits
+    in, without solving there: on the SCP policy's first plans of two one-box scenarios, where it
+    did so, solving at each skipped radius gives the rejected step back."""
+    import dataclasses
+
+    import gymnasium as gym
+
+    import nao_reach_env  # noqa: F401  (registers the envs)
+    from scp_baseline import SCPPolicy
+    from scp_baseline import optimizer
+    from scp_baseline.solvers import piqp_direct
+
+    solves, plans = [], []
+    solve, plan = piqp_direct.PiqpSolver.solve, optimizer.Planner._plan
+
+    def recording_solve(self, data):
+        sol = solve(self, data)
+        solves.append((self, data, sol))
+        return sol
+
+    def recording_plan(self, *args, **kwargs):
+        start = len(solves)
+        res = plan(self, *args, **kwargs)
+        plans.append((res, solves[start:]))
+        return res
+
+    monkeypatch.setattr(piqp_direct.PiqpSolver, "solve", recording_solve)
+    monkeypatch.setattr(optimizer.Planner, "_plan", recording_plan)
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env)
+    for seed in (100000, 100002):
+        policy.predict(env.reset(seed=seed)[0])
+    checked = 0
+    for res, calls in plans:
+        assert len(calls) == len(res.history)  # one record per solve
+        for (a, (solver, data, sol)), b in zip(zip(res.history, calls), res.history[1:]):
+            if a.accepted or b.iteration != a.iteration:
+                continue
+            radius = 0.5 * a.trust_radius_rad
+            assert a.step_rad < radius * (1 - 1e-6) - 1e-9 or b.trust_radius_rad == radius
+            while radius > b.trust_radius_rad:  # each radius skipped: the same step again
+                again = solver.solve(dataclasses.replace(
+                    data, lower=np.maximum(data.lower, data.theta_bar - radius),
+                    upper=np.minimum(data.upper, data.theta_bar + radius)))
+                # The same step to the solver's accuracy: PIQP's tolerances leave up to about
+                # 1e-4 rad between two solves of one optimum, against regions of 0.01-0.5 rad.
+                assert np.abs(again.theta - sol.theta).max() <= 0.01 * radius
+                radius *= 0.5
+                checked += 1
+    assert checked > 0
 
 
 def test_stop_when_ends_the_loop_at_the_first_iterate_it_takes():
