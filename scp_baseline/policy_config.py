@@ -128,7 +128,11 @@ class SCPPolicyConfig:
         which attempts never reached a feasible iterate (``_never_feasible``). A replan is one SCP
         iteration from the plan it refines, its rows met to the same 0.5 mm: two iterations to
         1e-5 m cost a replan that failed twice the time, and a sixth of the windows failed so.
-        The capsule check decides, as for a first plan.
+        The capsule check decides, as for a first plan. A first plan's loop gives up once its
+        trust region has been cut below 3 mrad (``min_trust_radius_rad``; a step of that size
+        moves the hand by a few mm at most): the attempts that get there are stuck in a local
+        minimum of the penalty, a few cm short of feasible, and the next attempt is cheaper
+        than the rest of their 30 iterations.
     replan_on_motion: the first decision cannot see the boxes' motion (the observation holds
         positions only); when a box is first seen moving, and when a box's two turning points
         are first known, a fresh plan is made for where the boxes are going (if that fails, the
@@ -183,7 +187,7 @@ class SCPPolicyConfig:
     clear_between_knots: bool = True
     settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", solver="piqp", trust_region="adaptive", max_iterations=30,
-        feasibility_tol_m=5e-4))
+        feasibility_tol_m=5e-4, min_trust_radius_rad=0.003))
     replan_settings: PlannerSettings = field(default_factory=lambda: PlannerSettings(
         model="first_order", solver="piqp", trust_region="adaptive", max_iterations=1,
         feasibility_tol_m=5e-4, check_between_knots=False))
