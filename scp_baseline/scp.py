@@ -263,17 +263,15 @@ def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopS
                     if predicted > 0 and actual >= s.expand_ratio * predicted:
                         radius = min(radius * s.trust_expand, s.max_trust_radius_rad)
                 else:
-                    # Cut the region; while the rejected step still fits in it, the subproblem's
-                    # optimum is the same step (a smaller box that holds an optimum keeps it), so
-                    # cut again without solving for it.
-                    while True:
+                    # Cut the region; while the rejected step still fits in it, the convex
+                    # subproblem's optimum is that step again (a smaller box that holds an
+                    # optimum keeps it), so cut again without solving for it.
+                    radius *= s.trust_shrink
+                    rejections += 1
+                    while (step < radius * (1.0 - _FITS_REL) - _FITS_ABS_RAD
+                           and radius >= s.min_trust_radius_rad and rejections <= s.max_rejections):
                         radius *= s.trust_shrink
                         rejections += 1
-                        if radius < s.min_trust_radius_rad or rejections > s.max_rejections:
-                            break
-                        if step < radius * (1.0 - _FITS_REL) - _FITS_ABS_RAD:
-                            continue
-                        break
                     if radius < s.min_trust_radius_rad:
                         radius = s.min_trust_radius_rad
                         status = PlanStatus.CONVERGED
