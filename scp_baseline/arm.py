@@ -73,6 +73,13 @@ class ArmProblem:
         """The initial guess (T, 4), before projection."""
         return self._guess
 
+    @property
+    def unique_step(self) -> bool:
+        """True when the subproblems' objective is strictly convex in theta: a velocity or a
+        proximal term (the velocity term's Hessian, a path's Laplacian with its start fixed, is
+        positive definite). The l1 term and the slacks alone leave optima that are not unique."""
+        return self._shape.velocity_weight > 0 or self._shape.proximal_weight > 0
+
     def project(self, theta: np.ndarray) -> np.ndarray:
         """theta clipped to the joint limits, with the fixed final configuration (if any) set."""
         new = np.clip(theta, LOWER_RAD, UPPER_RAD)

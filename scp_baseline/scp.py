@@ -39,10 +39,11 @@ __all__ = [
     "run_scp",
 ]
 
-# A rejected step "fits" a cut trust region (its re-solve would return it again) when it is
-# inside the region by more than the solvers' tolerances: relative, and absolute in rad.
-_FITS_REL = 1e-6
-_FITS_ABS_RAD = 1e-9
+# A rejected step "fits" a cut trust region, so that solving there would give it back, when it is
+# inside the region by a margin well above the solvers' accuracy on their bounds (about 1e-6):
+# relative, and absolute in the units of x (rad for the arm).
+_FITS_REL = 1e-3
+_FITS_ABS_RAD = 1e-6
 
 
 class PlanStatus(str, Enum):
@@ -118,6 +119,13 @@ class ConvexifiableProblem(Protocol):
     def subproblem_key(self) -> Hashable:
         """The structure of this problem's subproblems (the solver cache key)."""
 
+    @property
+    def unique_step(self) -> bool:
+        """Whether every subproblem has one optimum in ``x`` (its objective strictly convex in
+        ``x``, and the trust region its only bound that depends on the radius): then a region cut
+        to a size that still holds a rejected step would give that step again, and the loop cuts
+        past it without solving."""
+
     def subproblem_data(
         self, x: np.ndarray, radius: float, model: RowModel, factor: Optional[np.ndarray]
     ) -> Any:
@@ -189,6 +197,7 @@ def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopS
     """
     s = settings
     second = s.model == "second_order"
+    skip_fitting = bool(problem.unique_step)
     x = problem.project(problem.start())
     merit, cost, hard, limit = initial = problem.evaluate(x)
     radius = s.trust_radius_rad
@@ -265,10 +274,11 @@ def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopS
                 else:
                     # Cut the region; while the rejected step still fits in it, the convex
                     # subproblem's optimum is that step again (a smaller box that holds an
-                    # optimum keeps it), so cut again without solving for it.
+                    # optimum keeps it, if it is the only one), so cut again without solving.
                     radius *= s.trust_shrink
                     rejections += 1
-                    while (step < radius * (1.0 - _FITS_REL) - _FITS_ABS_RAD
+                    while (skip_fitting and sol.status == "optimal"
+                           and step < radius * (1.0 - _FITS_REL) - _FITS_ABS_RAD
                            and radius >= s.min_trust_radius_rad and rejections <= s.max_rejections):
                         radius *= s.trust_shrink
                         rejections += 1

@@ -39,6 +39,7 @@ class PointAndBalls:
         self.shape = SubproblemShape(n_knots=2, n_joints=n, row_knots=(0, 0), fixed_final=True,
                                      has_step_limit=False, use_l1=False, velocity_weight=1.0,
                                      second_order=second_order)
+        self.unique_step = True  # the velocity term 2 |x - p|^2 is strictly convex
 
     def rows(self, x):
         return np.array([self.r_out - np.linalg.norm(x[0] - self.c_out),
@@ -146,9 +147,15 @@ def test_loop_rejects_overshooting_steps_and_shrinks_the_trust_region():
     assert rejected, [h.accepted for h in hist]
     for i in rejected:  # each rejection halves the radius until the rejected step no longer fits
         radius, step, k = hist[i].trust_radius_rad, hist[i].step_rad, 1
-        while step < radius * 0.5 ** k * (1 - 1e-6) - 1e-9:
+        while step < radius * 0.5 ** k * (1 - 1e-3) - 1e-6:
             k += 1
         assert hist[i + 1].trust_radius_rad == radius * 0.5 ** k
+    # A problem that does not promise one optimum per subproblem is solved again at every cut.
+    prob.unique_step = False
+    hist = _solve(prob, "direct", "clarabel", "first_order", trust_radius_rad=0.5).history
+    rejected = [i for i, h in enumerate(hist[:-1]) if not h.accepted]
+    assert rejected and all(hist[i + 1].trust_radius_rad == 0.5 * hist[i].trust_radius_rad for i in rejected)
+    assert any(hist[i].step_rad < hist[i + 1].trust_radius_rad for i in rejected)  # re-solves the skip saves
 
 
 def test_a_cut_region_that_holds_the_rejected_step_is_not_solved_again(monkeypatch):
@@ -191,14 +198,14 @@ def test_a_cut_region_that_holds_the_rejected_step_is_not_solved_again(monkeypat
             if a.accepted or b.iteration != a.iteration:
                 continue
             radius = 0.5 * a.trust_radius_rad
-            assert a.step_rad < radius * (1 - 1e-6) - 1e-9 or b.trust_radius_rad == radius
+            assert a.step_rad < radius * (1 - 1e-3) - 1e-6 or b.trust_radius_rad == radius
             while radius > b.trust_radius_rad:  # each radius skipped: the same step again
                 again = solver.solve(dataclasses.replace(
                     data, lower=np.maximum(data.lower, data.theta_bar - radius),
                     upper=np.minimum(data.upper, data.theta_bar + radius)))
                 # The same step to the solver's accuracy: PIQP's tolerances leave up to about
-                # 1e-4 rad between two solves of one optimum, against regions of 0.01-0.5 rad.
-                assert np.abs(again.theta - sol.theta).max() <= 0.01 * radius
+                # 1e-4 rad between two solves of one optimum, against steps of 0.04-0.25 rad.
+                assert np.abs(again.theta - sol.theta).max() <= max(2e-4, 0.01 * a.step_rad)
                 radius *= 0.5
                 checked += 1
     assert checked > 0
