@@ -147,7 +147,7 @@ def test_loop_rejects_overshooting_steps_and_shrinks_the_trust_region():
     assert rejected, [h.accepted for h in hist]
     for i in rejected:  # each rejection halves the radius until the rejected step no longer fits
         radius, step, k = hist[i].trust_radius_rad, hist[i].step_rad, 1
-        while step < radius * 0.5 ** k * (1 - 1e-3) - 1e-6:
+        while step < radius * 0.5 ** k * (1 - scp._FITS_REL) - scp._FITS_ABS_RAD:
             k += 1
         assert hist[i + 1].trust_radius_rad == radius * 0.5 ** k
     # A problem that does not promise one optimum per subproblem is solved again at every cut.
@@ -198,7 +198,7 @@ def test_a_cut_region_that_holds_the_rejected_step_is_not_solved_again(monkeypat
             if a.accepted or b.iteration != a.iteration:
                 continue
             radius = 0.5 * a.trust_radius_rad
-            assert a.step_rad < radius * (1 - 1e-3) - 1e-6 or b.trust_radius_rad == radius
+            assert a.step_rad < radius * (1 - scp._FITS_REL) - scp._FITS_ABS_RAD or b.trust_radius_rad == radius
             while radius > b.trust_radius_rad:  # each radius skipped: the same step again
                 again = solver.solve(dataclasses.replace(
                     data, lower=np.maximum(data.lower, data.theta_bar - radius),
