@@ -26,7 +26,7 @@ IK solutions through random configurations until they join, in the same clearanc
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -39,7 +39,7 @@ from .problem import PlanningProblem
 from .terms import ObstacleBatch, ObstacleRows, build_terms
 
 __all__ = ["PlannerClearance", "face_vias", "path_knots", "path_steps", "planner_clearance", "rrt_connect",
-           "segment_clearance_m", "shortcut", "via_paths"]
+           "rrt_connect_steps", "segment_clearance_m", "shortcut", "via_paths"]
 
 ClearanceFn = Callable[[np.ndarray], np.ndarray]
 
@@ -220,6 +220,20 @@ def shortcut(path: np.ndarray, clearance: ClearanceFn, resolution_rad: float = 0
 def rrt_connect(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn, step_rad: np.ndarray,
                 seed: int = 0, max_samples: int = 1500, extend_steps: float = 2.0,
                 resolution_rad: float = 0.05) -> np.ndarray | None:
+    """A path (k, 4) from q_start to one of q_goals (m, 4) by RRT-Connect, or None: what
+    :func:`rrt_connect_steps` returns, run to its end."""
+    steps = rrt_connect_steps(q_start, q_goals, clearance, step_rad, seed, max_samples, extend_steps,
+                              resolution_rad)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
+
+
+def rrt_connect_steps(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn, step_rad: np.ndarray,
+                      seed: int = 0, max_samples: int = 1500, extend_steps: float = 2.0,
+                      resolution_rad: float = 0.05, pause_every: int = 25) -> Iterator[None]:
     """A path (k, 4) from q_start to one of q_goals (m, 4) whose straight segments keep
     ``clearance`` >= 0 at their samples, by RRT-Connect (Kuffner and LaValle, 2000), with its
     corners cut (:func:`shortcut`); None if ``max_samples`` random configurations grow none.
@@ -232,6 +246,9 @@ def rrt_connect(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn
     some room). A segment from a configuration short of the clearance (a start near the torso)
     only needs not to get closer than it, so nodes grown from such a start may be short of it too,
     never more than the start. Seeded: the same inputs give the same path.
+
+    A generator, checked when called: it yields None after every ``pause_every`` samples (where a
+    caller with a deadline may pause it) and returns the path, or None.
     """
     q_start = np.asarray(q_start, dtype=float)
     step_rad = np.broadcast_to(np.asarray(step_rad, dtype=float), (4,))
@@ -242,6 +259,16 @@ def rrt_connect(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn
             raise ValueError(f"{name}={value!r} must be positive and finite")
     if not (np.all(np.isfinite(step_rad)) and np.all(step_rad > 0)):
         raise ValueError(f"step_rad={step_rad.tolist()} must be positive and finite")
+    if isinstance(pause_every, bool) or not isinstance(pause_every, (int, np.integer)) or pause_every < 1:
+        raise ValueError(f"pause_every={pause_every!r} must be a positive integer")
+    return _rrt_connect(q_start, np.asarray(q_goals, dtype=float), clearance, step_rad, seed, max_samples,
+                        extend_steps, resolution_rad, int(pause_every))
+
+
+def _rrt_connect(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn, step_rad: np.ndarray,
+                 seed: int, max_samples: int, extend_steps: float, resolution_rad: float,
+                 pause_every: int) -> Iterator[None]:
+    """:func:`rrt_connect_steps`' search, its inputs checked."""
     goals = np.asarray(q_goals, dtype=float).reshape(-1, 4)
     goals = goals[clearance(goals) >= 0.0]
     if len(goals) == 0:
@@ -286,7 +313,9 @@ def rrt_connect(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn
         return out
 
     grow = 0  # the tree that extends this time (0: the start's)
-    for _ in range(max_samples):
+    for sample in range(max_samples):
+        if sample and sample % pause_every == 0:
+            yield None
         x = LOWER_RAD + rng.random(4) * (UPPER_RAD - LOWER_RAD)
         new, _ = reach(grow, nearest(grow, x), x, extend_steps)
         if new >= 0:

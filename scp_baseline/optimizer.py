@@ -12,14 +12,14 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import cached_property, partial
-from typing import Callable, Optional
+from typing import Callable, Generator, Optional
 
 import numpy as np
 
 from .arm import ArmProblem, face_hint_starts, multistart_key
 from .blas import single_threaded
 from .problem import PlannerSettings, PlanningProblem
-from .scp import IterationRecord, PlanStatus, run_scp
+from .scp import IterationRecord, LoopResult, PlanStatus, run_to_end, scp_iterations
 from .solvers import SubproblemShape, make_solver
 
 __all__ = [
@@ -163,18 +163,42 @@ class Planner:
         tolerances) and that ``accept`` takes (status ``accepted``), rather than at the optimum.
         """
         with single_threaded():
-            return self._plan(problem, initial_guess, face_hints, accept)
+            return run_to_end(self.plan_steps(problem, initial_guess, face_hints, accept))
 
-    def _plan(self, problem: PlanningProblem, initial_guess: Optional[np.ndarray],
-              face_hints: Optional[tuple], accept: Optional[Callable[[np.ndarray], bool]] = None) -> PlanResult:
-        t_start = time.perf_counter()
+    def plan_steps(
+        self,
+        problem: PlanningProblem,
+        initial_guess: Optional[np.ndarray] = None,
+        face_hints: Optional[tuple] = None,
+        accept: Optional[Callable[[np.ndarray], bool]] = None,
+    ) -> Generator[IterationRecord, None, PlanResult]:
+        """:meth:`plan`, paused between subproblem solves (``scp.scp_iterations``): it yields the
+        last solve's record before each further solve and returns the ``PlanResult``; its
+        ``wall_s`` counts the time spent in it, not the pauses. Run it where BLAS is single-threaded
+        (``blas.single_threaded``), as :meth:`plan` does."""
         s = self.settings
+        active_s, t = 0.0, time.perf_counter()
         arm = ArmProblem(problem, s, initial_guess, face_hints)
         stop_when = None
         if accept is not None:
             def stop_when(x: np.ndarray, ev) -> bool:
                 return ev.hard_violation <= s.feasibility_tol_m and ev.limit_violation <= s.limit_tol_rad and accept(x)
-        loop = run_scp(arm, self.solver_for(arm.subproblem_key()), s, stop_when)
+        steps = scp_iterations(arm, self.solver_for(arm.subproblem_key()), s, stop_when)
+        while True:
+            try:
+                record = next(steps)
+            except StopIteration as stop:
+                loop = stop.value
+                break
+            active_s += time.perf_counter() - t
+            yield record
+            t = time.perf_counter()
+        return self._result(problem, arm, loop, face_hints, active_s + time.perf_counter() - t)
+
+    def _result(self, problem: PlanningProblem, arm: ArmProblem, loop: LoopResult,
+                face_hints: Optional[tuple], wall_s: float) -> PlanResult:
+        """The plan of a finished loop that took ``wall_s``, pauses left out."""
+        s = self.settings
         theta, status, message = loop.x, loop.status, loop.message
         merit, cost, pos_viol, lim_viol = loop.evaluation
         feasible = bool(pos_viol <= s.feasibility_tol_m and lim_viol <= s.limit_tol_rad)
@@ -200,7 +224,7 @@ class Planner:
             initial_infeasibility=init.hard_violation + init.limit_violation,
             initial_objective=init.merit,
             certificate=loop.certificate,
-            wall_s=time.perf_counter() - t_start,
+            wall_s=wall_s,
             row_labels=arm.row_labels(),
             face_hints=face_hints,
             between_knots_violation_m=(arm.between_knots_violation_m(theta)

@@ -56,7 +56,7 @@ import itertools
 import time
 from dataclasses import fields, is_dataclass, replace
 from enum import Enum
-from typing import Any, Optional
+from typing import Any, Iterator, Optional
 
 import numpy as np
 
@@ -72,15 +72,15 @@ from nao_reach_env.robot_spec import (LINK_CAPSULES, LOWER_RAD, MAX_SPEED_RAD_S,
 
 from .blas import single_threaded
 from .fastkin import arm_point_positions
-from .guesses import ClearanceFn, face_vias, path_knots, path_steps, planner_clearance, rrt_connect, via_paths
+from .guesses import ClearanceFn, face_vias, path_knots, path_steps, planner_clearance, rrt_connect_steps, via_paths
 from .roadmap import RoadmapSearch, default_roadmap
 from .arm import face_hint_starts
 from .optimizer import Planner, PlanResult, PlanStatus
 from .solvers import backends
 from .problem import Clearance, KnotBoxes, ObstacleBox, PlannerSettings, PlanningProblem
 from .policy_config import SCPPolicyConfig, override_config
-from .policy_state import (Attempt, AttemptRecord, Decision, Fallback, Forecast, Observed, Plan, PlanLimits,
-                           PolicyState, Search, Stage)
+from .policy_state import (Attempt, AttemptRecord, Decision, Fallback, Forecast, Observed, PendingCall, Plan,
+                           PlanLimits, PolicyState, Search, Stage)
 
 __all__ = ["SCPPolicyConfig", "override_config", "Stage", "Decision", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "Attempt",
            "AttemptRecord",
@@ -102,6 +102,12 @@ def _point_margins(safety_margin_m: float, collision_margin_m: float) -> dict[st
     return {"hand": radius["RWrist"] + extra, "wrist": max(radius["RWrist"], radius["RForeArm"]) + extra,
             "elbow": max(radius["RBicep"], radius["RForeArm"]) + extra,
             "upper_arm_mid": radius["RBicep"] + extra, "forearm_mid": radius["RForeArm"] + extra}
+
+
+# What a first-plan search's attempts yield between two pieces of work that are not planner calls
+# (a roadmap search, a candidate's via paths, a stretch of RRT-Connect): a point where a deadline
+# may pause the search (``_run_attempts``).
+PAUSE = "pause"
 
 
 def _attempt_key(problem: PlanningProblem, guess: Optional[np.ndarray], face_hints: Optional[tuple]) -> tuple:
@@ -419,14 +425,15 @@ class SCPPolicy:
     def _via_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, candidates: np.ndarray,
                       margins: dict[str, float], allowance_m: float,
                       motion: Optional[Forecast] = None, rounded: bool = False,
-                      face_vias_of: Optional[dict] = None) -> list[Attempt]:
+                      face_vias_of: Optional[dict] = None) -> Iterator[Any]:
         """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``
-        (``Attempt`` records, see ``_path_attempts``). ``face_vias_of``: each candidate's ways
-        round the box faces (``guesses.face_vias``) by its index, filled and shared by the tiers of
-        one search (they depend on the configurations and the boxes only)."""
+        (``Attempt`` records, see ``_path_attempts``), after a ``PAUSE`` for each candidate's
+        search. ``face_vias_of``: each candidate's ways round the box faces (``guesses.face_vias``)
+        by its index, filled and shared by the tiers of one search (they depend on the
+        configurations and the boxes only)."""
         c = self.config
         if c.via_plans <= 0:
-            return []
+            return
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
         clearance = self._guess_clearance(q, goal, boxes, margins, rounded)
         face_vias_of = {} if face_vias_of is None else face_vias_of
@@ -436,8 +443,9 @@ class SCPPolicy:
                 face_vias_of[k] = face_vias(q, q_goal, boxes)
             found += via_paths(q, q_goal, clearance, boxes, per_knot, n_samples=c.via_samples,
                                max_paths=c.via_plans, seed=k, face_vias_rad=face_vias_of[k])
-        return self._path_attempts(q, goal, boxes, found, margins, allowance_m, motion, "via", rounded,
-                                   limit=c.via_plans)
+            yield PAUSE
+        yield from self._path_attempts(q, goal, boxes, found, margins, allowance_m, motion, "via", rounded,
+                                       limit=c.via_plans)
 
     def _roadmap_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, q_goals: np.ndarray,
                           margins: dict[str, float], allowance_m: float, motion: Optional[Forecast] = None,
@@ -462,18 +470,25 @@ class SCPPolicy:
 
     def _rrt_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, q_goals: np.ndarray,
                       margins: dict[str, float], allowance_m: float, motion: Optional[Forecast] = None,
-                      rounded: bool = False) -> list[Attempt]:
+                      rounded: bool = False) -> Iterator[Any]:
         """A plan seeded with the path RRT-Connect grows to any of ``q_goals``
-        (``guesses.rrt_connect``, at most ``rrt_samples`` samples), if it finds one."""
+        (``guesses.rrt_connect_steps``, at most ``rrt_samples`` samples), if it finds one; a
+        ``PAUSE`` every few samples while it grows."""
         c = self.config
         if c.rrt_samples <= 0:
-            return []
+            return
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
-        path = rrt_connect(q, q_goals, self._guess_clearance(q, goal, boxes, margins, rounded), per_knot,
-                           max_samples=c.rrt_samples)
-        if path is None:
-            return []
-        return self._path_attempts(q, goal, boxes, [path], margins, allowance_m, motion, "rrt", rounded)
+        growing = rrt_connect_steps(q, q_goals, self._guess_clearance(q, goal, boxes, margins, rounded), per_knot,
+                                    max_samples=c.rrt_samples)
+        while True:
+            try:
+                next(growing)
+            except StopIteration as stop:
+                path = stop.value
+                break
+            yield PAUSE
+        if path is not None:
+            yield from self._path_attempts(q, goal, boxes, [path], margins, allowance_m, motion, "rrt", rounded)
 
     def _path_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, paths: list[np.ndarray],
                        margins: dict[str, float], allowance_m: float,
@@ -509,7 +524,9 @@ class SCPPolicy:
         as one attempt per face hint, so that its unhinted start, the tier's first line again, is
         skipped if that failed)."""
         attempts = self._plan_attempts(q, goal, boxes, st, motion=motion)
-        return None if attempts is None else self._run_attempts(attempts, q, boxes, st, None, motion)[0]
+        if attempts is None:
+            return None
+        return self._run_attempts(Search(q, goal, boxes, attempts, motion), st, None)[0]
 
     def _plan_attempts(self, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray, st: PolicyState,
                        motion: Optional[Forecast] = None):
@@ -579,6 +596,8 @@ class SCPPolicy:
                     tried, found = self._roadmap_attempts(q, goal, boxes, solutions, margins, allowance, motion,
                                                           rounded)
                     roadmap_paths[id(margins), rounded] = None if found is None else found.path
+                    if found is not None:
+                        yield PAUSE
                     yield from tried
                 elif kind == "search":
                     yield from lines(slice(1, None))
@@ -591,6 +610,8 @@ class SCPPolicy:
                     # and has no way between them leaves a search of random samples little hope.
                     tried, found = self._roadmap_attempts(q, goal, boxes, rrt_goals, margins, allowance, motion,
                                                           rounded)
+                    if found is not None:
+                        yield PAUSE
                     before = roadmap_paths.get((id(margins), rounded))
                     if not (found is not None and before is not None and found.path is not None
                             and np.array_equal(found.path, before)):  # the cheap pass's path again
@@ -608,63 +629,92 @@ class SCPPolicy:
 
         return attempts()
 
-    def _run_attempts(self, attempts, q: np.ndarray, boxes: np.ndarray, st: PolicyState,
-                      deadline_s: Optional[float], motion: Optional[Forecast] = None,
-                      failed: Optional[set] = None) -> tuple[Optional[np.ndarray], bool]:
-        """Make the attempts in order until one gives a safe plan: (the plan or None, whether the
-        attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), stop before the
-        next attempt once it has passed; at least one attempt is made.
+    def _run_attempts(self, search: Search, st: PolicyState,
+                      deadline_s: Optional[float]) -> tuple[Optional[np.ndarray], bool]:
+        """Make the search's attempts in order until one gives a safe plan: (the plan or None,
+        whether the attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), pause
+        at the first point past it between two subproblem solves (the planner call under way kept
+        in ``search.pending`` to go on with next time) or between two pieces of the search
+        (``PAUSE``); each call makes at least one solve or one piece.
 
         An attempt with the very problem and guess of one that never reached a feasible iterate
-        is skipped (``failed``: the keys of those, kept across a resumed search): its loop never
-        asked ``accept``, so its result did not depend on the capsule-check allowance, and it would
-        fail again. Not with a back end whose answer depends on what it solved before
-        (``Backend.warm_started``)."""
-        done_multistart = None  # a multistart whose first success was found (as plan_multistart stops)
-        failed = set() if failed is None else failed
+        is skipped (``search.failed``: the keys of those): its loop never asked ``accept``, so its
+        result did not depend on the capsule-check allowance, and it would fail again. Not with a
+        back end whose answer depends on what it solved before (``Backend.warm_started``), nor is a
+        paused call's answer then the one it would have given unpaused."""
         s = self.planner.settings
         skipping = not backends()[(s.interface, s.solver)].warm_started
-        made = False  # a planner call made in this call
-        for problem, guess, how, margins, allowance, step, knot_steps, source in attempts:
-            if isinstance(how, tuple) and how[1] == done_multistart:
-                continue
+        q, boxes, motion = search.q_rad, search.boxes, search.motion
+        solved = False  # a subproblem solved in this call
+
+        def past() -> bool:
+            return deadline_s is not None and time.perf_counter() >= deadline_s
+
+        while True:
+            if search.pending is None:
+                attempt = next(search.attempts, None)
+                if attempt is None:
+                    return None, True
+                if attempt is PAUSE:  # between two pieces of the search
+                    if past():
+                        return None, False
+                    continue
+                problem, guess, how, margins, allowance, step, knot_steps, source = attempt
+                if isinstance(how, tuple) and how[1] == search.done_multistart:
+                    continue
+                key = _attempt_key(problem, guess, how[2] if how else None) if skipping else None
+                if key is not None and key in search.failed:
+                    if solved and past():
+                        return None, False
+                    continue
+                accept = None
+                if self.config.first_safe_plan:
+                    def accept(theta: np.ndarray, allowance: float = allowance, knot_steps: int = knot_steps) -> bool:
+                        return self._safe(_per_step(q, theta, knot_steps), boxes, allowance, motion)
+                steps = self.planner.plan_steps(problem, guess, face_hints=how[2] if how is not None else None,
+                                                accept=accept)
+                search.pending = PendingCall(attempt, key, steps)
+            call = search.pending
+            problem, guess, how, margins, allowance, step, knot_steps, source = call.attempt
             st.limits = PlanLimits(margins, allowance, step, problem.rounded_obstacles)
-            key = _attempt_key(problem, guess, how[2] if how else None) if skipping else None
-            if key is not None and key in failed:
-                if made and deadline_s is not None and time.perf_counter() >= deadline_s:
-                    return None, False
-                continue
-            made = True
-            accept = None
-            if self.config.first_safe_plan:
-                def accept(theta: np.ndarray, allowance: float = allowance, knot_steps: int = knot_steps) -> bool:
-                    return self._safe(_per_step(q, theta, knot_steps), boxes, allowance, motion)
             t0 = time.perf_counter()
-            if how is not None:
-                result = self.planner.plan(problem, guess, face_hints=how[2], accept=accept)
-                if result.success:
-                    done_multistart = how[1]
-            else:
-                result = self.planner.plan(problem, guess, accept=accept)
-                if key is not None and _never_feasible(result, self.planner.settings):
-                    failed.add(key)
-            call_ms = (time.perf_counter() - t0) * 1e3
+            result = None
+            while result is None:
+                try:
+                    next(call.steps)
+                except StopIteration as stop:
+                    result = stop.value
+                    break
+                call.solves += 1
+                st.n_solves += 1
+                solved = True
+                if past():
+                    break
+            call.ms += (time.perf_counter() - t0) * 1e3
+            if result is None:
+                return None, False  # paused between two solves
+            st.n_solves += len(result.history) - call.solves  # one record a solve
+            solved = solved or bool(result.history)
+            search.pending = None
+            if how is not None and result.success:
+                search.done_multistart = how[1]
+            if how is None and call.key is not None and _never_feasible(result, self.planner.settings):
+                search.failed.add(call.key)
             st.n_plans += 1
             st.last_status = result.status.value
             if result.status is PlanStatus.ACCEPTED and result.success:
                 full = _per_step(q, result.trajectory_rad, knot_steps)  # ``accept`` has just checked it
             else:
                 full = self._accept(result, q, boxes, allowance, knot_steps, motion)
-            st.attempts.append(AttemptRecord(self._tier_name(margins), source, bool(problem.rounded_obstacles), call_ms,
+            st.attempts.append(AttemptRecord(self._tier_name(margins), source, bool(problem.rounded_obstacles), call.ms,
                                              result.status.value, full is not None, bool(result.success),
                                              float(result.between_knots_violation_m)))
             if full is not None:
                 return full, False
             if result.success:
                 st.last_status = "plan cuts a box between knots"
-            if deadline_s is not None and time.perf_counter() >= deadline_s:
+            if past():
                 return None, False
-        return None, True
 
     def _tier_name(self, margins: dict[str, float]) -> str:
         """The name of the first-plan tier whose margins these are."""
@@ -685,9 +735,7 @@ class SCPPolicy:
             search = st.search = Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), attempts,
                                         now.forecast)
         before = st.n_plans
-        full, exhausted = self._run_attempts(search.attempts, search.q_rad, search.boxes, st,
-                                             st.decision_start_s + self.config.planning_deadline_s, search.motion,
-                                             search.failed)
+        full, exhausted = self._run_attempts(search, st, st.decision_start_s + self.config.planning_deadline_s)
         search.tried += st.n_plans - before
         if full is None and exhausted and not search.moving:
             self._note_futile(st, search.q_rad, search.goal_m, search.boxes)  # its own inputs
@@ -695,7 +743,7 @@ class SCPPolicy:
             st.search = None
         else:
             st.last_status = (f"planning deadline of {self.config.planning_deadline_s:g} s reached after "
-                              f"{search.tried} planner calls; resuming")
+                              f"{search.tried} planner calls and {st.n_solves} subproblem solves; resuming")
         return full
 
     def _note_futile(self, st: PolicyState, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray) -> None:

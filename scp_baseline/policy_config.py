@@ -33,10 +33,13 @@ class SCPPolicyConfig:
         (a hold does not repeat a search that found nothing while nothing has changed since).
     planning_deadline_s: None (the default) plans each first plan to the end within one decision,
         so that episodes do not depend on the machine's speed. A number of seconds bounds the
-        first-plan search of each decision: it stops between planner calls once this much time has
-        passed (a decision overruns it by at most one planner call, or one search for via paths), the arm
-        holds still, and the next decisions resume the search where it stopped, while the arm, the
-        target and the boxes stay as they were (moving, or standing, as they were). The plan found is the one the untimed search finds.
+        first-plan search of each decision: once this much time has passed it stops at the next
+        point between two subproblem solves (inside a planner call too) or between two pieces of
+        the search for paths (a roadmap search, one IK solution's via paths, 25 samples of
+        RRT-Connect), so a decision overruns it by one solve or one such piece, or by the IK of a
+        new target; the arm holds still, and the next decisions resume the search where it
+        stopped, while the arm, the target and the boxes stay as they were (moving, or standing,
+        as they were). The plan found is the one the untimed search finds.
     first_safe_plan: a first plan's SCP loop stops at its first feasible iterate whose capsules
         pass the plan check (anytime: the receding-horizon replans refine it); False: at the optimum.
     first_plan_knot_steps: a first plan is optimised with one knot every this many control steps

@@ -13,7 +13,7 @@ import numpy as np
 from .problem import PlanningProblem
 
 __all__ = ["Stage", "Decision", "Forecast", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "Attempt",
-           "AttemptRecord", "PolicyState", "SEARCH_HOLD_TOL_RAD"]
+           "PendingCall", "AttemptRecord", "PolicyState", "SEARCH_HOLD_TOL_RAD"]
 
 
 # How far the held arm may be from where a resumed search plans from (the hold drifts by about
@@ -118,6 +118,8 @@ class Search:
     motion: Optional["Forecast"] = None  # where the boxes will be
     tried: int = 0  # planner calls made
     failed: set[tuple] = field(default_factory=set)  # ``_attempt_key``s of attempts never feasible
+    done_multistart: Any = None  # the key of a multistart with a success (its other hints are skipped)
+    pending: Optional["PendingCall"] = None  # the planner call a deadline paused between two solves
 
     @property
     def moving(self) -> bool:
@@ -148,6 +150,19 @@ class Attempt(NamedTuple):
     knot_steps: int
     source: str = "line"
 
+
+
+@dataclass
+class PendingCall:
+    """A planner call of a search under way, which a deadline can pause between two subproblem
+    solves: its attempt, its key (``_attempt_key``, None if not kept), its steps
+    (``Planner.plan_steps``), and the solves made and wall time taken so far."""
+
+    attempt: Attempt
+    key: Optional[tuple]
+    steps: Any
+    solves: int = 0
+    ms: float = 0.0
 
 
 class AttemptRecord(NamedTuple):
@@ -206,6 +221,7 @@ class PolicyState:
     stage: Optional[Stage] = None
     reason: str = "no plan yet"
     n_plans: int = 0
+    n_solves: int = 0  # subproblem solves of the first-plan searches
     attempts: list = field(default_factory=list)  # AttemptRecord of every planner call of the first-plan searches
     last_status: str = ""
     decision_s: list = field(default_factory=list)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Callable, Hashable, NamedTuple, Optional, Protocol, runtime_checkable
+from typing import Any, Callable, Generator, Hashable, NamedTuple, Optional, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -37,6 +37,8 @@ __all__ = [
     "LoopResult",
     "psd_factor",
     "run_scp",
+    "run_to_end",
+    "scp_iterations",
 ]
 
 # A rejected step "fits" a cut trust region, so that solving there would give it back, when it is
@@ -44,6 +46,8 @@ __all__ = [
 # relative, and absolute in the units of x (rad for the arm).
 _FITS_REL = 1e-3
 _FITS_ABS_RAD = 1e-6
+
+_R = TypeVar("_R")
 
 
 class PlanStatus(str, Enum):
@@ -193,8 +197,28 @@ def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopS
 
     ``stop_when(x, evaluation)``, if given, is asked after every accepted step; when it answers
     True the loop ends there with status ``ACCEPTED`` (an anytime caller that wants the first
-    iterate good enough for it, not the optimum).
+    iterate good enough for it, not the optimum). The loop is :func:`scp_iterations` run to its end.
     """
+    return run_to_end(scp_iterations(problem, solver, settings, stop_when))
+
+
+def run_to_end(steps: Generator[Any, None, _R]) -> _R:
+    """What a generator of steps (such as :func:`scp_iterations`) returns, once run to its end."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
+
+
+def scp_iterations(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopSettings,
+                   stop_when: Optional[Callable[[np.ndarray, Evaluation], bool]] = None
+                   ) -> Generator[IterationRecord, None, LoopResult]:
+    """:func:`run_scp`'s loop, paused between subproblem solves: before every solve but the first
+    it yields the last solve's record, and at the end it returns the ``LoopResult``. A caller that
+    does not ask for the next step at once pauses the loop there; asked later, the loop goes on
+    exactly as if it had not paused (so a deadline can stop a plan between two solves and resume it
+    at the next decision)."""
     s = settings
     second = s.model == "second_order"
     skip_fitting = bool(problem.unique_step)
@@ -214,6 +238,8 @@ def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopS
                                model_obj, predicted, actual, step, convexify_s, sol.solve_s)
 
     while it < s.max_iterations and status is None:
+        if history:
+            yield history[-1]  # between two solves: the caller may pause here
         it += 1
         t0 = time.perf_counter()
         model = problem.local_model(x)
@@ -225,6 +251,8 @@ def run_scp(problem: ConvexifiableProblem, solver: ConvexSolver, settings: LoopS
         model_at_bar = problem.model_merit(x, model.value)
         rejections = 0
         while True:
+            if rejections:
+                yield history[-1]  # a solve again in a cut region
             sol = solver.solve(problem.subproblem_data(x, radius, model, L))
             if sol.status not in ("optimal", "inaccurate"):
                 history.append(record(False, float("nan"), float("nan"), float("nan"), 0.0))

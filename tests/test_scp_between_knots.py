@@ -18,15 +18,15 @@ def _search_plans(n_obstacles: int, seeds: range, clear: bool) -> list[tuple]:
     seeded scenarios (every tier and source of guesses), its rows over the steps on or off."""
     env = gym.make("NaoReachBox-v0", n_obstacles=n_obstacles)
     policy = SCPPolicy(env, SCPPolicyConfig(clear_between_knots=clear))
-    plan, out = policy.planner.plan, []
+    plan_steps, out = policy.planner.plan_steps, []
 
     def recorded(problem, initial_guess=None, **kwargs):
-        result = plan(problem, initial_guess, **kwargs)
+        result = yield from plan_steps(problem, initial_guess, **kwargs)
         if result.success:
             out.append((problem, result))
         return result
 
-    policy.planner.plan = recorded
+    policy.planner.plan_steps = recorded
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         policy.predict(obs, None, episode_start=np.array([True]))

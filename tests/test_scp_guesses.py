@@ -15,7 +15,8 @@ from nao_reach_env.ik import hand_ik_solutions
 from nao_reach_env.kinematics import hand_position
 from nao_reach_env.robot_spec import LOWER_RAD, MAX_SPEED_RAD_S, UPPER_RAD
 from scp_baseline import Clearance, ObstacleBox, PlanningProblem, SCPPolicy, SCPPolicyConfig
-from scp_baseline.guesses import (path_knots, path_steps, planner_clearance, rrt_connect, segment_clearance_m, shortcut,
+from scp_baseline.guesses import (path_knots, path_steps, planner_clearance, rrt_connect, rrt_connect_steps,
+                                  segment_clearance_m, shortcut,
                                   via_paths)
 from scp_baseline.policy import PolicyState
 
@@ -140,6 +141,29 @@ def test_rrt_connect_finds_the_gap_in_a_wall():
     assert np.all(through[:, 2] > 0.5)
     # Seeded: the same inputs give the same path; another seed may give another.
     np.testing.assert_array_equal(rrt_connect(A_WALL, goals, _wall_with_a_gap, STEP, seed=3), path)
+
+
+def test_rrt_connect_paused_between_samples_grows_the_same_path():
+    """``rrt_connect_steps`` pauses every ``pause_every`` samples (a deadline's points to stop at)
+    and returns the path ``rrt_connect`` gives; its inputs are checked when it is called, before
+    any sample."""
+    goals = np.array([B_WALL, [1.5, -0.5, 0.0, 0.5]])
+    steps = rrt_connect_steps(A_WALL, goals, _wall_with_a_gap, STEP, seed=3, pause_every=1)
+    pauses = 0
+    while True:
+        try:
+            assert next(steps) is None
+            pauses += 1
+        except StopIteration as stop:
+            path = stop.value
+            break
+    assert pauses >= 1
+    np.testing.assert_array_equal(path, rrt_connect(A_WALL, goals, _wall_with_a_gap, STEP, seed=3))
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="pause_every="):
+            rrt_connect_steps(A_WALL, goals, _wall_with_a_gap, STEP, pause_every=bad)
+    with pytest.raises(ValueError, match="max_samples="):
+        rrt_connect_steps(A_WALL, goals, _wall_with_a_gap, STEP, max_samples=-1)
 
 
 def test_rrt_connect_gives_up_when_no_goal_is_clear_or_the_samples_run_out():

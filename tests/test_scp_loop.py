@@ -172,21 +172,21 @@ def test_a_cut_region_that_holds_the_rejected_step_is_not_solved_again(monkeypat
     from scp_baseline.solvers import piqp_direct
 
     solves, plans = [], []
-    solve, plan = piqp_direct.PiqpSolver.solve, optimizer.Planner._plan
+    solve, plan_steps = piqp_direct.PiqpSolver.solve, optimizer.Planner.plan_steps
 
     def recording_solve(self, data):
         sol = solve(self, data)
         solves.append((self, data, sol))
         return sol
 
-    def recording_plan(self, *args, **kwargs):
+    def recording_plan_steps(self, *args, **kwargs):
         start = len(solves)
-        res = plan(self, *args, **kwargs)
+        res = yield from plan_steps(self, *args, **kwargs)
         plans.append((res, solves[start:]))
         return res
 
     monkeypatch.setattr(piqp_direct.PiqpSolver, "solve", recording_solve)
-    monkeypatch.setattr(optimizer.Planner, "_plan", recording_plan)
+    monkeypatch.setattr(optimizer.Planner, "plan_steps", recording_plan_steps)
     env = gym.make("NaoReachBox-v0")
     policy = SCPPolicy(env)
     for seed in (100000, 100002):
@@ -295,3 +295,39 @@ def test_the_arm_problem_meets_the_protocol_and_the_planner_adds_nothing_to_the_
     np.testing.assert_array_equal(loop.x, res.trajectory_rad)
     assert [h.trust_radius_rad for h in loop.history] == [h.trust_radius_rad for h in res.history]
     assert loop.evaluation.merit == res.true_objective
+
+
+def test_a_loop_paused_between_solves_goes_on_as_if_it_had_not():
+    """``scp_iterations`` yields before every solve but the first; two loops on one solver, run a
+    solve at a time in turn (what a deadline does to a paused plan and the plans made meanwhile),
+    end with the iterates, statuses and histories that ``run_scp`` gives each alone."""
+    settings = PlannerSettings(model="second_order", interface="direct", solver="clarabel", trust_region="adaptive",
+                               stop_on_convergence=True, max_iterations=80, improvement_abs_tol=1e-10,
+                               improvement_rel_tol=0.0, step_tol_rad=1e-9)
+    problems = [PointAndBalls(np.array([0.3, 0.1]), start=[0.3, 0.1], c_out=[0.0, 0.0], r_out=1.0,
+                              c_in=[0.0, 0.0], r_in=3.0, second_order=True),
+                PointAndBalls(np.array([4.0, 3.0]), start=[0.0, 1.0], c_out=[0.0, 0.0], r_out=0.5,
+                              c_in=[0.0, 0.0], r_in=2.0, second_order=True)]
+    backend = make_solver(problems[0].subproblem_key(), "direct", "clarabel", tol=settings.solver_tol,
+                          max_iter=settings.solver_max_iter)
+    alone = [run_scp(p, backend, settings) for p in problems]
+    loops = [scp.scp_iterations(p, backend, settings) for p in problems]
+    ended: dict[int, scp.LoopResult] = {}
+    yields = [0, 0]
+    while len(ended) < len(loops):
+        for i, loop in enumerate(loops):
+            if i in ended:
+                continue
+            try:
+                record = next(loop)
+                yields[i] += 1
+                assert isinstance(record, scp.IterationRecord)
+            except StopIteration as stop:
+                ended[i] = stop.value
+    for i, a in enumerate(alone):
+        b = ended[i]
+        assert len(a.history) >= 3 and yields[i] == len(b.history) - 1  # one pause between each two solves
+        np.testing.assert_array_equal(a.x, b.x)
+        assert a.status == b.status and a.evaluation == b.evaluation
+        assert [(r.accepted, r.trust_radius_rad, r.true_objective) for r in a.history] == \
+            [(r.accepted, r.trust_radius_rad, r.true_objective) for r in b.history]

@@ -169,13 +169,13 @@ def test_rrt_connect_is_skipped_where_the_roadmap_joins_start_and_goal_but_has_n
     import scp_baseline.policy as policy_module
 
     grown = []
-    rrt = policy_module.rrt_connect
+    rrt = policy_module.rrt_connect_steps
 
     def counted(*args, **kwargs):
         grown.append(1)
         return rrt(*args, **kwargs)
 
-    monkeypatch.setattr(policy_module, "rrt_connect", counted)
+    monkeypatch.setattr(policy_module, "rrt_connect_steps", counted)
     policy, q, goal, boxes = _scenario(100_002)
     clearance = planner_clearance(policy._problem(q, goal, boxes, policy.margins, STEP, torso_from_start=True),
                                   policy.config.via_clearance_m)

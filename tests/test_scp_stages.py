@@ -167,32 +167,37 @@ def test_with_failing_replans_the_policy_retreats_from_a_moving_box_and_does_not
 
 def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
     """Seed 100,013 needs several planner calls for its first plan (the lines fail, a via path
-    does). With a deadline too short for more than one call per decision, the arm holds still
-    while the search goes on, one call a decision, and then follows the very plan the untimed
-    search finds at once, with the same planner calls."""
+    does). With a deadline too short for more than one piece of work per decision, the arm holds
+    still while the search goes on: one subproblem solve a decision (each planner call paused
+    between its solves), or one piece of the search for paths (a roadmap search, a candidate's
+    via paths). It then follows the very plan the untimed search finds at once, with the same
+    planner calls and the same solves."""
     env = gym.make("NaoReachBox-v0")
     untimed = SCPPolicy(env)
     obs, _ = env.reset(seed=100_013)
     _, state = untimed.predict(obs)
     first = state[0].plan_rad.copy()
-    calls = state[0].n_plans
-    assert calls >= 3 and state[0].stage is Stage.PLAN
+    calls, solves = state[0].n_plans, state[0].n_solves
+    assert calls >= 3 and solves > calls and state[0].stage is Stage.PLAN
+    records = [(a.tier, a.source, a.status, a.taken) for a in state[0].attempts]
 
     timed = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=1e-9))
     obs, _ = env.reset(seed=100_013)
-    state, held = None, 0
-    for k in range(100):
+    state, per_decision, inside = None, [], 0
+    for k in range(400):
         action, state = timed.predict(obs, state, episode_start=np.array([k == 0]))
         st = state[0]
-        assert st.n_plans == k + 1  # one planner call a decision
+        per_decision.append(st.n_solves - sum(per_decision))
         if st.plan_rad is not None:
             break
         assert not np.any(action) and "planning deadline of 1e-09 s" in st.reason, st.reason
-        held += 1
+        inside += st.search.pending is not None  # paused inside a planner call
         obs, *_ = env.step(action)
     env.close()
-    # Both searches make the same calls, a multistart one per face hint.
-    assert held == st.n_plans - 1 and st.n_plans == calls
+    assert max(per_decision) == 1 and st.n_solves == solves and st.n_plans == calls
+    assert per_decision.count(0) >= 2  # pieces of the search for paths, decisions of their own
+    assert inside >= solves - calls  # every planner call paused between each two of its solves
+    assert [(a.tier, a.source, a.status, a.taken) for a in st.attempts] == records
     np.testing.assert_array_equal(st.plan_rad, first)
     assert st.search is None
 
@@ -400,13 +405,13 @@ def test_a_first_plan_search_skips_an_attempt_that_already_failed_and_finds_the_
     env = gym.make("NaoReachBox-v0", n_obstacles=2)
     policy = SCPPolicy(env, SCPPolicyConfig(roadmap_nodes=0, via_plans=0, rrt_samples=0))
     calls = []
-    plan = policy.planner.plan
+    plan_steps = policy.planner.plan_steps
 
     def counted(problem, guess=None, face_hints=None, accept=None):
         calls.append(policy_module._attempt_key(problem, guess, face_hints))
-        return plan(problem, guess, face_hints=face_hints, accept=accept)
+        return plan_steps(problem, guess, face_hints=face_hints, accept=accept)
 
-    monkeypatch.setattr(policy.planner, "plan", counted)
+    monkeypatch.setattr(policy.planner, "plan_steps", counted)
     runs = []
     for skip in (True, False):
         if not skip:  # every attempt its own key: nothing is ever skipped
