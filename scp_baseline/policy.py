@@ -629,13 +629,14 @@ class SCPPolicy:
 
         return attempts()
 
-    def _run_attempts(self, search: Search, st: PolicyState,
-                      deadline_s: Optional[float]) -> tuple[Optional[np.ndarray], bool]:
+    def _run_attempts(self, search: Search, st: PolicyState, deadline_s: Optional[float],
+                      solve_limit: Optional[int] = None) -> tuple[Optional[np.ndarray], bool]:
         """Make the search's attempts in order until one gives a safe plan: (the plan or None,
-        whether the attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), pause
-        at the first point past it between two subproblem solves (the planner call under way kept
-        in ``search.pending`` to go on with next time) or between two pieces of the search
-        (``PAUSE``); each call makes at least one solve or one piece.
+        whether the attempts ran out). With ``deadline_s`` (a ``time.perf_counter`` time), or
+        ``solve_limit`` (a count of ``st.n_solves``), pause at the first point past it between two
+        subproblem solves (the planner call under way kept in ``search.pending`` to go on with
+        next time) or between two pieces of the search (``PAUSE``); each call makes at least one
+        solve or one piece.
 
         An attempt with the very problem and guess of one that never reached a feasible iterate
         is skipped (``search.failed``: the keys of those): its loop never asked ``accept``, so its
@@ -648,7 +649,8 @@ class SCPPolicy:
         solved = False  # a subproblem solved in this call
 
         def past() -> bool:
-            return deadline_s is not None and time.perf_counter() >= deadline_s
+            return ((solve_limit is not None and st.n_solves >= solve_limit)
+                    or (deadline_s is not None and time.perf_counter() >= deadline_s))
 
         while True:
             if search.pending is None:
@@ -723,8 +725,9 @@ class SCPPolicy:
         return "fallback" if margins is self.fallback_margins else "first"
 
     def _timed_plan(self, now: "Observed", st: PolicyState) -> Optional[np.ndarray]:
-        """The first-plan search under ``planning_deadline_s``: resumed if it plans for the arm,
-        target and boxes as they are now, else begun afresh; kept in ``st.search`` while unfinished."""
+        """The first-plan search under ``planning_deadline_s`` or ``planning_budget_solves``: resumed
+        if it plans for the arm, target and boxes as they are now, else begun afresh; kept in
+        ``st.search`` while unfinished."""
         search = st.search
         if search is None or not search.matches(now):
             attempts = self._plan_attempts(now.q_rad, now.goal_m, now.boxes, st,
@@ -734,16 +737,22 @@ class SCPPolicy:
                 return None
             search = st.search = Search(now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy(), attempts,
                                         now.forecast)
-        before = st.n_plans
-        full, exhausted = self._run_attempts(search, st, st.decision_start_s + self.config.planning_deadline_s)
+        before, solves = st.n_plans, st.n_solves
+        c = self.config
+        deadline_s = None if c.planning_deadline_s is None else st.decision_start_s + c.planning_deadline_s
+        limit = None if c.planning_budget_solves is None else solves + c.planning_budget_solves
+        full, exhausted = self._run_attempts(search, st, deadline_s, limit)
         search.tried += st.n_plans - before
         if full is None and exhausted and not search.moving:
             self._note_futile(st, search.q_rad, search.goal_m, search.boxes)  # its own inputs
         if full is not None or exhausted:
             st.search = None
         else:
-            st.last_status = (f"planning deadline of {self.config.planning_deadline_s:g} s reached after "
-                              f"{search.tried} planner calls and {st.n_solves} subproblem solves; resuming")
+            spent = limit is not None and st.n_solves >= limit
+            bound = (f"planning budget of {c.planning_budget_solves} solves" if spent
+                     else f"planning deadline of {c.planning_deadline_s:g} s")
+            st.last_status = (f"{bound} reached after {search.tried} planner calls and {st.n_solves} subproblem "
+                              "solves; resuming")
         return full
 
     def _note_futile(self, st: PolicyState, q: np.ndarray, goal: np.ndarray, boxes: np.ndarray) -> None:
@@ -1078,7 +1087,7 @@ class SCPPolicy:
         if st.futile is not None and st.futile.matches(now):  # it matches boxes standing only
             st.last_status = "no plan from here, and nothing has changed since the search"
             return None
-        if self.config.planning_deadline_s is None:
+        if self.config.planning_deadline_s is None and self.config.planning_budget_solves is None:
             full = self._full_plan(now.q_rad, now.goal_m, now.boxes, st, now.forecast)
             if full is None and not now.forecast.moving:
                 self._note_futile(st, now.q_rad.copy(), now.goal_m.copy(), now.boxes.copy())

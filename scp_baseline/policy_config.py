@@ -40,6 +40,11 @@ class SCPPolicyConfig:
         new target; the arm holds still, and the next decisions resume the search where it
         stopped, while the arm, the target and the boxes stay as they were (moving, or standing,
         as they were). The plan found is the one the untimed search finds.
+    planning_budget_solves: the same bound counted in subproblem solves, not seconds: each
+        decision's first-plan search pauses before its solve number ``planning_budget_solves + 1``
+        (and at the pieces of the search for paths once the budget is spent), so that decisions
+        are bounded the same way on every machine and episodes still repeat. None: no such bound.
+        With both, the search pauses at whichever comes first.
     first_safe_plan: a first plan's SCP loop stops at its first feasible iterate whose capsules
         pass the plan check (anytime: the receding-horizon replans refine it); False: at the optimum.
     first_plan_knot_steps: a first plan is optimised with one knot every this many control steps
@@ -150,6 +155,7 @@ class SCPPolicyConfig:
     replan_every: int = 5
     retry_every: int = 25
     planning_deadline_s: Optional[float] = None
+    planning_budget_solves: Optional[int] = None
     first_safe_plan: bool = True
     first_plan_knot_steps: int = 1
     retreat_speed_fraction: float = 0.7
@@ -224,6 +230,8 @@ class SCPPolicyConfig:
                 real_number(name, getattr(self, name), 0.0)
         if self.planning_deadline_s is not None:
             real_number("planning_deadline_s", self.planning_deadline_s, 0.0, low_open=True)
+        if self.planning_budget_solves is not None:
+            integer("planning_budget_solves", self.planning_budget_solves, 1)
         for name in ("first_safe_plan", "tight_face_hints", "evade", "brake_before_turns", "coast_only_to_turn", "rounded_tiers",
                      "clear_between_knots", "replan_on_motion", "oscillation_forecast"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):

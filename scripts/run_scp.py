@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--planning-deadline", type=positive_float, default=None, metavar="SECONDS",
                         help="SCPPolicyConfig.planning_deadline_s: bound each decision's first-plan search "
                              "and resume it at the next steps (default: none, untimed)")
+    parser.add_argument("--planning-budget", type=positive_int, default=None, metavar="SOLVES",
+                        help="SCPPolicyConfig.planning_budget_solves: the same bound in subproblem solves "
+                             "(default: none)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="an SCPPolicyConfig field, or one of its settings' (settings.trust_radius_rad=0.15, "
                              "replan_settings.solver=clarabel), for this run; repeatable")
@@ -58,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.render and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
         parser.error("--render=True needs a display (DISPLAY is not set)")
     try:
-        config = override_config(SCPPolicyConfig(planning_deadline_s=args.planning_deadline), args.set)
+        config = override_config(SCPPolicyConfig(planning_deadline_s=args.planning_deadline,
+                                                 planning_budget_solves=args.planning_budget), args.set)
     except ValueError as err:
         parser.error(f"--set {err}")
     check_output_path(parser, args.out)
@@ -106,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
             f"of them into a box between knots (at most {cut['max_between_knots_m'] * 1e3:.2f} mm)")
     if args.out is not None:
         atomic_write_json(args.out, {"env": args.env, "n_obstacles": env.unwrapped.n_obstacles,
-                                     "planning_deadline_s": args.planning_deadline, "config_overrides": args.set,
+                                     "planning_deadline_s": args.planning_deadline,
+                                     "planning_budget_solves": args.planning_budget, "config_overrides": args.set,
                                      "seeds": [e.seed for e in episodes], "summary": summary,
                                      "episodes": [e.__dict__ for e in episodes],
                                      "first_plan_attempts": [[r._asdict() for r in a] for a in policy.attempts]})

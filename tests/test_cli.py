@@ -308,6 +308,8 @@ def test_run_scp_refuses_bad_input(capsys, tmp_path, under_a_file):
                         (["--planning-deadline", "0"], ("--planning-deadline", "0")),
                         (["--n-obstacles", "0"], ("--n-obstacles", "0")), (["--n-obstacles", "9"], ("--n-obstacles", "9")),
                         (["--planning-deadline", "nan"], ("--planning-deadline", "nan")),
+                        (["--planning-budget", "0"], ("--planning-budget", "0")),
+                        (["--planning-budget", "2.5"], ("--planning-budget", "2.5")),
                         (["--render", "--video", str(tmp_path / "v.gif")], ("--video",)),
                         (["--set", "nosuch=1"], ("--set", "nosuch")),
                         (["--set", "settings.trust_radius_rad=-1"], ("--set", "trust_radius_rad", "-1")),

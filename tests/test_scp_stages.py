@@ -202,10 +202,36 @@ def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
     assert st.search is None
 
 
+def test_a_planning_budget_makes_as_many_solves_a_decision_and_finds_the_untimed_plan():
+    """``planning_budget_solves=3`` on seed 100,013: every decision of the search but its last
+    makes exactly three subproblem solves, on any machine, and the plan is the untimed one."""
+    env = gym.make("NaoReachBox-v0")
+    obs, _ = env.reset(seed=100_013)
+    _, state = SCPPolicy(env).predict(obs)
+    first, solves = state[0].plan_rad.copy(), state[0].n_solves
+    budgeted = SCPPolicy(env, SCPPolicyConfig(planning_budget_solves=3))
+    obs, _ = env.reset(seed=100_013)
+    state, per_decision = None, []
+    for k in range(200):
+        action, state = budgeted.predict(obs, state, episode_start=np.array([k == 0]))
+        st = state[0]
+        per_decision.append(st.n_solves - sum(per_decision))
+        if st.plan_rad is not None:
+            break
+        assert not np.any(action) and "planning budget of 3 solves" in st.reason, st.reason
+        obs, *_ = env.step(action)
+    env.close()
+    assert len(per_decision) == -(-solves // 3) and set(per_decision[:-1]) == {3}
+    np.testing.assert_array_equal(st.plan_rad, first)
+
+
 def test_a_bad_planning_deadline_is_refused():
     for bad in (0, -0.1, float("nan"), float("inf"), True, "0.3"):
         with pytest.raises(ValueError, match=r"planning_deadline_s="):
             SCPPolicyConfig(planning_deadline_s=bad)
+    for bad in (0, -1, 2.5, True, "3"):
+        with pytest.raises(ValueError, match=r"planning_budget_solves="):
+            SCPPolicyConfig(planning_budget_solves=bad)
 
 
 def test_a_moving_arm_brakes_at_the_command_acceleration_limit_before_it_can_retreat():
