@@ -105,8 +105,8 @@ def _point_margins(safety_margin_m: float, collision_margin_m: float) -> dict[st
 
 
 # What a first-plan search's attempts yield between two pieces of work that are not planner calls
-# (a roadmap search, a candidate's via paths, a stretch of RRT-Connect): a point where a deadline
-# may pause the search (``_run_attempts``).
+# (a roadmap search, a candidate's ways round the box faces, its via paths, a stretch of
+# RRT-Connect): a point where a deadline may pause the search (``_run_attempts``).
 PAUSE = "pause"
 
 
@@ -427,8 +427,8 @@ class SCPPolicy:
                       motion: Optional[Forecast] = None, rounded: bool = False,
                       face_vias_of: Optional[dict] = None) -> Iterator[Any]:
         """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``
-        (``Attempt`` records, see ``_path_attempts``), after a ``PAUSE`` for each candidate's
-        search. ``face_vias_of``: each candidate's ways round the box faces (``guesses.face_vias``)
+        (``Attempt`` records, see ``_path_attempts``), with a ``PAUSE`` after each candidate's
+        ways round the faces and after its paths. ``face_vias_of``: each candidate's ways round the box faces (``guesses.face_vias``)
         by its index, filled and shared by the tiers of one search (they depend on the
         configurations and the boxes only)."""
         c = self.config
@@ -441,6 +441,7 @@ class SCPPolicy:
         for k, q_goal in enumerate(candidates):
             if k not in face_vias_of:
                 face_vias_of[k] = face_vias(q, q_goal, boxes)
+                yield PAUSE
             found += via_paths(q, q_goal, clearance, boxes, per_knot, n_samples=c.via_samples,
                                max_paths=c.via_plans, seed=k, face_vias_rad=face_vias_of[k])
             yield PAUSE

@@ -35,11 +35,11 @@ class SCPPolicyConfig:
         so that episodes do not depend on the machine's speed. A number of seconds bounds the
         first-plan search of each decision: once this much time has passed it stops at the next
         point between two subproblem solves (inside a planner call too) or between two pieces of
-        the search for paths (a roadmap search, one IK solution's via paths, 25 samples of
-        RRT-Connect), so a decision overruns it by one solve or one such piece, or by the IK of a
-        new target; the arm holds still, and the next decisions resume the search where it
-        stopped, while the arm, the target and the boxes stay as they were (moving, or standing,
-        as they were). The plan found is the one the untimed search finds.
+        the search for paths (a roadmap search, one IK solution's ways round the box faces or its
+        via paths, 25 samples of RRT-Connect), so a decision overruns it by one solve or one such
+        piece, or by the IK of a new target; the arm holds still, and the next decisions resume
+        the search where it stopped, while the arm, the target and the boxes stay as they were
+        (moving, or standing, as they were). The plan found is the one the untimed search finds.
     planning_budget_solves: the same bound counted in subproblem solves, not seconds: each
         decision's first-plan search pauses before its solve number ``planning_budget_solves + 1``
         (and at the pieces of the search for paths once the budget is spent), so that decisions
