@@ -105,9 +105,15 @@ def _point_margins(safety_margin_m: float, collision_margin_m: float) -> dict[st
 
 
 # What a first-plan search's attempts yield between two pieces of work that are not planner calls
-# (a roadmap search, a candidate's ways round the box faces, its via paths, a stretch of
-# RRT-Connect): a point where a deadline may pause the search (``_run_attempts``).
-PAUSE = "pause"
+# (a roadmap search, the IK of the random seeds, a candidate's ways round the box faces, its via
+# paths, a stretch of RRT-Connect): a point where a deadline may pause the search
+# (``_run_attempts``).
+class _Pause:
+    def __repr__(self) -> str:
+        return "PAUSE"
+
+
+PAUSE = _Pause()
 
 
 def _attempt_key(problem: PlanningProblem, guess: Optional[np.ndarray], face_hints: Optional[tuple]) -> tuple:
@@ -606,6 +612,7 @@ class SCPPolicy:
                                                   face_vias_of)
                     if rrt_goals is None and (c.rrt_samples > 0 or self.roadmap is not None):
                         rrt_goals = self._rrt_goals(q, goal)
+                        yield PAUSE
                     # The roadmap again, to the IK solutions of the random seeds too; RRT-Connect
                     # only if it left the start or every goal unjoined: a roadmap that joins both
                     # and has no way between them leaves a search of random samples little hope.
@@ -643,7 +650,18 @@ class SCPPolicy:
         is skipped (``search.failed``: the keys of those): its loop never asked ``accept``, so its
         result did not depend on the capsule-check allowance, and it would fail again. Not with a
         back end whose answer depends on what it solved before (``Backend.warm_started``), nor is a
-        paused call's answer then the one it would have given unpaused."""
+        paused call's answer then the one it would have given unpaused. An exception raised by a
+        planner call or the search drops the call under way (``search.pending``) and goes on up."""
+        with single_threaded():  # around every resumption of a paused call, as ``Planner.plan`` does
+            try:
+                return self._attempts_until_plan(search, st, deadline_s, solve_limit)
+            except BaseException:
+                search.pending = None
+                raise
+
+    def _attempts_until_plan(self, search: Search, st: PolicyState, deadline_s: Optional[float],
+                             solve_limit: Optional[int]) -> tuple[Optional[np.ndarray], bool]:
+        """``_run_attempts``' loop."""
         s = self.planner.settings
         skipping = not backends()[(s.interface, s.solver)].warm_started
         q, boxes, motion = search.q_rad, search.boxes, search.motion
@@ -667,6 +685,7 @@ class SCPPolicy:
                     continue
                 key = _attempt_key(problem, guess, how[2] if how else None) if skipping else None
                 if key is not None and key in search.failed:
+                    st.limits = PlanLimits(margins, allowance, step, problem.rounded_obstacles)
                     if solved and past():
                         return None, False
                     continue
@@ -681,12 +700,12 @@ class SCPPolicy:
             problem, guess, how, margins, allowance, step, knot_steps, source = call.attempt
             st.limits = PlanLimits(margins, allowance, step, problem.rounded_obstacles)
             t0 = time.perf_counter()
-            result = None
-            while result is None:
+            finished, result = False, None
+            while not finished:
                 try:
                     next(call.steps)
                 except StopIteration as stop:
-                    result = stop.value
+                    finished, result = True, stop.value
                     break
                 call.solves += 1
                 st.n_solves += 1
@@ -694,7 +713,7 @@ class SCPPolicy:
                 if past():
                     break
             call.ms += (time.perf_counter() - t0) * 1e3
-            if result is None:
+            if not finished:
                 return None, False  # paused between two solves
             st.n_solves += len(result.history) - call.solves  # one record a solve
             solved = solved or bool(result.history)
@@ -742,8 +761,13 @@ class SCPPolicy:
         c = self.config
         deadline_s = None if c.planning_deadline_s is None else st.decision_start_s + c.planning_deadline_s
         limit = None if c.planning_budget_solves is None else solves + c.planning_budget_solves
-        full, exhausted = self._run_attempts(search, st, deadline_s, limit)
+        try:
+            full, exhausted = self._run_attempts(search, st, deadline_s, limit)
+        except BaseException:
+            st.search = None  # a search that raised is not resumed: the next decision begins afresh
+            raise
         search.tried += st.n_plans - before
+        search.solves += st.n_solves - solves
         if full is None and exhausted and not search.moving:
             self._note_futile(st, search.q_rad, search.goal_m, search.boxes)  # its own inputs
         if full is not None or exhausted:
@@ -752,7 +776,7 @@ class SCPPolicy:
             spent = limit is not None and st.n_solves >= limit
             bound = (f"planning budget of {c.planning_budget_solves} solves" if spent
                      else f"planning deadline of {c.planning_deadline_s:g} s")
-            st.last_status = (f"{bound} reached after {search.tried} planner calls and {st.n_solves} subproblem "
+            st.last_status = (f"{bound} reached after {search.tried} planner calls and {search.solves} subproblem "
                               "solves; resuming")
         return full
 

@@ -35,16 +35,16 @@ class SCPPolicyConfig:
         so that episodes do not depend on the machine's speed. A number of seconds bounds the
         first-plan search of each decision: once this much time has passed it stops at the next
         point between two subproblem solves (inside a planner call too) or between two pieces of
-        the search for paths (a roadmap search, one IK solution's ways round the box faces or its
-        via paths, 25 samples of RRT-Connect), so a decision overruns it by one solve or one such
+        the search for paths (a roadmap search, the IK of the random seeds, one IK solution's ways
+        round the box faces or its via paths, 25 samples of RRT-Connect), so a decision overruns it by one solve or one such
         piece, or by the IK of a new target; the arm holds still, and the next decisions resume
         the search where it stopped, while the arm, the target and the boxes stay as they were
         (moving, or standing, as they were). The plan found is the one the untimed search finds.
     planning_budget_solves: the same bound counted in subproblem solves, not seconds: each
-        decision's first-plan search pauses before its solve number ``planning_budget_solves + 1``
-        (and at the pieces of the search for paths once the budget is spent), so that decisions
-        are bounded the same way on every machine and episodes still repeat. None: no such bound.
-        With both, the search pauses at whichever comes first.
+        decision's first-plan search pauses before its solve number ``planning_budget_solves + 1``,
+        so that decisions are bounded the same way on every machine and episodes still repeat.
+        It bounds the solves only: the search for paths between planner calls is not counted.
+        None: no such bound. With both, the search pauses at whichever comes first.
     first_safe_plan: a first plan's SCP loop stops at its first feasible iterate whose capsules
         pass the plan check (anytime: the receding-horizon replans refine it); False: at the optimum.
     first_plan_knot_steps: a first plan is optimised with one knot every this many control steps

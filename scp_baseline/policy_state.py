@@ -117,6 +117,7 @@ class Search:
     attempts: Any  # iterator of the attempts not yet made
     motion: Optional["Forecast"] = None  # where the boxes will be
     tried: int = 0  # planner calls made
+    solves: int = 0  # subproblem solves made
     failed: set[tuple] = field(default_factory=set)  # ``_attempt_key``s of attempts never feasible
     done_multistart: Any = None  # the key of a multistart with a success (its other hints are skipped)
     pending: Optional["PendingCall"] = None  # the planner call a deadline paused between two solves

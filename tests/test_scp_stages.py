@@ -196,7 +196,7 @@ def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
     env.close()
     assert max(per_decision) == 1 and st.n_solves == solves and st.n_plans == calls
     assert per_decision.count(0) >= 2  # pieces of the search for paths, decisions of their own
-    assert inside >= solves - calls  # every planner call paused between each two of its solves
+    assert inside == solves - calls  # every planner call paused between each two of its solves
     assert [(a.tier, a.source, a.status, a.taken) for a in st.attempts] == records
     np.testing.assert_array_equal(st.plan_rad, first)
     assert st.search is None
@@ -208,7 +208,8 @@ def test_a_planning_budget_makes_as_many_solves_a_decision_and_finds_the_untimed
     env = gym.make("NaoReachBox-v0")
     obs, _ = env.reset(seed=100_013)
     _, state = SCPPolicy(env).predict(obs)
-    first, solves = state[0].plan_rad.copy(), state[0].n_solves
+    first, solves, calls = state[0].plan_rad.copy(), state[0].n_solves, state[0].n_plans
+    records = [(a.tier, a.source, a.status, a.taken) for a in state[0].attempts]
     budgeted = SCPPolicy(env, SCPPolicyConfig(planning_budget_solves=3))
     obs, _ = env.reset(seed=100_013)
     state, per_decision = None, []
@@ -222,7 +223,52 @@ def test_a_planning_budget_makes_as_many_solves_a_decision_and_finds_the_untimed
         obs, *_ = env.step(action)
     env.close()
     assert len(per_decision) == -(-solves // 3) and set(per_decision[:-1]) == {3}
+    assert st.n_solves == solves and st.n_plans == calls
+    assert [(a.tier, a.source, a.status, a.taken) for a in st.attempts] == records
     np.testing.assert_array_equal(st.plan_rad, first)
+
+
+def test_a_search_whose_planner_call_raises_is_dropped_and_begun_afresh(monkeypatch):
+    """Under a deadline, an exception inside a paused planner call goes up to the caller, and the
+    search is dropped, not left paused on a call that can never go on: the next retry of the held
+    arm (every step here) begins it afresh, and finds the untimed plan (from where the arm is)."""
+    env = gym.make("NaoReachBox-v0")
+    obs, _ = env.reset(seed=100_013)
+    _, state = SCPPolicy(env).predict(obs)
+    first = state[0].plan_rad.copy()
+    policy = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=1e-9, retry_every=1))
+    plan_steps, raised = policy.planner.plan_steps, []
+
+    def failing_once(*args, **kwargs):
+        steps = plan_steps(*args, **kwargs)
+        try:
+            first_pause = next(steps)
+        except StopIteration as stop:  # a call of one solve
+            return stop.value
+        yield first_pause
+        if not raised:
+            raised.append(1)
+            raise RuntimeError("a solver failed")
+        return (yield from steps)
+
+    monkeypatch.setattr(policy.planner, "plan_steps", failing_once)
+    obs, _ = env.reset(seed=100_013)
+    state = None
+    for k in range(400):
+        try:
+            action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
+        except RuntimeError:
+            assert state[0].search is None and len(raised) == 1
+            continue
+        if state[0].plan_rad is not None:
+            break
+        obs, *_ = env.step(action)
+    env.close()
+    assert raised and state[0].plan_rad is not None
+    # Begun afresh from where the held arm is now (it drifts by about 1e-6 rad): the same plan
+    # but for that.
+    assert state[0].plan_rad.shape == first.shape
+    np.testing.assert_allclose(state[0].plan_rad, first, atol=1e-3)
 
 
 def test_a_bad_planning_deadline_is_refused():
