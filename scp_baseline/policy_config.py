@@ -39,7 +39,8 @@ class SCPPolicyConfig:
         round the box faces or its via paths, 25 samples of RRT-Connect), so a decision overruns it by one solve or one such
         piece, or by the IK of a new target; the arm holds still, and the next decisions resume
         the search where it stopped, while the arm, the target and the boxes stay as they were
-        (moving, or standing, as they were). The plan found is the one the untimed search finds.
+        (standing, or moving and within ``SEARCH_MOVED_TOL_M`` of where they were). Among boxes
+        that stand, the plan found is the one the untimed search finds.
     planning_budget_solves: the same bound counted in subproblem solves, not seconds: each
         decision's first-plan search pauses before its solve number ``planning_budget_solves + 1``,
         so that decisions are bounded the same way on every machine and episodes still repeat.

@@ -13,12 +13,16 @@ import numpy as np
 from .problem import PlanningProblem
 
 __all__ = ["Stage", "Decision", "Forecast", "Observed", "PlanLimits", "Plan", "Fallback", "Search", "Attempt",
-           "PendingCall", "AttemptRecord", "PolicyState", "SEARCH_HOLD_TOL_RAD"]
+           "PendingCall", "AttemptRecord", "PolicyState", "SEARCH_HOLD_TOL_RAD", "SEARCH_MOVED_TOL_M"]
 
 
 # How far the held arm may be from where a resumed search plans from (the hold drifts by about
 # 1e-6 rad over 2 s, `nao_reach_env.benchmark.hold_benchmark`).
 SEARCH_HOLD_TOL_RAD = 1e-3
+# How far moving boxes may have gone from where a search paused under a deadline planned them for
+# it to go on (the env's boxes go at most 0.08 m/s, 1.6 mm a step): its plan, made for where
+# they were, must then keep clear of where they go from now before it is taken.
+SEARCH_MOVED_TOL_M = 0.02
 
 
 class Stage(str, Enum):
@@ -129,10 +133,17 @@ class Search:
 
     def matches(self, now: "Observed") -> bool:
         """Whether the arm, the target and the boxes are still those it plans for, the boxes
-        moving or standing as they were."""
-        return (now.boxes.shape == self.boxes.shape and np.abs(now.q_rad - self.q_rad).max() <= SEARCH_HOLD_TOL_RAD
-                and np.allclose(now.goal_m, self.goal_m, atol=1e-6, rtol=0.0)
-                and np.allclose(now.boxes, self.boxes, atol=1e-6, rtol=0.0) and now.forecast.moving == self.moving)
+        moving or standing as they were: boxes standing where they stood, or moving boxes of the
+        same sizes at most ``SEARCH_MOVED_TOL_M`` from where they were (the plan it finds is then
+        checked against where they go from now, ``SCPPolicy._clear_ahead``)."""
+        if not (now.boxes.shape == self.boxes.shape and now.forecast.moving == self.moving
+                and np.abs(now.q_rad - self.q_rad).max() <= SEARCH_HOLD_TOL_RAD
+                and np.allclose(now.goal_m, self.goal_m, atol=1e-6, rtol=0.0)):
+            return False
+        if not self.moving:
+            return bool(np.allclose(now.boxes, self.boxes, atol=1e-6, rtol=0.0))
+        return bool(np.allclose(now.boxes[:, 3:], self.boxes[:, 3:], atol=1e-6, rtol=0.0)
+                    and (not len(now.boxes) or np.abs(now.boxes[:, :3] - self.boxes[:, :3]).max() <= SEARCH_MOVED_TOL_M))
 
 
 class Attempt(NamedTuple):

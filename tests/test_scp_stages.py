@@ -271,6 +271,41 @@ def test_a_search_whose_planner_call_raises_is_dropped_and_begun_afresh(monkeypa
     np.testing.assert_allclose(state[0].plan_rad, first, atol=1e-3)
 
 
+def test_a_search_among_moving_boxes_is_resumed_while_they_stay_near_where_it_planned_them():
+    """Moving-box seed 100,044 needs more than a hundred solves for its first plan. Under a budget
+    of 10 solves a decision, the search goes on over many decisions while the box moves on (it
+    is resumed while the box is within ``SEARCH_MOVED_TOL_M`` of where it planned it), and the
+    plan it finds, checked against where the box goes from then on, reaches the target without a
+    collision. Begun afresh at each retry instead, no search gets past its first ten solves and
+    the episode times out (checked with the tolerance at 0)."""
+    import scp_baseline.policy_state as policy_state
+
+    def episode() -> tuple[dict, int, int]:
+        env = gym.make("NaoReachMovingBox-v0")
+        policy = SCPPolicy(env, SCPPolicyConfig(planning_budget_solves=10))
+        obs, _ = env.reset(seed=100_044)
+        state, searches, done, k = None, [], False, 0
+        while not done:
+            action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
+            searches.append(state[0].search)
+            obs, _, terminated, truncated, info = env.step(action)
+            done, k = terminated or truncated, k + 1
+        env.close()
+        most = max(s.solves for s in searches if s is not None)  # the solves of one search
+        return info, k, most
+
+    info, steps, most = episode()
+    assert info["is_success"] and not info["collision"] and steps < 100
+    assert most >= 50  # one search, resumed over five decisions and more
+    original = policy_state.SEARCH_MOVED_TOL_M
+    try:
+        policy_state.SEARCH_MOVED_TOL_M = 0.0
+        info, steps, most = episode()
+    finally:
+        policy_state.SEARCH_MOVED_TOL_M = original
+    assert not info["is_success"] and steps == 100 and most == 10
+
+
 def test_a_bad_planning_deadline_is_refused():
     for bad in (0, -0.1, float("nan"), float("inf"), True, "0.3"):
         with pytest.raises(ValueError, match=r"planning_deadline_s="):
