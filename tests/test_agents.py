@@ -363,7 +363,8 @@ def _same_episodes(a: list[dict], b: list[dict]) -> None:
 # The shipped agents: models/<algo>/NaoReachBox-v0_<n>/, the Zoo's layout, each with its metadata.
 SHIPPED = sorted(p.parent.parent for p in MODELS.glob("*/*/NaoReachBox-v0/metadata.json"))
 SHIPPED_NAMES = {"sac/NaoReachBox-v0_1": "sac_her_box", "sac/NaoReachBox-v0_2": "bc_sac_her_box",
-                 "tqc/NaoReachBox-v0_1": "bc_tqc_her_box", "ppo/NaoReachBox-v0_1": "ppo_box"}
+                 "tqc/NaoReachBox-v0_1": "bc_tqc_her_box", "tqc/NaoReachBox-v0_2": "tqc_her_box",
+                 "ppo/NaoReachBox-v0_1": "ppo_box"}
 
 
 def test_models_are_shipped():

@@ -22,7 +22,8 @@ from agents.zoo import discover_zoo_runs, find_zoo_run, read_zoo_yaml, zoo_strin
 
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = ROOT / "models"
-SHIPPED = {"sac_her_box": ("sac", 1), "bc_sac_her_box": ("sac", 2), "bc_tqc_her_box": ("tqc", 1), "ppo_box": ("ppo", 1)}
+SHIPPED = {"sac_her_box": ("sac", 1), "bc_sac_her_box": ("sac", 2), "bc_tqc_her_box": ("tqc", 1),
+           "tqc_her_box": ("tqc", 2), "ppo_box": ("ppo", 1)}
 ENV = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
 
 

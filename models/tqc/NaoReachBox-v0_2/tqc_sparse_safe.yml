@@ -1,0 +1,27 @@
+# TQC+HER from scratch, with the env settings and updates of tqc_demos5000_safe.yml (the shipped
+# bc_tqc_her_box's recipe) and no demos: its like-for-like counterpart from scratch.
+#   python scripts/train.py --algo tqc --conf-file experiments/hyperparams/tqc_sparse_safe.yml ...
+NaoReachBox-v0: &tqc-her-sparse-safe
+  n_timesteps: !!float 3e5
+  policy: 'MultiInputPolicy'
+  buffer_size: 300000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.05
+  learning_rate: !!float 1e-3
+  learning_starts: 1000
+  train_freq: 2
+  gradient_steps: 2
+  ent_coef: auto_0.01
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
+  policy_kwargs: "dict(net_arch=[64, 64], n_critics=2)"
+  env_wrapper: nao_reach_env.features.ArmFeatures
+  env_kwargs:
+    reward_type: sparse
+    collision_penalty: 100.0
+    proximity_penalty: 4.0
+    proximity_distance_m: 0.03
+
+NaoReachBoxSparse-v0: *tqc-her-sparse-safe
