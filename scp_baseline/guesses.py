@@ -36,6 +36,7 @@ from nao_reach_env.robot_spec import LOWER_RAD, UPPER_RAD
 
 from .fastkin import arm_point_positions
 from .problem import PlanningProblem
+from .scp import run_to_end
 from .terms import ObstacleBatch, ObstacleRows, build_terms
 
 __all__ = ["PlannerClearance", "face_vias", "path_knots", "path_steps", "planner_clearance", "rrt_connect",
@@ -222,13 +223,8 @@ def rrt_connect(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn
                 resolution_rad: float = 0.05) -> np.ndarray | None:
     """A path (k, 4) from q_start to one of q_goals (m, 4) by RRT-Connect, or None: what
     :func:`rrt_connect_steps` returns, run to its end."""
-    steps = rrt_connect_steps(q_start, q_goals, clearance, step_rad, seed, max_samples, extend_steps,
-                              resolution_rad)
-    while True:
-        try:
-            next(steps)
-        except StopIteration as stop:
-            return stop.value
+    return run_to_end(rrt_connect_steps(q_start, q_goals, clearance, step_rad, seed, max_samples, extend_steps,
+                                        resolution_rad))
 
 
 def rrt_connect_steps(q_start: np.ndarray, q_goals: np.ndarray, clearance: ClearanceFn, step_rad: np.ndarray,

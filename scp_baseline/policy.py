@@ -106,14 +106,10 @@ def _point_margins(safety_margin_m: float, collision_margin_m: float) -> dict[st
 
 # What a first-plan search's attempts yield between two pieces of work that are not planner calls
 # (a roadmap search, the IK of the random seeds, a candidate's ways round the box faces, its via
-# paths, a stretch of RRT-Connect): a point where a deadline may pause the search
-# (``_run_attempts``).
-class _Pause:
-    def __repr__(self) -> str:
-        return "PAUSE"
-
-
-PAUSE = _Pause()
+# paths, a stretch of RRT-Connect, whose ``guesses.rrt_connect_steps`` yields it as it is): a
+# point where a deadline may pause the search (``_run_attempts``).
+PAUSE = None
+_NO_MORE = object()  # what ``next`` gives for attempts that have run out
 
 
 def _attempt_key(problem: PlanningProblem, guess: Optional[np.ndarray], face_hints: Optional[tuple]) -> tuple:
@@ -434,9 +430,9 @@ class SCPPolicy:
                       face_vias_of: Optional[dict] = None) -> Iterator[Any]:
         """Plans seeded with paths round the boxes (``guesses.via_paths``), at most ``via_plans``
         (``Attempt`` records, see ``_path_attempts``), with a ``PAUSE`` after each candidate's
-        ways round the faces and after its paths. ``face_vias_of``: each candidate's ways round the box faces (``guesses.face_vias``)
-        by its index, filled and shared by the tiers of one search (they depend on the
-        configurations and the boxes only)."""
+        ways round the faces and after its paths. ``face_vias_of``: each candidate's ways round
+        the box faces (``guesses.face_vias``) by its index, filled and shared by the tiers of one
+        search (they depend on the configurations and the boxes only)."""
         c = self.config
         if c.via_plans <= 0:
             return
@@ -485,15 +481,8 @@ class SCPPolicy:
         if c.rrt_samples <= 0:
             return
         per_knot = MAX_SPEED_RAD_S * self.control_dt_s
-        growing = rrt_connect_steps(q, q_goals, self._guess_clearance(q, goal, boxes, margins, rounded), per_knot,
-                                    max_samples=c.rrt_samples)
-        while True:
-            try:
-                next(growing)
-            except StopIteration as stop:
-                path = stop.value
-                break
-            yield PAUSE
+        path = yield from rrt_connect_steps(q, q_goals, self._guess_clearance(q, goal, boxes, margins, rounded),
+                                            per_knot, max_samples=c.rrt_samples)  # a PAUSE every 25 samples
         if path is not None:
             yield from self._path_attempts(q, goal, boxes, [path], margins, allowance_m, motion, "rrt", rounded)
 
@@ -673,8 +662,8 @@ class SCPPolicy:
 
         while True:
             if search.pending is None:
-                attempt = next(search.attempts, None)
-                if attempt is None:
+                attempt = next(search.attempts, _NO_MORE)
+                if attempt is _NO_MORE:
                     return None, True
                 if attempt is PAUSE:  # between two pieces of the search
                     if past():

@@ -165,6 +165,27 @@ def test_with_failing_replans_the_policy_retreats_from_a_moving_box_and_does_not
     env.close()
 
 
+def _held_search(config: SCPPolicyConfig, seed: int, reason: str) -> tuple[list[int], int, PolicyState]:
+    """The first-plan search of seed ``seed`` under ``config``'s bound: the solves of each decision
+    until one follows a plan, how many held decisions paused inside a planner call, and the final
+    state. Every decision before the plan holds the arm still, ``reason`` in its reason."""
+    env = gym.make("NaoReachBox-v0")
+    policy = SCPPolicy(env, config)
+    obs, _ = env.reset(seed=seed)
+    state, per_decision, inside = None, [], 0
+    for k in range(400):
+        action, state = policy.predict(obs, state, episode_start=np.array([k == 0]))
+        st = state[0]
+        per_decision.append(st.n_solves - sum(per_decision))
+        if st.plan_rad is not None:
+            break
+        assert not np.any(action) and reason in st.reason, st.reason
+        inside += st.search.pending is not None  # paused inside a planner call
+        obs, *_ = env.step(action)
+    env.close()
+    return per_decision, inside, st
+
+
 def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
     """Seed 100,013 needs several planner calls for its first plan (the lines fail, a via path
     does). With a deadline too short for more than one piece of work per decision, the arm holds
@@ -181,19 +202,9 @@ def test_a_planning_deadline_resumes_the_search_and_finds_the_untimed_plan():
     assert calls >= 3 and solves > calls and state[0].stage is Stage.PLAN
     records = [(a.tier, a.source, a.status, a.taken) for a in state[0].attempts]
 
-    timed = SCPPolicy(env, SCPPolicyConfig(planning_deadline_s=1e-9))
-    obs, _ = env.reset(seed=100_013)
-    state, per_decision, inside = None, [], 0
-    for k in range(400):
-        action, state = timed.predict(obs, state, episode_start=np.array([k == 0]))
-        st = state[0]
-        per_decision.append(st.n_solves - sum(per_decision))
-        if st.plan_rad is not None:
-            break
-        assert not np.any(action) and "planning deadline of 1e-09 s" in st.reason, st.reason
-        inside += st.search.pending is not None  # paused inside a planner call
-        obs, *_ = env.step(action)
     env.close()
+    per_decision, inside, st = _held_search(SCPPolicyConfig(planning_deadline_s=1e-9), 100_013,
+                                            "planning deadline of 1e-09 s")
     assert max(per_decision) == 1 and st.n_solves == solves and st.n_plans == calls
     assert per_decision.count(0) >= 2  # pieces of the search for paths, decisions of their own
     assert inside == solves - calls  # every planner call paused between each two of its solves
@@ -210,18 +221,8 @@ def test_a_planning_budget_makes_as_many_solves_a_decision_and_finds_the_untimed
     _, state = SCPPolicy(env).predict(obs)
     first, solves, calls = state[0].plan_rad.copy(), state[0].n_solves, state[0].n_plans
     records = [(a.tier, a.source, a.status, a.taken) for a in state[0].attempts]
-    budgeted = SCPPolicy(env, SCPPolicyConfig(planning_budget_solves=3))
-    obs, _ = env.reset(seed=100_013)
-    state, per_decision = None, []
-    for k in range(200):
-        action, state = budgeted.predict(obs, state, episode_start=np.array([k == 0]))
-        st = state[0]
-        per_decision.append(st.n_solves - sum(per_decision))
-        if st.plan_rad is not None:
-            break
-        assert not np.any(action) and "planning budget of 3 solves" in st.reason, st.reason
-        obs, *_ = env.step(action)
     env.close()
+    per_decision, _, st = _held_search(SCPPolicyConfig(planning_budget_solves=3), 100_013, "planning budget of 3 solves")
     assert len(per_decision) == -(-solves // 3) and set(per_decision[:-1]) == {3}
     assert st.n_solves == solves and st.n_plans == calls
     assert [(a.tier, a.source, a.status, a.taken) for a in st.attempts] == records
