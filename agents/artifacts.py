@@ -33,12 +33,16 @@ __all__ = ["record_final_evaluation", "ALGORITHMS", "MODEL_FILE", "NORMALIZE_FIL
 MODEL_FILE = "model.zip"
 NORMALIZE_FILE = "vecnormalize.pkl"
 METADATA_FILE = "metadata.json"
-ALGORITHMS = ("ppo", "sac", "td3", "tqc")
+ALGORITHMS = ("crossq", "ppo", "sac", "td3", "tqc")
 
 
 def algorithm_class(algo: str) -> type:
-    """The SB3 (or sb3-contrib) class for an algorithm name of ``ALGORITHMS``."""
+    """The SB3 (or sb3-contrib) class for an algorithm name of ``ALGORITHMS``; for ``crossq``,
+    sb3-contrib's CrossQ with Dict observations (`agents.crossq.DictCrossQ`)."""
     name = str(algo).lower()
+    if name == "crossq":
+        from .crossq import DictCrossQ
+        return DictCrossQ
     if name == "tqc":
         from sb3_contrib import TQC
         return TQC

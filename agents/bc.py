@@ -1,7 +1,7 @@
 """Behaviour cloning: fit the actor of an SB3 model to an expert's actions.
 
 A small routine written against SB3's policy classes (the ``imitation`` library pins older
-gymnasium and SB3 releases). Stochastic actors (SAC, TQC, PPO) are fitted by maximum likelihood
+gymnasium and SB3 releases). Stochastic actors (SAC, TQC, CrossQ, PPO) are fitted by maximum likelihood
 of the expert's actions, which fits the spread of their actions as well as the mean (for a
 deterministic expert it shrinks the spread, so RL fine-tuning starts by exploring close to the
 expert); TD3's deterministic actor by the mean squared error. Either way the reported loss is the mean squared error between the actor's
@@ -17,26 +17,28 @@ import torch as th
 
 __all__ = ["actor_of", "bc_pretrain", "deterministic_actions", "bc_losses"]
 
+# The algorithms whose actor is SAC's squashed Gaussian (``get_action_dist_params``, ``action_dist``).
+_SQUASHED_GAUSSIAN = ("SAC", "TQC", "CrossQ", "DictCrossQ")
 _EDGE = 1e-3  # expert actions are kept this far inside [-1, 1] for the squashed Gaussian's log-likelihood
 
 
 def actor_of(model: Any) -> tuple[list[th.nn.Parameter], Callable[[Any], th.Tensor]]:
     """The parameters of ``model``'s actor and a function from observation tensors to actions."""
     name = type(model).__name__
-    if name in ("SAC", "TQC"):
+    if name in _SQUASHED_GAUSSIAN:
         return list(model.actor.parameters()), lambda obs: model.actor(obs, deterministic=True)
     if name == "TD3":
         return list(model.actor.parameters()), model.actor
     if name == "PPO":
         return (list(model.policy.parameters()),
                 lambda obs: model.policy.get_distribution(obs).distribution.mean)
-    raise ValueError(f"behaviour cloning supports SAC, TQC, TD3 and PPO, not {name}")
+    raise ValueError(f"behaviour cloning supports SAC, TQC, CrossQ, TD3 and PPO, not {name}")
 
 
 def bc_losses(model: Any, obs: Any, target: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """(training loss, MSE of the deterministic action) for a batch of observation tensors."""
     name = type(model).__name__
-    if name in ("SAC", "TQC"):
+    if name in _SQUASHED_GAUSSIAN:
         mean, log_std, _ = model.actor.get_action_dist_params(obs)
         dist = model.actor.action_dist.proba_distribution(mean, log_std)
         nll = -dist.log_prob(target.clamp(-1 + _EDGE, 1 - _EDGE)).mean()

@@ -84,7 +84,7 @@ def line_demos(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("algo,env_id", [("ppo", "NaoReachBox-v0"), ("sac", "NaoReachBox-v0"),
                                          ("td3", "NaoReachBox-v0"), ("tqc", "NaoReachBox-v0"),
-                                         ("sac", "NaoReachBoxSparse-v0")])
+                                         ("crossq", "NaoReachBox-v0"), ("sac", "NaoReachBoxSparse-v0")])
 def test_short_training_saves_reloads_and_predicts(tmp_path, algo, env_id):
     config = _config(tmp_path, algo, 256 if algo == "ppo" else 200, env_id=env_id)
     out = train(config)
@@ -219,8 +219,9 @@ def test_bc_lowers_the_loss_and_matches_the_expert(tmp_path, line_demos):
     env.close()
 
 
-def test_training_from_demos_fills_the_buffer(tmp_path, line_demos):
-    config = _config(tmp_path, "sac", 150, demos=line_demos, demos_successful_only=False, bc_epochs=40,
+@pytest.mark.parametrize("algo", ["sac", "crossq"])
+def test_training_from_demos_fills_the_buffer(tmp_path, line_demos, algo):
+    config = _config(tmp_path, algo, 150, demos=line_demos, demos_successful_only=False, bc_epochs=40,
                      critic_warmup_steps=20)
     out = train(config)
     demos = read_metadata(out)["demos"]
@@ -855,6 +856,58 @@ def test_layer_norm_critics_train_and_reload(tmp_path):
     env.close()
     assert isinstance(loaded.policy, LayerNormCriticPolicy)
     torch.testing.assert_close(loaded.critic.qf0[1].weight, model.critic.qf0[1].weight)
+
+
+def test_joinable_observations_concatenate_key_by_key():
+    """CrossQ's one pass over a batch's states and next states: ``th.cat`` of two dicts."""
+    import torch
+
+    from agents.crossq import JoinableObs
+
+    a = JoinableObs(x=torch.zeros(2, 3), y=torch.ones(2, 1))
+    b = JoinableObs(x=torch.ones(4, 3), y=torch.zeros(4, 1))
+    joined = torch.cat([a, b], dim=0)
+    assert isinstance(joined, JoinableObs) and list(joined) == ["x", "y"]
+    torch.testing.assert_close(joined["x"], torch.cat([a["x"], b["x"]]))
+    assert torch.cat(tensors=[a, a], dim=1)["x"].shape == (2, 6)
+    with pytest.raises(TypeError, match=r"the keys \['x', 'y'\]"):
+        torch.cat([a, JoinableObs(x=torch.zeros(1, 3))])
+    with pytest.raises(TypeError):
+        torch.stack([a, a])
+
+
+def test_crossq_learns_from_her_dicts_and_loads_with_sb3_contrib(tmp_path):
+    """`agents.crossq.DictCrossQ` updates its critics from HER's dict samples, leaves the buffer as
+    it found it (so buffer and model pickle as SB3's), and its saved model is sb3-contrib's CrossQ
+    (the RL Zoo's ``--algo crossq`` loads it) with the same actions."""
+    import torch
+    from sb3_contrib import CrossQ
+
+    from agents.crossq import DictCrossQ, MultiInputPolicy
+    from agents.replay import RewardInfoHerReplayBuffer
+
+    env = gym.make("NaoReachBox-v0")
+    model = DictCrossQ("MultiInputPolicy", env, learning_starts=50, batch_size=16, buffer_size=500, seed=0,
+                       replay_buffer_class=RewardInfoHerReplayBuffer,
+                       replay_buffer_kwargs=dict(n_sampled_goal=2, copy_info_dict=True),
+                       policy_kwargs=dict(net_arch=[16, 16]), device="cpu")
+    assert isinstance(model.policy, MultiInputPolicy)
+    before = [p.detach().clone() for p in model.critic.parameters()]
+    model.learn(120)
+    assert model._n_updates == 70
+    assert any(not torch.equal(b, p) for b, p in zip(before, model.critic.parameters()))
+    assert "sample" not in vars(model.replay_buffer)
+    model.save(tmp_path / "crossq.zip")
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    loaded = CrossQ.load(tmp_path / "crossq.zip", env=env, device="cpu")
+    assert isinstance(loaded.policy, MultiInputPolicy)
+    obs, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    again = DictCrossQ.load(tmp_path / "crossq.zip", env=env, device="cpu")
+    again.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert again.replay_buffer.size() == model.replay_buffer.size()
+    again.learn(20, reset_num_timesteps=False)
+    env.close()
 
 
 # ------------------------------------------------------------------ input checked before --out is created
