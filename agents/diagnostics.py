@@ -94,6 +94,7 @@ def policy_entropy(model: Any, obs: dict[str, np.ndarray], samples: int = 200) -
     for key, space in model.observation_space.spaces.items():
         if np.shape(obs[key]) != space.shape:
             raise ValueError(f"obs[{key!r}] has shape {np.shape(obs[key])}; expected one observation, {space.shape}")
+    model.policy.set_training_mode(False)  # as the agent acts (CrossQ's Batch Renorm by its running statistics)
     obs_t, _ = model.policy.obs_to_tensor({k: np.repeat(np.asarray(v)[None], samples, axis=0) for k, v in obs.items()})
     with torch.no_grad():
         _, log_prob = actor.action_log_prob(obs_t)

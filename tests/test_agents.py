@@ -878,8 +878,9 @@ def test_joinable_observations_concatenate_key_by_key():
 
 def test_crossq_learns_from_her_dicts_and_loads_with_sb3_contrib(tmp_path):
     """`agents.crossq.DictCrossQ` updates its critics from HER's dict samples, leaves the buffer as
-    it found it (so buffer and model pickle as SB3's), and its saved model is sb3-contrib's CrossQ
-    (the RL Zoo's ``--algo crossq`` loads it) with the same actions."""
+    it found it (so buffer and model pickle as SB3's), its saved model loads as sb3-contrib's
+    CrossQ (as the RL Zoo's ``--algo crossq`` loads it; the policy class is ``agents.crossq``'s)
+    with the same actions, and it goes on learning from its saved buffer."""
     import torch
     from sb3_contrib import CrossQ
 
@@ -907,6 +908,31 @@ def test_crossq_learns_from_her_dicts_and_loads_with_sb3_contrib(tmp_path):
     again.load_replay_buffer(tmp_path / "buffer.pkl")
     assert again.replay_buffer.size() == model.replay_buffer.size()
     again.learn(20, reset_num_timesteps=False)
+    assert again._n_updates == 90
+    env.close()
+
+
+def test_bc_of_a_batch_renorm_actor_records_the_loss_of_the_actor_that_acts(line_demos):
+    """CrossQ's actor normalises each batch by its own statistics while it is fitted: the recorded
+    loss is the eval-mode actor's, a last batch of one row is not fitted alone (its variance is NaN),
+    and reading the actor's actions leaves its running statistics alone."""
+    import torch
+
+    from agents.crossq import DictCrossQ
+
+    data = load_dataset(line_demos)
+    env = gym.make("NaoReachBox-v0")
+    model = DictCrossQ("MultiInputPolicy", env, policy_kwargs=dict(net_arch=[16, 16]), seed=0, device="cpu")
+    obs, actions = data.observations(), data.arrays["action"]
+    n = 65
+    obs, actions = {k: v[:n] for k, v in obs.items()}, actions[:n]
+    losses = bc_pretrain(model, obs, actions, epochs=5, batch_size=64)
+    assert np.all(np.isfinite(losses))
+    buffers = [b.clone() for b in model.actor.buffers()]
+    after = deterministic_actions(model, obs)
+    assert losses[-1] == pytest.approx(float(np.mean((after - actions.clip(-1, 1)) ** 2)), rel=1e-5)
+    np.testing.assert_array_equal(deterministic_actions(model, obs), after)
+    assert all(torch.equal(a, b) for a, b in zip(buffers, model.actor.buffers()))
     env.close()
 
 

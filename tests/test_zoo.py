@@ -59,6 +59,28 @@ def test_rl_zoo3_enjoy_runs_each_shipped_agent(name):
     assert lengths and all(1 <= n <= 100 for n in lengths)
 
 
+def test_rl_zoo3_enjoy_runs_a_crossq_her_agent_the_project_trained(tmp_path):
+    """CrossQ on HER's dicts (``agents.crossq``): a short run, exported in the Zoo's layout, runs
+    under ``rl_zoo3.enjoy --algo crossq`` (sb3-contrib's own class) from outside the repository."""
+    conf = tmp_path / "crossq.yml"
+    conf.write_text("NaoReachBox-v0:\n  policy: 'MultiInputPolicy'\n  buffer_size: 2000\n  batch_size: 32\n"
+                    "  learning_starts: 100\n  normalize: \"dict(norm_obs=True, norm_reward=False)\"\n"
+                    "  replay_buffer_class: HerReplayBuffer\n"
+                    "  replay_buffer_kwargs: \"dict(n_sampled_goal=2, copy_info_dict=True)\"\n"
+                    "  policy_kwargs: \"dict(net_arch=[16, 16])\"\n")
+    run = train(TrainConfig(algo="crossq", out=tmp_path / "run", timesteps=200, seed=2, hyperparams_file=conf,
+                            eval_every=10_000, final_eval_episodes=2, progress=False, command="test"))
+    dest = tmp_path / "models" / "crossq" / "NaoReachBox-v0_1"
+    assert _script("export_agent").main([str(run), "--out", str(dest), "--name", "cq", "--quiet"]) == 0
+    cmd = [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "crossq", "--env", "NaoReachBox-v0", "--gym-packages",
+           "nao_reach_env", "-f", str(tmp_path / "models"), "--exp-id", "1", "--no-render", "-n", "120"]
+    result = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300, env=ENV)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "Loading running average" in result.stdout
+    lengths = [int(m) for m in re.findall(r"Episode Length (\d+)", result.stdout)]
+    assert lengths and all(1 <= n <= 100 for n in lengths)
+
+
 def _docs_block(marker: str, page: str = "docs/agents.md") -> str:
     text = (ROOT / page).read_text()
     after = text[text.index(marker):]

@@ -1,6 +1,6 @@
 # tqc_demos5000_safe.yml (the shipped bc_tqc_her_box's recipe) with its learning rate decayed linearly to
 # zero over the 100k steps (an RL Zoo lin_ schedule), so that the last model settles where the
-# periodic evaluations of the constant rate swing by 10-15 points between 20k-step checks.
+# periodic evaluations at a constant rate moved by up to 14 points between two 20k-step checks.
 #   python scripts/train.py --algo tqc --conf-file experiments/hyperparams/tqc_demos5000_safe_lin.yml --demos DEMOS.npz ...
 NaoReachBox-v0: &tqc-her-demos5000-safe-lin
   n_timesteps: !!float 1e5
