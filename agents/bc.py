@@ -101,6 +101,8 @@ def bc_pretrain(model: Any, observations: dict[str, np.ndarray], actions: np.nda
     if len(bounds) > 2 and bounds[-1] - bounds[-2] == 1:
         del bounds[-2]
     batch_norm = has_batch_norm(model)
+    if batch_norm and n < 2:
+        raise ValueError(f"behaviour cloning of a batch-normalised actor needs at least 2 transitions, got {n}")
     losses = []
     try:
         for _ in range(epochs):

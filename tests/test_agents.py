@@ -933,6 +933,8 @@ def test_bc_of_a_batch_renorm_actor_records_the_loss_of_the_actor_that_acts(line
     assert losses[-1] == pytest.approx(float(np.mean((after - actions.clip(-1, 1)) ** 2)), rel=1e-5)
     np.testing.assert_array_equal(deterministic_actions(model, obs), after)
     assert all(torch.equal(a, b) for a, b in zip(buffers, model.actor.buffers()))
+    with pytest.raises(ValueError, match="at least 2 transitions, got 1"):
+        bc_pretrain(model, {k: v[:1] for k, v in obs.items()}, actions[:1], epochs=1)
     env.close()
 
 
