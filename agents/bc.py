@@ -92,7 +92,7 @@ def bc_pretrain(model: Any, observations: dict[str, np.ndarray], actions: np.nda
             raise ValueError(f"observations[{key!r}] has {len(value)} rows, actions have {n}")
     if epochs < 1 or batch_size < 1 or not learning_rate > 0:
         raise ValueError(f"epochs={epochs}, batch_size={batch_size}, learning_rate={learning_rate} must be positive")
-    params, _ = actor_of(model)
+    params, forward = actor_of(model)
     obs_t, _ = model.policy.obs_to_tensor({k: np.asarray(v, dtype=np.float32) for k, v in observations.items()})
     target = th.as_tensor(actions.clip(-1.0, 1.0), device=model.device)
     optimizer = th.optim.Adam(params, lr=learning_rate)
@@ -117,8 +117,10 @@ def bc_pretrain(model: Any, observations: dict[str, np.ndarray], actions: np.nda
                 loss.backward()
                 optimizer.step()
                 total += float(mse.detach()) * len(idx)
-            if batch_norm:
-                losses.append(float(np.mean((deterministic_actions(model, observations) - target.numpy()) ** 2)))
+            if batch_norm:  # the actor as it acts, on the tensors of every row
+                model.policy.set_training_mode(False)
+                with th.no_grad():
+                    losses.append(float(th.nn.functional.mse_loss(forward(obs_t), target)))
             else:
                 losses.append(total / n)
     finally:

@@ -6,8 +6,9 @@ sees both), which fails on the dicts a HER buffer samples. Here:
 
 - ``MultiInputPolicy`` is CrossQ's policy behind SB3's ``CombinedExtractor``, as SAC's is;
 - `DictCrossQ` is CrossQ whose update receives each sampled dict as a `JoinableObs`, a dict that
-  ``th.cat`` joins key by key. Everything else is sb3-contrib's CrossQ, and a saved model loads
-  with ``sb3_contrib.CrossQ.load`` as well (the RL Zoo's loader): only the update needs the class.
+  ``th.cat`` joins key by key. Everything else is sb3-contrib's CrossQ. A saved model loads with
+  ``sb3_contrib.CrossQ.load`` too (the RL Zoo's loader) where this package is importable (its
+  policy class is this module's) and acts; loaded so, it cannot go on learning on HER.
 """
 
 from __future__ import annotations
@@ -38,9 +39,8 @@ class JoinableObs(dict):
         rest = args[1:]
         keys = list(parts[0])
         for part in parts:
-            if not isinstance(part, dict) or list(part) != keys:
-                raise TypeError(f"th.cat of observation dicts needs dicts with the keys {keys}, got "
-                                f"{list(part) if isinstance(part, dict) else type(part).__name__}")
+            if list(part) != keys:
+                raise TypeError(f"th.cat of observation dicts needs dicts with the keys {keys}, got {list(part)}")
         return cls({k: th.cat([part[k] for part in parts], *rest, **kwargs) for k in keys})
 
 
